@@ -1,0 +1,155 @@
+"""Kinematics of contact (paper eqs. 2–6): contact types, adjoint, contact Jacobian, rolling rates.
+
+Twists are (v, ω), see ``docs/conventions.md``. The *relative twist* of finger ``i`` is the twist of the
+object minus the twist of the fingertip; a contact type restricts it to a subspace spanned by the columns
+of :func:`free_basis`.
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = [
+    "ContactType",
+    "skew",
+    "adjoint",
+    "contact_frame",
+    "contact_jacobian",
+    "free_basis",
+    "rolling_rates",
+]
+
+
+class ContactType(str, Enum):
+    """Contact type of one finger (paper, section 3.1)."""
+
+    #: ``v_z = ω_x = ω_y = ω_z = 0``: the tip slides over the object without rotating relative to it
+    SLIDING = "sliding"
+    #: ``v = 0, ω_z = 0``: rolling about tangent axes, no spin about the normal ("plain rolling")
+    ROLLING = "rolling"
+    #: ``v = 0``: rolling with twist (soft-finger-like kinematics: any rotation about the contact point)
+    ROLLING_TWIST = "rolling_twist"
+
+    @classmethod
+    def parse(cls, value: "ContactType | str", where: str = "contact") -> "ContactType":
+        """The contact type named by ``value``; raises :class:`InputError` for an unknown name."""
+        if isinstance(value, ContactType):
+            return value
+        try:
+            return cls(str(value).strip().lower())
+        except ValueError:
+            raise InputError(
+                f"{where}: unknown contact type {value!r} (expected one of {', '.join(c.value for c in cls)})"
+            ) from None
+
+    @property
+    def n_free(self) -> int:
+        """Number of free components of the contact velocity (6 − l)."""
+        return 3 if self is ContactType.ROLLING_TWIST else 2
+
+    @property
+    def n_constraints(self) -> int:
+        """Number ``l`` of constrained components of the contact velocity."""
+        return 6 - self.n_free
+
+
+def skew(a: np.ndarray) -> np.ndarray:
+    """Cross-product matrices ``[a]× (..., 3, 3)`` of vectors ``a (..., 3)``: ``[a]× b = a × b``."""
+    a = np.asarray(a, dtype=float)
+    z = np.zeros(a.shape[:-1])
+    return np.stack(
+        [
+            np.stack([z, -a[..., 2], a[..., 1]], axis=-1),
+            np.stack([a[..., 2], z, -a[..., 0]], axis=-1),
+            np.stack([-a[..., 1], a[..., 0], z], axis=-1),
+        ],
+        axis=-2,
+    )
+
+
+def adjoint(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Adjoint ``Ad(R, p) = [[R, [p]× R], [0, R]] (..., 6, 6)`` of poses ``(R (..., 3, 3), p (..., 3))``.
+
+    Maps a ``LOCAL`` twist (v, ω) of the frame with pose ``(R, p)`` to a ``WORLD`` twist (the paper's γ₂⁻¹).
+    """
+    R = np.asarray(R, dtype=float)
+    p = np.asarray(p, dtype=float)
+    out = np.zeros(R.shape[:-2] + (6, 6))
+    out[..., :3, :3] = R
+    out[..., :3, 3:] = skew(p) @ R
+    out[..., 3:, 3:] = R
+    return out
+
+
+def contact_frame(R_world_tip, p_world_tip, R_tip_contact, p_tip_contact) -> tuple[np.ndarray, np.ndarray]:
+    """Pose of the contact frame in the world, ``(R_world_contact, p_world_contact)``, by composition."""
+    R = np.asarray(R_world_tip) @ np.asarray(R_tip_contact)
+    p = np.asarray(p_world_tip) + np.einsum("...ij,...j->...i", R_world_tip, p_tip_contact)
+    return R, p
+
+
+def contact_jacobian(R_world_contact: np.ndarray, p_world_contact: np.ndarray) -> np.ndarray:
+    """The paper's contact Jacobian ``J_c (..., 6, 6)``: contact velocity (``LOCAL`` twist of the contact
+    frame) to ``WORLD`` twist, i.e. :func:`adjoint` of the contact frame's pose."""
+    return adjoint(R_world_contact, p_world_contact)
+
+
+def free_basis(ctype: ContactType, d: np.ndarray, n: np.ndarray, T: np.ndarray | None = None) -> np.ndarray:
+    """Columns spanning the allowed relative twists of one finger, ``(..., 6, k)``.
+
+    The relative twist (object minus fingertip) is written ``LOCAL_WORLD_ALIGNED`` at the tip origin;
+    ``d (..., 3)`` is the contact point minus the tip origin and ``n (..., 3)`` the outward tip normal, both
+    in world axes; ``T (..., 3, 2)`` an orthonormal tangent basis (computed from ``n`` if omitted).
+    Columns: ``rolling_twist`` ``[[d]×; I]`` (k = 3), ``rolling`` ``[[d]× T; T]`` (k = 2), ``sliding``
+    ``[T; 0]`` (k = 2). The span, not the particular columns, is what the contact type fixes.
+    """
+    from .surfaces import tangent_basis
+
+    d = np.asarray(d, dtype=float)
+    if T is None:
+        T = tangent_basis(n)
+    lead = d.shape[:-1]
+    if ctype is ContactType.ROLLING_TWIST:
+        out = np.empty(lead + (6, 3))
+        out[..., :3, :] = skew(d)
+        out[..., 3:, :] = np.eye(3)
+    elif ctype is ContactType.ROLLING:
+        out = np.empty(lead + (6, 2))
+        out[..., :3, :] = skew(d) @ T
+        out[..., 3:, :] = T
+    elif ctype is ContactType.SLIDING:
+        out = np.zeros(lead + (6, 2))
+        out[..., :3, :] = T
+    else:  # pragma: no cover - enum is closed
+        raise InputError(f"unknown contact type {ctype!r}")
+    return out
+
+
+def rolling_rates(
+    S_f: np.ndarray, S_o: np.ndarray, n: np.ndarray, v: np.ndarray, w: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Velocities of the contact point over the finger and over the object (Montana's contact equations).
+
+    All arguments in one common set of axes (e.g. world): ``S_f``, ``S_o (..., 3, 3)`` the shape operators
+    of finger and object surface at the contact (each with respect to its own outward normal, symmetric,
+    acting on the tangent plane), ``n (..., 3)`` the finger's outward normal, ``(v, w) (..., 3)`` the
+    relative twist of the object with respect to the finger at the contact point (``v`` the velocity of the
+    object's material point at the contact, tangential while in contact).
+
+    Returns ``(cdot_f, cdot_o)``: the rate of change of the contact location over the finger surface and
+    over the object surface, as tangent vectors in the same axes (m/s):
+    ``cdot_f = (S_f + S_o)⁻¹ (w × n + S_o v)``, ``cdot_o = cdot_f − v``.
+    """
+    n = np.asarray(n, dtype=float)
+    nn = n[..., :, None] * n[..., None, :]
+    P = np.eye(3) - nn
+    v_t = np.einsum("...ij,...j->...i", P, v)
+    rhs = np.cross(w, n) + np.einsum("...ij,...j->...i", S_o, v_t)
+    A = S_f + S_o + nn  # invertible on the tangent plane, identity along n
+    cf = np.linalg.solve(A, rhs[..., None])[..., 0]
+    cf = np.einsum("...ij,...j->...i", P, cf)
+    return cf, cf - v_t

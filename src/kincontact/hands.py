@@ -1,0 +1,91 @@
+"""Hands: fingertip poses and twists from joint angles and velocities.
+
+A :class:`Hand` maps joint angles ``q (..., nq)`` (and velocities ``qd``) to the poses and
+``LOCAL_WORLD_ALIGNED`` twists of its fingertip frames (``docs/conventions.md``). Backends (the built-in
+serial-chain description, Pinocchio, MuJoCo) implement :meth:`Hand.tip_poses` and
+:meth:`Hand.tip_jacobians`; the rest is shared here.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from ._validate import as_array
+from .errors import InputError
+from .logs import FingertipLog, JointLog
+from .surfaces import Surface
+
+__all__ = ["Hand"]
+
+
+class Hand(ABC):
+    """A multi-fingered hand: named joints, named fingertip frames, and a fingertip surface per finger.
+
+    Attributes
+    ----------
+    joint_names : tuple of str, the ``nq`` joints that a joint log measures (independent joints; coupled
+        joints are driven from them inside the backend).
+    finger_names : tuple of str, the ``n`` fingertip frame names.
+    surfaces : tuple of :class:`~kincontact.surfaces.Surface`, one per fingertip, in tip coordinates.
+    """
+
+    joint_names: tuple[str, ...]
+    finger_names: tuple[str, ...]
+    surfaces: tuple[Surface, ...]
+
+    @abstractmethod
+    def tip_poses(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fingertip poses for joint angles ``q (..., nq)``: ``R_world_tip (..., n, 3, 3)``, ``p_world_tip (..., n, 3)`` (m)."""
+
+    @abstractmethod
+    def tip_jacobians(self, q: np.ndarray) -> np.ndarray:
+        """Fingertip Jacobians ``(..., n, 6, nq)``: ``LOCAL_WORLD_ALIGNED`` tip twist (v, ω) = J @ qd."""
+
+    @property
+    def n(self) -> int:
+        """Number of fingers."""
+        return len(self.finger_names)
+
+    @property
+    def nq(self) -> int:
+        """Number of joints."""
+        return len(self.joint_names)
+
+    def _check_q(self, q, name="q") -> np.ndarray:
+        q = as_array(q, name)
+        if q.shape[-1:] != (self.nq,):
+            raise InputError(f"{name}: expected last axis of length {self.nq} (joints {list(self.joint_names)}), got shape {q.shape}")
+        return q
+
+    def tip_twists(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Fingertip twists ``(..., n, 6)``, ``LOCAL_WORLD_ALIGNED``, (v, ω), for ``q, qd (..., nq)``."""
+        q = self._check_q(q)
+        qd = self._check_q(qd, "qd")
+        return np.einsum("...fij,...j->...fi", self.tip_jacobians(q), qd)
+
+    def fingertip_log(self, log: JointLog, joint_cov: np.ndarray | None = None) -> FingertipLog:
+        """The fingertip-level log of a joint log (joints matched by name; ``log.qd`` required).
+
+        ``joint_cov`` is an optional covariance of the joint *velocities* ``(nq, nq)`` or ``(nq,)``
+        (variances), propagated through the Jacobians into ``twist_cov``.
+        """
+        idx = []
+        for name in self.joint_names:
+            if name not in log.joint_names:
+                raise InputError(f"joint log: joint {name!r} of the hand is missing (log has {list(log.joint_names)})")
+            idx.append(log.joint_names.index(name))
+        if log.qd is None:
+            raise InputError("joint log: no joint velocities (qd); derive them first (kincontact.io.joint_velocities)")
+        q = log.q[:, idx]
+        qd = log.qd[:, idx]
+        R, p = self.tip_poses(q)
+        J = self.tip_jacobians(q)
+        V = np.einsum("mfij,mj->mfi", J, qd)
+        cov = None
+        if joint_cov is not None:
+            C = np.asarray(joint_cov, dtype=float)
+            C = np.diag(C) if C.ndim == 1 else C
+            cov = np.einsum("mfij,jk,mflk->mfil", J, C, J)
+        return FingertipLog(log.t, p, R, V[..., :3], V[..., 3:], self.finger_names, cov, dict(log.truth))

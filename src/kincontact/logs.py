@@ -1,0 +1,152 @@
+"""In-memory logs: fingertip-level and joint-level measurement series, validated on construction.
+
+Conventions: ``docs/conventions.md``. Arrays are indexed sample first, then finger.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._validate import as_array, check_rotations
+from .errors import InputError
+
+__all__ = ["FingertipLog", "JointLog"]
+
+
+def _names(names, n: int, what: str, default_prefix: str) -> tuple[str, ...]:
+    if names is None:
+        return tuple(f"{default_prefix}{i}" for i in range(n))
+    names = tuple(str(x) for x in np.asarray(names).reshape(-1))
+    if len(names) != n:
+        raise InputError(f"{what}: expected {n} names, got {len(names)}")
+    if len(set(names)) != len(names):
+        raise InputError(f"{what}: names must be unique, got {list(names)}")
+    return names
+
+
+@dataclass(frozen=True)
+class FingertipLog:
+    """Fingertip poses and twists of ``n`` fingers over ``m`` samples.
+
+    - ``t (m,)`` s, strictly increasing;
+    - ``tip_pos (m, n, 3)`` m: tip frame origins in world coordinates (``p_world_tip``);
+    - ``tip_rot (m, n, 3, 3)``: rotations world ← tip (``R_world_tip``);
+    - ``tip_lin_vel (m, n, 3)`` m/s and ``tip_ang_vel (m, n, 3)`` rad/s: the tip frames' twists,
+      ``LOCAL_WORLD_ALIGNED`` (velocity of the tip origin, world axes);
+    - ``finger_names (n,)``;
+    - ``twist_cov``: optional measurement covariance of the twists, ``LOCAL_WORLD_ALIGNED``, (v, ω)
+      order, shape ``(m, n, 6, 6)``.
+    """
+
+    t: np.ndarray
+    tip_pos: np.ndarray
+    tip_rot: np.ndarray
+    tip_lin_vel: np.ndarray
+    tip_ang_vel: np.ndarray
+    finger_names: tuple[str, ...] = ()
+    twist_cov: np.ndarray | None = None
+    truth: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        pos = as_array(self.tip_pos, "tip_pos", (None, None, 3))
+        m, n = pos.shape[:2]
+        if m == 0:
+            raise InputError("tip_pos: the log has no samples (m = 0)")
+        if n == 0:
+            raise InputError("tip_pos: the log has no fingers (n = 0)")
+        t = as_array(self.t, "t", (m,))
+        if m > 1 and np.any(np.diff(t) <= 0):
+            raise InputError("t: time stamps must be strictly increasing")
+        rot = as_array(self.tip_rot, "tip_rot", (m, n, 3, 3))
+        check_rotations(rot, "tip_rot")
+        lv = as_array(self.tip_lin_vel, "tip_lin_vel", (m, n, 3))
+        av = as_array(self.tip_ang_vel, "tip_ang_vel", (m, n, 3))
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "tip_pos", pos)
+        object.__setattr__(self, "tip_rot", rot)
+        object.__setattr__(self, "tip_lin_vel", lv)
+        object.__setattr__(self, "tip_ang_vel", av)
+        object.__setattr__(self, "finger_names", _names(self.finger_names or None, n, "finger_names", "finger"))
+        if self.twist_cov is not None:
+            c = np.asarray(self.twist_cov, dtype=float)
+            c = as_array(np.broadcast_to(c, (m, n, 6, 6)) if c.ndim in (2, 3) else c, "twist_cov", (m, n, 6, 6))
+            object.__setattr__(self, "twist_cov", np.ascontiguousarray(c))
+
+    @property
+    def m(self) -> int:
+        """Number of samples."""
+        return self.tip_pos.shape[0]
+
+    @property
+    def n(self) -> int:
+        """Number of fingers."""
+        return self.tip_pos.shape[1]
+
+    @property
+    def twists(self) -> np.ndarray:
+        """Tip twists ``(m, n, 6)``, ``LOCAL_WORLD_ALIGNED``, (v, ω)."""
+        return np.concatenate([self.tip_lin_vel, self.tip_ang_vel], axis=-1)
+
+    def select(self, fingers) -> "FingertipLog":
+        """The log restricted to some fingers (indices or names), in the given order."""
+        idx = [self.finger_names.index(f) if isinstance(f, str) else int(f) for f in fingers]
+        return FingertipLog(
+            self.t,
+            self.tip_pos[:, idx],
+            self.tip_rot[:, idx],
+            self.tip_lin_vel[:, idx],
+            self.tip_ang_vel[:, idx],
+            tuple(self.finger_names[i] for i in idx),
+            None if self.twist_cov is None else self.twist_cov[:, idx],
+            dict(self.truth),
+        )
+
+    def slice(self, sl: slice) -> "FingertipLog":
+        """The log restricted to a range of samples."""
+        return FingertipLog(
+            self.t[sl],
+            self.tip_pos[sl],
+            self.tip_rot[sl],
+            self.tip_lin_vel[sl],
+            self.tip_ang_vel[sl],
+            self.finger_names,
+            None if self.twist_cov is None else self.twist_cov[sl],
+            {k: v[sl] if isinstance(v, np.ndarray) and v.shape[:1] == self.t.shape else v for k, v in self.truth.items()},
+        )
+
+
+@dataclass(frozen=True)
+class JointLog:
+    """Joint angles (and optionally velocities) over ``m`` samples.
+
+    - ``t (m,)`` s, strictly increasing; ``joint_names (nq,)``;
+    - ``q (m, nq)`` rad (or m for prismatic joints); ``qd (m, nq)`` rad/s, optional;
+    - ``truth``: optional ground-truth arrays (name → array with the sample axis first).
+    """
+
+    t: np.ndarray
+    joint_names: tuple[str, ...]
+    q: np.ndarray
+    qd: np.ndarray | None = None
+    truth: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        q = as_array(self.q, "q", (None, None))
+        m, nq = q.shape
+        if m == 0:
+            raise InputError("q: the log has no samples (m = 0)")
+        t = as_array(self.t, "t", (m,))
+        if m > 1 and np.any(np.diff(t) <= 0):
+            raise InputError("t: time stamps must be strictly increasing")
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "q", q)
+        object.__setattr__(self, "joint_names", _names(self.joint_names, nq, "joint_names", "joint"))
+        if self.qd is not None:
+            object.__setattr__(self, "qd", as_array(self.qd, "qd", (m, nq)))
+
+    @property
+    def m(self) -> int:
+        """Number of samples."""
+        return self.q.shape[0]
