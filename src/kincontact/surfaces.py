@@ -61,14 +61,21 @@ def tangent_basis(s: np.ndarray) -> np.ndarray:
     Smooth in a neighbourhood of every ``s`` (it switches reference axis only far from it); used for
     steps on the unit sphere, never reported.
     """
+    from ._linalg import cross
+
     s = np.asarray(s, dtype=float)
+    # reference axis: x unless s is close to it, then y (switches only where |s_x| = 0.8)
     ref = np.zeros_like(s)
-    # reference axis: the coordinate axis least aligned with s
-    idx = np.argmin(np.abs(s), axis=-1)
-    np.put_along_axis(ref, idx[..., None], 1.0, axis=-1)
-    e1 = _normalize(np.cross(s, ref))
-    e2 = np.cross(s, e1)
-    return np.stack([e1, e2], axis=-1)
+    use_y = np.abs(s[..., 0]) > 0.8
+    ref[..., 0] = ~use_y
+    ref[..., 1] = use_y
+    e1 = cross(s, ref)
+    e1 = e1 / np.sqrt(np.sum(e1 * e1, axis=-1, keepdims=True))
+    e2 = cross(s, e1)
+    out = np.empty(s.shape + (2,))
+    out[..., 0] = e1
+    out[..., 1] = e2
+    return out
 
 
 class Surface(ABC):
@@ -245,6 +252,21 @@ class Sphere(Surface):
 
     def support_direction(self, n):
         return _normalize(np.asarray(n, dtype=float))
+
+    # closed forms (the generic ones give the same; these are lean for the solver's hot path)
+    def point(self, s):
+        return self.radius * np.asarray(s, dtype=float)
+
+    def normal(self, p):
+        return np.asarray(p, dtype=float) / self.radius
+
+    def point_jacobian(self, s):
+        s = np.asarray(s, dtype=float)
+        return np.broadcast_to(self.radius * np.eye(3), s.shape[:-1] + (3, 3))
+
+    def shape_operator(self, p):
+        n = np.asarray(p, dtype=float) / self.radius
+        return (np.eye(3) - n[..., :, None] * n[..., None, :]) / self.radius
 
     def scaled(self, factor):
         return Sphere(self.radius * factor)

@@ -1,0 +1,57 @@
+"""Lean batched kernels for tiny vectors and matrices (the solver's hot path).
+
+numpy's general routines (``np.cross``, ``np.linalg.inv`` on 2x2/3x3, ...) carry a per-call overhead
+that dominates for the small stacks used here; these closed forms do the same in a few array operations.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_I1 = [1, 2, 0]
+_I2 = [2, 0, 1]
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` over the last axis (broadcasting)."""
+    return a[..., _I1] * b[..., _I2] - a[..., _I2] * b[..., _I1]
+
+
+def normalize(x: np.ndarray) -> np.ndarray:
+    """``x / |x|`` over the last axis."""
+    return x / np.sqrt(np.sum(x * x, axis=-1, keepdims=True))
+
+
+def skew_into(out: np.ndarray, a: np.ndarray) -> None:
+    """Write ``[a]×`` into ``out[..., :3, :3]`` (``out`` pre-zeroed where needed)."""
+    out[..., 0, 1] = -a[..., 2]
+    out[..., 0, 2] = a[..., 1]
+    out[..., 1, 0] = a[..., 2]
+    out[..., 1, 2] = -a[..., 0]
+    out[..., 2, 0] = -a[..., 1]
+    out[..., 2, 1] = a[..., 0]
+    out[..., 0, 0] = 0.0
+    out[..., 1, 1] = 0.0
+    out[..., 2, 2] = 0.0
+
+
+def inv_small(M: np.ndarray) -> np.ndarray:
+    """Inverse of stacked 2x2 or 3x3 matrices by the adjugate (callers guarantee invertibility)."""
+    k = M.shape[-1]
+    if k == 2:
+        a, b, c, d = M[..., 0, 0], M[..., 0, 1], M[..., 1, 0], M[..., 1, 1]
+        det = a * d - b * c
+        out = np.empty_like(M)
+        out[..., 0, 0] = d
+        out[..., 0, 1] = -b
+        out[..., 1, 0] = -c
+        out[..., 1, 1] = a
+        return out / det[..., None, None]
+    if k == 3:
+        c0 = cross(M[..., 1, :], M[..., 2, :])
+        c1 = cross(M[..., 2, :], M[..., 0, :])
+        c2 = cross(M[..., 0, :], M[..., 1, :])
+        det = np.sum(M[..., 0, :] * c0, axis=-1)
+        adj = np.stack([c0, c1, c2], axis=-1)
+        return adj / det[..., None, None]
+    return np.linalg.inv(M)

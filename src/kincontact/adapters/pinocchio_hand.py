@@ -1,0 +1,298 @@
+# Pinocchio conventions and how this adapter converts them
+# --------------------------------------------------------
+# * Jacobians: ``pinocchio.getFrameJacobian(model, data, frame_id, rf)`` returns a 6 x nv matrix whose
+#   rows are the LINEAR part first, then the angular part -- the same (v, ω) order as kincontact. ``rf``
+#   (pinocchio.ReferenceFrame) is WORLD (v of the point at the world origin, world axes), LOCAL (v of the
+#   frame origin, frame axes) or LOCAL_WORLD_ALIGNED (v of the frame origin, world axes). kincontact's
+#   ``tip_jacobians`` are LOCAL_WORLD_ALIGNED, so that reference frame is requested and used unchanged.
+# * Quaternions: Pinocchio / Eigen store quaternions as (x, y, z, w) (e.g. in a free-flyer's q and in
+#   ``SE3ToXYZQUAT``); this adapter never reads quaternions, it takes rotation matrices from ``oMf``.
+# * Configuration vs velocity: q (nq) and v (nv) differ. A continuous (unbounded revolute) joint has
+#   nq = 2 (cos θ, sin θ) and nv = 1; a free flyer nq = 7 (x, y, z, qx, qy, qz, qw), nv = 6. kincontact's
+#   joint vector has one angle per scalar joint; it is written into q as θ or (cos θ, sin θ), and the
+#   Jacobian columns are picked at each joint's ``idx_v``.
+# * Mimic joints: models are built with ``mimic=False`` (every mimic joint is an ordinary joint in
+#   Pinocchio); the coupling is applied by the adapter's affine joint map (see kincontact.adapters).
+# * Floating base: a free flyer (URDF "floating", MJCF <freejoint>) is frozen at the neutral
+#   configuration (identity); ``base_pose`` is applied on top.
+# * Geometry: GeometryObject.placement is relative to its parent JOINT frame; Frame.placement too. The
+#   tip geometry in tip coordinates is ``frame.placement^-1 * geom.placement``. coal shapes: Sphere
+#   (radius), Capsule (radius, halfLength; axis z), Ellipsoid (radii).
+"""Hands from URDF / MJCF models through Pinocchio (``pip install kincontact[pinocchio]``)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import InputError, ModelError
+from ..hands import Hand
+from ..surfaces import Surface
+from . import (
+    Coupling,
+    JointMap,
+    apply_base,
+    check_base_pose,
+    mjcf_joints,
+    package_dirs_for,
+    read_model,
+    require,
+    surface_from_shape,
+    tip_offset_for,
+    tip_specs,
+    urdf_joints,
+)
+
+__all__ = ["PinocchioHand"]
+
+
+def _shape_of(geometry):
+    kind = type(geometry).__name__.lower()
+    if kind == "sphere":
+        return "sphere", (geometry.radius,)
+    if kind == "capsule":
+        return "capsule", (geometry.radius, geometry.halfLength)
+    if kind == "ellipsoid":
+        return "ellipsoid", tuple(np.asarray(geometry.radii, float))
+    return None, None
+
+
+class PinocchioHand(Hand):
+    """A :class:`~kincontact.hands.Hand` computed by Pinocchio from a URDF or MJCF model.
+
+    Parameters
+    ----------
+    model : path of a ``.urdf`` / MJCF ``.xml`` file, or its XML text (told apart by the root element).
+    tips : fingertip frame names (Pinocchio frame names, e.g. URDF link names), or
+        :class:`~kincontact.adapters.TipSpec` / dicts ``{name, frame, surface}``; the finger order.
+    surfaces : optional per-finger :class:`~kincontact.surfaces.Surface` (or ``None`` = read from the
+        tip link's collision geometry); overrides surfaces given in ``tips``.
+    couplings : extra :class:`~kincontact.adapters.Coupling` s on top of the model's mimic / equality ones.
+    joint_order : optional order of the independent joints (default: model file order).
+    base_pose : optional ``(R, p)`` or 4x4 pose of the model's world in kincontact's world.
+    package_dirs : extra directories for ``package://`` URIs.
+    """
+
+    def __init__(
+        self,
+        model,
+        tips,
+        surfaces: Sequence[Surface | None] | None = None,
+        couplings: Sequence[Coupling] = (),
+        joint_order: Sequence[str] | None = None,
+        base_pose=None,
+        package_dirs: Sequence[str] = (),
+    ):
+        pin = require("pinocchio", "pinocchio")
+        self._pin = pin
+        src = read_model(model)
+        specs = tip_specs(tips)
+        if surfaces is not None:
+            if len(surfaces) != len(specs):
+                raise InputError(f"surfaces: expected {len(specs)} entries (one per tip), got {len(surfaces)}")
+            specs = [type(s)(s.name, s.frame, sf if sf is not None else s.surface) for s, sf in zip(specs, surfaces)]
+        where = repr(str(src.path)) if src.path else "model text"
+        self.source = src
+        dirs = package_dirs_for(src, package_dirs)
+        try:
+            if src.fmt == "urdf":
+                order, _floating, model_couplings = urdf_joints(src.root)
+                self.model = pin.buildModelFromXML(src.text)
+                try:
+                    self.geom = pin.buildGeomFromUrdfString(self.model, src.text, pin.GeometryType.COLLISION, package_dirs=dirs)
+                except Exception:  # noqa: BLE001 - e.g. an unreadable collision mesh: go without geometry
+                    self.geom = None
+            else:
+                order, model_couplings = mjcf_joints(src.root)
+                path = src.path
+                tmp = None
+                if path is None:
+                    fd, tmp = tempfile.mkstemp(suffix=".xml")
+                    with os.fdopen(fd, "w") as fh:
+                        fh.write(src.text)
+                    path = tmp
+                try:
+                    self.model = pin.buildModelFromMJCF(str(path))
+                    try:
+                        self.geom = pin.buildGeomFromMJCF(self.model, str(path), pin.GeometryType.COLLISION)
+                    except Exception:  # noqa: BLE001
+                        self.geom = None
+                finally:
+                    if tmp is not None:
+                        os.unlink(tmp)
+        except (ModelError, InputError):
+            raise
+        except Exception as exc:  # noqa: BLE001 - pinocchio raises ValueError / RuntimeError / ...
+            raise ModelError(f"Pinocchio cannot build a model from {where}: {exc}") from None
+        m = self.model
+
+        # scalar joints (one angle each) and frozen free flyers
+        self._scalar = {}  # name -> (idx_q, idx_v, nq)
+        self._frozen = []
+        for j in range(1, m.njoints):
+            jm = m.joints[j]
+            name = m.names[j]
+            if jm.nv == 1 and jm.nq in (1, 2):
+                self._scalar[name] = (jm.idx_q, jm.idx_v, jm.nq)
+            elif jm.nv == 6 and jm.nq == 7:
+                self._frozen.append(name)
+            else:
+                raise ModelError(f"{where}: joint {name!r} ({jm.shortname()}) is not supported (only revolute, continuous, prismatic and a floating base)")
+        missing = [n for n in order if n not in self._scalar]
+        if src.fmt == "mjcf" and missing:
+            raise ModelError(
+                f"{where}: Pinocchio's MJCF importer dropped joint(s) {missing} (it skips joints below top-level "
+                "bodies that have no joint); use backend='mujoco' (MujocoHand) or the model's URDF"
+            )
+        all_names = [n for n in order if n in self._scalar]
+        all_names += [n for n in self._scalar if n not in all_names]
+        self.joint_map = JointMap.build(all_names, list(model_couplings) + list(couplings), joint_order, where)
+        self.joint_names = self.joint_map.joint_names
+        self._idx = [self._scalar[n] for n in self.joint_map.all_names]
+        self._q_neutral = pin.neutral(m)
+
+        # tips
+        self.finger_names = tuple(s.name for s in specs)
+        frame_ids, surfs, offsets = [], [], []
+        for s in specs:
+            if not m.existFrame(s.frame):
+                names = [f.name for f in m.frames if f.type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME)]
+                raise ModelError(f"{where}: no frame named {s.frame!r} (body / operational frames: {names})")
+            fid = m.getFrameId(s.frame)
+            surf = s.surface
+            R_off, p_off = np.eye(3), np.zeros(3)
+            if surf is None:
+                kind, dims, R_fg, p_fg = self._tip_geometry(fid, where, s.frame)
+                surf = surface_from_shape(kind, dims)
+                R_off, p_off = tip_offset_for(kind, R_fg, p_fg)
+            if not isinstance(surf, Surface):
+                raise InputError(f"tip {s.name!r}: surface must be a kincontact Surface, got {surf!r}")
+            if np.abs(R_off - np.eye(3)).max() > 1e-12 or np.abs(p_off).max() > 1e-12:
+                f = m.frames[fid]
+                new = pin.Frame(f"{s.frame}#kincontact_tip", f.parentJoint, fid, f.placement * pin.SE3(R_off, p_off), pin.FrameType.OP_FRAME)
+                fid = m.addFrame(new, False)
+            frame_ids.append(fid)
+            surfs.append(surf)
+            offsets.append((R_off, p_off))
+        self._fids = frame_ids
+        self.surfaces = tuple(surfs)
+        self.tip_offsets = tuple(offsets)
+        self.data = m.createData()
+        self._R_base, self._p_base = check_base_pose(base_pose)
+        if src.fmt == "mjcf":
+            self._check_mjcf_import(where)
+
+    def _check_mjcf_import(self, where):
+        """Compare body placements with MuJoCo's compiler (when installed): Pinocchio's MJCF importer
+        (4.x) drops the placement of top-level bodies and may skip joints under a fixed top-level body."""
+        try:
+            from .mujoco_hand import compile_model
+            import mujoco
+        except ImportError:
+            return
+        mm = compile_model(self.source)
+        md = mujoco.MjData(mm)
+        mujoco.mj_kinematics(mm, md)
+        pin, m, d = self._pin, self.model, self.data
+        pin.forwardKinematics(m, d, self._q_neutral)
+        pin.updateFramePlacements(m, d)
+        mj_scalar = [mm.joint(j).name for j in range(mm.njnt) if int(mm.jnt_type[j]) in (2, 3)]  # slide, hinge
+        if sorted(self._scalar) != sorted(mj_scalar):
+            raise ModelError(f"{where}: Pinocchio's MJCF importer did not import the same joints as MuJoCo; use backend='mujoco' (MujocoHand)")
+        for b in range(1, mm.nbody):
+            name = mm.body(b).name
+            if not name or not m.existFrame(name):
+                continue
+            M = d.oMf[m.getFrameId(name)]
+            R_mj = md.xmat[b].reshape(3, 3)
+            if np.abs(M.translation - md.xpos[b]).max() > 1e-9 or np.abs(M.rotation - R_mj).max() > 1e-9:
+                raise ModelError(
+                    f"{where}: Pinocchio's MJCF importer places body {name!r} differently from MuJoCo (it drops the pose of "
+                    "top-level bodies); put the hand's root body at the world origin or use backend='mujoco' (MujocoHand)"
+                )
+
+    # ------------------------------------------------------------------------------------------------
+    def _tip_geometry(self, fid, where, frame_name):
+        pin = self._pin
+        m = self.model
+        f = m.frames[fid]
+        if self.geom is None:
+            raise ModelError(f"{where}: the collision geometry could not be read; give the surface of tip {frame_name!r}")
+        cands = []
+        for go in self.geom.geometryObjects:
+            if go.parentJoint != f.parentJoint:
+                continue
+            kind, dims = _shape_of(go.geometry)
+            if kind is None:
+                continue
+            rel = f.placement.inverse() * go.placement
+            direct = go.parentFrame == fid or (0 <= go.parentFrame < m.nframes and m.frames[go.parentFrame].parentFrame == fid and np.allclose(m.frames[go.parentFrame].placement.homogeneous, f.placement.homogeneous))
+            cands.append((0 if direct else 1, float(np.linalg.norm(rel.translation)), kind, dims, np.array(rel.rotation), np.array(rel.translation)))
+        if not cands:
+            raise ModelError(
+                f"{where}: frame {frame_name!r} has no sphere, capsule or ellipsoid collision geometry; give its surface (tips file or surfaces=)"
+            )
+        cands.sort(key=lambda c: (c[0], c[1]))
+        _, _, kind, dims, R, p = cands[0]
+        return kind, dims, R, p
+
+    def _pin_q(self, qa: np.ndarray) -> np.ndarray:
+        q = self._q_neutral.copy()
+        for (iq, _iv, nq), th in zip(self._idx, qa):
+            if nq == 1:
+                q[iq] = th
+            else:
+                q[iq], q[iq + 1] = np.cos(th), np.sin(th)
+        return q
+
+    def configuration(self, q) -> np.ndarray:
+        """Pinocchio's configuration vector ``(model.nq,)`` for the hand's joint angles ``q (nq,)``."""
+        return self._pin_q(self.joint_map.full(self._check_q(q)))
+
+    def _eval(self, q, jac: bool):
+        pin = self._pin
+        q = self._check_q(q)
+        lead = q.shape[:-1]
+        qf = self.joint_map.full(q.reshape(-1, self.nq))
+        n = self.n
+        R = np.empty((len(qf), n, 3, 3))
+        p = np.empty((len(qf), n, 3))
+        J = np.empty((len(qf), n, 6, self.nq)) if jac else None
+        cols = [iv for (_iq, iv, _nq) in self._idx]
+        m, d = self.model, self.data
+        for k, qa in enumerate(qf):
+            qp = self._pin_q(qa)
+            if jac:
+                pin.computeJointJacobians(m, d, qp)
+            else:
+                pin.forwardKinematics(m, d, qp)
+            pin.updateFramePlacements(m, d)
+            for i, fid in enumerate(self._fids):
+                M = d.oMf[fid]
+                R[k, i] = M.rotation
+                p[k, i] = M.translation
+                if jac:
+                    Jf = pin.getFrameJacobian(m, d, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+                    J[k, i] = Jf[:, cols] @ self.joint_map.C
+        if jac:
+            R, p, J = apply_base(self._R_base, self._p_base, R, p, J)
+            return R.reshape(lead + (n, 3, 3)), p.reshape(lead + (n, 3)), J.reshape(lead + (n, 6, self.nq))
+        R, p = apply_base(self._R_base, self._p_base, R, p)
+        return R.reshape(lead + (n, 3, 3)), p.reshape(lead + (n, 3)), None
+
+    def tip_poses(self, q):
+        R, p, _ = self._eval(q, False)
+        return R, p
+
+    def tip_jacobians(self, q):
+        return self._eval(q, True)[2]
+
+    def tip_poses_and_jacobians(self, q):
+        """``(R, p, J)`` in one pass over the samples."""
+        return self._eval(q, True)
+
+    def __repr__(self):
+        return f"PinocchioHand({self.model.name!r}, fingers={list(self.finger_names)}, nq={self.nq})"

@@ -1,0 +1,321 @@
+"""The ``kincontact`` command line: identify, landscape, observe, demo, validate.
+
+Every error that comes from the input (a :class:`~kincontact.errors.KinContactError` or an
+``OSError`` on a file) is printed as one line ``kincontact: error: <message>`` on stderr and the
+command exits with status 2 (as argparse does for usage errors); a traceback means a bug. Commands that
+write files refuse to replace existing ones unless given ``--overwrite``. Angles on the command line
+are in degrees, everything else in SI units. File formats: ``docs/formats.md``.
+
+The computational modules are imported inside each command, so ``kincontact --help`` and the other
+commands work even if one of them is missing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, KinContactError
+
+__all__ = ["main", "build_parser"]
+
+PROG = "kincontact"
+
+
+# --------------------------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------------------------
+def _lazy(module: str, name: str):
+    """``module.name``, or a KinContactError saying the command is not available."""
+    try:
+        mod = importlib.import_module(f"kincontact.{module}")
+    except ImportError as exc:
+        raise KinContactError(f"kincontact.{module} is not available ({exc})") from None
+    fn = getattr(mod, name, None)
+    if fn is None:
+        raise KinContactError(f"kincontact.{module} has no {name}()")
+    return fn
+
+
+def _degrees_list(text: str | None, what: str, n: int | None = None, pairs: bool = True) -> np.ndarray | None:
+    """Parse ``"a,b,c,..."`` (degrees) into radians, shape ``(n, 2)`` if ``pairs``."""
+    if text is None:
+        return None
+    try:
+        vals = np.array([float(x) for x in text.replace(";", ",").split(",") if x.strip()], dtype=float)
+    except ValueError:
+        raise InputError(f"{what}: expected comma-separated numbers in degrees, got {text!r}") from None
+    if vals.size == 0 or not np.all(np.isfinite(vals)):
+        raise InputError(f"{what}: expected comma-separated finite numbers in degrees, got {text!r}")
+    if not pairs:
+        return np.radians(vals)
+    if n is not None and vals.size != 2 * n:
+        raise InputError(f"{what}: expected {2 * n} values (longitude, colatitude for each of {n} fingers), got {vals.size}")
+    if vals.size % 2:
+        raise InputError(f"{what}: expected pairs (longitude, colatitude), got {vals.size} values")
+    return np.radians(vals).reshape(-1, 2)
+
+
+def _refuse_file(path: Path, overwrite: bool) -> None:
+    if path.exists() and not overwrite:
+        raise InputError(f"{path} exists; pass --overwrite")
+    if path.is_dir():
+        raise InputError(f"{path}: is a directory, expected a file path")
+
+
+def _refuse_dir(path: Path, overwrite: bool) -> None:
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{path}: exists and is not a directory")
+    if path.is_dir() and any(path.iterdir()) and not overwrite:
+        raise InputError(f"{path} exists and is not empty; pass --overwrite")
+
+
+def _fingers(text: str | None) -> list[str] | None:
+    if text is None:
+        return None
+    names = [x.strip() for x in text.split(",") if x.strip()]
+    if not names:
+        raise InputError(f"--fingers: expected comma-separated finger names, got {text!r}")
+    if len(set(names)) != len(names):
+        raise InputError(f"--fingers: repeated names in {text!r}")
+    return names
+
+
+def _select(obj, names, what: str):
+    missing = [f for f in names if f not in obj.finger_names]
+    if missing:
+        raise InputError(f"--fingers: {', '.join(missing)} not among the {what}'s fingers ({', '.join(obj.finger_names)})")
+    return obj.select(names)
+
+
+def _fingertip_scene(args):
+    """The (fingertip log, scene) pair for identify/landscape (fingertip-level log + scene file)."""
+    from .io import load_fingertip_log, load_scene, match_scene
+
+    scene = load_scene(args.scene)
+    log = load_fingertip_log(args.log)
+    names = _fingers(getattr(args, "fingers", None))
+    if names is not None:
+        scene = _select(scene, names, "scene")
+        log = _select(log, names, "log")
+    return match_scene(log, scene), scene
+
+
+def _print(text) -> None:
+    if text is not None and str(text) != "":
+        print(str(text))
+
+
+# --------------------------------------------------------------------------------------------
+# commands
+# --------------------------------------------------------------------------------------------
+def cmd_identify(args) -> int:
+    from .io import save_arrays
+
+    out = Path(args.out)
+    _refuse_file(out, args.overwrite)
+    log, scene = _fingertip_scene(args)
+    u0 = _degrees_list(args.u0, "--u0", scene.n)
+    identify = _lazy("identify", "identify")
+    res = identify(log, scene, u0=u0)
+    save_arrays(out, res.to_arrays(), overwrite=args.overwrite)
+    _print(res.summary())
+    return 0
+
+
+def cmd_landscape(args) -> int:
+    out = Path(args.out)
+    _refuse_file(out, args.overwrite)
+    log, scene = _fingertip_scene(args)
+    kw = {"center": _degrees_list(args.center, "--center", scene.n)}
+    if args.span is not None:
+        if not np.isfinite(args.span) or args.span <= 0:
+            raise InputError(f"--span: expected a positive angle in degrees, got {args.span!r}")
+        kw["span"] = float(np.radians(args.span))
+    if args.resolution is not None:
+        if args.resolution < 2:
+            raise InputError(f"--resolution: expected an integer >= 2, got {args.resolution}")
+        kw["resolution"] = int(args.resolution)
+    run_landscape = _lazy("landscape", "run_landscape")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    _print(run_landscape(log, scene, out, **kw))
+    return 0
+
+
+def cmd_observe(args) -> int:
+    from .io import joint_velocities, load_log, load_scene, match_scene, save_arrays, velocity_noise_std
+    from .logs import FingertipLog, JointLog
+    from .scene import Scene
+
+    out = Path(args.out)
+    _refuse_file(out, args.overwrite)
+    if args.tips is not None and args.model is None:
+        raise InputError("--tips is used with --model")
+    if args.joint_noise is not None and args.velocity_noise is not None:
+        raise InputError("give --joint-noise or --velocity-noise, not both")
+    for opt, val in (("--joint-noise", args.joint_noise), ("--velocity-noise", args.velocity_noise), ("--cutoff", args.cutoff)):
+        if val is not None and (not np.isfinite(val) or val <= 0):
+            raise InputError(f"{opt}: expected a positive number, got {val!r}")
+    names = _fingers(args.fingers)
+    log = load_log(args.log, topic=args.topic)
+
+    if args.scene is not None:
+        if not isinstance(log, FingertipLog):
+            raise InputError(f"{args.log}: --scene needs a fingertip-level log (an .npz with tip_pos); for joint logs use --hand or --model")
+        if args.joint_noise is not None or args.velocity_noise is not None or args.cutoff is not None:
+            raise InputError("--joint-noise, --velocity-noise and --cutoff apply to joint-level logs (with --hand / --model)")
+        scene = load_scene(args.scene)
+        flog = log
+    else:
+        load_hand = _lazy("models", "load_hand")
+        hand = load_hand(name=args.hand, model=args.model, tips=args.tips)
+        if isinstance(log, JointLog):
+            joint_cov = None
+            if log.qd is None:
+                if args.velocity_noise is not None:
+                    raise InputError(f"{args.log}: the log has no velocities; give the joint-angle noise with --joint-noise")
+                log = JointLog(log.t, log.joint_names, log.q, joint_velocities(log.t, log.q, args.cutoff), log.truth)
+                if args.joint_noise is not None:
+                    joint_cov = np.full(len(hand.joint_names), velocity_noise_std(log.t, args.joint_noise, args.cutoff) ** 2)
+            else:
+                if args.joint_noise is not None or args.cutoff is not None:
+                    raise InputError(
+                        f"{args.log}: the log carries measured velocities; give their noise with --velocity-noise (rad/s), not --joint-noise/--cutoff"
+                    )
+                if args.velocity_noise is not None:
+                    joint_cov = np.full(len(hand.joint_names), float(args.velocity_noise) ** 2)
+            flog = hand.fingertip_log(log, joint_cov=joint_cov)
+        else:
+            if args.joint_noise is not None or args.velocity_noise is not None or args.cutoff is not None:
+                raise InputError("--joint-noise, --velocity-noise and --cutoff apply to joint-level logs")
+            flog = log
+        scene = Scene(tuple(hand.finger_names), tuple(hand.surfaces), "rolling_twist")
+    if names is not None:
+        scene = _select(scene, names, "scene")
+        flog = _select(flog, names, "log")
+    flog = match_scene(flog, scene)
+    u0 = _degrees_list(args.u0, "--u0", scene.n)
+    observe = _lazy("observer", "observe")
+    res = observe(flog, scene, u0=u0)
+    arrays = dict(res.to_arrays())
+    arrays.setdefault("finger_names", np.array(scene.finger_names, dtype=str))
+    save_arrays(out, arrays, overwrite=args.overwrite)
+    _print(res.summary())
+    return 0
+
+
+def _run_dir_command(args, module: str, name: str) -> int:
+    out = Path(args.out)
+    _refuse_dir(out, args.overwrite)
+    kw = {"overwrite": args.overwrite, "quick": args.quick}
+    if args.noise is not None:
+        if not np.isfinite(args.noise) or args.noise < 0:
+            raise InputError(f"--noise: expected an angle >= 0 in rad, got {args.noise!r}")
+        kw["noise"] = float(args.noise)
+    fn = _lazy(module, name)
+    _print(fn(out, **kw))
+    return 0
+
+
+def cmd_demo(args) -> int:
+    return _run_dir_command(args, "demo", "run_demo")
+
+
+def cmd_validate(args) -> int:
+    return _run_dir_command(args, "physics", "run_validation")
+
+
+# --------------------------------------------------------------------------------------------
+# parser
+# --------------------------------------------------------------------------------------------
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit status 2 (argparse's default status)
+        self.print_usage(sys.stderr)
+        self.exit(2, f"{PROG}: error: {' '.join(str(message).split())}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``kincontact`` command."""
+    p = _Parser(
+        prog=PROG,
+        description="Contact points of multi-fingered grasps from fingertip or joint motion (docs/formats.md for the files).",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
+
+    def out_opts(sp, what="RESULT.npz"):
+        sp.add_argument("--out", required=True, metavar=what, help="output file")
+        sp.add_argument("--overwrite", action="store_true", help="replace an existing output")
+
+    u0_help = "initial contacts: longitude,colatitude per finger in degrees, e.g. '0,60,180,60'"
+
+    s = sub.add_parser("identify", help="identify contact points from a fingertip log (batch)")
+    s.add_argument("log", metavar="LOG.npz", help="fingertip log")
+    s.add_argument("--scene", required=True, metavar="SCENE.toml")
+    out_opts(s)
+    s.add_argument("--fingers", metavar="a,b,c", help="use only these fingers")
+    s.add_argument("--u0", metavar="DEG,...", help=u0_help)
+    s.set_defaults(func=cmd_identify)
+
+    s = sub.add_parser("landscape", help="plot the identification cost over the contact parameters")
+    s.add_argument("log", metavar="LOG.npz", help="fingertip log")
+    s.add_argument("--scene", required=True, metavar="SCENE.toml")
+    out_opts(s, "PLOT.png")
+    s.add_argument("--fingers", metavar="a,b,c", help="use only these fingers")
+    s.add_argument("--center", metavar="DEG,...", help="centre of the plot: longitude,colatitude per finger in degrees")
+    s.add_argument("--span", type=float, metavar="DEG", help="width of the plotted range in degrees")
+    s.add_argument("--resolution", type=int, metavar="N", help="grid points per axis")
+    s.set_defaults(func=cmd_landscape)
+
+    s = sub.add_parser("observe", help="track contact points over a log (observer)")
+    s.add_argument("log", metavar="LOG", help="fingertip .npz, or joint log (.npz with q, .csv, ROS 2 bag directory, .mcap)")
+    g = s.add_mutually_exclusive_group(required=True)
+    g.add_argument("--scene", metavar="SCENE.toml", help="scene file (fingertip-level logs)")
+    g.add_argument("--hand", metavar="NAME", help="a built-in hand model")
+    g.add_argument("--model", metavar="FILE", help="a hand model file (URDF/MJCF), with --tips")
+    s.add_argument("--tips", metavar="TIPS.toml", help="fingertip frames and surfaces for --model")
+    out_opts(s)
+    s.add_argument("--fingers", metavar="a,b,c", help="use only these fingers")
+    s.add_argument("--u0", metavar="DEG,...", help=u0_help)
+    s.add_argument("--topic", metavar="T", help="JointState topic of a bag (if it has several)")
+    s.add_argument("--cutoff", type=float, metavar="HZ", help="low-pass cutoff for joint velocities derived from angles (default: none)")
+    s.add_argument("--joint-noise", type=float, metavar="RAD", help="joint-angle noise std (rad), for logs without velocities")
+    s.add_argument("--velocity-noise", type=float, metavar="RAD/S", help="joint-velocity noise std (rad/s), for logs with velocities")
+    s.set_defaults(func=cmd_observe)
+
+    for name, func, default, help_ in (
+        ("demo", cmd_demo, "out/demo", "run the end-to-end demo (simulated grasps, figures)"),
+        ("validate", cmd_validate, "out/validate", "validate against a physics simulation"),
+    ):
+        s = sub.add_parser(name, help=help_)
+        s.add_argument("--out", default=default, metavar="DIR", help=f"output directory (default {default})")
+        s.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+        s.add_argument("--quick", action="store_true", help="a short run (for smoke tests)")
+        s.add_argument("--noise", type=float, metavar="RAD", help="joint-angle noise std in rad")
+        s.set_defaults(func=func)
+    return p
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit status (0 success, 2 bad input or usage)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code) if isinstance(exc.code, int) else 2
+    try:
+        return int(args.func(args) or 0)
+    except (KinContactError, OSError) as exc:
+        msg = " ".join(str(exc).split()) or type(exc).__name__
+        print(f"{PROG}: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,623 @@
+"""Batch contact identification (paper eqs. 9–10) with an identifiability report.
+
+From ``m`` samples of fingertip poses and twists, and fingertip surfaces with contact types, estimate the
+contact of every finger (assumed fixed on the fingertip over the samples): contact point in tip and world
+coordinates, outward normal, object twist and contact velocities, with covariances, a solver status and a
+report of what the data do not determine. Conventions: ``docs/conventions.md``.
+
+The solver is a Levenberg–Marquardt on the variable-projection objective of :mod:`kincontact.measure`
+(object twists and contact velocities eliminated per sample), stepping on the unit sphere of ray
+directions, vectorised over a batch of starting points. Without an initial guess it starts from many
+(the cold start, see :func:`cold_start_seeds`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from .contact import ContactType
+from .errors import InputError
+from .logs import FingertipLog
+from .measure import Evaluation, Problem, evaluate, retract
+from .scene import Scene
+from .surfaces import direction_from_params, params_from_direction
+
+__all__ = [
+    "Status",
+    "IdentifyOptions",
+    "Alternative",
+    "IdentifiabilityReport",
+    "IdentificationResult",
+    "identify",
+    "levenberg_marquardt",
+    "cold_start_seeds",
+]
+
+
+class Status(str, Enum):
+    """Why the solver stopped."""
+
+    STEP_TOL = "step_tol"
+    COST_TOL = "cost_tol"
+    GRAD_TOL = "grad_tol"
+    ZERO_COST = "zero_cost"
+    MAX_ITER = "max_iter"
+    NOT_IDENTIFIABLE = "not_identifiable"
+
+
+STATUS_MESSAGES = {
+    Status.STEP_TOL: "converged: the step fell below step_tol",
+    Status.COST_TOL: "converged: the relative decrease of the cost fell below cost_tol",
+    Status.GRAD_TOL: "converged: the gradient fell below grad_tol",
+    Status.ZERO_COST: "converged: the data are fitted exactly (cost at round-off level)",
+    Status.MAX_ITER: "stopped: maximum number of iterations reached before convergence",
+    Status.NOT_IDENTIFIABLE: "the data do not determine the contacts (see the identifiability report)",
+}
+
+
+@dataclass(frozen=True)
+class IdentifyOptions:
+    """Settings of :func:`identify`."""
+
+    max_iter: int = 100
+    """Maximum number of Levenberg–Marquardt iterations."""
+    step_tol: float = 1e-12
+    """Stop when the largest tangent step (rad of ray direction) is below this."""
+    cost_tol: float = 1e-14
+    """Stop when the relative cost decrease of an accepted step is below this."""
+    grad_tol: float = 1e-14
+    """Stop when the gradient norm relative to the data energy is below this."""
+    zero_cost_rtol: float = 1e-26
+    """Cost below this fraction of the data energy counts as an exact fit."""
+    max_step: float = 0.4
+    """Largest tangent step per finger and iteration (rad)."""
+    n_seeds: int = 64
+    """Number of starting points screened in a cold start."""
+    n_refine: int = 8
+    """Number of the best-screened starting points refined to convergence in a cold start."""
+    screen_samples: int = 60
+    """At most this many samples are used to screen starting points."""
+    null_rtol: float = 1e-12
+    """A direction is undetermined when its curvature ``λ`` of ``J^T J`` is below this fraction of the data energy."""
+    max_point_std: float = 0.25
+    """... or when the standard deviation of the contact point along it exceeds this fraction of the tip size."""
+    alt_cost_factor: float = 9.0
+    """A distinct minimum fits 'equally well' when its cost exceeds the best by less than this times the noise variance (per parameter) …"""
+    alt_cost_rtol: float = 1e-16
+    """… or, for noise-free data, by less than this fraction of the data energy."""
+    alt_min_distance: float = 0.05
+    """Minima whose contact points differ by less than this fraction of the tip size are the same solution."""
+    seed: int = 0
+    """Random seed of the cold start (the result is deterministic for a given seed)."""
+
+
+@dataclass(frozen=True)
+class Alternative:
+    """Another set of contacts that fits the data (nearly) as well as the best."""
+
+    u: np.ndarray  # (n, 2) rad
+    contact_point_tip: np.ndarray  # (n, 3) m
+    cost: float
+    differs: np.ndarray  # (n,) bool: fingers whose contact differs from the best solution
+
+
+@dataclass(frozen=True)
+class IdentifiabilityReport:
+    """What the data determine.
+
+    ``singular_values (2n,)`` of the whitened residual's Jacobian with respect to the tangent steps, in
+    decreasing order; ``undetermined`` the directions (columns of ``directions (2n, k)``) the data do not
+    determine, and ``point_directions (k, n, 3)`` the corresponding motions of the contact points (tip
+    coordinates, unit overall); ``alternatives`` other solutions that fit equally well; ``constraints_per_sample``
+    the largest rank of a single sample's Jacobian (scalar constraints on the contacts per sample);
+    ``total_rank`` the rank of the stacked Jacobian (``2n`` when everything is determined).
+    """
+
+    singular_values: np.ndarray
+    directions: np.ndarray
+    point_directions: np.ndarray
+    alternatives: tuple[Alternative, ...]
+    constraints_per_sample: int
+    total_rank: int
+    identifiable: np.ndarray
+    notes: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class IdentificationResult:
+    """Result of :func:`identify`. Arrays are indexed sample first, then finger.
+
+    - ``u (n, 2)``: chart parameters (longitude, colatitude), rad; ``s (n, 3)`` ray directions (tip coords);
+    - ``contact_point_tip (n, 3)`` m; ``contact_point_world (m, n, 3)`` m; ``normal_world (m, n, 3)``
+      (outward tip normal);
+    - ``object_lin_vel (m, 3)`` m/s, ``object_ang_vel (m, 3)`` rad/s: object twist, ``WORLD`` (velocity of
+      the object point at the world origin);
+    - ``contact_velocity (m, n, 6)``: the relative twist of object w.r.t. finger in the contact (Gauss)
+      frame, (v, ω), ``LOCAL`` (the paper's ``v_c``; zero in the constrained components);
+    - ``cost``: the weighted inconsistency (eq. 9's objective), dimensionless with a given covariance,
+      (rad/s)² with the default weighting; ``noise_variance``: the estimated (or given, then 1) variance scale;
+    - ``u_cov (n, 2, 2)`` rad² (NaN at the apex, where the chart is singular), ``point_cov_tip (n, 3, 3)`` m²;
+    - ``identifiable (n,)``; ``status``, ``message``, ``iterations``; ``report``; ``trace`` (cost per iteration).
+    """
+
+    finger_names: tuple[str, ...]
+    u: np.ndarray
+    s: np.ndarray
+    contact_point_tip: np.ndarray
+    contact_point_world: np.ndarray
+    normal_world: np.ndarray
+    object_lin_vel: np.ndarray
+    object_ang_vel: np.ndarray
+    contact_velocity: np.ndarray
+    cost: float
+    noise_variance: float
+    u_cov: np.ndarray
+    point_cov_tip: np.ndarray
+    identifiable: np.ndarray
+    status: Status
+    message: str
+    iterations: int
+    report: IdentifiabilityReport
+    trace: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def to_arrays(self) -> dict:
+        """The result as a dict of arrays (the ``RESULT.npz`` layout of ``kincontact identify``)."""
+        alts = self.report.alternatives
+        return {
+            "finger_names": np.array(self.finger_names),
+            "u": self.u,
+            "s": self.s,
+            "contact_point_tip": self.contact_point_tip,
+            "contact_point_world": self.contact_point_world,
+            "normal_world": self.normal_world,
+            "object_lin_vel": self.object_lin_vel,
+            "object_ang_vel": self.object_ang_vel,
+            "contact_velocity": self.contact_velocity,
+            "cost": np.array(self.cost),
+            "noise_variance": np.array(self.noise_variance),
+            "u_cov": self.u_cov,
+            "point_cov_tip": self.point_cov_tip,
+            "identifiable": self.identifiable,
+            "status": np.array(self.status.value),
+            "message": np.array(self.message),
+            "iterations": np.array(self.iterations),
+            "singular_values": self.report.singular_values,
+            "constraints_per_sample": np.array(self.report.constraints_per_sample),
+            "total_rank": np.array(self.report.total_rank),
+            "alternative_u": np.array([a.u for a in alts]).reshape(len(alts), -1, 2),
+            "alternative_cost": np.array([a.cost for a in alts]),
+            "trace": self.trace,
+        }
+
+    def summary(self) -> str:
+        """A readable summary table."""
+        lines = [
+            f"status: {self.status.value} ({self.message}) after {self.iterations} iterations",
+            f"cost: {self.cost:.3e}   samples: {self.contact_point_world.shape[0]}   "
+            f"constraints/sample: {self.report.constraints_per_sample}   rank: {self.report.total_rank}/{2 * len(self.finger_names)}",
+            f"{'finger':>16} {'lon[deg]':>9} {'colat[deg]':>10} {'x_tip[mm]':>9} {'y_tip[mm]':>9} {'z_tip[mm]':>9} {'std[mm]':>8} identifiable",
+        ]
+        for i, name in enumerate(self.finger_names):
+            p = self.contact_point_tip[i] * 1e3
+            std = np.sqrt(max(np.trace(self.point_cov_tip[i]), 0.0)) * 1e3
+            lines.append(
+                f"{name:>16} {np.rad2deg(self.u[i, 0]):9.3f} {np.rad2deg(self.u[i, 1]):10.3f} "
+                f"{p[0]:9.4f} {p[1]:9.4f} {p[2]:9.4f} {std:8.4f} {'yes' if self.identifiable[i] else 'NO'}"
+            )
+        for a in self.report.alternatives:
+            which = ", ".join(n for n, d in zip(self.finger_names, a.differs) if d)
+            lines.append(f"alternative solution (cost {a.cost:.3e}) differs at: {which}")
+        lines.extend(f"note: {t}" for t in self.report.notes)
+        return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------------
+# solver
+
+
+def levenberg_marquardt(problem: Problem, s0: np.ndarray, options: IdentifyOptions = IdentifyOptions(), max_iter=None):
+    """Minimise the inconsistency from starting directions ``s0 (G, n, 3)`` (a batch, solved together).
+
+    Returns ``(s, cost, status (G,), iterations (G,), trace (iters, G))``.
+    """
+    max_iter = options.max_iter if max_iter is None else max_iter
+    s = np.array(s0, dtype=float)
+    G, n = s.shape[:2]
+    ev = evaluate(problem, s)
+    cost = ev.cost.copy()
+    lam = np.full(G, 1e-3)
+    nu = np.full(G, 2.0)
+    active = np.ones(G, dtype=bool)
+    status = np.array([Status.MAX_ITER] * G, dtype=object)
+    iters = np.zeros(G, dtype=int)
+    energy = max(problem.energy, np.finfo(float).tiny)
+    trace = [cost.copy()]
+    JtJ, Jte = ev.JtJ, ev.Jte
+    zero = cost <= options.zero_cost_rtol * energy
+    status[zero] = Status.ZERO_COST
+    active &= ~zero
+    eye = np.eye(2 * n)
+    for it in range(max_iter):
+        if not active.any():
+            break
+        idx = np.flatnonzero(active)
+        A = JtJ[idx]
+        scale = np.maximum(np.trace(A, axis1=1, axis2=2) / (2 * n), np.finfo(float).tiny)
+        M = A + (lam[idx] * scale)[:, None, None] * eye
+        try:
+            step = -np.linalg.solve(M, Jte[idx][..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            step = -np.einsum("gij,gj->gi", np.linalg.pinv(M), Jte[idx])
+        st = step.reshape(len(idx), n, 2)
+        nrm = np.linalg.norm(st, axis=-1).max(axis=-1)
+        shrink = np.minimum(1.0, options.max_step / np.maximum(nrm, 1e-300))
+        st = st * shrink[:, None, None]
+        s_try = retract(s[idx], st)
+        sub = evaluate(problem, s_try)
+        pred = -(np.einsum("gi,gi->g", st.reshape(len(idx), -1), Jte[idx]) * 2 + np.einsum("gi,gij,gj->g", st.reshape(len(idx), -1), A, st.reshape(len(idx), -1)))
+        gain = (cost[idx] - sub.cost) / np.maximum(pred, 1e-300)
+        ok = sub.cost < cost[idx]
+        iters[idx] += 1
+        for k, g in enumerate(idx):
+            if ok[k]:
+                rel = (cost[g] - sub.cost[k]) / max(cost[g], 1e-300)
+                s[g] = s_try[k]
+                cost[g] = sub.cost[k]
+                JtJ[g] = sub.JtJ[k]
+                Jte[g] = sub.Jte[k]
+                lam[g] *= max(1.0 / 3.0, 1.0 - (2.0 * gain[k] - 1.0) ** 3)
+                nu[g] = 2.0
+                if cost[g] <= options.zero_cost_rtol * energy:
+                    status[g], active[g] = Status.ZERO_COST, False
+                elif nrm[k] * shrink[k] < options.step_tol:
+                    status[g], active[g] = Status.STEP_TOL, False
+                elif rel < options.cost_tol:
+                    status[g], active[g] = Status.COST_TOL, False
+                elif np.linalg.norm(Jte[g]) < options.grad_tol * energy:
+                    status[g], active[g] = Status.GRAD_TOL, False
+            else:
+                lam[g] *= nu[g]
+                nu[g] *= 2.0
+                if nrm[k] * shrink[k] < options.step_tol or lam[g] > 1e16:
+                    status[g], active[g] = Status.STEP_TOL, False
+        trace.append(cost.copy())
+    return s, cost, status, iters, np.array(trace)
+
+
+def cold_start_seeds(problem: Problem, count: int, rng: np.random.Generator) -> np.ndarray:
+    """Starting ray directions ``(count, n, 3)`` for a cold start.
+
+    The first seed puts every contact at the tip point facing the centroid of the other fingertips (a
+    grasp squeezes the object between the tips); the next vary one finger at a time over the tip; the
+    rest are random combinations biased towards the facing side.
+    """
+    sc = problem.scene
+    n = problem.n
+    R = problem.R
+    r = problem.r  # tip origins relative to centroid
+    facing = np.empty((n, 3))
+    for i, surf in enumerate(sc.surfaces):
+        others = (r.sum(axis=1) - r[:, i]) / max(n - 1, 1) - r[:, i]  # centroid of the others minus this tip
+        dirs_tip = np.einsum("mji,mj->mi", R[:, i], others)
+        dmean = dirs_tip.mean(axis=0)
+        if np.linalg.norm(dmean) < 1e-12:
+            dmean = np.array([0.0, 0.0, 1.0])
+        facing[i] = surf.support_direction(dmean / np.linalg.norm(dmean))
+    fib = _fibonacci(24)
+    seeds = [facing]
+    for i in range(n):
+        for f in fib[::2]:
+            sd = facing.copy()
+            sd[i] = f
+            seeds.append(sd)
+    while len(seeds) < count:
+        sd = np.empty((n, 3))
+        for i in range(n):
+            v = rng.normal(size=3)
+            v /= np.linalg.norm(v)
+            if v @ facing[i] < 0 and rng.uniform() < 0.7:
+                v = -v
+            sd[i] = v
+        seeds.append(sd)
+    return np.array(seeds[:count])
+
+
+def _fibonacci(k: int) -> np.ndarray:
+    i = np.arange(k) + 0.5
+    z = 1 - 2 * i / k
+    phi = np.pi * (1 + 5**0.5) * i
+    rr = np.sqrt(1 - z**2)
+    return np.stack([rr * np.cos(phi), rr * np.sin(phi), z], axis=-1)
+
+
+def _symmetric_candidates(problem: Problem, s: np.ndarray) -> list[np.ndarray]:
+    """Known alternative solutions of the model, to be refined and compared: the mirror of a contact along
+    the line through two contacts (rolling with twist, two fingers), the antipodal normal (sliding)."""
+    sc = problem.scene
+    n = problem.n
+    out = []
+    c_tip = np.stack([sf.point(s[i]) for i, sf in enumerate(sc.surfaces)])
+    if n == 2 and all(ct is ContactType.ROLLING_TWIST for ct in sc.contact_types):
+        j = problem.m // 2
+        R, r = problem.R[j], problem.r[j]
+        cw = r + np.einsum("fij,fj->fi", R, c_tip)
+        mirrored = []
+        for i in range(2):
+            k = 1 - i
+            dirw = cw[i] - cw[k]
+            dtip = R[i].T @ dirw / np.linalg.norm(dirw)
+            # second intersection of the line c_i + t * dtip with tip i: search along t < 0
+            mirrored.append(_line_second_hit(sc.surfaces[i], c_tip[i], dtip))
+        for a in (0, 1):
+            for b in (0, 1):
+                if a == 0 and b == 0:
+                    continue
+                cand = s.copy()
+                if a:
+                    cand[0] = mirrored[0] / np.linalg.norm(mirrored[0])
+                if b:
+                    cand[1] = mirrored[1] / np.linalg.norm(mirrored[1])
+                out.append(cand)
+    for i, ct in enumerate(sc.contact_types):
+        if ct is ContactType.SLIDING:
+            cand = s.copy()
+            nrm = sc.surfaces[i].normal(c_tip[i])
+            cand[i] = sc.surfaces[i].support_direction(-nrm)
+            out.append(cand)
+    if sum(ct is ContactType.SLIDING for ct in sc.contact_types) > 1:
+        cand = s.copy()
+        for i, ct in enumerate(sc.contact_types):
+            if ct is ContactType.SLIDING:
+                cand[i] = sc.surfaces[i].support_direction(-sc.surfaces[i].normal(c_tip[i]))
+        out.append(cand)
+    return out
+
+
+def _line_second_hit(surface, c, d):
+    """The other point where the line ``c + t d`` (tip coordinates) crosses the surface."""
+    ts = np.linspace(-4 * surface.size - 1e-9, -1e-6 * surface.size, 400)
+    ph = surface.phi(c[None] + ts[:, None] * d[None])
+    inside = ph < 0
+    if not inside.any():
+        return c
+    k = int(np.argmax(inside))  # first inside sample from the far end
+    lo, hi = ts[max(k - 1, 0)], ts[k]
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if surface.phi(c + mid * d) < 0:
+            hi = mid
+        else:
+            lo = mid
+    return c + 0.5 * (lo + hi) * d
+
+
+def _u_jacobian(s: np.ndarray) -> np.ndarray:
+    """``du/ds (n, 2, 3)`` of the chart (longitude, colatitude) at unit ``s``; NaN at the poles."""
+    x, y, zc = s[..., 0], s[..., 1], s[..., 2]
+    rxy2 = x**2 + y**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rxy = np.sqrt(rxy2)
+        dlon = np.stack([-y / rxy2, x / rxy2, np.zeros_like(x)], axis=-1)
+        dcol = np.stack([zc * x / rxy, zc * y / rxy, -rxy], axis=-1)
+    out = np.stack([dlon, dcol], axis=-2)
+    out[rxy < 1e-9] = np.nan
+    return out
+
+
+def identify(
+    log: FingertipLog,
+    scene: Scene,
+    u0: np.ndarray | None = None,
+    options: IdentifyOptions | None = None,
+) -> IdentificationResult:
+    """Identify fixed contacts from a fingertip log (paper eq. 9) and derive points, normals, twists (eq. 10).
+
+    ``log``: fingertip poses and ``LOCAL_WORLD_ALIGNED`` twists, fingers in the scene's order (see
+    :func:`kincontact.io.match_scene`); ``twist_cov`` if present weighs the samples (otherwise
+    ``diag(L² I, I)``, ``docs/conventions.md``). ``u0 (n, 2)``: optional initial chart parameters (rad);
+    without it a cold start is made. Returns an :class:`IdentificationResult`.
+    """
+    options = options or IdentifyOptions()
+    if not isinstance(log, FingertipLog):
+        raise InputError(f"identify: expected a FingertipLog, got {type(log).__name__}")
+    problem = Problem.from_log(log, scene)
+    n = scene.n
+    rng = np.random.default_rng(options.seed)
+    candidates = []
+    if u0 is not None:
+        u0 = np.asarray(u0, dtype=float)
+        if u0.shape != (n, 2) or not np.all(np.isfinite(u0)):
+            raise InputError(f"u0: expected finite (n, 2) = ({n}, 2) chart parameters in rad, got {u0.shape}")
+        s0 = direction_from_params(u0)[None]
+        s, cost, status, iters, trace = levenberg_marquardt(problem, s0, options)
+        candidates.append((s[0], cost[0], status[0], iters[0], trace[:, 0]))
+        cold = False
+    else:
+        cold = True
+        seeds = cold_start_seeds(problem, options.n_seeds, rng)
+        screen = problem
+        if problem.m > options.screen_samples:
+            screen = problem.subset(np.linspace(0, problem.m - 1, options.screen_samples).astype(int))
+        c0 = evaluate(screen, seeds, jacobian=False).cost
+        # a few LM iterations on all seeds, then refine the best ones on the full data
+        s_scr, c_scr, _, _, _ = levenberg_marquardt(screen, seeds, options, max_iter=6)
+        order = np.argsort(c_scr)
+        picked = _distinct(s_scr[order], scene, options.alt_min_distance, options.n_refine)
+        s, cost, status, iters, trace = levenberg_marquardt(problem, s_scr[order][picked], options)
+        for g in range(len(picked)):
+            candidates.append((s[g], cost[g], status[g], iters[g], trace[:, g]))
+        _ = c0
+    best = min(candidates, key=lambda c: c[1])
+    # known symmetric alternatives, refined
+    sym = _symmetric_candidates(problem, best[0])
+    if sym:
+        s2, c2, st2, it2, tr2 = levenberg_marquardt(problem, np.array(sym), options)
+        for g in range(len(sym)):
+            candidates.append((s2[g], c2[g], st2[g], it2[g], tr2[:, g]))
+        best = min(candidates, key=lambda c: c[1])
+    return _finish(problem, log, best, candidates, options, cold)
+
+
+def _distinct(s_sorted: np.ndarray, scene: Scene, min_dist: float, k: int) -> list[int]:
+    chosen: list[int] = []
+    pts = np.stack([np.stack([sf.point(s_sorted[:, i]) for i, sf in enumerate(scene.surfaces)], axis=1)])[0]
+    sizes = np.array([sf.size for sf in scene.surfaces])
+    for g in range(len(s_sorted)):
+        if all(np.any(np.linalg.norm(pts[g] - pts[c], axis=-1) > min_dist * sizes) for c in chosen):
+            chosen.append(g)
+        if len(chosen) >= k:
+            break
+    return chosen
+
+
+def _finish(problem: Problem, log: FingertipLog, best, candidates, options: IdentifyOptions, cold: bool) -> IdentificationResult:
+    sc = problem.scene
+    n, m = problem.n, problem.m
+    s, cost, status, iters, trace = best
+    ev = evaluate(problem, s[None], full_jacobian=True, exact_rank=True)
+    JtJ = ev.JtJ[0]
+    energy = max(problem.energy, np.finfo(float).tiny)
+    # noise variance: given covariance -> 1; otherwise from the residual
+    resid_dim = int(np.sum(6 * n - sum(ct.n_free for ct in sc.contact_types) - ev.rank[0]))
+    dof = max(resid_dim - 2 * n, 1)
+    known = log.twist_cov is not None
+    sigma2 = 1.0 if known else float(cost) / dof
+    lam, Q = np.linalg.eigh(JtJ)
+    lam, Q = lam[::-1], Q[:, ::-1]
+    sv = np.sqrt(np.maximum(lam, 0.0))
+    sizes = np.array([sf.size for sf in sc.surfaces])
+    dc = ev.dc_tip[0]  # (n, 3, 2)
+    # undetermined directions: tiny curvature, or (with noise) a point standard deviation above the bound
+    undetermined = []
+    for k in range(2 * n):
+        vec = Q[:, k].reshape(n, 2)
+        pmove = np.einsum("fia,fa->fi", dc, vec)  # point motion per unit step
+        pm = np.linalg.norm(pmove, axis=-1)
+        tiny = lam[k] <= options.null_rtol * energy
+        std = np.sqrt(sigma2 / lam[k]) * pm if lam[k] > 0 else np.full(n, np.inf)
+        loose = np.any(std > options.max_point_std * sizes)
+        if tiny or loose:
+            undetermined.append(k)
+    ident = np.ones(n, dtype=bool)
+    point_dirs = []
+    for k in undetermined:
+        vec = Q[:, k].reshape(n, 2)
+        w = np.sum(vec**2, axis=-1)
+        ident &= ~(w > 0.05)
+        pd = np.einsum("fia,fa->fi", dc, vec)
+        point_dirs.append(pd / max(np.linalg.norm(pd), 1e-300))
+    # covariance of the tangent steps (pseudo-inverse over determined directions)
+    det = [k for k in range(2 * n) if k not in undetermined]
+    Cd = np.zeros((2 * n, 2 * n))
+    for k in det:
+        Cd += np.outer(Q[:, k], Q[:, k]) * (sigma2 / lam[k])
+    for k in undetermined:
+        Cd += np.outer(Q[:, k], Q[:, k]) * np.inf if False else 0.0
+    point_cov = np.zeros((n, 3, 3))
+    u_cov = np.zeros((n, 2, 2))
+    E = np.stack([_tb(s[i]) for i in range(n)])  # (n, 3, 2) tangent basis used by the steps
+    du = _u_jacobian(s)  # (n, 2, 3)
+    for i in range(n):
+        Ci = Cd[2 * i : 2 * i + 2, 2 * i : 2 * i + 2]
+        point_cov[i] = dc[i] @ Ci @ dc[i].T
+        Ju = du[i] @ E[i]
+        u_cov[i] = Ju @ Ci @ Ju.T
+        if not ident[i]:
+            point_cov[i] = np.full((3, 3), np.inf)
+            u_cov[i] = np.full((2, 2), np.inf)
+    # alternatives
+    alts = []
+    tol = max(options.alt_cost_factor * sigma2 * 2 * n if not known else options.alt_cost_factor * 2 * n, 0.0)
+    tol = max(tol if cost > options.zero_cost_rtol * energy * 10 or known else 0.0, options.alt_cost_rtol * energy)
+    best_pts = ev.c_tip[0]
+    seen = [best_pts]
+    for cand in sorted(candidates, key=lambda c: c[1]):
+        if cand[1] - cost > tol:
+            continue
+        pts = np.stack([sf.point(cand[0][i]) for i, sf in enumerate(sc.surfaces)])
+        if any(np.all(np.linalg.norm(pts - q, axis=-1) <= options.alt_min_distance * sizes) for q in seen):
+            continue
+        seen.append(pts)
+        differs = np.linalg.norm(pts - best_pts, axis=-1) > options.alt_min_distance * sizes
+        alts.append(Alternative(params_from_direction(cand[0]), pts, float(cand[1]), differs))
+        ident &= ~differs
+    for i in range(n):
+        if not ident[i]:
+            point_cov[i] = np.full((3, 3), np.inf)
+            u_cov[i] = np.full((2, 2), np.inf)
+    # per-sample constraint count and total rank
+    Jfull = ev.J[0]  # (m, n, 6, 2n)
+    per = Jfull.reshape(m, 6 * n, 2 * n)
+    sv_per = np.linalg.svd(per, compute_uv=False)
+    ref = np.sqrt(energy / m)
+    cps = int(np.max(np.sum(sv_per > 1e-7 * max(ref, 1e-300), axis=-1)))
+    total_rank = int(np.sum(lam > options.null_rtol * energy))
+    notes = []
+    st = status
+    if not ident.all():
+        if not ident.any():
+            st = Status.NOT_IDENTIFIABLE
+        bad = [sc.finger_names[i] for i in range(n) if not ident[i]]
+        notes.append(f"not determined by these data: {', '.join(bad)}")
+    if total_rank == 0:
+        notes.append("no contact direction is determined (e.g. no relative motion at the contacts, or sliding with fewer than 4 fingers)")
+    # outputs of eq. 10
+    R, p = log.tip_rot, log.tip_pos
+    c_tip = ev.c_tip[0]
+    cw = p + np.einsum("mfij,fj->mfi", R, c_tip)
+    nw = ev.normal[0]
+    V = ev.V[0]  # at centroid
+    wo = V[:, 3:]
+    vo = V[:, :3] - np.cross(wo, problem.centroid)  # velocity of the point at the world origin
+    cvel = _contact_velocities(problem, ev, s)
+    return IdentificationResult(
+        finger_names=sc.finger_names,
+        u=params_from_direction(s),
+        s=s,
+        contact_point_tip=c_tip,
+        contact_point_world=cw,
+        normal_world=nw,
+        object_lin_vel=vo,
+        object_ang_vel=wo,
+        contact_velocity=cvel,
+        cost=float(cost),
+        noise_variance=sigma2,
+        u_cov=u_cov,
+        point_cov_tip=point_cov,
+        identifiable=ident,
+        status=st,
+        message=STATUS_MESSAGES[st] + (" (cold start)" if cold else ""),
+        iterations=int(iters),
+        report=IdentifiabilityReport(sv, Q, np.array(point_dirs).reshape(-1, n, 3), tuple(alts), cps, total_rank, ident, tuple(notes)),
+        trace=np.asarray(trace),
+    )
+
+
+def _tb(s):
+    from .surfaces import tangent_basis
+
+    return tangent_basis(s)
+
+
+def _contact_velocities(problem: Problem, ev: Evaluation, s: np.ndarray) -> np.ndarray:
+    """Relative twist object − finger in each contact (Gauss) frame, ``LOCAL`` (v, ω), ``(m, n, 6)``."""
+    sc = problem.scene
+    m, n = problem.m, problem.n
+    out = np.zeros((m, n, 6))
+    from .measure import _basis
+
+    u = params_from_direction(s)
+    for i, (surf, ct) in enumerate(zip(sc.surfaces, sc.contact_types)):
+        Psi, _ = _basis(ct, ev.d[0, :, i], ev.normal[0, :, i])
+        rel = np.einsum("mik,mk->mi", Psi, ev.w[i][0])  # relative twist (object - tip) at tip origin, LWA
+        # the model is z = A V + B w, i.e. tip twist = X V_o + Psi w: object - tip = -Psi w
+        rel = -rel
+        F = surf.gauss_frame(u[i]) if np.hypot(s[i, 0], s[i, 1]) > 1e-9 else np.eye(3)
+        Rc = np.einsum("mij,jk->mik", problem.R[:, i], F)
+        v_c = rel[:, :3] + np.cross(rel[:, 3:], ev.d[0, :, i])  # velocity at the contact point
+        out[:, i, :3] = np.einsum("mji,mj->mi", Rc, v_c)
+        out[:, i, 3:] = np.einsum("mji,mj->mi", Rc, rel[:, 3:])
+    return out

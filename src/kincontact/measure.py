@@ -1,0 +1,314 @@
+"""The inconsistency measure (paper eqs. 6–8) and its derivatives: the numerical kernel.
+
+For sample ``j`` and finger ``i`` the measured fingertip twist ``V_ij`` (``LOCAL_WORLD_ALIGNED`` at the
+tip origin) must equal the object twist carried to that tip origin, minus an allowed relative twist:
+
+    V_ij = X_ij V_oj − Ψ_i(s_i; R_ij) w_ij
+
+``V_oj`` is the object twist (world axes, linear part at the centroid of the tip origins), ``X_ij`` the
+change of reference point, ``Ψ_i`` the contact type's free basis (:func:`kincontact.contact.free_basis`)
+at the contact ``p_tip = f_i(s_i)``, ``w_ij`` the free contact-velocity components. With whitening
+``W_ij`` (``W^T W = C^{-1}``, the measurement covariance) the inconsistency of an estimate ``s`` is
+
+    L(s) = Σ_j min_{V_oj, w_j} Σ_i |W_ij (V_ij − X_ij V_oj + Ψ_ij w_ij)|²
+
+i.e. the squared norm of the part of the stacked measurement outside the range of the stacked contact
+Jacobian (eq. 7), in the metric of the covariance. This is the paper's eq. 8 with the object twist kept
+as an unknown instead of closing loops over a reference finger, which makes it independent of the finger
+order (the loop form is the same space with another metric). The per-finger projections have full rank by
+construction; the object-twist step is the one that is rank-deficient by structure (two fingers with
+rolling and twist cannot see a rotation about the line through both contacts), and is solved with a
+symmetric eigendecomposition that drops null directions (rank-revealing).
+
+The kernel is vectorised over a batch of estimates ``G`` and the ``m`` samples; its inputs and outputs are
+plain arrays so that a compiled implementation can replace :func:`evaluate` without changing callers.
+Derivatives are taken with respect to tangent steps ``δ_i ∈ R²`` of the ray directions on the unit sphere
+(``s_i ← normalise(s_i + E_i δ_i)``, ``E_i = tangent_basis(s_i)``), which has no pole.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._linalg import cross, inv_small, skew_into
+from ._validate import check_rotations
+from .contact import ContactType, skew
+from .errors import InputError
+from .logs import FingertipLog
+from .scene import Scene
+from .surfaces import tangent_basis
+
+__all__ = ["Problem", "Evaluation", "evaluate", "retract", "RANK_RTOL"]
+
+#: eigenvalues of the object-twist normal matrix below this fraction of the largest are treated as null
+RANK_RTOL = 1e-11
+
+
+def _normalize(x):
+    return x / np.linalg.norm(x, axis=-1, keepdims=True)
+
+
+def retract(s: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Step unit directions ``s (..., n, 3)`` by tangent coordinates ``delta (..., n, 2)`` on the unit sphere."""
+    E = tangent_basis(s)
+    return _normalize(s + np.einsum("...ia,...a->...i", E, delta))
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Data of one identification problem, preprocessed for :func:`evaluate`.
+
+    ``R (m, n, 3, 3)`` world ← tip, ``r (m, n, 3)`` tip origins relative to the per-sample centroid
+    ``centroid (m, 3)``, ``z (m, n, 6)`` whitened measured twists, ``W (m, n, 6, 6)`` whitening,
+    ``A (m, n, 6, 6)`` whitened change of reference point ``W X``.
+    """
+
+    scene: Scene
+    R: np.ndarray
+    r: np.ndarray
+    centroid: np.ndarray
+    z: np.ndarray
+    W: np.ndarray
+    A: np.ndarray
+    energy: float
+
+    @property
+    def m(self) -> int:
+        return self.R.shape[0]
+
+    @property
+    def groups(self) -> list[tuple[ContactType, list[int]]]:
+        """Fingers grouped by contact type: ``[(type, [finger indices]), ...]``."""
+        out: dict[ContactType, list[int]] = {}
+        for i, ct in enumerate(self.scene.contact_types):
+            out.setdefault(ct, []).append(i)
+        return list(out.items())
+
+    @property
+    def n(self) -> int:
+        return self.R.shape[1]
+
+    @classmethod
+    def from_log(cls, log: FingertipLog, scene: Scene) -> "Problem":
+        """Build from a fingertip log (twists ``LOCAL_WORLD_ALIGNED``) whose fingers match the scene in order."""
+        if log.n != scene.n:
+            raise InputError(f"finger count mismatch: the log has {log.n} fingers, the scene {scene.n}")
+        return cls.from_arrays(log.tip_rot, log.tip_pos, log.twists, scene, log.twist_cov)
+
+    @classmethod
+    def from_arrays(cls, R, p, twists, scene: Scene, twist_cov=None, *, check: bool = True) -> "Problem":
+        """Build from ``R (m,n,3,3)``, ``p (m,n,3)`` and ``LOCAL_WORLD_ALIGNED`` tip twists ``(m,n,6)``.
+
+        ``twist_cov`` is an optional measurement covariance ``(m,n,6,6)`` of the twists; the default is
+        ``diag(L² I, I)`` with ``L = scene.L`` (see ``docs/conventions.md``).
+        """
+        R = np.asarray(R, dtype=float)
+        p = np.asarray(p, dtype=float)
+        V = np.asarray(twists, dtype=float)
+        if R.ndim != 4 or R.shape[2:] != (3, 3) or p.shape != R.shape[:3] or V.shape != R.shape[:2] + (6,):
+            raise InputError(f"expected R (m,n,3,3), p (m,n,3), twists (m,n,6); got {R.shape}, {p.shape}, {V.shape}")
+        m, n = R.shape[:2]
+        if n != scene.n:
+            raise InputError(f"finger count mismatch: the data have {n} fingers, the scene {scene.n}")
+        if check:
+            for name, a in (("tip_rot", R), ("tip_pos", p), ("twists", V)):
+                if not np.all(np.isfinite(a)):
+                    raise InputError(f"{name}: contains non-finite values")
+            check_rotations(R, "tip_rot")
+        centroid = p.mean(axis=1)
+        r = p - centroid[:, None, :]
+        if twist_cov is None:
+            w = np.concatenate([np.full(3, 1.0 / scene.L), np.ones(3)])
+            W = np.broadcast_to(np.diag(w), (m, n, 6, 6))
+        else:
+            C = np.broadcast_to(np.asarray(twist_cov, dtype=float), (m, n, 6, 6))
+            try:
+                Lc = np.linalg.cholesky(C)
+            except np.linalg.LinAlgError:
+                raise InputError("twist_cov: covariance matrices must be symmetric positive definite") from None
+            W = np.linalg.inv(Lc)
+        X = np.zeros((m, n, 6, 6))
+        X[..., :3, :3] = np.eye(3)
+        X[..., 3:, 3:] = np.eye(3)
+        X[..., :3, 3:] = -skew(r)
+        A = W @ X
+        z = np.einsum("mfij,mfj->mfi", W, V)
+        return cls(scene, R, r, centroid, z, np.ascontiguousarray(W), A, float(np.sum(z**2)))
+
+    def subset(self, idx) -> "Problem":
+        """The problem restricted to some samples."""
+        z = self.z[idx]
+        return Problem(self.scene, self.R[idx], self.r[idx], self.centroid[idx], z, self.W[idx], self.A[idx], float(np.sum(z**2)))
+
+
+@dataclass
+class Evaluation:
+    """Result of :func:`evaluate` for a batch of ``G`` estimates (arrays have leading axes ``(G, m)``)."""
+
+    cost: np.ndarray  # (G,)
+    residual: np.ndarray  # (G, m, n, 6) whitened
+    V: np.ndarray  # (G, m, 6) object twist, world axes, linear part at the centroid
+    w: list  # per finger (G, m, k_i) free contact-velocity components in the basis of free_basis
+    d: np.ndarray  # (G, m, n, 3) contact point minus tip origin, world axes
+    normal: np.ndarray  # (G, m, n, 3) outward tip normal, world axes
+    c_tip: np.ndarray  # (G, n, 3) contact point, tip coordinates
+    dc_tip: np.ndarray  # (G, n, 3, 2) derivative of c_tip w.r.t. the tangent step
+    rank: np.ndarray | None  # (G, m) rank of the object-twist normal matrix (with exact_rank)
+    JtJ: np.ndarray | None = None  # (G, 2n, 2n)
+    Jte: np.ndarray | None = None  # (G, 2n)
+    J: np.ndarray | None = None  # (G, m, n, 6, 2n) Jacobian of the whitened residual (variable projection)
+
+
+def _pinv_sym(H: np.ndarray, rtol: float = RANK_RTOL) -> tuple[np.ndarray, np.ndarray]:
+    """Pseudo-inverse of symmetric PSD matrices ``(..., 6, 6)`` and their numerical ranks."""
+    lam, Q = np.linalg.eigh(H)
+    tol = rtol * np.maximum(lam[..., -1:], np.finfo(float).tiny)
+    keep = lam > tol
+    inv = np.where(keep, 1.0 / np.where(keep, lam, 1.0), 0.0)
+    return np.einsum("...ik,...k,...jk->...ij", Q, inv, Q), keep.sum(axis=-1)
+
+
+def _shifted_inverse(H: np.ndarray, rtol: float = 1e-13) -> np.ndarray:
+    """Inverse of ``H + ε I`` for symmetric PSD ``(..., 6, 6)``, ``ε = rtol · trace(H) / 6``."""
+    eps = rtol * np.trace(H, axis1=-2, axis2=-1) / H.shape[-1] + np.finfo(float).tiny
+    Hs = H + eps[..., None, None] * np.eye(H.shape[-1])
+    return np.linalg.solve(Hs, np.broadcast_to(np.eye(H.shape[-1]), Hs.shape))
+
+
+def evaluate(
+    problem: Problem, s: np.ndarray, *, jacobian: bool = True, full_jacobian: bool = False, exact_rank: bool = False
+) -> Evaluation:
+    """Inconsistency (eq. 8 summed over samples, eq. 9's objective) at ray directions ``s (G, n, 3)``.
+
+    With ``jacobian`` also the Gauss–Newton blocks ``J^T J (G, 2n, 2n)`` and ``J^T e (G, 2n)`` of the
+    variable-projection residual (Kaufman's Jacobian; its gradient ``J^T e`` is exact). Parameter order:
+    finger 0 (δ₁, δ₂), finger 1 (δ₁, δ₂), ...
+
+    The object-twist step: with ``exact_rank`` a symmetric eigendecomposition that drops null directions
+    (rank reported per sample, minimum-norm object twist); otherwise a Cholesky-based solve with a shift of
+    ``RANK_RTOL`` times the mean eigenvalue. Both give the same residual and Jacobian: a null direction
+    of the normal matrix is one the residual does not depend on, and the right-hand sides have no
+    component along it; only the reported object twist's null component differs.
+    """
+    sc = problem.scene
+    s = np.asarray(s, dtype=float)
+    G, n = s.shape[0], s.shape[1]
+    m = problem.m
+    R, A, W, z = problem.R, problem.A, problem.W, problem.z
+    need_j = jacobian or full_jacobian
+
+    c_tip = np.empty((G, n, 3))
+    n_tip = np.empty((G, n, 3))
+    dc_tip = np.empty((G, n, 3, 2))
+    dn_tip = np.empty((G, n, 3, 2))
+    for i, surf in enumerate(sc.surfaces):
+        si = s[:, i]
+        ci = surf.point(si)
+        c_tip[:, i] = ci
+        n_tip[:, i] = surf.normal(ci)
+        if need_j:
+            dci = surf.point_jacobian(si) @ tangent_basis(si)
+            dc_tip[:, i] = dci
+            dn_tip[:, i] = surf.shape_operator(ci) @ dci
+    d = (R[None] @ c_tip[:, None, :, :, None])[..., 0]  # (G, m, n, 3)
+    nw = (R[None] @ n_tip[:, None, :, :, None])[..., 0]
+
+    # per contact-type group: whitened free basis and the projector onto the complement of its range
+    P = np.empty((G, m, n, 6, 6))
+    w = [None] * n
+    groups = problem.groups
+    Bpinv = {}
+    Ts = {}
+    for ct, idx in groups:
+        Psi, T = _basis(ct, d[:, :, idx], nw[:, :, idx])
+        B = W[None][:, :, idx] @ Psi  # (G, m, g, 6, k)
+        Bt = np.swapaxes(B, -1, -2)
+        Bp = inv_small(Bt @ B) @ Bt  # (G, m, g, k, 6): least-squares solution operator of the basis
+        P[:, :, idx] = np.eye(6) - B @ Bp
+        Bpinv[ct] = Bp
+        Ts[ct] = T
+    # object-twist normal equations, rank revealing
+    PA = P @ A[None]  # (G, m, n, 6, 6)
+    At = np.swapaxes(A, -1, -2)[None]
+    H = (At @ PA).sum(axis=2)
+    g = (np.swapaxes(PA, -1, -2) @ z[None, ..., None]).sum(axis=2)[..., 0]
+    if exact_rank:
+        Hp, rank = _pinv_sym(H)
+        V = (Hp @ g[..., None])[..., 0]
+    else:
+        Hp, rank = _shifted_inverse(H), None
+        V = (Hp @ g[..., None])[..., 0]
+        V = V + (Hp @ (g - (H @ V[..., None])[..., 0])[..., None])[..., 0]  # one refinement step
+    q = z[None] - (A[None] @ V[:, :, None, :, None])[..., 0]  # (G, m, n, 6)
+    e = (P @ q[..., None])[..., 0]
+    cost = np.sum((e * e).reshape(G, -1), axis=1)
+    for ct, idx in groups:
+        wg = (Bpinv[ct] @ q[:, :, idx, :, None])[..., 0]
+        for k, i in enumerate(idx):
+            w[i] = wg[:, :, k]
+    out = Evaluation(cost, e, V, w, d, nw, c_tip, dc_tip, rank)
+    if not need_j:
+        return out
+
+    # Kaufman Jacobian: column (i, a) = -(P_B h - P_B A t), h = W dΨ_ia w_i on finger i,
+    # t = H^+ A_i^T P_i h_i (P_B: the per-finger projectors)
+    dd = R[None, :, :, None] @ np.swapaxes(dc_tip, -1, -2)[:, None, :, :, :, None]  # (G, m, n, 2, 3, 1)
+    dd = dd[..., 0]
+    dnw = (R[None, :, :, None] @ np.swapaxes(dn_tip, -1, -2)[:, None, :, :, :, None])[..., 0]
+    h = np.empty((G, m, n, 2, 6))
+    for ct, idx in groups:
+        wg = np.stack([w[i] for i in idx], axis=2)[:, :, :, None, :]  # (G, m, g, 1, k)
+        T = None if Ts[ct] is None else Ts[ct][:, :, :, None]
+        h[:, :, idx] = _dpsi_w(ct, d[:, :, idx, None], nw[:, :, idx, None], T, wg, dd[:, :, idx], dnw[:, :, idx])
+    h = (W[None, :, :, None] @ h[..., None])[..., 0]
+    Ph = (P[:, :, :, None] @ h[..., None])[..., 0]  # (G, m, n, 2, 6)
+    u = (np.swapaxes(PA, -1, -2)[:, :, :, None] @ Ph[..., None])[..., 0]  # (G, m, n, 2, 6)
+    t = Hp @ u.reshape(G, m, 2 * n, 6).swapaxes(-1, -2)  # (G, m, 6, 2n)
+    J = PA @ t[:, :, None]  # (G, m, n, 6, 2n)
+    ar = np.arange(n)
+    J.reshape(G, m, n, 6, n, 2)[:, :, ar, :, ar, :] -= np.moveaxis(np.swapaxes(Ph, -1, -2), 2, 0)
+    Jr = J.reshape(G, m * n * 6, 2 * n)
+    out.JtJ = np.swapaxes(Jr, -1, -2) @ Jr
+    out.Jte = (np.swapaxes(Jr, -1, -2) @ e.reshape(G, -1, 1))[..., 0]
+    if full_jacobian:
+        out.J = J
+    return out
+
+
+def _basis(ct: ContactType, d, n):
+    """Free basis (G, m, 6, k) in LOCAL_WORLD_ALIGNED at the tip origin, and the tangent basis used."""
+    lead = d.shape[:-1]
+    if ct is ContactType.ROLLING_TWIST:
+        Psi = np.zeros(lead + (6, 3))
+        skew_into(Psi[..., :3, :], d)
+        Psi[..., 3, 0] = Psi[..., 4, 1] = Psi[..., 5, 2] = 1.0
+        return Psi, None
+    T = tangent_basis(n)
+    if ct is ContactType.ROLLING:
+        Psi = np.zeros(lead + (6, 2))
+        Psi[..., :3, :] = np.swapaxes(cross(d[..., None, :], np.swapaxes(T, -1, -2)), -1, -2)
+        Psi[..., 3:, :] = T
+        return Psi, T
+    Psi = np.zeros(lead + (6, 2))
+    Psi[..., :3, :] = T
+    return Psi, T
+
+
+def _dpsi_w(ct: ContactType, d, n, T, w, dd, dn):
+    """``dΨ/dδ_a @ w`` (..., 6) for tangent steps of the contacts; ``dd``, ``dn`` (..., 3) broadcast with ``d``, ``n``."""
+    shape = np.broadcast_shapes(d.shape, dd.shape)[:-1] + (6,)
+    out = np.zeros(shape)
+    if ct is ContactType.ROLLING_TWIST:
+        out[..., :3] = cross(dd, w)
+        return out
+    # a smooth tangent basis through T: T(δ) = (I - n n^T) T  =>  dT = -n (dn^T T)
+    Tw = (T @ w[..., None])[..., 0]
+    dTw = -n * np.sum(dn * Tw, axis=-1, keepdims=True)
+    if ct is ContactType.ROLLING:
+        out[..., :3] = cross(dd, Tw) + cross(d, dTw)
+        out[..., 3:] = dTw
+        return out
+    out[..., :3] = dTw
+    return out
