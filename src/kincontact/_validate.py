@@ -20,7 +20,7 @@ def as_array(x, name: str, shape: Sequence[int | None] | None = None, *, finite:
     if shape is not None:
         ok = a.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, a.shape))
         if not ok:
-            want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
+            want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
             raise InputError(f"{name}: expected shape {want}, got {a.shape}")
     if finite and not np.all(np.isfinite(a)):
         bad = np.argwhere(~np.isfinite(a))
@@ -42,6 +42,8 @@ def check_rotations(R: np.ndarray, name: str, tol: float = ROT_TOL) -> None:
 
 def positive(value, name: str) -> float:
     """Return ``value`` as a float, raising unless it is finite and > 0."""
+    if isinstance(value, (str, bytes, bool)):
+        raise InputError(f"{name}: expected a positive number, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError):

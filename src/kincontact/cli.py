@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import sys
 from pathlib import Path
 
@@ -39,6 +40,14 @@ def _lazy(module: str, name: str):
     if fn is None:
         raise KinContactError(f"kincontact.{module} has no {name}()")
     return fn
+
+
+def _accepts(fn, name: str) -> bool:
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+    return name in params or any(p.kind is p.VAR_KEYWORD for p in params.values())
 
 
 def _degrees_list(text: str | None, what: str, n: int | None = None, pairs: bool = True) -> np.ndarray | None:
@@ -96,8 +105,8 @@ def _fingertip_scene(args):
     """The (fingertip log, scene) pair for identify/landscape (fingertip-level log + scene file)."""
     from .io import load_fingertip_log, load_scene, match_scene
 
-    scene = load_scene(args.scene)
     log = load_fingertip_log(args.log)
+    scene = load_scene(args.scene)
     names = _fingers(getattr(args, "fingers", None))
     if names is not None:
         scene = _select(scene, names, "scene")
@@ -141,6 +150,8 @@ def cmd_landscape(args) -> int:
             raise InputError(f"--resolution: expected an integer >= 2, got {args.resolution}")
         kw["resolution"] = int(args.resolution)
     run_landscape = _lazy("landscape", "run_landscape")
+    if _accepts(run_landscape, "overwrite"):
+        kw["overwrite"] = args.overwrite
     out.parent.mkdir(parents=True, exist_ok=True)
     _print(run_landscape(log, scene, out, **kw))
     return 0

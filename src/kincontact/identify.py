@@ -187,7 +187,7 @@ class IdentificationResult:
             "singular_values": self.report.singular_values,
             "constraints_per_sample": np.array(self.report.constraints_per_sample),
             "total_rank": np.array(self.report.total_rank),
-            "alternative_u": np.array([a.u for a in alts]).reshape(len(alts), -1, 2),
+            "alternative_u": np.array([a.u for a in alts]) if alts else np.zeros((0, len(self.finger_names), 2)),
             "alternative_cost": np.array([a.cost for a in alts]),
             "trace": self.trace,
         }

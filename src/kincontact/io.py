@@ -547,8 +547,8 @@ def _write_joint_state_messages(path: Path, messages, topic: str, storage: str) 
             msg = JointState(
                 header=Header(stamp=Time(sec=int(sec), nanosec=int(nsec)), frame_id=""),
                 name=[str(x) for x in names],
-                position=np.asarray(pos, dtype=np.float64),
-                velocity=empty if vel is None else np.asarray(vel, dtype=np.float64),
+                position=np.ascontiguousarray(pos, dtype=np.float64),
+                velocity=empty if vel is None else np.ascontiguousarray(vel, dtype=np.float64),
                 effort=empty,
             )
             writer.write(conn, max(stamp, 0), ts.serialize_cdr(msg, _JOINT_STATE))

@@ -15,6 +15,22 @@ from .errors import InputError
 __all__ = ["FingertipLog", "JointLog"]
 
 
+def _indices(fingers, names: tuple[str, ...]) -> list[int]:
+    """Indices of fingers given by name or index; InputError for unknown ones."""
+    out = []
+    for f in fingers:
+        if isinstance(f, str):
+            if f not in names:
+                raise InputError(f"unknown finger {f!r} (known: {', '.join(names)})")
+            out.append(names.index(f))
+        else:
+            i = int(f)
+            if not -len(names) <= i < len(names):
+                raise InputError(f"finger index {i} out of range for {len(names)} fingers")
+            out.append(i % len(names))
+    return out
+
+
 def _names(names, n: int, what: str, default_prefix: str) -> tuple[str, ...]:
     if names is None:
         return tuple(f"{default_prefix}{i}" for i in range(n))
@@ -23,6 +39,8 @@ def _names(names, n: int, what: str, default_prefix: str) -> tuple[str, ...]:
         raise InputError(f"{what}: expected {n} names, got {len(names)}")
     if len(set(names)) != len(names):
         raise InputError(f"{what}: names must be unique, got {list(names)}")
+    if any(not x.strip() for x in names):
+        raise InputError(f"{what}: names must not be blank")
     return names
 
 
@@ -37,7 +55,8 @@ class FingertipLog:
       ``LOCAL_WORLD_ALIGNED`` (velocity of the tip origin, world axes);
     - ``finger_names (n,)``;
     - ``twist_cov``: optional measurement covariance of the twists, ``LOCAL_WORLD_ALIGNED``, (v, ω)
-      order, shape ``(m, n, 6, 6)``.
+      order, shape ``(m, n, 6, 6)`` (``(6, 6)`` and ``(n, 6, 6)`` are broadcast); positive semidefinite
+      (a finger with fewer than six joints gives a singular one, see :class:`kincontact.measure.Problem`).
     """
 
     t: np.ndarray
@@ -70,8 +89,15 @@ class FingertipLog:
         object.__setattr__(self, "tip_ang_vel", av)
         object.__setattr__(self, "finger_names", _names(self.finger_names or None, n, "finger_names", "finger"))
         if self.twist_cov is not None:
-            c = np.asarray(self.twist_cov, dtype=float)
-            c = as_array(np.broadcast_to(c, (m, n, 6, 6)) if c.ndim in (2, 3) else c, "twist_cov", (m, n, 6, 6))
+            c = as_array(self.twist_cov, "twist_cov")
+            if c.shape not in ((6, 6), (n, 6, 6), (m, n, 6, 6)):
+                raise InputError(f"twist_cov: expected shape (6, 6), ({n}, 6, 6) or ({m}, {n}, 6, 6), got {c.shape}")
+            c = np.broadcast_to(c, (m, n, 6, 6))
+            if np.abs(c - np.swapaxes(c, -1, -2)).max() > 1e-9 * max(np.abs(c).max(), 1e-300):
+                raise InputError("twist_cov: covariance matrices must be symmetric")
+            lam = np.linalg.eigvalsh(c)
+            if np.any(lam[..., 0] < -1e-9 * np.maximum(lam[..., -1], 1e-300)) or np.any(lam[..., -1] <= 0):
+                raise InputError("twist_cov: covariance matrices must be positive semidefinite and non-zero")
             object.__setattr__(self, "twist_cov", np.ascontiguousarray(c))
 
     @property
@@ -91,7 +117,7 @@ class FingertipLog:
 
     def select(self, fingers) -> "FingertipLog":
         """The log restricted to some fingers (indices or names), in the given order."""
-        idx = [self.finger_names.index(f) if isinstance(f, str) else int(f) for f in fingers]
+        idx = _indices(fingers, self.finger_names)
         return FingertipLog(
             self.t,
             self.tip_pos[:, idx],
@@ -137,6 +163,8 @@ class JointLog:
         m, nq = q.shape
         if m == 0:
             raise InputError("q: the log has no samples (m = 0)")
+        if nq == 0:
+            raise InputError("q: the log has no joints (nq = 0)")
         t = as_array(self.t, "t", (m,))
         if m > 1 and np.any(np.diff(t) <= 0):
             raise InputError("t: time stamps must be strictly increasing")

@@ -44,6 +44,8 @@ __all__ = ["Problem", "Evaluation", "evaluate", "retract", "RANK_RTOL"]
 
 #: eigenvalues of the object-twist normal matrix below this fraction of the largest are treated as null
 RANK_RTOL = 1e-11
+#: measurement covariances are floored at this fraction of their largest eigenvalue (default weighting)
+COV_FLOOR = 1e-4
 
 
 def _normalize(x):
@@ -124,11 +126,17 @@ class Problem:
             W = np.broadcast_to(np.diag(w), (m, n, 6, 6))
         else:
             C = np.broadcast_to(np.asarray(twist_cov, dtype=float), (m, n, 6, 6))
+            # regularise: a finger with fewer than six joints has a singular twist covariance; add
+            # COV_FLOOR of the largest eigenvalue (in the default weighting diag(L² I, I)) isotropically
+            D = np.concatenate([np.full(3, scene.L), np.ones(3)])
+            Cn = C / D[:, None] / D[None, :]
+            top = np.linalg.eigvalsh(Cn)[..., -1]
+            Cn = Cn + (COV_FLOOR * top)[..., None, None] * np.eye(6)
             try:
-                Lc = np.linalg.cholesky(C)
+                Lc = np.linalg.cholesky(Cn)
             except np.linalg.LinAlgError:
-                raise InputError("twist_cov: covariance matrices must be symmetric positive definite") from None
-            W = np.linalg.inv(Lc)
+                raise InputError("twist_cov: covariance matrices must be symmetric positive semidefinite") from None
+            W = np.linalg.inv(Lc) / D[None, :]
         X = np.zeros((m, n, 6, 6))
         X[..., :3, :3] = np.eye(3)
         X[..., 3:, 3:] = np.eye(3)

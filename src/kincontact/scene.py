@@ -43,9 +43,10 @@ class Scene:
         ct = self.contact_types
         if isinstance(ct, (str, ContactType)):
             ct = (ct,) * n
-        ct = tuple(ContactType.parse(c, f"scene finger {names[i]!r}") for i, c in enumerate(ct))
+        ct = tuple(ct)
         if len(ct) != n:
             raise InputError(f"scene: expected {n} contact types, got {len(ct)}")
+        ct = tuple(ContactType.parse(c, f"scene finger {names[i]!r}") for i, c in enumerate(ct))
         object.__setattr__(self, "finger_names", names)
         object.__setattr__(self, "surfaces", surfaces)
         object.__setattr__(self, "contact_types", ct)
@@ -73,7 +74,9 @@ class Scene:
 
     def select(self, fingers) -> "Scene":
         """The scene restricted to some fingers (indices or names), in the given order."""
-        idx = [self.finger_names.index(f) if isinstance(f, str) else int(f) for f in fingers]
+        from .logs import _indices
+
+        idx = _indices(fingers, self.finger_names)
         return Scene(
             tuple(self.finger_names[i] for i in idx),
             tuple(self.surfaces[i] for i in idx),

@@ -158,15 +158,18 @@ class Surface(ABC):
         """
         n = _normalize(np.asarray(n, dtype=float))
         s = n.copy()
-        for _ in range(20):
+        for _ in range(30):  # Gauss-Newton on the sphere of directions: normal(point(s)) = n
             p = self.point(s)
-            m = self.normal(p)
-            # rotate s by the angle between m and n (first-order correction on the sphere of directions)
-            s_new = _normalize(s + (n - m) * self.radial(s)[..., None] / max(self.size, _EPS))
-            if np.max(np.abs(s_new - s)) < 1e-12:
-                s = s_new
+            E = tangent_basis(s)
+            D = self.shape_operator(p) @ self.point_jacobian(s) @ E  # d normal / d tangent step
+            r = n - self.normal(p)
+            DtD = np.swapaxes(D, -1, -2) @ D + 1e-12 * np.eye(2) / max(self.size, _EPS) ** 2
+            step = np.linalg.solve(DtD, (np.swapaxes(D, -1, -2) @ r[..., None]))[..., 0]
+            nrm = np.linalg.norm(step, axis=-1, keepdims=True)
+            step = step * np.minimum(1.0, 0.5 / np.maximum(nrm, _EPS))
+            s = _normalize(s + np.einsum("...ia,...a->...i", E, step))
+            if np.max(np.abs(r)) < 1e-13:
                 break
-            s = s_new
         return s
 
     # ---- chart description ----------------------------------------------------------------

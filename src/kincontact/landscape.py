@@ -1,0 +1,108 @@
+"""Error landscape (paper fig. 7): the inconsistency ``L`` on a 2-D grid of contact estimates.
+
+The paper's reduction: longitudes at their (true or estimated) values, the colatitude of finger 0 on one
+axis and a common colatitude of all other fingers on the other. Any pair of chart parameters can be
+chosen instead. Angles in radians; see ``docs/conventions.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .logs import FingertipLog
+from .measure import Problem, evaluate
+from .scene import Scene
+from .surfaces import direction_from_params
+
+__all__ = ["Landscape", "landscape", "run_landscape"]
+
+
+@dataclass(frozen=True)
+class Landscape:
+    """``L (ny, nx)`` on the grid ``x (nx,)``, ``y (ny,)`` (rad) around ``center (n, 2)`` (rad)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    L: np.ndarray
+    center: np.ndarray
+    x_label: str
+    y_label: str
+    marker: tuple[float, float] = (np.nan, np.nan)
+    """The grid coordinates (rad) of ``center``."""
+
+    @property
+    def argmin(self) -> tuple[float, float]:
+        """Grid point ``(x, y)`` of the smallest ``L``."""
+        j, i = np.unravel_index(np.argmin(self.L), self.L.shape)
+        return float(self.x[i]), float(self.y[j])
+
+
+def landscape(
+    log: FingertipLog,
+    scene: Scene,
+    center: np.ndarray,
+    x_params=((0, 1),),
+    y_params=None,
+    span: float = np.deg2rad(30.0),
+    resolution: int = 121,
+    chunk: int = 2048,
+) -> Landscape:
+    """Evaluate ``L`` (eq. 8 summed over the log's samples) on a grid around ``center (n, 2)``.
+
+    ``x_params`` / ``y_params``: the chart parameters ``(finger, 0 | 1)`` set to the x / y grid value
+    (several tied together = the same value); the default y is the colatitude of all fingers but the
+    first (the paper's fig. 7). The grid spans ``center ± span`` (rad) with ``resolution`` points per axis.
+    """
+    center = np.asarray(center, dtype=float)
+    if center.shape != (scene.n, 2):
+        raise InputError(f"landscape center: expected shape ({scene.n}, 2), got {center.shape}")
+    if resolution < 2:
+        raise InputError(f"landscape resolution: expected >= 2, got {resolution}")
+    if y_params is None:
+        y_params = tuple((i, 1) for i in range(1, scene.n))
+    x_params, y_params = tuple(tuple(p) for p in x_params), tuple(tuple(p) for p in y_params)
+    for f, k in x_params + y_params:
+        if not (0 <= f < scene.n and k in (0, 1)):
+            raise InputError(f"landscape parameter ({f}, {k}) does not exist for {scene.n} fingers")
+    x0 = center[x_params[0]]
+    y0 = center[y_params[0]]
+    xs = x0 + np.linspace(-span, span, resolution)
+    ys = y0 + np.linspace(-span, span, resolution)
+    X, Y = np.meshgrid(xs, ys)
+    U = np.broadcast_to(center, X.shape + center.shape).copy()
+    for f, k in x_params:
+        U[..., f, k] = X + (center[f, k] - x0)
+    for f, k in y_params:
+        U[..., f, k] = Y + (center[f, k] - y0)
+    s = direction_from_params(U.reshape(-1, scene.n, 2))
+    pb = Problem.from_log(log, scene)
+    out = np.empty(len(s))
+    for a in range(0, len(s), chunk):
+        out[a : a + chunk] = evaluate(pb, s[a : a + chunk], jacobian=False).cost
+    names = scene.finger_names
+
+    def label(ps):
+        return " = ".join(f"{'lon' if k == 0 else 'colat'}({names[f]})" for f, k in ps) + " [deg]"
+
+    return Landscape(xs, ys, out.reshape(X.shape), center, label(x_params), label(y_params), (float(x0), float(y0)))
+
+
+def run_landscape(log: FingertipLog, scene: Scene, out_png, center=None, span=np.deg2rad(30.0), resolution=121, overwrite=False) -> str:
+    """Compute the landscape (centred on ``center`` or on the identified contacts) and write a PNG."""
+    from .plots import plot_landscape
+
+    if center is None:
+        from .identify import identify
+
+        center = identify(log, scene).u
+    ls = landscape(log, scene, center, span=span, resolution=resolution)
+    plot_landscape([ls], out_png, titles=[f"{log.m} sample(s)"], overwrite=overwrite)
+    xm, ym = ls.argmin
+    return (
+        f"landscape {resolution}x{resolution} around the estimate written to {out_png}; "
+        f"grid minimum at {np.rad2deg(xm):.2f} deg / {np.rad2deg(ym):.2f} deg; "
+        f"L from {ls.L.min():.3e} to {ls.L.max():.3e}"
+    )

@@ -1,0 +1,246 @@
+"""Batch identification: derivatives, recovery of ground truth, identifiability, invariances, bad input."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from kincontact import _baseline
+from kincontact.errors import InputError
+from kincontact.identify import IdentifyOptions, Status, identify
+from kincontact.logs import FingertipLog
+from kincontact.measure import Problem, evaluate, retract
+from kincontact.scene import Scene
+from kincontact.solvability import expected_constraints, paper_case, solvability
+from kincontact.surfaces import Capsule, Ellipsoid, Sphere
+from kincontact.synthetic import synthetic_log
+
+TIPS = [Sphere(0.012), Ellipsoid([0.008, 0.010, 0.014]), Capsule(0.012, 0.010), Sphere(0.010), Ellipsoid([0.010, 0.012, 0.009])]
+TYPES = ["rolling_twist", "rolling", "sliding"]
+
+
+def scene(n, ct="rolling_twist", tips=TIPS):
+    return Scene.uniform(tips[:n], ct)
+
+
+def err(res, truth):
+    return np.linalg.norm(res.contact_point_tip - truth["contact_point_tip"], axis=-1)
+
+
+@pytest.mark.parametrize("ct", TYPES + [("rolling", "rolling_twist", "sliding")])
+def test_gradient_and_jacobian_against_finite_differences(ct):
+    sc = Scene(("a", "b", "c"), TIPS[:3], ct)
+    log, tr = synthetic_log(sc, m=15, rng=4, noise=0.01)
+    pb = Problem.from_log(log, sc)
+    s = retract(tr["s"][None], np.random.default_rng(1).normal(scale=0.15, size=(1, 3, 2)))
+    ev = evaluate(pb, s, full_jacobian=True)
+    h = 1e-6
+    g = np.zeros(6)
+    for k in range(6):
+        dl = np.zeros((1, 3, 2))
+        dl.reshape(-1)[k] = h
+        g[k] = (evaluate(pb, retract(s, dl), jacobian=False).cost[0] - evaluate(pb, retract(s, -dl), jacobian=False).cost[0]) / (2 * h)
+    if ct == "sliding":  # three sliding fingers determine nothing: the cost is flat
+        c = ev.cost[0]
+        assert np.abs(g).max() < 1e-6 * c and np.abs(ev.Jte).max() < 1e-9 * c
+        return
+    np.testing.assert_allclose(2 * ev.Jte[0], g, rtol=1e-6, atol=1e-9 * np.abs(g).max())
+    # at an exact solution Kaufman's Jacobian is the exact Jacobian of the projected residual
+    log0, tr0 = synthetic_log(sc, m=6, rng=5)
+    pb0 = Problem.from_log(log0, sc)
+    s0 = tr0["s"][None]
+    J = evaluate(pb0, s0, full_jacobian=True).J[0]
+    for k in range(6):
+        dl = np.zeros((1, 3, 2))
+        dl.reshape(-1)[k] = h
+        fd = (evaluate(pb0, retract(s0, dl), jacobian=False).residual[0] - evaluate(pb0, retract(s0, -dl), jacobian=False).residual[0]) / (2 * h)
+        np.testing.assert_allclose(J[..., k], fd, atol=1e-6 * np.abs(J).max(), err_msg=f"column {k}")
+
+
+@pytest.mark.parametrize("ct", ["rolling_twist", "rolling"])
+@pytest.mark.parametrize("n", [2, 3, 4, 5])
+def test_cold_start_recovers_exact_contacts(ct, n):
+    for seed in range(2):
+        sc = scene(n, ct)
+        log, tr = synthetic_log(sc, m=30, rng=100 * n + seed)
+        res = identify(log, sc)
+        assert err(res, tr).max() < 1e-6, (res.summary(), err(res, tr))
+        assert res.identifiable.all()
+        assert res.status is not Status.NOT_IDENTIFIABLE
+        np.testing.assert_allclose(res.normal_world, tr["normal_world"], atol=1e-6)
+        # object twist (WORLD) and contact velocities follow (eq. 10)
+        vo, wo = tr["object_twist"][:, :3], tr["object_twist"][:, 3:]
+        c = tr["contact_point_world"]
+        v_true = vo[:, None] + np.cross(wo[:, None], c)
+        v_est = res.object_lin_vel[:, None] + np.cross(res.object_ang_vel[:, None], c)
+        np.testing.assert_allclose(v_est, v_true, atol=1e-6 * sc.L)
+        if not (n == 2 and ct == "rolling_twist"):  # two contacts with twist: rotation about their line is unseen
+            np.testing.assert_allclose(res.object_ang_vel, wo, atol=1e-6)
+        constrained = [0, 1, 2] if ct == "rolling_twist" else [0, 1, 2, 5]
+        assert np.abs(res.contact_velocity[..., constrained]).max() < 1e-6
+
+
+@pytest.mark.parametrize("tip", [Sphere(0.012), Ellipsoid([0.008, 0.010, 0.014]), Capsule(0.012, 0.010)], ids=repr)
+@pytest.mark.parametrize("colat_deg", [0.0, 0.5, 2.0])
+def test_contacts_at_and_near_the_apex(tip, colat_deg):
+    sc = Scene.uniform([tip] * 3, "rolling_twist")
+    u = np.array([[0.3, np.deg2rad(colat_deg)], [2.0, np.deg2rad(colat_deg)], [-1.0, np.deg2rad(1.0)]])
+    log, tr = synthetic_log(sc, u, m=30, rng=7)
+    res = identify(log, sc)
+    assert err(res, tr).max() < 1e-6
+    # and from a start 20 degrees away on the other side of the pole
+    res2 = identify(log, sc, u0=u + np.array([np.pi, np.deg2rad(20)]))
+    assert err(res2, tr).max() < 1e-6
+
+
+def test_sliding_identifies_nothing_below_four_fingers_and_normals_up_to_sign_above():
+    for n in (2, 3):
+        sc = scene(n, "sliding")
+        log, _ = synthetic_log(sc, m=30, rng=n)
+        res = identify(log, sc)
+        assert not res.identifiable.any()
+        assert res.status is Status.NOT_IDENTIFIABLE
+        assert res.report.total_rank == 0
+        assert np.all(np.isinf(res.point_cov_tip))
+    sc = scene(4, "sliding", [Sphere(0.012)] * 4)
+    log, tr = synthetic_log(sc, m=40, rng=9)
+    res = identify(log, sc)
+    assert res.report.total_rank == 8  # normals determined ...
+    dots = np.abs(np.sum(res.normal_world * tr["normal_world"], axis=-1))
+    np.testing.assert_allclose(dots, 1.0, atol=1e-6)  # ... up to sign
+    assert any(a.differs.any() for a in res.report.alternatives)  # the sign flips are reported
+    assert not res.identifiable.all()
+
+
+def test_rigid_motion_determines_nothing():
+    sc = scene(3)
+    log, _ = synthetic_log(sc, m=30, rng=3, rigid=True)
+    res = identify(log, sc)
+    assert res.status is Status.NOT_IDENTIFIABLE and not res.identifiable.any()
+    assert res.report.total_rank == 0
+
+
+def test_two_fingers_with_twist_mirror_ambiguity_from_one_configuration():
+    sc = scene(2)
+    log, tr = synthetic_log(sc, m=40, rng=3, pose_spread=0.0)
+    res = identify(log, sc)
+    assert res.report.constraints_per_sample == 1
+    assert not res.identifiable.all()
+    assert len(res.report.alternatives) >= 3  # each contact mirrored along the line through both
+    # every reported solution fits: the truth is among them
+    cands = [res.contact_point_tip] + [a.contact_point_tip for a in res.report.alternatives]
+    assert min(np.linalg.norm(c - tr["contact_point_tip"], axis=-1).max() for c in cands) < 1e-6
+    # with varied configurations the mirror no longer fits: identified
+    log, tr = synthetic_log(sc, m=40, rng=3, pose_spread=0.1)
+    res = identify(log, sc)
+    assert res.identifiable.all() and err(res, tr).max() < 1e-6
+
+
+def test_constraint_counts_and_paper_table():
+    assert paper_case(3, 3) == 2 and paper_case(2, 3) == 3 and paper_case(6, 3) == 1 and paper_case(3, 4) == 1
+    for ct in TYPES:
+        for n in (2, 3, 4, 5):
+            sol = solvability(scene(n, ct))
+            assert sol.per_sample == min(expected_constraints(n, ct), 2 * n), (ct, n)
+    # the paper's counting calls n = 2 with twist underdetermined; the rank says otherwise
+    sol = solvability(scene(2))
+    assert sol.paper_case == 3 and sol.determined == 4
+
+
+def test_noise_errors_agree_with_reported_covariance():
+    sc = scene(3, "rolling_twist", [Sphere(0.012)] * 3)
+    d2 = []
+    for k in range(40):
+        log, tr = synthetic_log(sc, m=60, rng=1000 + k, noise=0.02)
+        res = identify(log, sc, u0=tr["u"])
+        for i in range(3):
+            e = res.contact_point_tip[i] - tr["contact_point_tip"][i]
+            d2.append(e @ np.linalg.pinv(res.point_cov_tip[i], rcond=1e-8) @ e)
+    d2 = np.array(d2)
+    # chi-square with 2 degrees of freedom: mean 2, 95 % below 5.99
+    assert 1.6 < d2.mean() < 2.5
+    assert 0.9 < np.mean(d2 < 5.99) < 0.99
+
+
+def test_agrees_with_least_squares_over_all_unknowns():
+    sc = scene(3, "rolling_twist", [Sphere(0.012)] * 3)
+    log, tr = synthetic_log(sc, m=12, rng=2, noise=0.01)
+    pb = Problem.from_log(log, sc)
+    res = identify(log, sc, u0=tr["u"])
+    u_ls, out = _baseline.solve(pb, tr["u"])
+    # same minimum; least_squares (finite-difference Jacobian) stops slightly above it
+    np.testing.assert_allclose(u_ls, res.u, atol=1e-5)
+    assert res.cost <= 2 * out.cost * (1 + 1e-12)
+    np.testing.assert_allclose(2 * out.cost, res.cost, rtol=1e-8)
+
+
+def _transform_log(log, Rw, tw, scale=1.0):
+    return FingertipLog(
+        log.t,
+        scale * (np.einsum("ij,mfj->mfi", Rw, log.tip_pos) + tw),
+        np.einsum("ij,mfjk->mfik", Rw, log.tip_rot),
+        scale * np.einsum("ij,mfj->mfi", Rw, log.tip_lin_vel),
+        np.einsum("ij,mfj->mfi", Rw, log.tip_ang_vel),
+        log.finger_names,
+    )
+
+
+@pytest.fixture(scope="module")
+def noisy_case():
+    sc = Scene(("a", "b", "c", "d"), TIPS[:4], ("rolling_twist", "rolling", "rolling_twist", "rolling"))
+    log, tr = synthetic_log(sc, m=40, rng=11, noise=0.01)
+    log = FingertipLog(log.t, log.tip_pos, log.tip_rot, log.tip_lin_vel, log.tip_ang_vel, log.finger_names)
+    opts = IdentifyOptions(step_tol=1e-15, cost_tol=1e-16)
+    return sc, log, tr, opts, identify(log, sc, options=opts)
+
+
+def test_invariance_to_world_frame(noisy_case):
+    sc, log, tr, opts, base = noisy_case
+    Rw = Rotation.from_rotvec([0.3, -1.2, 2.0]).as_matrix()
+    tw = np.array([0.4, -0.7, 1.3])
+    res = identify(_transform_log(log, Rw, tw), sc, options=opts)
+    np.testing.assert_allclose(res.contact_point_tip, base.contact_point_tip, rtol=1e-9, atol=1e-9 * sc.L)
+    np.testing.assert_allclose(res.contact_point_world, np.einsum("ij,mfj->mfi", Rw, base.contact_point_world) + tw, atol=1e-9 * sc.L)
+    np.testing.assert_allclose(res.cost, base.cost, rtol=1e-9)
+    # object twist: the velocity of the object point at a contact, rotated
+    c = base.contact_point_world[:, 0]
+    v_c = base.object_lin_vel + np.cross(base.object_ang_vel, c)
+    c2 = res.contact_point_world[:, 0]
+    v_c2 = res.object_lin_vel + np.cross(res.object_ang_vel, c2)
+    np.testing.assert_allclose(v_c2, v_c @ Rw.T, atol=1e-9 * np.abs(v_c).max())
+
+
+def test_invariance_to_finger_order(noisy_case):
+    sc, log, tr, opts, base = noisy_case
+    perm = [2, 0, 3, 1]
+    res = identify(log.select(perm), sc.select(perm), options=opts)
+    np.testing.assert_allclose(res.contact_point_tip, base.contact_point_tip[perm], rtol=1e-9, atol=1e-9 * sc.L)
+    np.testing.assert_allclose(res.cost, base.cost, rtol=1e-9)
+
+
+def test_invariance_to_unit_of_length(noisy_case):
+    sc, log, tr, opts, base = noisy_case
+    k = 1000.0  # millimetres
+    res = identify(_transform_log(log, np.eye(3), np.zeros(3), k), sc.scaled(k), options=opts)
+    np.testing.assert_allclose(res.contact_point_tip, k * base.contact_point_tip, rtol=1e-9, atol=1e-9 * k * sc.L)
+    np.testing.assert_allclose(res.u, base.u, atol=1e-9)
+    np.testing.assert_allclose(res.cost, base.cost, rtol=1e-9)
+    np.testing.assert_allclose(res.point_cov_tip, k**2 * base.point_cov_tip, rtol=1e-6)
+
+
+def test_start_at_optimum_and_bad_input():
+    sc = scene(3)
+    log, tr = synthetic_log(sc, m=10, rng=1)
+    res = identify(log, sc, u0=tr["u"])
+    assert res.status is Status.ZERO_COST and res.iterations == 0
+    with pytest.raises(InputError, match="u0"):
+        identify(log, sc, u0=np.zeros((2, 2)))
+    with pytest.raises(InputError, match="finger count mismatch"):
+        identify(log, scene(2))
+    with pytest.raises(InputError, match="not a rotation"):
+        FingertipLog(log.t, log.tip_pos, log.tip_rot * 1.01, log.tip_lin_vel, log.tip_ang_vel)
+    bad = log.tip_lin_vel.copy()
+    bad[3, 1, 2] = np.nan
+    with pytest.raises(InputError, match="non-finite"):
+        FingertipLog(log.t, log.tip_pos, log.tip_rot, bad, log.tip_ang_vel)
+    with pytest.raises(InputError, match="no samples"):
+        FingertipLog(log.t[:0], log.tip_pos[:0], log.tip_rot[:0], log.tip_lin_vel[:0], log.tip_ang_vel[:0])

@@ -1,0 +1,66 @@
+"""MuJoCo validation scene: real rolling, low penetration, right truth mapping (short simulations)."""
+
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+from kincontact.logs import JointLog  # noqa: E402
+from kincontact.physics import TIP_RADIUS, rolling_distance, run_validation, simulate_allegro  # noqa: E402
+
+
+@pytest.fixture(scope="module", params=["sphere", "box"])
+def sim(request):
+    return simulate_allegro(request.param, duration=2.6, seed=1, progress=False)
+
+
+def test_log_shapes(sim):
+    log, truth = sim
+    assert isinstance(log, JointLog)
+    assert log.joint_names == tuple(f"joint_{i}.0" for i in range(16))
+    assert log.q.shape == log.qd.shape == (log.m, 16)
+    assert np.allclose(np.diff(log.t), 1 / 200, atol=1e-9)
+    assert truth["contact_point_tip"].shape == (log.m, 4, 3) and truth["in_contact"].shape == (log.m, 4)
+
+
+def test_grasp_holds_and_rolls(sim):
+    _, truth = sim
+    inc = truth["in_contact"]
+    assert inc.mean(axis=0).min() > 0.9
+    roll = rolling_distance(truth)
+    assert np.all(np.nanmax(roll, axis=0) > 1.0e-3)  # every tip: the contact moved > 1 mm in a segment
+    pen = truth["penetration"][inc]
+    assert np.median(pen) < 0.1e-3 and pen.max() < 0.5e-3
+    assert np.nanmedian(truth["slip_speed"][inc]) < 2e-3  # m/s: mostly rolling, little slip
+
+
+def test_truth_mapping(sim):
+    log, truth = sim
+    inc = truth["in_contact"]
+    pt = truth["contact_point_tip"][inc]
+    pen = truth["penetration"][inc]
+    # on the tip sphere to within the penetration depth, outward normal = radial direction
+    assert np.all(np.abs(np.linalg.norm(pt, axis=-1) - TIP_RADIUS) <= pen + 1e-7)
+    assert np.allclose(truth["normal_tip"][inc], pt / np.linalg.norm(pt, axis=-1, keepdims=True), atol=1e-3)
+    # world and tip coordinates agree through MuJoCo's tip poses
+    R, P = truth["tip_rot"], truth["tip_pos"]
+    pw = np.einsum("mfij,mfj->mfi", R, truth["contact_point_tip"]) + P
+    assert np.allclose(pw[inc], truth["contact_point_world"][inc], atol=1e-12)
+    # the logged joint angles reproduce MuJoCo's tip poses through the kinematic adapter
+    from kincontact.models import load_hand
+
+    hand = load_hand("allegro_right", backend="mujoco")
+    Rh, Ph = hand.tip_poses(log.q[::20])
+    assert np.abs(Ph - P[::20]).max() < 1e-9 and np.abs(Rh - R[::20]).max() < 1e-9
+    # normal points from the tip towards the object
+    to_obj = truth["object_pos"][:, None, :] - truth["contact_point_world"]
+    assert np.all(np.einsum("mfi,mfi->mf", to_obj, truth["normal_world"])[inc] > 0)
+
+
+def test_encoder_noise_and_validation_smoke(tmp_path):
+    log, truth = simulate_allegro("sphere", duration=1.0, seed=2, encoder_noise=1e-4, progress=False)
+    assert np.std(log.q - truth["q_true"]) == pytest.approx(1e-4, rel=0.2)
+    text = run_validation(tmp_path / "v", quick=True, objects=("sphere",))
+    assert "sphere" in text and (tmp_path / "v" / "errors_sphere.png").is_file()
+    with pytest.raises(Exception, match="overwrite"):
+        run_validation(tmp_path / "v", quick=True, objects=("sphere",))
