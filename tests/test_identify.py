@@ -189,7 +189,7 @@ def noisy_case():
     sc = Scene(("a", "b", "c", "d"), TIPS[:4], ("rolling_twist", "rolling", "rolling_twist", "rolling"))
     log, tr = synthetic_log(sc, m=40, rng=11, noise=0.01)
     log = FingertipLog(log.t, log.tip_pos, log.tip_rot, log.tip_lin_vel, log.tip_ang_vel, log.finger_names)
-    opts = IdentifyOptions(step_tol=1e-15, cost_tol=1e-16)
+    opts = IdentifyOptions(step_tol=1e-14, cost_tol=0.0, grad_tol=0.0)
     return sc, log, tr, opts, identify(log, sc, options=opts)
 
 

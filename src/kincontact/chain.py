@@ -569,7 +569,7 @@ def dlr_hand_ii(tip_radius: float = DLR_TIP_RADIUS) -> ChainHand:
     Hand (= world) frame: the palm lies in the x-y plane, +z is the palm normal pointing to the grasped
     object ("in front of the palm"), the palm centre is the origin. Each finger's base sits on the palm at
 
-    * index  ``(+0.0125, +0.045, 0)`` m, middle ``(-0.0125, +0.045, 0)`` m (side by side, 25 mm apart),
+    * index ``(+0.015, +0.045, 0)`` m, middle ``(-0.015, +0.045, 0)`` m (side by side, 30 mm apart),
       both pointing along +y when straight;
     * thumb ``(0, -0.045, 0)`` m, pointing along -y, i.e. opposed to index and middle across the palm.
 
@@ -617,8 +617,8 @@ def dlr_hand_ii(tip_radius: float = DLR_TIP_RADIUS) -> ChainHand:
     return ChainHand(
         [
             finger("thumb", [0.0, -0.045, 0.0], -ey),
-            finger("index", [0.0125, 0.045, 0.0], ey),
-            finger("middle", [-0.0125, 0.045, 0.0], ey),
+            finger("index", [0.015, 0.045, 0.0], ey),
+            finger("middle", [-0.015, 0.045, 0.0], ey),
         ],
         name="dlr_hand_ii_like",
     )

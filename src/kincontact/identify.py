@@ -259,16 +259,18 @@ def levenberg_marquardt(problem: Problem, s0: np.ndarray, options: IdentifyOptio
         sub = evaluate(problem, s_try)
         pred = -(np.einsum("gi,gi->g", st.reshape(len(idx), -1), Jte[idx]) * 2 + np.einsum("gi,gij,gj->g", st.reshape(len(idx), -1), A, st.reshape(len(idx), -1)))
         gain = (cost[idx] - sub.cost) / np.maximum(pred, 1e-300)
-        ok = sub.cost < cost[idx]
+        # accept a decrease, or (at round-off level of the cost) a step that shrinks the gradient
+        flat = sub.cost <= cost[idx] * (1 + 64 * np.finfo(float).eps)
+        ok = (sub.cost < cost[idx]) | (flat & (np.linalg.norm(sub.Jte, axis=1) < 0.5 * np.linalg.norm(Jte[idx], axis=1)))
         iters[idx] += 1
         for k, g in enumerate(idx):
             if ok[k]:
-                rel = (cost[g] - sub.cost[k]) / max(cost[g], 1e-300)
+                rel = abs(cost[g] - sub.cost[k]) / max(cost[g], 1e-300)
                 s[g] = s_try[k]
                 cost[g] = sub.cost[k]
                 JtJ[g] = sub.JtJ[k]
                 Jte[g] = sub.Jte[k]
-                lam[g] *= max(1.0 / 3.0, 1.0 - (2.0 * gain[k] - 1.0) ** 3)
+                lam[g] *= max(1.0 / 3.0, 1.0 - (2.0 * min(gain[k], 2.0) - 1.0) ** 3)
                 nu[g] = 2.0
                 if cost[g] <= options.zero_cost_rtol * energy:
                     status[g], active[g] = Status.ZERO_COST, False

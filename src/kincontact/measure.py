@@ -40,7 +40,7 @@ from .logs import FingertipLog
 from .scene import Scene
 from .surfaces import tangent_basis
 
-__all__ = ["Problem", "Evaluation", "evaluate", "retract", "RANK_RTOL"]
+__all__ = ["Problem", "Evaluation", "evaluate", "retract", "whitening", "RANK_RTOL", "COV_FLOOR"]
 
 #: eigenvalues of the object-twist normal matrix below this fraction of the largest are treated as null
 RANK_RTOL = 1e-11
@@ -75,6 +75,8 @@ class Problem:
     W: np.ndarray
     A: np.ndarray
     energy: float
+    mask: np.ndarray | None = None
+    """Optional ``(m, n)`` weights in {0, 1}: fingers with 0 are left out of that sample."""
 
     @property
     def m(self) -> int:
@@ -119,36 +121,48 @@ class Problem:
                 if not np.all(np.isfinite(a)):
                     raise InputError(f"{name}: contains non-finite values")
             check_rotations(R, "tip_rot")
+        W = whitening(scene, m, n, twist_cov)
+        return cls.build(scene, R, p, V, W)
+
+    @classmethod
+    def build(cls, scene: Scene, R, p, V, W, mask=None) -> "Problem":
+        """Assemble from checked arrays and a whitening ``W (m, n, 6, 6)`` (the lean path, no checks)."""
         centroid = p.mean(axis=1)
         r = p - centroid[:, None, :]
-        if twist_cov is None:
-            w = np.concatenate([np.full(3, 1.0 / scene.L), np.ones(3)])
-            W = np.broadcast_to(np.diag(w), (m, n, 6, 6))
-        else:
-            C = np.broadcast_to(np.asarray(twist_cov, dtype=float), (m, n, 6, 6))
-            # regularise: a finger with fewer than six joints has a singular twist covariance; add
-            # COV_FLOOR of the largest eigenvalue (in the default weighting diag(L² I, I)) isotropically
-            D = np.concatenate([np.full(3, scene.L), np.ones(3)])
-            Cn = C / D[:, None] / D[None, :]
-            top = np.linalg.eigvalsh(Cn)[..., -1]
-            Cn = Cn + (COV_FLOOR * top)[..., None, None] * np.eye(6)
-            try:
-                Lc = np.linalg.cholesky(Cn)
-            except np.linalg.LinAlgError:
-                raise InputError("twist_cov: covariance matrices must be symmetric positive semidefinite") from None
-            W = np.linalg.inv(Lc) / D[None, :]
-        X = np.zeros((m, n, 6, 6))
+        X = np.zeros(r.shape[:2] + (6, 6))
         X[..., :3, :3] = np.eye(3)
         X[..., 3:, 3:] = np.eye(3)
         X[..., :3, 3:] = -skew(r)
         A = W @ X
-        z = np.einsum("mfij,mfj->mfi", W, V)
-        return cls(scene, R, r, centroid, z, np.ascontiguousarray(W), A, float(np.sum(z**2)))
+        z = (W @ V[..., None])[..., 0]
+        return cls(scene, R, r, centroid, z, W, A, float(np.sum(z**2)), mask)
+
 
     def subset(self, idx) -> "Problem":
         """The problem restricted to some samples."""
         z = self.z[idx]
-        return Problem(self.scene, self.R[idx], self.r[idx], self.centroid[idx], z, self.W[idx], self.A[idx], float(np.sum(z**2)))
+        mask = None if self.mask is None else self.mask[idx]
+        return Problem(self.scene, self.R[idx], self.r[idx], self.centroid[idx], z, self.W[idx], self.A[idx], float(np.sum(z**2)), mask)
+
+
+def whitening(scene: Scene, m: int, n: int, twist_cov=None) -> np.ndarray:
+    """Whitening ``W (m, n, 6, 6)`` with ``W^T W = C^{-1}`` for twist covariances ``C`` (``LOCAL_WORLD_ALIGNED``).
+
+    Default ``C = diag(L² I, I)``. A given covariance is floored by ``COV_FLOOR`` of its largest
+    eigenvalue in that metric, since a finger with fewer than six joints has a singular twist covariance.
+    """
+    D = np.concatenate([np.full(3, scene.L), np.ones(3)])
+    if twist_cov is None:
+        return np.broadcast_to(np.diag(1.0 / D), (m, n, 6, 6))
+    C = np.broadcast_to(np.asarray(twist_cov, dtype=float), (m, n, 6, 6))
+    Cn = C / D[:, None] / D[None, :]
+    top = np.linalg.eigvalsh(Cn)[..., -1]
+    Cn = Cn + (COV_FLOOR * top)[..., None, None] * np.eye(6)
+    try:
+        Lc = np.linalg.cholesky(Cn)
+    except np.linalg.LinAlgError:
+        raise InputError("twist_cov: covariance matrices must be symmetric positive semidefinite") from None
+    return np.linalg.inv(Lc) / D[None, :]
 
 
 @dataclass
@@ -164,6 +178,9 @@ class Evaluation:
     c_tip: np.ndarray  # (G, n, 3) contact point, tip coordinates
     dc_tip: np.ndarray  # (G, n, 3, 2) derivative of c_tip w.r.t. the tangent step
     rank: np.ndarray | None  # (G, m) rank of the object-twist normal matrix (with exact_rank)
+    Hf: np.ndarray | None = None  # (G, m, n, 6, 6) per-finger parts of the object-twist normal matrix
+    gf: np.ndarray | None = None  # (G, m, n, 6) per-finger parts of its right-hand side
+    cf: np.ndarray | None = None  # (G, m, n) per-finger z^T P z
     JtJ: np.ndarray | None = None  # (G, 2n, 2n)
     Jte: np.ndarray | None = None  # (G, 2n)
     J: np.ndarray | None = None  # (G, m, n, 6, 2n) Jacobian of the whitened residual (variable projection)
@@ -237,11 +254,15 @@ def evaluate(
         P[:, :, idx] = np.eye(6) - B @ Bp
         Bpinv[ct] = Bp
         Ts[ct] = T
+    if problem.mask is not None:
+        P *= problem.mask[None, :, :, None, None]
     # object-twist normal equations, rank revealing
     PA = P @ A[None]  # (G, m, n, 6, 6)
     At = np.swapaxes(A, -1, -2)[None]
-    H = (At @ PA).sum(axis=2)
-    g = (np.swapaxes(PA, -1, -2) @ z[None, ..., None]).sum(axis=2)[..., 0]
+    Hf = At @ PA
+    gf = (np.swapaxes(PA, -1, -2) @ z[None, ..., None])[..., 0]
+    H = Hf.sum(axis=2)
+    g = gf.sum(axis=2)
     if exact_rank:
         Hp, rank = _pinv_sym(H)
         V = (Hp @ g[..., None])[..., 0]
@@ -256,7 +277,7 @@ def evaluate(
         wg = (Bpinv[ct] @ q[:, :, idx, :, None])[..., 0]
         for k, i in enumerate(idx):
             w[i] = wg[:, :, k]
-    out = Evaluation(cost, e, V, w, d, nw, c_tip, dc_tip, rank)
+    out = Evaluation(cost, e, V, w, d, nw, c_tip, dc_tip, rank, Hf, gf, np.sum(z[None] * (P @ z[None, ..., None])[..., 0], axis=-1))
     if not need_j:
         return out
 
@@ -273,14 +294,20 @@ def evaluate(
     h = (W[None, :, :, None] @ h[..., None])[..., 0]
     Ph = (P[:, :, :, None] @ h[..., None])[..., 0]  # (G, m, n, 2, 6)
     u = (np.swapaxes(PA, -1, -2)[:, :, :, None] @ Ph[..., None])[..., 0]  # (G, m, n, 2, 6)
-    t = Hp @ u.reshape(G, m, 2 * n, 6).swapaxes(-1, -2)  # (G, m, 6, 2n)
-    J = PA @ t[:, :, None]  # (G, m, n, 6, 2n)
+    U = u.reshape(G, m, 2 * n, 6)
+    t = Hp @ np.swapaxes(U, -1, -2)  # (G, m, 6, 2n)
+    # J^T J = Σ_samples [blockdiag(Ph Ph^T) - U H^+ U^T];  J^T e = Σ_samples [t^T (g - H V) - Ph·e_i]
+    blocks = (Ph @ np.swapaxes(Ph, -1, -2)).sum(axis=1)  # (G, n, 2, 2)
+    JtJ = -(U @ t).sum(axis=1)
     ar = np.arange(n)
-    J.reshape(G, m, n, 6, n, 2)[:, :, ar, :, ar, :] -= np.moveaxis(np.swapaxes(Ph, -1, -2), 2, 0)
-    Jr = J.reshape(G, m * n * 6, 2 * n)
-    out.JtJ = np.swapaxes(Jr, -1, -2) @ Jr
-    out.Jte = (np.swapaxes(Jr, -1, -2) @ e.reshape(G, -1, 1))[..., 0]
+    JtJ.reshape(G, n, 2, n, 2)[:, ar, :, ar, :] += np.moveaxis(blocks, 1, 0)
+    rV = g - (H @ V[..., None])[..., 0]  # zero up to round-off at the solved object twist
+    Jte = (np.swapaxes(t, -1, -2) @ rV[..., None])[..., 0].sum(axis=1) - np.sum(Ph * e[:, :, :, None, :], axis=(1, 4)).reshape(G, 2 * n)
+    out.JtJ = 0.5 * (JtJ + np.swapaxes(JtJ, -1, -2))
+    out.Jte = Jte
     if full_jacobian:
+        J = PA @ t[:, :, None]  # (G, m, n, 6, 2n)
+        J.reshape(G, m, n, 6, n, 2)[:, :, ar, :, ar, :] -= np.moveaxis(np.swapaxes(Ph, -1, -2), 2, 0)
         out.J = J
     return out
 

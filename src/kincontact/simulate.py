@@ -730,8 +730,8 @@ def simulate_grasp(
 # scenarios
 # ---------------------------------------------------------------------------------------------------
 #: joint angles (rad) near the paper grasp of a 35 mm sphere with the built-in hand (a solver seed)
-_PAPER_Q_GUESS = np.deg2rad([0.0, 66.0, 40.0, -16.0, 58.0, 51.0, 16.0, 58.0, 51.0])
-_PAPER_CENTRE = np.array([0.0, 0.0, 0.07])
+_PAPER_Q_GUESS = np.deg2rad([0.0, 66.0, 48.0, -18.0, 58.0, 59.0, 18.0, 58.0, 59.0])
+_PAPER_CENTRE = np.array([0.0, 0.0, 0.05])
 
 
 def paper_motion(center0, scale: float = 1.0) -> SegmentedSinusoidalMotion:

@@ -1,0 +1,420 @@
+"""Online contact observer (paper section 4): track rolling contacts sample by sample.
+
+Each cycle takes one sample of fingertip poses and ``LOCAL_WORLD_ALIGNED`` twists
+(``docs/conventions.md``) and returns the contact estimate for that instant:
+
+1. **Dynamic step** (from the previous cycle to this one): every contact moves over its fingertip with
+   Montana's contact equation ``ċ_f = (S_f + S_o)⁻¹ (ω × n + S_o v)`` (:func:`kincontact.contact.rolling_rates`)
+   driven by the previous cycle's estimated relative twist; the object's shape operator ``S_o`` is that of
+   a sphere of curvature ``object_curvature`` (0: a plane, the paper's choice). The covariance is carried
+   along and grows by the process noise (eq. 11's ``C_z``).
+2. **Levenberg–Marquardt step** on ``χ = |residual|²/σ² + |d(s)|²_{P⁻¹}``: the measurement term is the
+   inconsistency of :mod:`kincontact.measure` for this sample (object twist and contact velocities
+   eliminated), the second the prior from the dynamic step. The posterior covariance is the inverse of
+   χ's Gauss–Newton Hessian.
+3. **Consistency check** per finger: the increase of the fit's cost when the finger is added to the
+   others (a leave-one-out test, exact from per-finger parts of the normal equations). A finger whose
+   increase is both statistically significant and a sizeable part of its own measured motion is flagged
+   inconsistent (lifted off, slipping) and left out of this cycle's estimate.
+
+:class:`Observer` is the streaming interface (one sample in, one :class:`Estimate` out); :func:`observe`
+runs it over a log and returns the same numbers as arrays.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.stats import chi2
+
+from ._validate import as_array, check_rotations
+from .contact import ContactType, rolling_rates
+from .errors import InputError
+from .logs import FingertipLog
+from .measure import Problem, evaluate, retract, whitening
+from .scene import Scene
+from .surfaces import direction_from_params, params_from_direction, tangent_basis
+
+__all__ = ["ObserverOptions", "Estimate", "Observer", "ObserverResult", "observe"]
+
+
+@dataclass(frozen=True)
+class ObserverOptions:
+    """Settings of the :class:`Observer` (angles in rad of ray direction, times in s)."""
+
+    prior_std: float = np.deg2rad(10.0)
+    """Initial standard deviation of each contact's tangent coordinates."""
+    process_std: float = 0.02
+    """Random-walk process noise of the contacts, rad/√s."""
+    rolling_rate_uncertainty: float = 0.3
+    """Relative uncertainty of the predicted rolling (the object's curvature is rarely known)."""
+    object_curvature: float = 0.0
+    """Curvature (1/m) of the object at the contacts used by the dynamic step; 0 = plane (the paper)."""
+    measurement_std: float | None = None
+    """Scale σ of the whitened residual. None: 1 with a given twist covariance, else estimated online."""
+    min_relative_std: float = 1e-7
+    """Lower bound of an estimated σ relative to the RMS of the whitened twists."""
+    max_iter: int = 3
+    """Levenberg–Marquardt iterations per cycle."""
+    false_alarm: float = 1e-4
+    """False-alarm probability of the per-finger consistency test."""
+    min_inconsistency: float = 0.05
+    """... and the inconsistency must exceed this fraction of the finger's own whitened twist energy."""
+    noise_memory: float = 50.0
+    """Number of cycles over which the online noise estimate averages."""
+    init_window: int = 40
+    """Samples used by :func:`observe` to initialise by batch identification when no ``u0`` is given."""
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The observer's estimate at one instant (finger index first).
+
+    ``s (n, 3)`` ray directions, ``u (n, 2)`` chart parameters (rad), ``contact_point_tip (n, 3)`` m,
+    ``contact_point_world (n, 3)`` m, ``normal_world (n, 3)``, ``point_cov_tip (n, 3, 3)`` m²,
+    ``object_lin_vel (3,)`` m/s and ``object_ang_vel (3,)`` rad/s (``WORLD``), ``consistent (n,)``,
+    ``inconsistency (n,)`` (leave-one-out cost increase in units of σ²), ``iterations``.
+    """
+
+    t: float
+    s: np.ndarray
+    u: np.ndarray
+    contact_point_tip: np.ndarray
+    contact_point_world: np.ndarray
+    normal_world: np.ndarray
+    point_cov_tip: np.ndarray
+    object_lin_vel: np.ndarray
+    object_ang_vel: np.ndarray
+    consistent: np.ndarray
+    inconsistency: np.ndarray
+    iterations: int
+
+
+class Observer:
+    """Streaming contact observer for one scene (see the module docstring).
+
+    ``u0 (n, 2)``: initial chart parameters (rad) or ``s0 (n, 3)``: initial ray directions; ``P0``:
+    optional initial covariance ``(2n, 2n)`` of the tangent coordinates.
+    """
+
+    def __init__(self, scene: Scene, u0=None, *, s0=None, options: ObserverOptions | None = None, P0=None):
+        self.scene = scene
+        self.options = options or ObserverOptions()
+        n = scene.n
+        if s0 is None:
+            if u0 is None:
+                raise InputError("Observer: an initial estimate u0 (n, 2) or s0 (n, 3) is needed")
+            u0 = as_array(u0, "u0", (n, 2))
+            s0 = direction_from_params(u0)
+        s0 = as_array(s0, "s0", (n, 3))
+        self.s = s0 / np.linalg.norm(s0, axis=-1, keepdims=True)
+        self.P = np.eye(2 * n) * self.options.prior_std**2 if P0 is None else as_array(P0, "P0", (2 * n, 2 * n)).copy()
+        self._t = None
+        self._rel = None  # (w_rel (n,3) world, v_rel (n,3) world, R (n,3,3)) of the last cycle
+        self._in_contact = np.ones(n, dtype=bool)
+        self._sigma2 = None if self.options.measurement_std is None else self.options.measurement_std**2
+        self._W0 = whitening(scene, 1, n, None)
+        self._chi = [chi2.ppf(1 - self.options.false_alarm, k) for k in range(1, 7 * n)]
+
+    # ---- the cycle ---------------------------------------------------------------------------
+    def update(self, t: float, R: np.ndarray, p: np.ndarray, twists: np.ndarray, twist_cov=None, *, check: bool = True) -> Estimate:
+        """One cycle with the sample at time ``t`` (s): ``R (n,3,3)`` world ← tip, ``p (n,3)`` m, ``twists (n,6)``
+        ``LOCAL_WORLD_ALIGNED`` (v, ω); optional ``twist_cov (n,6,6)``. Returns the :class:`Estimate` at ``t``."""
+        sc, opt = self.scene, self.options
+        n = sc.n
+        if check:
+            R = as_array(R, "tip_rot", (n, 3, 3))
+            check_rotations(R, "tip_rot")
+            p = as_array(p, "tip_pos", (n, 3))
+            twists = as_array(twists, "twists", (n, 6))
+            if self._t is not None and not t > self._t:
+                raise InputError(f"observer: time must increase (got {t} after {self._t})")
+        if self._t is not None:
+            self._predict(t - self._t)
+        self._t = float(t)
+        known = twist_cov is not None or opt.measurement_std is not None
+        W = self._W0 if twist_cov is None else whitening(sc, 1, n, np.asarray(twist_cov)[None])
+        pb = Problem.build(sc, R[None], p[None], twists[None], W)
+        energy_f = np.sum(pb.z[0] ** 2, axis=-1)  # (n,)
+        sigma2 = 1.0 if twist_cov is not None and opt.measurement_std is None else self._noise(pb)
+
+        s, P, ev, iters = self._lm(pb, sigma2, None)
+        stat, dof = self._leave_one_out(ev)
+        thr = np.array([self._chi[max(d, 1) - 1] for d in dof])
+        bad = (stat > thr) & (stat * sigma2 > opt.min_inconsistency * energy_f) & (dof > 0)
+        if n == 2 and bad.any():
+            bad[:] = True
+        if bad.any():
+            mask = (~bad).astype(float)[None]
+            pb = Problem(sc, pb.R, pb.r, pb.centroid, pb.z, pb.W, pb.A, pb.energy, mask)
+            s, P, ev, it2 = self._lm(pb, sigma2, None)
+            iters += it2
+        self.s, self.P = s, P
+        self._in_contact = ~bad
+        if not known:
+            self._learn_noise(ev, bad)
+        # quantities of eq. 10 and what the next dynamic step needs
+        V = ev.V[0, 0]
+        w_o = V[3:]
+        v_o = V[:3] - np.cross(w_o, pb.centroid[0])
+        c_tip = ev.c_tip[0]
+        cw = p + np.einsum("fij,fj->fi", R, c_tip)
+        w_f = twists[:, 3:]
+        v_f_at_c = twists[:, :3] + np.cross(w_f, cw - p)
+        v_o_at_c = v_o + np.cross(w_o, cw)
+        self._rel = (w_o - w_f, v_o_at_c - v_f_at_c, R)
+        dc = ev.dc_tip[0]
+        cov = np.einsum("fia,fab,fjb->fij", dc, np.stack([P[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] for i in range(n)]), dc)
+        return Estimate(
+            t=float(t),
+            s=s.copy(),
+            u=params_from_direction(s),
+            contact_point_tip=c_tip.copy(),
+            contact_point_world=cw,
+            normal_world=ev.normal[0, 0].copy(),
+            point_cov_tip=cov,
+            object_lin_vel=v_o,
+            object_ang_vel=w_o.copy(),
+            consistent=~bad,
+            inconsistency=stat,
+            iterations=iters,
+        )
+
+    # ---- pieces ------------------------------------------------------------------------------
+    def _lm(self, pb: Problem, sigma2: float, _unused):
+        n = self.scene.n
+        s_pred = self.s
+        E_pred = tangent_basis(s_pred)
+        Lam = np.linalg.inv(self.P)
+        s = s_pred.copy()
+        lam = 1e-6
+        ev = evaluate(pb, s[None])
+        chi = ev.cost[0] / sigma2
+        iters = 0
+        H = None
+        for _ in range(self.options.max_iter):
+            E_s = tangent_basis(s)
+            T = _blockdiag(np.einsum("fia,fib->fab", E_pred, E_s))
+            d = np.einsum("fia,fi->fa", E_pred, s - s_pred).reshape(-1)
+            H = ev.JtJ[0] / sigma2 + T.T @ Lam @ T
+            g = ev.Jte[0] / sigma2 + T.T @ Lam @ d
+            chi_tot = chi + d @ Lam @ d
+            step = -np.linalg.solve(H + lam * np.diag(np.diag(H)), g)
+            if np.abs(step).max() < 1e-13:
+                break
+            s_try = retract(s[None], step.reshape(1, n, 2))[0]
+            ev_try = evaluate(pb, s_try[None])
+            d_try = np.einsum("fia,fi->fa", E_pred, s_try - s_pred).reshape(-1)
+            chi_try = ev_try.cost[0] / sigma2 + d_try @ Lam @ d_try
+            iters += 1
+            if chi_try <= chi_tot:
+                s, ev, chi = s_try, ev_try, ev_try.cost[0] / sigma2
+                lam = max(lam / 10, 1e-9)
+            else:
+                lam *= 10
+        E_s = tangent_basis(s)
+        T = _blockdiag(np.einsum("fia,fib->fab", E_pred, E_s))
+        H = ev.JtJ[0] / sigma2 + T.T @ Lam @ T
+        P = np.linalg.inv(H)
+        return s, 0.5 * (P + P.T), ev, iters
+
+    def _leave_one_out(self, ev):
+        """Cost increase (units of σ²... returned raw here) when each finger joins the others, and its dof."""
+        from .measure import _pinv_sym
+
+        Hf, gf, cf = ev.Hf[0, 0], ev.gf[0, 0], ev.cf[0, 0]
+        n = Hf.shape[0]
+        H, g, c = Hf.sum(0), gf.sum(0), cf.sum()
+        Hp, rk = _pinv_sym(H)
+        cost = c - g @ Hp @ g
+        Hm = H[None] - Hf
+        gm = g[None] - gf
+        Hmp, rkm = _pinv_sym(Hm)
+        cost_m = (c - cf) - np.einsum("fi,fij,fj->f", gm, Hmp, gm)
+        k = np.array([ct.n_free for ct in self.scene.contact_types])
+        dim_all = 6 * n - k.sum() - int(rk)
+        dim_m = 6 * (n - 1) - (k.sum() - k) - rkm
+        inc = np.maximum(cost - cost_m, 0.0)
+        return inc / self._sigma2_current, (dim_all - dim_m).astype(int)
+
+    def _noise(self, pb: Problem) -> float:
+        opt = self.options
+        if opt.measurement_std is not None:
+            s2 = opt.measurement_std**2
+        else:
+            floor = (opt.min_relative_std**2) * pb.energy / pb.z[0].size
+            s2 = floor if self._sigma2 is None else max(self._sigma2, floor)
+        self._sigma2_current = s2
+        return s2
+
+    def _learn_noise(self, ev, bad):
+        n = self.scene.n
+        k = sum(ct.n_free for i, ct in enumerate(self.scene.contact_types) if not bad[i])
+        dim = 6 * int((~bad).sum()) - k - 6
+        if dim <= 0:
+            return
+        est = float(ev.cost[0]) / dim
+        a = 1.0 / self.options.noise_memory
+        self._sigma2 = est if self._sigma2 is None else (1 - a) * self._sigma2 + a * est
+        _ = n
+
+    def _predict(self, dt: float):
+        """Dynamic step over ``dt`` seconds (Montana's contact equations) and covariance propagation."""
+        if self._rel is None or dt <= 0:
+            return
+        sc, opt = self.scene, self.options
+        n = sc.n
+        w_rel, v_rel, R = self._rel
+        s_new = self.s.copy()
+        F = np.zeros((2 * n, 2 * n))
+        Q = np.zeros((2 * n, 2 * n))
+        E_old = tangent_basis(self.s)
+        kap = opt.object_curvature
+        for i, (surf, ct) in enumerate(zip(sc.surfaces, sc.contact_types)):
+            c = surf.point(self.s[i])
+            nrm = surf.normal(c)
+            rate = 0.0
+            if self._in_contact[i]:
+                S_f = surf.shape_operator(c)
+                Pt = np.eye(3) - np.outer(nrm, nrm)
+                S_o = kap * Pt
+                w_tip = R[i].T @ w_rel[i]
+                v_tip = R[i].T @ v_rel[i] if ct is ContactType.SLIDING else np.zeros(3)
+                cdot, _ = rolling_rates(S_f, S_o, nrm, v_tip, w_tip)
+                c_new = c + cdot * dt
+                s_new[i] = c_new / np.linalg.norm(c_new)
+                rate = float(np.linalg.norm(cdot))
+            E_new = tangent_basis(s_new[i])
+            F[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = E_new.T @ E_old[i]
+            q = opt.process_std**2 * dt + (opt.rolling_rate_uncertainty * rate * dt / surf.size) ** 2
+            if not self._in_contact[i]:
+                q += (10 * opt.process_std) ** 2 * dt
+            Q[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = q * np.eye(2)
+        self.s = s_new
+        self.P = F @ self.P @ F.T + Q
+
+
+def _blockdiag(blocks: np.ndarray) -> np.ndarray:
+    n = blocks.shape[0]
+    out = np.zeros((2 * n, 2 * n))
+    for i in range(n):
+        out[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = blocks[i]
+    return out
+
+
+@dataclass(frozen=True)
+class ObserverResult:
+    """Per-sample observer output over a log (sample first, then finger); see :class:`Estimate`.
+
+    ``cycle_time (m,)`` holds the wall-clock seconds of each cycle.
+    """
+
+    finger_names: tuple[str, ...]
+    t: np.ndarray
+    s: np.ndarray
+    u: np.ndarray
+    contact_point_tip: np.ndarray
+    contact_point_world: np.ndarray
+    normal_world: np.ndarray
+    point_cov_tip: np.ndarray
+    object_lin_vel: np.ndarray
+    object_ang_vel: np.ndarray
+    consistent: np.ndarray
+    inconsistency: np.ndarray
+    iterations: np.ndarray
+    cycle_time: np.ndarray
+    init: dict = field(default_factory=dict)
+
+    def to_arrays(self) -> dict:
+        """The ``RESULT.npz`` layout of ``kincontact observe``."""
+        return {
+            "finger_names": np.array(self.finger_names),
+            "t": self.t,
+            "s": self.s,
+            "u": self.u,
+            "contact_point_tip": self.contact_point_tip,
+            "contact_point_world": self.contact_point_world,
+            "normal_world": self.normal_world,
+            "point_cov_tip": self.point_cov_tip,
+            "object_lin_vel": self.object_lin_vel,
+            "object_ang_vel": self.object_ang_vel,
+            "consistent": self.consistent,
+            "inconsistency": self.inconsistency,
+            "iterations": self.iterations,
+            "cycle_time": self.cycle_time,
+        }
+
+    def summary(self) -> str:
+        """A readable summary."""
+        m = len(self.t)
+        lines = [
+            f"observer: {m} samples over {self.t[-1] - self.t[0]:.3f} s, median cycle {np.median(self.cycle_time) * 1e6:.0f} µs",
+            f"{'finger':>16} {'consistent':>10} {'final lon[deg]':>14} {'final colat[deg]':>16} {'std[mm]':>8}",
+        ]
+        for i, name in enumerate(self.finger_names):
+            std = np.sqrt(max(np.trace(self.point_cov_tip[-1, i]), 0)) * 1e3
+            lines.append(
+                f"{name:>16} {100 * self.consistent[:, i].mean():9.1f}% {np.rad2deg(self.u[-1, i, 0]):14.2f} "
+                f"{np.rad2deg(self.u[-1, i, 1]):16.2f} {std:8.3f}"
+            )
+        if self.init:
+            lines.append(f"initialised by {self.init.get('how', '?')}")
+        return "\n".join(lines)
+
+
+def observe(
+    log: FingertipLog,
+    scene: Scene,
+    u0=None,
+    options: ObserverOptions | None = None,
+    progress: bool = False,
+) -> ObserverResult:
+    """Run the :class:`Observer` over a fingertip log (fingers in the scene's order).
+
+    Without ``u0 (n, 2)`` the observer starts from a batch identification over the first
+    ``options.init_window`` samples (a cold start). The streaming :meth:`Observer.update` called on the
+    same samples gives the same numbers.
+    """
+    options = options or ObserverOptions()
+    if log.n != scene.n:
+        raise InputError(f"finger count mismatch: the log has {log.n} fingers, the scene {scene.n}")
+    init = {}
+    if u0 is None:
+        from .identify import identify
+
+        k = min(options.init_window, log.m)
+        res = identify(log.slice(slice(0, k)), scene)
+        u0 = res.u
+        init = {"how": f"batch identification over the first {k} samples ({res.status.value})", "u": res.u}
+    else:
+        init = {"how": "the given u0", "u": np.asarray(u0, dtype=float)}
+    obs = Observer(scene, u0, options=options)
+    m, n = log.m, log.n
+    out = {k: [] for k in ("s", "u", "cp", "cw", "nw", "cov", "vo", "wo", "ok", "inc", "it", "dt")}
+    it = range(m)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc="observer", unit="sample", leave=False)
+    V = log.twists
+    for j in it:
+        t0 = time.perf_counter()
+        e = obs.update(log.t[j], log.tip_rot[j], log.tip_pos[j], V[j], None if log.twist_cov is None else log.twist_cov[j], check=False)
+        out["dt"].append(time.perf_counter() - t0)
+        out["s"].append(e.s)
+        out["u"].append(e.u)
+        out["cp"].append(e.contact_point_tip)
+        out["cw"].append(e.contact_point_world)
+        out["nw"].append(e.normal_world)
+        out["cov"].append(e.point_cov_tip)
+        out["vo"].append(e.object_lin_vel)
+        out["wo"].append(e.object_ang_vel)
+        out["ok"].append(e.consistent)
+        out["inc"].append(e.inconsistency)
+        out["it"].append(e.iterations)
+    a = {k: np.array(v) for k, v in out.items()}
+    return ObserverResult(
+        scene.finger_names, log.t.copy(), a["s"], a["u"], a["cp"], a["cw"], a["nw"], a["cov"], a["vo"], a["wo"], a["ok"], a["inc"], a["it"], a["dt"], init
+    )
