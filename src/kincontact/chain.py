@@ -586,7 +586,7 @@ def dlr_hand_ii(tip_radius: float = DLR_TIP_RADIUS) -> ChainHand:
     +y = z × x, the flexion axis. All joint and tip origin rotations are the identity; the base rotations
     map (x, y, z)_base to (palm normal, sideways, pointing direction).
 
-    Joint limits (rad): abduction ±0.5; flex1 [-0.3, 2.0]; flex2, flex3 [0, 1.9].
+    Joint limits (rad): abduction ±0.75; flex1 [-0.3, 2.0]; flex2, flex3 [0, 1.9].
     """
     l1, l2, l3 = DLR_LINKS
     r = float(tip_radius)
@@ -599,7 +599,7 @@ def dlr_hand_ii(tip_radius: float = DLR_TIP_RADIUS) -> ChainHand:
         yb = np.cross(zb, xb)
         Rb = np.stack([xb, yb, zb], axis=1)
         joints = (
-            Joint(f"{name}_abd", ex, lower=-0.5, upper=0.5),
+            Joint(f"{name}_abd", ex, lower=-0.75, upper=0.75),
             Joint(f"{name}_flex1", ey, lower=-0.3, upper=2.0),
             Joint(f"{name}_flex2", ey, origin_pos=[0, 0, l1], lower=0.0, upper=1.9),
             Joint(f"{name}_flex3", ey, origin_pos=[0, 0, l2], lower=0.0, upper=1.9),

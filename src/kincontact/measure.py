@@ -228,13 +228,14 @@ def evaluate(
     n_tip = np.empty((G, n, 3))
     dc_tip = np.empty((G, n, 3, 2))
     dn_tip = np.empty((G, n, 3, 2))
+    E = tangent_basis(s) if need_j else None
     for i, surf in enumerate(sc.surfaces):
         si = s[:, i]
         ci = surf.point(si)
         c_tip[:, i] = ci
         n_tip[:, i] = surf.normal(ci)
         if need_j:
-            dci = surf.point_jacobian(si) @ tangent_basis(si)
+            dci = surf.point_jacobian(si) @ E[:, i]
             dc_tip[:, i] = dci
             dn_tip[:, i] = surf.shape_operator(ci) @ dci
     d = (R[None] @ c_tip[:, None, :, :, None])[..., 0]  # (G, m, n, 3)

@@ -30,7 +30,8 @@ import numpy as np
 from scipy.stats import chi2
 
 from ._validate import as_array, check_rotations
-from .contact import ContactType, rolling_rates
+from ._linalg import cross
+from .contact import ContactType
 from .errors import InputError
 from .logs import FingertipLog
 from .measure import Problem, evaluate, retract, whitening
@@ -42,22 +43,33 @@ __all__ = ["ObserverOptions", "Estimate", "Observer", "ObserverResult", "observe
 
 @dataclass(frozen=True)
 class ObserverOptions:
-    """Settings of the :class:`Observer` (angles in rad of ray direction, times in s)."""
+    """Settings of the :class:`Observer` (angles in rad of ray direction, times in s, curvature in 1/m)."""
 
     prior_std: float = np.deg2rad(10.0)
     """Initial standard deviation of each contact's tangent coordinates."""
     process_std: float = 0.02
     """Random-walk process noise of the contacts, rad/√s."""
-    rolling_rate_uncertainty: float = 0.3
-    """Relative uncertainty of the predicted rolling (the object's curvature is rarely known)."""
+    rolling_rate_uncertainty: float = 0.05
+    """Relative uncertainty of the predicted rolling speed beyond what the curvature state explains."""
     object_curvature: float = 0.0
-    """Curvature (1/m) of the object at the contacts used by the dynamic step; 0 = plane (the paper)."""
+    """Curvature of the object at the contacts for the dynamic step (prior mean when estimated); 0 = plane."""
+    estimate_curvature: bool = True
+    """Estimate each contact's object curvature online (an isotropic curvature per finger, ≥ 0), from how
+    the measured contacts move compared with the prediction. False: the fixed ``object_curvature``."""
+    curvature_std: float = 40.0
+    """Prior standard deviation of the estimated curvatures (1/m)."""
+    curvature_process_std: float = 2.0
+    """Random-walk process noise of the curvatures, (1/m)/√s."""
+    max_curvature: float = 500.0
+    """Upper bound of the estimated curvatures (1/m)."""
     measurement_std: float | None = None
     """Scale σ of the whitened residual. None: 1 with a given twist covariance, else estimated online."""
-    min_relative_std: float = 1e-7
+    min_relative_std: float = 1e-3
     """Lower bound of an estimated σ relative to the RMS of the whitened twists."""
     max_iter: int = 3
-    """Levenberg–Marquardt iterations per cycle."""
+    """Most Levenberg–Marquardt iterations per cycle (the paper: settles at one)."""
+    iter_step_tol: float = 1e-4
+    """A cycle's iterations stop after a step below this (rad): in steady state one iteration."""
     false_alarm: float = 1e-4
     """False-alarm probability of the per-finger consistency test."""
     min_inconsistency: float = 0.05
@@ -75,7 +87,8 @@ class Estimate:
     ``s (n, 3)`` ray directions, ``u (n, 2)`` chart parameters (rad), ``contact_point_tip (n, 3)`` m,
     ``contact_point_world (n, 3)`` m, ``normal_world (n, 3)``, ``point_cov_tip (n, 3, 3)`` m²,
     ``object_lin_vel (3,)`` m/s and ``object_ang_vel (3,)`` rad/s (``WORLD``), ``consistent (n,)``,
-    ``inconsistency (n,)`` (leave-one-out cost increase in units of σ²), ``iterations``.
+    ``inconsistency (n,)`` (leave-one-out cost increase in units of σ²), ``curvature (n,)`` (1/m, the
+    object curvature used at each contact), ``iterations``.
     """
 
     t: float
@@ -89,6 +102,7 @@ class Estimate:
     object_ang_vel: np.ndarray
     consistent: np.ndarray
     inconsistency: np.ndarray
+    curvature: np.ndarray
     iterations: int
 
 
@@ -101,7 +115,7 @@ class Observer:
 
     def __init__(self, scene: Scene, u0=None, *, s0=None, options: ObserverOptions | None = None, P0=None):
         self.scene = scene
-        self.options = options or ObserverOptions()
+        self.options = opt = options or ObserverOptions()
         n = scene.n
         if s0 is None:
             if u0 is None:
@@ -110,13 +124,19 @@ class Observer:
             s0 = direction_from_params(u0)
         s0 = as_array(s0, "s0", (n, 3))
         self.s = s0 / np.linalg.norm(s0, axis=-1, keepdims=True)
-        self.P = np.eye(2 * n) * self.options.prior_std**2 if P0 is None else as_array(P0, "P0", (2 * n, 2 * n)).copy()
+        self.kappa = np.full(n, float(opt.object_curvature))
+        self._nk = n if opt.estimate_curvature else 0
+        N = 2 * n + self._nk
+        self.P = np.zeros((N, N))
+        self.P[: 2 * n, : 2 * n] = np.eye(2 * n) * opt.prior_std**2 if P0 is None else as_array(P0, "P0", (2 * n, 2 * n))
+        if self._nk:
+            self.P[2 * n :, 2 * n :] = np.eye(n) * opt.curvature_std**2
         self._t = None
         self._rel = None  # (w_rel (n,3) world, v_rel (n,3) world, R (n,3,3)) of the last cycle
         self._in_contact = np.ones(n, dtype=bool)
-        self._sigma2 = None if self.options.measurement_std is None else self.options.measurement_std**2
+        self._sigma2 = None
         self._W0 = whitening(scene, 1, n, None)
-        self._chi = [chi2.ppf(1 - self.options.false_alarm, k) for k in range(1, 7 * n)]
+        self._chi = [chi2.ppf(1 - opt.false_alarm, k) for k in range(1, 7 * n)]
 
     # ---- the cycle ---------------------------------------------------------------------------
     def update(self, t: float, R: np.ndarray, p: np.ndarray, twists: np.ndarray, twist_cov=None, *, check: bool = True) -> Estimate:
@@ -129,19 +149,21 @@ class Observer:
             check_rotations(R, "tip_rot")
             p = as_array(p, "tip_pos", (n, 3))
             twists = as_array(twists, "twists", (n, 6))
-            if self._t is not None and not t > self._t:
-                raise InputError(f"observer: time must increase (got {t} after {self._t})")
+            if twist_cov is not None:
+                twist_cov = as_array(twist_cov, "twist_cov", (n, 6, 6))
         if self._t is not None:
+            if not t > self._t:
+                raise InputError(f"observer: time must increase (got {t} after {self._t})")
             self._predict(t - self._t)
         self._t = float(t)
-        known = twist_cov is not None or opt.measurement_std is not None
-        W = self._W0 if twist_cov is None else whitening(sc, 1, n, np.asarray(twist_cov)[None])
+        W = self._W0 if twist_cov is None else whitening(sc, 1, n, twist_cov[None])
         pb = Problem.build(sc, R[None], p[None], twists[None], W)
         energy_f = np.sum(pb.z[0] ** 2, axis=-1)  # (n,)
-        sigma2 = 1.0 if twist_cov is not None and opt.measurement_std is None else self._noise(pb)
+        sigma2 = self._noise(pb, twist_cov is not None)
+        prior = (self.s.copy(), self.P[: 2 * n, : 2 * n].copy())
 
-        s, P, ev, iters = self._lm(pb, sigma2, None)
-        stat, dof = self._leave_one_out(ev)
+        s, Pdd, ev, iters = self._lm(pb, sigma2, *prior)
+        stat, dof = self._leave_one_out(ev, sigma2)
         thr = np.array([self._chi[max(d, 1) - 1] for d in dof])
         bad = (stat > thr) & (stat * sigma2 > opt.min_inconsistency * energy_f) & (dof > 0)
         if n == 2 and bad.any():
@@ -149,28 +171,29 @@ class Observer:
         if bad.any():
             mask = (~bad).astype(float)[None]
             pb = Problem(sc, pb.R, pb.r, pb.centroid, pb.z, pb.W, pb.A, pb.energy, mask)
-            s, P, ev, it2 = self._lm(pb, sigma2, None)
+            s, Pdd, ev, it2 = self._lm(pb, sigma2, *prior)
             iters += it2
-        self.s, self.P = s, P
+        self._posterior(prior, s, Pdd)
         self._in_contact = ~bad
-        if not known:
+        if twist_cov is None and opt.measurement_std is None:
             self._learn_noise(ev, bad)
         # quantities of eq. 10 and what the next dynamic step needs
         V = ev.V[0, 0]
         w_o = V[3:]
-        v_o = V[:3] - np.cross(w_o, pb.centroid[0])
+        v_o = V[:3] - cross(w_o, pb.centroid[0])
         c_tip = ev.c_tip[0]
-        cw = p + np.einsum("fij,fj->fi", R, c_tip)
+        cw = p + (R @ c_tip[..., None])[..., 0]
         w_f = twists[:, 3:]
-        v_f_at_c = twists[:, :3] + np.cross(w_f, cw - p)
-        v_o_at_c = v_o + np.cross(w_o, cw)
+        v_f_at_c = twists[:, :3] + cross(w_f, cw - p)
+        v_o_at_c = v_o + cross(w_o, cw)
         self._rel = (w_o - w_f, v_o_at_c - v_f_at_c, R)
         dc = ev.dc_tip[0]
-        cov = np.einsum("fia,fab,fjb->fij", dc, np.stack([P[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] for i in range(n)]), dc)
+        Pb = np.stack([self.P[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] for i in range(n)])
+        cov = dc @ Pb @ np.swapaxes(dc, -1, -2)
         return Estimate(
             t=float(t),
-            s=s.copy(),
-            u=params_from_direction(s),
+            s=self.s.copy(),
+            u=params_from_direction(self.s),
             contact_point_tip=c_tip.copy(),
             contact_point_world=cw,
             normal_world=ev.normal[0, 0].copy(),
@@ -179,78 +202,111 @@ class Observer:
             object_ang_vel=w_o.copy(),
             consistent=~bad,
             inconsistency=stat,
+            curvature=self.kappa.copy(),
             iterations=iters,
         )
 
     # ---- pieces ------------------------------------------------------------------------------
-    def _lm(self, pb: Problem, sigma2: float, _unused):
+    def _lm(self, pb: Problem, sigma2: float, s_pred: np.ndarray, P_pred: np.ndarray):
+        """Levenberg–Marquardt on χ over the tangent coordinates; returns (s, P_δδ posterior, evaluation, iterations).
+
+        Each iteration takes a Gauss–Newton step from the last Jacobian and evaluates the trial point
+        (without Jacobian when it is the last); a step that increases χ is retried with damping.
+        """
         n = self.scene.n
-        s_pred = self.s
         E_pred = tangent_basis(s_pred)
-        Lam = np.linalg.inv(self.P)
-        s = s_pred.copy()
-        lam = 1e-6
+        Lam = np.linalg.inv(P_pred)
+        s = s_pred
         ev = evaluate(pb, s[None])
+        jac_ev = ev
         chi = ev.cost[0] / sigma2
+        d = np.zeros(2 * n)
+        T = np.eye(2 * n)
+        lam = 0.0
         iters = 0
-        H = None
-        for _ in range(self.options.max_iter):
-            E_s = tangent_basis(s)
-            T = _blockdiag(np.einsum("fia,fib->fab", E_pred, E_s))
-            d = np.einsum("fia,fi->fa", E_pred, s - s_pred).reshape(-1)
-            H = ev.JtJ[0] / sigma2 + T.T @ Lam @ T
-            g = ev.Jte[0] / sigma2 + T.T @ Lam @ d
-            chi_tot = chi + d @ Lam @ d
+        tries = 0
+        while iters < self.options.max_iter and tries < self.options.max_iter + 3:
+            tries += 1
+            H = jac_ev.JtJ[0] / sigma2 + T.T @ Lam @ T
+            g = jac_ev.Jte[0] / sigma2 + T.T @ (Lam @ d)
             step = -np.linalg.solve(H + lam * np.diag(np.diag(H)), g)
-            if np.abs(step).max() < 1e-13:
+            if np.abs(step).max() < 1e-12:
                 break
             s_try = retract(s[None], step.reshape(1, n, 2))[0]
-            ev_try = evaluate(pb, s_try[None])
-            d_try = np.einsum("fia,fi->fa", E_pred, s_try - s_pred).reshape(-1)
+            ev_try = evaluate(pb, s_try[None], jacobian=False)
+            d_try = np.sum(E_pred * (s_try - s_pred)[..., None], axis=1).reshape(-1)
             chi_try = ev_try.cost[0] / sigma2 + d_try @ Lam @ d_try
-            iters += 1
-            if chi_try <= chi_tot:
-                s, ev, chi = s_try, ev_try, ev_try.cost[0] / sigma2
-                lam = max(lam / 10, 1e-9)
+            if chi_try <= chi + d @ Lam @ d or lam > 1e6:
+                iters += 1
+                s, ev, chi, d = s_try, ev_try, ev_try.cost[0] / sigma2, d_try
+                T = _blockdiag(np.swapaxes(E_pred, -1, -2) @ tangent_basis(s))
+                lam = 0.0
+                if np.abs(step).max() < self.options.iter_step_tol or iters >= self.options.max_iter:
+                    break
+                jac_ev = ev = evaluate(pb, s[None])
             else:
-                lam *= 10
-        E_s = tangent_basis(s)
-        T = _blockdiag(np.einsum("fia,fib->fab", E_pred, E_s))
-        H = ev.JtJ[0] / sigma2 + T.T @ Lam @ T
+                lam = max(10 * lam, 1e-3)
+        # posterior covariance from the latest Jacobian (at the final point, or one step before it)
+        H = jac_ev.JtJ[0] / sigma2 + T.T @ Lam @ T
         P = np.linalg.inv(H)
         return s, 0.5 * (P + P.T), ev, iters
 
-    def _leave_one_out(self, ev):
-        """Cost increase (units of σ²... returned raw here) when each finger joins the others, and its dof."""
+    def _posterior(self, prior, s, Pdd):
+        """Set the state from the δ-posterior and update the curvatures through their correlation with δ.
+
+        The measurement sees only δ; the curvatures follow from the Gaussian conditional
+        ``κ | δ`` of the predicted joint distribution (exact for a linear-Gaussian ``κ``–``δ`` relation).
+        """
+        n = self.scene.n
+        s_pred, P_pred = prior
+        if not self._nk:
+            self.s, self.P = s, Pdd
+            return
+        P = self.P
+        E_pred = tangent_basis(s_pred)
+        T = _blockdiag(np.swapaxes(E_pred, -1, -2) @ tangent_basis(s))
+        d = np.sum(E_pred * (s - s_pred)[..., None], axis=1).reshape(-1)  # δ of the posterior in prior coordinates
+        Pkd = P[2 * n :, : 2 * n]
+        K = Pkd @ np.linalg.inv(P_pred)  # (n, 2n)
+        self.kappa = np.clip(self.kappa + K @ d, 0.0, self.options.max_curvature)
+        Pdd_prior_coords = T @ Pdd @ T.T
+        Pkk = P[2 * n :, 2 * n :] - K @ Pkd.T + K @ Pdd_prior_coords @ K.T
+        Pkd_new = K @ Pdd_prior_coords @ np.linalg.inv(T).T
+        Pn = np.empty_like(P)
+        Pn[: 2 * n, : 2 * n] = Pdd
+        Pn[2 * n :, : 2 * n] = Pkd_new
+        Pn[: 2 * n, 2 * n :] = Pkd_new.T
+        Pn[2 * n :, 2 * n :] = 0.5 * (Pkk + Pkk.T)
+        self.s, self.P = s, Pn
+
+    def _leave_one_out(self, ev, sigma2):
+        """Cost increase (in units of σ²) when each finger joins the others, and its degrees of freedom."""
         from .measure import _pinv_sym
 
         Hf, gf, cf = ev.Hf[0, 0], ev.gf[0, 0], ev.cf[0, 0]
         n = Hf.shape[0]
         H, g, c = Hf.sum(0), gf.sum(0), cf.sum()
-        Hp, rk = _pinv_sym(H)
-        cost = c - g @ Hp @ g
-        Hm = H[None] - Hf
-        gm = g[None] - gf
-        Hmp, rkm = _pinv_sym(Hm)
-        cost_m = (c - cf) - np.einsum("fi,fij,fj->f", gm, Hmp, gm)
+        Hall = np.concatenate([H[None], H[None] - Hf])
+        gall = np.concatenate([g[None], g[None] - gf])
+        call = np.concatenate([[c], c - cf])
+        Hp, rk = _pinv_sym(Hall)
+        cost = call - np.einsum("fi,fij,fj->f", gall, Hp, gall)
         k = np.array([ct.n_free for ct in self.scene.contact_types])
-        dim_all = 6 * n - k.sum() - int(rk)
-        dim_m = 6 * (n - 1) - (k.sum() - k) - rkm
-        inc = np.maximum(cost - cost_m, 0.0)
-        return inc / self._sigma2_current, (dim_all - dim_m).astype(int)
+        dim_all = 6 * n - k.sum() - int(rk[0])
+        dim_m = 6 * (n - 1) - (k.sum() - k) - rk[1:]
+        inc = np.maximum(cost[0] - cost[1:], 0.0)
+        return inc / sigma2, (dim_all - dim_m).astype(int)
 
-    def _noise(self, pb: Problem) -> float:
+    def _noise(self, pb: Problem, given: bool) -> float:
         opt = self.options
         if opt.measurement_std is not None:
-            s2 = opt.measurement_std**2
-        else:
-            floor = (opt.min_relative_std**2) * pb.energy / pb.z[0].size
-            s2 = floor if self._sigma2 is None else max(self._sigma2, floor)
-        self._sigma2_current = s2
-        return s2
+            return opt.measurement_std**2
+        if given:
+            return 1.0
+        floor = max((opt.min_relative_std**2) * pb.energy / pb.z[0].size, 1e-300)
+        return floor if self._sigma2 is None else max(self._sigma2, floor)
 
     def _learn_noise(self, ev, bad):
-        n = self.scene.n
         k = sum(ct.n_free for i, ct in enumerate(self.scene.contact_types) if not bad[i])
         dim = 6 * int((~bad).sum()) - k - 6
         if dim <= 0:
@@ -258,7 +314,6 @@ class Observer:
         est = float(ev.cost[0]) / dim
         a = 1.0 / self.options.noise_memory
         self._sigma2 = est if self._sigma2 is None else (1 - a) * self._sigma2 + a * est
-        _ = n
 
     def _predict(self, dt: float):
         """Dynamic step over ``dt`` seconds (Montana's contact equations) and covariance propagation."""
@@ -268,26 +323,33 @@ class Observer:
         n = sc.n
         w_rel, v_rel, R = self._rel
         s_new = self.s.copy()
-        F = np.zeros((2 * n, 2 * n))
-        Q = np.zeros((2 * n, 2 * n))
+        N = self.P.shape[0]
+        F = np.eye(N)
+        Q = np.zeros((N, N))
         E_old = tangent_basis(self.s)
-        kap = opt.object_curvature
         for i, (surf, ct) in enumerate(zip(sc.surfaces, sc.contact_types)):
             c = surf.point(self.s[i])
             nrm = surf.normal(c)
             rate = 0.0
+            dsdk = np.zeros(3)
             if self._in_contact[i]:
-                S_f = surf.shape_operator(c)
                 Pt = np.eye(3) - np.outer(nrm, nrm)
-                S_o = kap * Pt
+                A = surf.shape_operator(c) + self.kappa[i] * Pt + np.outer(nrm, nrm)
                 w_tip = R[i].T @ w_rel[i]
-                v_tip = R[i].T @ v_rel[i] if ct is ContactType.SLIDING else np.zeros(3)
-                cdot, _ = rolling_rates(S_f, S_o, nrm, v_tip, w_tip)
+                v_tip = Pt @ (R[i].T @ v_rel[i]) if ct is ContactType.SLIDING else np.zeros(3)
+                rhs = cross(w_tip, nrm) + self.kappa[i] * v_tip
+                cdot = Pt @ np.linalg.solve(A, rhs)
                 c_new = c + cdot * dt
-                s_new[i] = c_new / np.linalg.norm(c_new)
+                rn = np.linalg.norm(c_new)
+                s_new[i] = c_new / rn
                 rate = float(np.linalg.norm(cdot))
+                dcdk = Pt @ np.linalg.solve(A, v_tip - cdot) * dt
+                dsdk = (dcdk - s_new[i] * (s_new[i] @ dcdk)) / rn
             E_new = tangent_basis(s_new[i])
             F[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = E_new.T @ E_old[i]
+            if self._nk:
+                F[2 * i : 2 * i + 2, 2 * n + i] = E_new.T @ dsdk
+                Q[2 * n + i, 2 * n + i] = opt.curvature_process_std**2 * dt
             q = opt.process_std**2 * dt + (opt.rolling_rate_uncertainty * rate * dt / surf.size) ** 2
             if not self._in_contact[i]:
                 q += (10 * opt.process_std) ** 2 * dt
@@ -324,6 +386,7 @@ class ObserverResult:
     consistent: np.ndarray
     inconsistency: np.ndarray
     iterations: np.ndarray
+    curvature: np.ndarray
     cycle_time: np.ndarray
     init: dict = field(default_factory=dict)
 
@@ -343,6 +406,7 @@ class ObserverResult:
             "consistent": self.consistent,
             "inconsistency": self.inconsistency,
             "iterations": self.iterations,
+            "curvature": self.curvature,
             "cycle_time": self.cycle_time,
         }
 
@@ -392,7 +456,7 @@ def observe(
         init = {"how": "the given u0", "u": np.asarray(u0, dtype=float)}
     obs = Observer(scene, u0, options=options)
     m, n = log.m, log.n
-    out = {k: [] for k in ("s", "u", "cp", "cw", "nw", "cov", "vo", "wo", "ok", "inc", "it", "dt")}
+    out = {k: [] for k in ("s", "u", "cp", "cw", "nw", "cov", "vo", "wo", "ok", "inc", "it", "kap", "dt")}
     it = range(m)
     if progress:
         from tqdm import tqdm
@@ -414,7 +478,8 @@ def observe(
         out["ok"].append(e.consistent)
         out["inc"].append(e.inconsistency)
         out["it"].append(e.iterations)
+        out["kap"].append(e.curvature)
     a = {k: np.array(v) for k, v in out.items()}
     return ObserverResult(
-        scene.finger_names, log.t.copy(), a["s"], a["u"], a["cp"], a["cw"], a["nw"], a["cov"], a["vo"], a["wo"], a["ok"], a["inc"], a["it"], a["dt"], init
+        scene.finger_names, log.t.copy(), a["s"], a["u"], a["cp"], a["cw"], a["nw"], a["cov"], a["vo"], a["wo"], a["ok"], a["inc"], a["it"], a["kap"], a["dt"], init
     )

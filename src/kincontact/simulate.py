@@ -40,7 +40,7 @@ from .hands import Hand
 from .logs import FingertipLog, JointLog
 from .objects import BoxObject, ContactLeftFaceError, GraspObject, SphereObject, check_object
 from .scene import Scene
-from .surfaces import direction_from_params, params_from_direction, tangent_basis
+from .surfaces import Sphere, direction_from_params, params_from_direction, tangent_basis
 
 __all__ = [
     "SimulationError",
@@ -52,7 +52,9 @@ __all__ = [
     "simulate_grasp",
     "solve_grasp",
     "paper_scenario",
+    "paper_motion",
     "box_scenario",
+    "box_grasp",
     "PAPER_U",
 ]
 
@@ -403,6 +405,7 @@ def solve_grasp(
     object_pose_guess: tuple[np.ndarray, np.ndarray],
     *,
     fix_object: bool = False,
+    object_points: np.ndarray | None = None,
     tol: float = 1e-13,
     max_iter: int = 50,
 ) -> GraspState:
@@ -415,7 +418,10 @@ def solve_grasp(
     normal. The problem is under-determined in general (e.g. 9 joints + 6 pose + 6 object-contact
     unknowns for 15 equations); minimum-norm steps from ``q_guess`` and ``object_pose_guess = (R, p)``
     give the solution near the guess. The initial object contact of each finger is the object point whose
-    normal is opposite to the tip normal (for a box: on the face whose normal is closest). Raises
+    normal is opposite to the tip normal (for a box: on the face whose normal is closest). With
+    ``object_points (n, 3)`` (object coordinates, on the surface) the object contacts are prescribed too
+    and only ``q`` and the object pose are solved for (square for 3-DOF fingers; use it for boxes, whose
+    face contacts would otherwise slide off the faces). Raises
     :class:`SimulationError` if the equations are not met to ``tol`` or the joints leave their limits.
     """
     check_object(obj)
@@ -432,10 +438,18 @@ def solve_grasp(
     nt = np.stack([surf.normal(pt[i]) for i, surf in enumerate(hand.surfaces)])
     cf = p + np.einsum("fij,fj->fi", R, pt)
     nf = np.einsum("fij,fj->fi", R, nt)
-    co = obj.point_with_normal(-nf @ Ro, near=(cf - po) @ Ro)
+    if object_points is None:
+        co = obj.point_with_normal(-nf @ Ro, near=(cf - po) @ Ro)
+    else:
+        co = as_array(object_points, "object_points", (hand.n, 3))
     patch = obj.patch_of(co)
+    if object_points is not None:
+        co = np.stack([obj.project(co[i], patch[i]) for i in range(hand.n)])
+        if np.max(np.abs(co - object_points)) > 1e-9:
+            raise InputError("object_points: points must lie on the object's surface (object coordinates)")
     q, Ro, po, s2, co, err = _project_contacts(
-        hand, obj, q, Ro, po, s, co, patch, free_s=False, free_o=True, free_q=True, free_pose=not fix_object, tol=tol, max_iter=max_iter
+        hand, obj, q, Ro, po, s, co, patch, free_s=False, free_o=object_points is None, free_q=True,
+        free_pose=not fix_object, tol=tol, max_iter=max_iter
     )
     if err > max(tol, 1e-11):
         raise SimulationError(f"solve_grasp: contact equations not met (residual {err:.2e} m after {max_iter} iterations); try another guess")
@@ -737,14 +751,23 @@ _PAPER_CENTRE = np.array([0.0, 0.0, 0.05])
 def paper_motion(center0, scale: float = 1.0) -> SegmentedSinusoidalMotion:
     """The object motion of :func:`paper_scenario`: four 7.5 s segments, one sine period (1/7.5 Hz) each.
 
-    Amplitudes (rad/s, m/s, world = hand axes; multiplied by ``scale``), about the object centre:
-    1. ω along x (across the palm; rolls index/middle contacts across latitudes) 0.3, v along z 5 mm/s;
-    2. ω along y (thumb ↔ fingers axis) 0.3, v along x 5 mm/s;
-    3. ω along z (palm normal: twist about the grasp) 0.3, v along y 5 mm/s;
-    4. ω (0.2, -0.2, 0.15), v (4, -4, 4) mm/s.
+    Amplitudes (multiplied by ``scale``) of the angular velocity (rad/s) and of the velocity of the object
+    centre (m/s), world = hand axes (x across the palm, y from the thumb towards the fingers, z the palm
+    normal):
+
+    1. ω = (0.12, 0, 0), v = (0, 0, 4) mm/s (rolls the contacts across latitudes);
+    2. ω = (0, 0.06, 0), v = (0, -4, 0) mm/s;
+    3. ω = (0, 0, 0.06) (twist about the palm normal), v = (0, 0, -4) mm/s;
+    4. ω = (0.08, -0.04, 0.04), v = (1, 3, 3) mm/s.
+
+    The contacts roll by up to ~30° in colatitude and ~40° in longitude. The angular amplitudes are
+    smaller than the paper's figure suggests because rolling amplifies them (the tip turns against the
+    object) and because sideways motions are carried by the abduction joints, whose lever (the
+    horizontal distance of a contact from the abduction axis, ~15-20 mm) is short; larger amplitudes
+    drive index and middle towards singular configurations or their abduction limits.
     """
-    lin = np.array([[0, 0, 5], [5, 0, 0], [0, 5, 0], [4, -4, 4]], dtype=float) * 1e-3
-    ang = np.array([[0.3, 0, 0], [0, 0.3, 0], [0, 0, 0.3], [0.2, -0.2, 0.15]], dtype=float)
+    lin = np.array([[0, 0, 4], [0, -4, 0], [0, 0, -4], [1, 3, 3]], dtype=float) * 1e-3
+    ang = np.array([[0.12, 0, 0], [0, 0.06, 0], [0, 0, 0.06], [0.08, -0.04, 0.04]], dtype=float)
     return SegmentedSinusoidalMotion(lin * scale, ang * scale, 7.5, center0)
 
 
@@ -789,4 +812,71 @@ def paper_scenario(
     return simulate_grasp(
         hand, obj, grasp.q, (grasp.R_world_obj, grasp.p_world_obj), motion, t_end, dt_sample,
         contact=ContactType.ROLLING_TWIST, substeps=substeps, sensor=sensor, rng=seed, contacts0=grasp.s, progress=progress,
+    )
+
+
+def box_grasp(hand: ChainHand | None = None, margin: float = 0.01) -> tuple[ChainHand, BoxObject, GraspState]:
+    """The initial grasp of :func:`box_scenario`: the built-in hand holding a box on three faces.
+
+    Start from the paper grasp's joint angles (:func:`paper_scenario` at ``t = 0``), lower the middle
+    fingertip by 20 mm and move it 10 mm outwards (inverse kinematics), then build the box around the
+    tips: tilted by 45° about the hand's x axis (box axes ``x' = x``, ``y' = (y − z)/√2``,
+    ``z' = (y + z)/√2``), the thumb touching face −y', the index face +z' (top) and the middle face −x'
+    (with the side of its tip), the box extending ``margin`` (m) beyond the other contacts. Every tip
+    contact is where the tip normal is opposite to the face normal. Returns ``(hand, box, state)``.
+    """
+    hand = dlr_hand_ii() if hand is None else hand
+    if not all(isinstance(sf, Sphere) for sf in hand.surfaces) or hand.n != 3:
+        raise InputError("box_grasp: needs a three-finger hand with spherical fingertips (thumb, index, middle)")
+    sphere = solve_grasp(hand, SphereObject(0.035), direction_from_params(PAPER_U), _PAPER_Q_GUESS, (np.eye(3), _PAPER_CENTRE))
+    a = np.sqrt(0.5)
+    Rb = np.array([[1.0, 0.0, 0.0], [0.0, a, a], [0.0, -a, a]])  # columns x', y', z' in hand axes
+    _, p, _ = _kin(hand, sphere.q)
+    target = np.full((3, 3), np.nan)
+    target[2] = p[2] - 0.02 * Rb[:, 2] - 0.01 * Rb[:, 0]
+    q = hand.inverse_kinematics(target, sphere.q)
+    R, p, _ = _kin(hand, q)
+    n_face = np.stack([-Rb[:, 1], Rb[:, 2], -Rb[:, 0]])  # outward face normals (world): -y', +z', -x'
+    r = np.array([sf.radius for sf in hand.surfaces])
+    b = (p - r[:, None] * n_face) @ Rb  # contact points in box axes (about the world origin)
+    lo = np.array([b[2, 0], b[0, 1], min(b[0, 2], b[2, 2]) - margin])
+    hi = np.array([max(b[0, 0], b[1, 0]) + margin, max(b[1, 1], b[2, 1]) + margin, b[1, 2]])
+    obj = BoxObject((hi - lo) / 2)
+    centre_b = (hi + lo) / 2
+    co = b - centre_b
+    patch = obj.patch_of(co)
+    co = np.stack([obj.project(co[i], patch[i]) for i in range(3)])
+    obj.check_patch(co, patch, "box_grasp")
+    s = _normalize(np.einsum("fji,fj->fi", R, -n_face))
+    return hand, obj, GraspState(q, Rb, Rb @ centre_b, s, co, patch)
+
+
+def box_scenario(
+    noise: float = 0.0,
+    seed: int | None = 0,
+    *,
+    t_end: float = 6.0,
+    dt_sample: float = 0.025,
+    substeps: int = 4,
+    motion_scale: float = 1.0,
+    velocity: str = "measured",
+    sensor: SensorModel | None = None,
+    progress: bool = True,
+) -> SimulationResult:
+    """A shorter scenario with flat object faces (zero object curvature, the paper's dynamic-step case).
+
+    The built-in hand holds the box of :func:`box_grasp` (thumb on face −y', index on +x', middle on
+    +z'; rolling with twist) while the box moves for ``t_end`` s (6) in 3 s segments of one sine period:
+    ω = (0.1, 0, 0) rad/s with v = (0, 0, 3) mm/s, then ω = (0, 0.05, 0.05) rad/s with v = (0, 3, 0)
+    mm/s (velocity of the box centre; amplitudes times ``motion_scale``; motion stops after 6 s). Sampled
+    every ``dt_sample`` s; ``noise``, ``velocity``, ``sensor``, ``seed`` as in :func:`paper_scenario`.
+    """
+    hand, obj, g = box_grasp()
+    lin = np.array([[0, 0, 3], [0, 3, 0]], dtype=float) * 1e-3 * motion_scale
+    ang = np.array([[0.1, 0, 0], [0, 0.05, 0.05]], dtype=float) * motion_scale
+    motion = SegmentedSinusoidalMotion(lin, ang, 3.0, g.p_world_obj)
+    sensor = _default_sensor(noise, velocity) if sensor is None else sensor
+    return simulate_grasp(
+        hand, obj, g.q, (g.R_world_obj, g.p_world_obj), motion, t_end, dt_sample,
+        contact=ContactType.ROLLING_TWIST, substeps=substeps, sensor=sensor, rng=seed, contacts0=g.s, progress=progress,
     )
