@@ -112,14 +112,12 @@ def test_inverse_kinematics(hand):
 
 
 def test_rotation_conversions_exact():
-    rng = np.random.default_rng(3)
     mats = list(Rotation.random(20, random_state=4).as_matrix())
     mats += [rpy_to_matrix([0.3, np.pi / 2, -0.2]), rpy_to_matrix([0.3, -np.pi / 2, 1.0]), np.eye(3), np.diag([1.0, -1, -1])]
     for R in mats:
         assert np.max(np.abs(rpy_to_matrix(matrix_to_rpy(R)) - R)) < 1e-14
         w, x, y, z = matrix_to_quat_wxyz(R)
         assert np.max(np.abs(Rotation.from_quat([x, y, z, w]).as_matrix() - R)) < 1e-14
-    del rng
 
 
 def test_bad_input():

@@ -386,7 +386,7 @@ class ChainHand(Hand):
         steps when the problem is under-determined). Raises :class:`~kincontact.errors.InputError` for bad
         shapes and :class:`~kincontact.errors.ModelError` if the targets are not reached to ``tol`` (m).
         """
-        q = self._check_q(q0).astype(float).copy()
+        q = self._check_q(q0, "q0").astype(float).copy()
         if q.ndim != 1:
             raise InputError(f"q0: expected shape ({self.nq},), got {q.shape}")
         tg = as_array(targets, "targets", (self.n, 3), finite=False)
@@ -415,7 +415,8 @@ class ChainHand(Hand):
         the joint's origin transform, ``<axis>``, ``<limit>``) with child link ``{joint}_link``; coupled
         joints carry ``<mimic joint= multiplier= offset=>``; the tip frame is a fixed joint
         ``{tip}_joint`` to a link named after the tip frame (e.g. ``thumb_tip``) whose collision geometry is
-        the tip surface when it is a sphere (radius) or an ellipsoid-less approximation otherwise.
+        the tip sphere (URDF has no ellipsoid or capsule primitive: other tip surfaces are left out and
+        must be given to the loader).
 
         Exactness: numbers are written with Python's ``repr`` (the shortest decimal that reads back as the
         same float); rotations are written as URDF ``rpy`` (``R = Rz(yaw) Ry(pitch) Rx(roll)``) by

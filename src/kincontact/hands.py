@@ -65,11 +65,14 @@ class Hand(ABC):
         qd = self._check_q(qd, "qd")
         return np.einsum("...fij,...j->...fi", self.tip_jacobians(q), qd)
 
-    def fingertip_log(self, log: JointLog, joint_cov: np.ndarray | None = None) -> FingertipLog:
+    def fingertip_log(self, log: JointLog, joint_cov: np.ndarray | None = None, q_cov: np.ndarray | None = None) -> FingertipLog:
         """The fingertip-level log of a joint log (joints matched by name; ``log.qd`` required).
 
-        ``joint_cov`` is an optional covariance of the joint *velocities* ``(nq, nq)`` or ``(nq,)``
-        (variances), propagated through the Jacobians into ``twist_cov``.
+        ``joint_cov``: covariance of the joint *velocities* ``(nq, nq)``, variances ``(nq,)`` or one variance;
+        ``q_cov``: the same for the joint *angles*. Both are propagated into ``twist_cov``
+        (``LOCAL_WORLD_ALIGNED``): velocity noise through the Jacobian, angle noise through the change of
+        the Jacobian with ``q`` and through the tip position error it causes, seen by an object rotating
+        with the tip (first order, derivatives by central differences).
         """
         idx = []
         for name in self.joint_names:
@@ -84,8 +87,29 @@ class Hand(ABC):
         J = self.tip_jacobians(q)
         V = np.einsum("mfij,mj->mfi", J, qd)
         cov = None
-        if joint_cov is not None:
-            C = np.asarray(joint_cov, dtype=float)
+
+        def as_cov(C, what):
+            C = np.asarray(C, dtype=float)
+            C = np.full(self.nq, float(C)) if C.ndim == 0 else C
             C = np.diag(C) if C.ndim == 1 else C
+            if C.shape != (self.nq, self.nq) or not np.all(np.isfinite(C)):
+                raise InputError(f"{what}: expected ({self.nq},) variances or a ({self.nq}, {self.nq}) covariance, got shape {C.shape}")
+            return C
+
+        if joint_cov is not None:
+            C = as_cov(joint_cov, "joint_cov")
             cov = np.einsum("mfij,jk,mflk->mfil", J, C, J)
+        if q_cov is not None:
+            Cq = as_cov(q_cov, "q_cov")
+            h = 1e-6
+            K = np.empty(J.shape)  # (m, n, 6, nq): d(twist)/dq at fixed qd, plus the tip-position effect
+            for k in range(self.nq):
+                dq = np.zeros(self.nq)
+                dq[k] = h
+                dJ = (self.tip_jacobians(q + dq) - self.tip_jacobians(q - dq)) / (2 * h)
+                K[..., k] = np.einsum("mfij,mj->mfi", dJ, qd)
+            w = V[..., 3:]
+            K[..., :3, :] -= np.cross(w[..., :, None], J[..., :3, :], axis=-2)
+            cq = np.einsum("mfij,jk,mflk->mfil", K, Cq, K)
+            cov = cq if cov is None else cov + cq
         return FingertipLog(log.t, p, R, V[..., :3], V[..., 3:], self.finger_names, cov, dict(log.truth))

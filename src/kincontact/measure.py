@@ -176,7 +176,7 @@ class Evaluation:
     d: np.ndarray  # (G, m, n, 3) contact point minus tip origin, world axes
     normal: np.ndarray  # (G, m, n, 3) outward tip normal, world axes
     c_tip: np.ndarray  # (G, n, 3) contact point, tip coordinates
-    dc_tip: np.ndarray  # (G, n, 3, 2) derivative of c_tip w.r.t. the tangent step
+    dc_tip: np.ndarray | None  # (G, n, 3, 2) derivative of c_tip w.r.t. the tangent step (with a Jacobian)
     rank: np.ndarray | None  # (G, m) rank of the object-twist normal matrix (with exact_rank)
     Hf: np.ndarray | None = None  # (G, m, n, 6, 6) per-finger parts of the object-twist normal matrix
     gf: np.ndarray | None = None  # (G, m, n, 6) per-finger parts of its right-hand side
@@ -278,7 +278,7 @@ def evaluate(
         wg = (Bpinv[ct] @ q[:, :, idx, :, None])[..., 0]
         for k, i in enumerate(idx):
             w[i] = wg[:, :, k]
-    out = Evaluation(cost, e, V, w, d, nw, c_tip, dc_tip, rank, Hf, gf, np.sum(z[None] * (P @ z[None, ..., None])[..., 0], axis=-1))
+    out = Evaluation(cost, e, V, w, d, nw, c_tip, dc_tip if need_j else None, rank, Hf, gf, np.sum(z[None] * (P @ z[None, ..., None])[..., 0], axis=-1))
     if not need_j:
         return out
 

@@ -187,7 +187,8 @@ class Observer:
         v_f_at_c = twists[:, :3] + cross(w_f, cw - p)
         v_o_at_c = v_o + cross(w_o, cw)
         self._rel = (w_o - w_f, v_o_at_c - v_f_at_c, R)
-        dc = ev.dc_tip[0]
+        E = tangent_basis(self.s)
+        dc = np.stack([surf.point_jacobian(self.s[i]) @ E[i] for i, surf in enumerate(sc.surfaces)])
         Pb = np.stack([self.P[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] for i in range(n)])
         cov = dc @ Pb @ np.swapaxes(dc, -1, -2)
         return Estimate(

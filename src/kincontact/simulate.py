@@ -170,7 +170,7 @@ class SimulationResult:
     """Output of :func:`simulate_grasp`.
 
     ``joint_log``: the recorded joint log (``truth`` holds the ground truth, below); ``fingertip_log``:
-    ``hand.fingertip_log(joint_log, joint_cov=...)`` with the sensor's velocity variance; ``hand``,
+    ``hand.fingertip_log(joint_log, joint_cov=..., q_cov=...)`` with the sensor's variances; ``hand``,
     ``obj``, ``contact``, ``sensor``; ``initial``: the :class:`GraspState` at ``t = 0``; ``info``:
     diagnostics (``max_gap`` m, ``max_normal_error``, ``max_slip`` m/s (rolling types), ``max_correction``
     = largest drift correction of the contact points after a sub-step, m; ``max_joint_correction`` rad).
@@ -425,7 +425,7 @@ def solve_grasp(
     :class:`SimulationError` if the equations are not met to ``tol`` or the joints leave their limits.
     """
     check_object(obj)
-    q = hand._check_q(q_guess)
+    q = hand._check_q(q_guess, "q_guess")
     if q.shape != (hand.nq,):
         raise InputError(f"q_guess: expected shape ({hand.nq},), got {q.shape}")
     Ro, po = _check_pose(object_pose_guess, "object_pose_guess")
@@ -594,7 +594,7 @@ def simulate_grasp(
         raise InputError(f"hand: expected a kincontact Hand, got {type(hand).__name__}")
     check_object(obj)
     ctype = ContactType.parse(contact, "simulate_grasp contact")
-    q = hand._check_q(q0)
+    q = hand._check_q(q0, "q0")
     if q.shape != (hand.nq,):
         raise InputError(f"q0: expected shape ({hand.nq},), got {q.shape}")
     Ro, po = _check_pose(object_pose0, "object_pose0")
@@ -736,7 +736,8 @@ def simulate_grasp(
     qm, qdm = sensor.measure(times, A["q"], A["qd"], rng)
     jlog = JointLog(times, hand.joint_names, qm, qdm, truth)
     var = sensor.velocity_variance(dt)
-    flog = hand.fingertip_log(jlog, joint_cov=np.full(nq, var) if var > 0 else None)
+    qvar = sensor.q_noise_std**2 + sensor.q_quantization**2 / 12.0
+    flog = hand.fingertip_log(jlog, joint_cov=np.full(nq, var) if var > 0 else None, q_cov=np.full(nq, qvar) if qvar > 0 else None)
     return SimulationResult(jlog, flog, hand, obj, ctype, sensor, initial, info)
 
 
@@ -796,7 +797,8 @@ def paper_scenario(
     The hand (:func:`kincontact.chain.dlr_hand_ii`) holds a sphere of ``object_radius`` (m) with
     rolling-with-twist contacts initially at ``u = [0, 60°, 0, 30°, 0, 30°]`` (thumb, index, middle;
     :data:`PAPER_U`). The initial joint angles and object pose solve the contact equations
-    (:func:`solve_grasp`, seeded near the object centre ``(0, 0.01, 0.07)`` m). The object then moves for
+    (:func:`solve_grasp`, seeded with the object centre at ``(0, 0, 0.05)`` m; the solution has it at
+    ``(0, -0.0001, 0.0504)`` m for the default radius; radii of about 30-40 mm work). The object then moves for
     ``t_end`` s (30) with :func:`paper_motion` (four 7.5 s sinusoidal segments, amplitudes times
     ``motion_scale``), sampled every ``dt_sample`` s (25 ms). ``noise`` (rad, and rad/s for measured
     velocities) is the standard deviation of the joint sensors' noise (``velocity``: ``"measured"`` or
@@ -805,8 +807,7 @@ def paper_scenario(
     hand = dlr_hand_ii()
     obj = SphereObject(object_radius)
     s0 = direction_from_params(PAPER_U)
-    centre = _PAPER_CENTRE * (1.0 if object_radius == 0.035 else 1.0)
-    grasp = solve_grasp(hand, obj, s0, _PAPER_Q_GUESS, (np.eye(3), centre))
+    grasp = solve_grasp(hand, obj, s0, _PAPER_Q_GUESS, (np.eye(3), _PAPER_CENTRE))
     sensor = _default_sensor(noise, velocity) if sensor is None else sensor
     motion = paper_motion(grasp.p_world_obj, motion_scale)
     return simulate_grasp(
