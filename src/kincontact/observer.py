@@ -104,6 +104,8 @@ class Estimate:
     inconsistency: np.ndarray
     curvature: np.ndarray
     iterations: int
+    chi2: float = 0.0
+    """Measurement cost at the estimate in units of σ² (expected ≈ the residual dimension when consistent)."""
 
 
 class Observer:
@@ -162,17 +164,14 @@ class Observer:
         sigma2 = self._noise(pb, twist_cov is not None)
         prior = (self.s.copy(), self.P[: 2 * n, : 2 * n].copy())
 
-        s, Pdd, ev, iters = self._lm(pb, sigma2, *prior)
-        stat, dof = self._leave_one_out(ev, sigma2)
-        thr = np.array([self._chi[max(d, 1) - 1] for d in dof])
-        bad = (stat > thr) & (stat * sigma2 > opt.min_inconsistency * energy_f) & (dof > 0)
-        if n == 2 and bad.any():
-            bad[:] = True
+        # consistency is judged at the prediction, before the data can pull the estimate
+        ev0 = evaluate(pb, prior[0][None])
+        bad, stat = self._consistency(ev0, sigma2, energy_f)
         if bad.any():
             mask = (~bad).astype(float)[None]
             pb = Problem(sc, pb.R, pb.r, pb.centroid, pb.z, pb.W, pb.A, pb.energy, mask)
-            s, Pdd, ev, it2 = self._lm(pb, sigma2, *prior)
-            iters += it2
+            ev0 = None
+        s, Pdd, ev, iters = self._lm(pb, sigma2, *prior, ev0=ev0)
         self._posterior(prior, s, Pdd)
         self._in_contact = ~bad
         if twist_cov is None and opt.measurement_std is None:
@@ -205,10 +204,11 @@ class Observer:
             inconsistency=stat,
             curvature=self.kappa.copy(),
             iterations=iters,
+            chi2=float(ev.cost[0] / sigma2),
         )
 
     # ---- pieces ------------------------------------------------------------------------------
-    def _lm(self, pb: Problem, sigma2: float, s_pred: np.ndarray, P_pred: np.ndarray):
+    def _lm(self, pb: Problem, sigma2: float, s_pred: np.ndarray, P_pred: np.ndarray, ev0=None):
         """Levenberg–Marquardt on χ over the tangent coordinates; returns (s, P_δδ posterior, evaluation, iterations).
 
         Each iteration takes a Gauss–Newton step from the last Jacobian and evaluates the trial point
@@ -218,7 +218,7 @@ class Observer:
         E_pred = tangent_basis(s_pred)
         Lam = np.linalg.inv(P_pred)
         s = s_pred
-        ev = evaluate(pb, s[None])
+        ev = evaluate(pb, s[None]) if ev0 is None else ev0
         jac_ev = ev
         chi = ev.cost[0] / sigma2
         d = np.zeros(2 * n)
@@ -280,23 +280,48 @@ class Observer:
         Pn[2 * n :, 2 * n :] = 0.5 * (Pkk + Pkk.T)
         self.s, self.P = s, Pn
 
-    def _leave_one_out(self, ev, sigma2):
-        """Cost increase (in units of σ²) when each finger joins the others, and its degrees of freedom."""
+    def _consistency(self, ev, sigma2, energy_f):
+        """Flag fingers whose motion the others' contacts do not explain (greedy leave-one-out).
+
+        Repeatedly: for every finger still taking part, the increase of the fit's cost when it joins the
+        others (exact, from per-finger parts of the object-twist normal equations); the finger with the
+        largest increase is flagged if that increase is significant (chi-square at ``false_alarm``) and a
+        sizeable part of its own motion (``min_inconsistency``). With two fingers left, an inconsistency
+        cannot be attributed and both are flagged. Returns (flags, statistics in units of σ²).
+        """
         from .measure import _pinv_sym
 
+        opt = self.options
         Hf, gf, cf = ev.Hf[0, 0], ev.gf[0, 0], ev.cf[0, 0]
         n = Hf.shape[0]
-        H, g, c = Hf.sum(0), gf.sum(0), cf.sum()
-        Hall = np.concatenate([H[None], H[None] - Hf])
-        gall = np.concatenate([g[None], g[None] - gf])
-        call = np.concatenate([[c], c - cf])
-        Hp, rk = _pinv_sym(Hall)
-        cost = call - np.einsum("fi,fij,fj->f", gall, Hp, gall)
         k = np.array([ct.n_free for ct in self.scene.contact_types])
-        dim_all = 6 * n - k.sum() - int(rk[0])
-        dim_m = 6 * (n - 1) - (k.sum() - k) - rk[1:]
-        inc = np.maximum(cost[0] - cost[1:], 0.0)
-        return inc / sigma2, (dim_all - dim_m).astype(int)
+        active = np.ones(n, dtype=bool)
+        stat_out = np.zeros(n)
+        while active.sum() >= 2:
+            idx = np.flatnonzero(active)
+            H, g, c = Hf[idx].sum(0), gf[idx].sum(0), cf[idx].sum()
+            Hall = np.concatenate([H[None], H[None] - Hf[idx]])
+            gall = np.concatenate([g[None], g[None] - gf[idx]])
+            call = np.concatenate([[c], c - cf[idx]])
+            Hp, rk = _pinv_sym(Hall)
+            cost = call - np.einsum("fi,fij,fj->f", gall, Hp, gall)
+            na = len(idx)
+            dim_all = 6 * na - k[idx].sum() - int(rk[0])
+            dim_m = 6 * (na - 1) - (k[idx].sum() - k[idx]) - rk[1:]
+            dof = (dim_all - dim_m).astype(int)
+            stat = np.maximum(cost[0] - cost[1:], 0.0) / sigma2
+            if na == len(stat_out):
+                stat_out[idx] = stat
+            thr = np.array([self._chi[max(d, 1) - 1] for d in dof])
+            sig = (stat > thr) & (stat * sigma2 > opt.min_inconsistency * energy_f[idx]) & (dof > 0)
+            if not sig.any():
+                break
+            if na == 2:
+                active[idx] = False
+                break
+            worst = idx[np.argmax(np.where(sig, stat / thr, -np.inf))]
+            active[worst] = False
+        return ~active, stat_out
 
     def _noise(self, pb: Problem, given: bool) -> float:
         opt = self.options
@@ -446,16 +471,31 @@ def observe(
     if log.n != scene.n:
         raise InputError(f"finger count mismatch: the log has {log.n} fingers, the scene {scene.n}")
     init = {}
+    P0 = None
     if u0 is None:
-        from .identify import identify
+        from .identify import cold_start_seeds, identify
+        from .measure import Problem as _Pb
 
         k = min(options.init_window, log.m)
-        res = identify(log.slice(slice(0, k)), scene)
-        u0 = res.u
-        init = {"how": f"batch identification over the first {k} samples ({res.status.value})", "u": res.u}
+        window = log.slice(slice(0, k))
+        res = identify(window, scene)
+        s0 = res.s.copy()
+        P0 = np.eye(2 * scene.n) * options.prior_std**2
+        loose = ~res.identifiable
+        if loose.any():
+            # fingers the window does not determine start at the tip point facing the others, loosely
+            facing = cold_start_seeds(_Pb.from_log(window, scene), 1, np.random.default_rng(0))[0]
+            s0[loose] = facing[loose]
+            for i in np.flatnonzero(loose):
+                P0[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = np.eye(2) * (3 * options.prior_std) ** 2
+        u0 = params_from_direction(s0)
+        how = f"batch identification over the first {k} samples ({res.status.value})"
+        if loose.any():
+            how += "; not determined there, started facing the other tips: " + ", ".join(np.array(scene.finger_names)[loose])
+        init = {"how": how, "u": u0}
     else:
         init = {"how": "the given u0", "u": np.asarray(u0, dtype=float)}
-    obs = Observer(scene, u0, options=options)
+    obs = Observer(scene, u0, options=options, P0=P0)
     m, n = log.m, log.n
     out = {k: [] for k in ("s", "u", "cp", "cw", "nw", "cov", "vo", "wo", "ok", "inc", "it", "kap", "dt")}
     it = range(m)

@@ -55,7 +55,7 @@ def _allegro_path() -> Path:
     return example_robot_data_dir() / "allegro_hand_description/urdf/allegro_right_hand.urdf"
 
 
-def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001):
+def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.02, mass: float = 0.05, gravcomp: bool = False):
     """The MJCF text of the scene and a dict of facts (object geometry, grasp, servo targets)."""
     from .adapters import read_model, require
     from .adapters.mujoco_hand import urdf_for_mujoco
@@ -71,12 +71,15 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     if comp is None:
         comp = ET.SubElement(root, "compiler")
     comp.set("balanceinertia", "true")
-    ET.SubElement(root, "option", timestep=f"{timestep}", cone="elliptic", impratio="10", integrator="implicitfast")
+    ET.SubElement(root, "option", timestep=f"{timestep}", cone="elliptic", impratio="10", integrator="implicitfast", noslip_iterations=f"{int(noslip)}")
     for j in root.iter("joint"):
         for k in ("damping", "frictionloss", "actuatorfrcrange"):
             j.attrib.pop(k, None)
         j.set("damping", "0.02")
         j.set("armature", "0.001")
+    if gravcomp:
+        for body in root.find("worldbody").iter("body"):
+            body.set("gravcomp", "1")
     tip_geoms = []
     for body in root.iter("body"):
         for g in body.findall("geom"):
@@ -86,7 +89,7 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
                 g.set("contype", "2")
                 g.set("conaffinity", "1")
                 g.set("condim", "6")
-                g.set("friction", "1.5 0.005 0.00001")
+                g.set("friction", f"{friction} 0.005 0.00001")
                 tip_geoms.append(name)
             else:
                 g.set("contype", "0")
@@ -95,7 +98,7 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     c = ALLEGRO_OBJECT_POS
     obj = ET.SubElement(wb, "body", name="object", pos=" ".join(map(str, c)))
     ET.SubElement(obj, "freejoint", name="object_free")
-    geom_kw = dict(name="object_geom", contype="1", conaffinity="2", condim="6", friction="1.5 0.005 0.00001", mass="0.05", rgba="0.8 0.3 0.2 0.6")
+    geom_kw = dict(name="object_geom", contype="1", conaffinity="2", condim="6", friction=f"{friction} 0.005 0.00001", mass=f"{mass}", rgba="0.8 0.3 0.2 0.6")
     if object == "sphere":
         ET.SubElement(obj, "geom", type="sphere", size=f"{OBJECT_RADIUS}", **geom_kw)
         half = np.full(3, OBJECT_RADIUS)
@@ -106,7 +109,7 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     tgt = ET.SubElement(wb, "body", name="target", mocap="true", pos=" ".join(map(str, c)))
     ET.SubElement(tgt, "site", name="target_site", size="0.004")
     eq = ET.SubElement(root, "equality")
-    ET.SubElement(eq, "weld", body1="object", body2="target", solref="0.02 1", solimp="0.9 0.95 0.001")
+    ET.SubElement(eq, "weld", body1="object", body2="target", solref=f"{weld_timeconst} 1", solimp="0.9 0.95 0.001")
     for g in root.iter("geom"):
         if g.get("contype") != "0":
             g.set("solref", "0.004 1")
@@ -150,8 +153,12 @@ def _quat_mul(a, b):
     return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2, w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
-def _trajectory(duration: float, rng: np.random.Generator, settle: float, segment: float = 1.5, amplitude: float = 0.7):
-    """Mocap pose over time: segments of smooth rotations (rotation vector) about changing axes."""
+def _trajectory(duration: float, rng: np.random.Generator, settle: float, segment: float = 1.5, amplitude: float = 0.7, shift: float = 0.004, profile: str = "return"):
+    """Mocap pose over time: segments of smooth rotations (rotation vector) about changing axes.
+
+    ``profile = "return"``: each segment rotates out and back (``sin²`` profile), so the grasp stays near
+    its start and the rolling direction reverses within a segment and changes with the axis between
+    segments; ``"hold"``: each segment's rotation is kept (they accumulate)."""
     # the grasp axis (contact normals) is about world z: rotations about x / y make the contacts roll
     axes = [np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]), np.array([0.7071, 0.7071, 0.0]), np.array([0.7071, -0.7071, 0.0])]
     nseg = int(np.ceil(max(duration - settle, 1e-9) / segment))
@@ -160,8 +167,8 @@ def _trajectory(duration: float, rng: np.random.Generator, settle: float, segmen
         ax = axes[k % len(axes)] + 0.15 * rng.normal(size=3)
         ax /= np.linalg.norm(ax)
         sign = 1.0 if k % 2 == 0 else -1.0
-        shift = 0.004 * rng.normal(size=3)
-        segs.append((ax, sign * amplitude * (0.8 + 0.4 * rng.random()), shift))
+        sh = shift * rng.normal(size=3)
+        segs.append((ax, sign * amplitude * (0.8 + 0.4 * rng.random()), sh))
 
     def pose(t):
         q = np.array([1.0, 0, 0, 0])
@@ -169,19 +176,40 @@ def _trajectory(duration: float, rng: np.random.Generator, settle: float, segmen
         if t <= settle:
             return p, q
         tau = t - settle
-        for k, (ax, ang, shift) in enumerate(segs):
+        for k, (ax, ang, sh) in enumerate(segs):
             s = np.clip((tau - k * segment) / segment, 0.0, 1.0)
             if s <= 0:
                 break
-            # go out and back within a segment? no: keep the rotation (rolling direction changes next segment)
-            sm = 0.5 - 0.5 * np.cos(np.pi * s)
+            if profile == "return":
+                if s >= 1.0:
+                    continue
+                sm = np.sin(np.pi * s) ** 2
+            else:
+                sm = 0.5 - 0.5 * np.cos(np.pi * s)
             a = ang * sm
             dq = np.r_[np.cos(a / 2), np.sin(a / 2) * ax]
             q = _quat_mul(dq, q)
-            p = p + shift * sm
+            p = p + sh * sm
         return p, q / np.linalg.norm(q)
 
     return pose, segs
+
+
+def _press_targets(m, d, mujoco, jq, jv, tip_bodies, press: float) -> np.ndarray:
+    """Servo targets: the grasp with every tip centre moved ``press`` m towards the object centre (least-norm
+    joint change per finger through the tip's position Jacobian), so each compliant finger presses on the
+    object with about its Cartesian stiffness times ``press``."""
+    d.qpos[jq] = ALLEGRO_GRASP
+    mujoco.mj_forward(m, d)
+    target = ALLEGRO_GRASP.copy()
+    jp = np.zeros((3, m.nv))
+    for f, b in enumerate(tip_bodies):
+        mujoco.mj_jacBody(m, d, jp, None, b)
+        cols = jv[4 * f : 4 * f + 4]
+        u = ALLEGRO_OBJECT_POS - d.xpos[b]
+        u /= np.linalg.norm(u)
+        target[4 * f : 4 * f + 4] += np.linalg.pinv(jp[:, cols]) @ (press * u)
+    return target
 
 
 def simulate_allegro(
@@ -194,6 +222,10 @@ def simulate_allegro(
     settle: float = 0.6,
     segment: float = 1.5,
     amplitude: float = 0.7,
+    shift: float = 0.004,
+    profile: str = "return",
+    press: float | None = None,
+    **scene_kw,
 ) -> tuple[JointLog, dict]:
     """Simulate the Allegro hand holding a moving object; return the joint log and the ground truth.
 
@@ -213,20 +245,23 @@ def simulate_allegro(
     from .adapters import require
 
     mujoco = require("mujoco", "mujoco")
-    xml, info = build_scene(object)
+    xml, info = build_scene(object, **scene_kw)
     m = mujoco.MjModel.from_xml_string(xml)
     _restore_precision(m)
     d = mujoco.MjData(m)
     rng = np.random.default_rng(seed)
-    pose, segs = _trajectory(duration, rng, settle, segment, amplitude)
+    pose, segs = _trajectory(duration, rng, settle, segment, amplitude, shift, profile)
     nj = 16
     jq = np.array([m.jnt_qposadr[m.joint(n).id] for n in info["joints"]])
     jv = np.array([m.jnt_dofadr[m.joint(n).id] for n in info["joints"]])
     # start slightly open, servo towards the squeezed grasp
     d.qpos[jq] = ALLEGRO_GRASP - 0.05 * (np.arange(16) % 4 != 0)
-    d.ctrl[:] = info["ctrl"]
-    mujoco.mj_forward(m, d)
     tip_bodies = [m.body(b).id for b in TIP_LINKS]
+    if press is not None:
+        d.ctrl[:] = _press_targets(m, d, mujoco, jq, jv, tip_bodies, press)
+    else:
+        d.ctrl[:] = info["ctrl"]
+    mujoco.mj_forward(m, d)
     tip_geoms = [m.geom(g).id for g in info["tip_geoms"]]
     obj_geom = m.geom("object_geom").id
     obj_body = m.body("object").id
