@@ -72,16 +72,20 @@ def _table(title, names, ev, t_from) -> str:
 
 
 def _landscapes(sim, span=np.deg2rad(30.0), resolution=121):
-    """Fig. 7: the landscape for one sample of object rotation about x, y and z at the initial grasp."""
+    """Fig. 7: the landscape for one sample of object rotation at the initial grasp: about x and z (the
+    contacts roll), and about the line from the thumb's contact to the fingers' (the contacts twist)."""
     from .landscape import landscape
     from .simulate import simulate_grasp
 
     g = sim.initial
     c = g.p_world_obj
+    R0, p0 = sim.hand.tip_poses(g.q)
+    cw = p0 + np.einsum("fij,fj->fi", R0, np.stack([sf.point(g.s[i]) for i, sf in enumerate(sim.hand.surfaces)]))
+    twist_axis = cw[0] - cw[1:].mean(axis=0)  # thumb contact to the fingers' contacts: twists the contacts
+    axes = [np.array([1.0, 0, 0]), np.array([0, 0, 1.0]), twist_axis / np.linalg.norm(twist_axis)]
     out = []
     for k in range(3):
-        w = np.zeros(3)
-        w[k] = 0.2
+        w = 0.2 * axes[k]
 
         def twist(_t, w=w):
             return np.concatenate([np.cross(c, w), w])
@@ -157,7 +161,7 @@ def run_demo(out_dir="out/demo", noise: float = 1e-3, overwrite: bool = False, q
             t0 = time.perf_counter()
             lss = _landscapes(sim, resolution=61 if quick else 121)
             dt = time.perf_counter() - t0
-            plot_landscape(lss, out / "fig7_landscape.png", titles=["(a) rotation about x", "(b) rotation about y", "(c) rotation about z"], overwrite=overwrite)
+            plot_landscape(lss, out / "fig7_landscape.png", titles=["(a) rotation about x (rolling)", "(b) rotation about z (rolling)", "(c) about the thumb-fingers line (twist)"], overwrite=overwrite)
             npts = sum(ls.L.size for ls in lss)
             texts.append(f"fig. 7 landscapes: {npts} points in {dt:.2f} s including three one-sample simulations")
     text = "\n\n".join(texts) + f"\n\nfigures in {out}"

@@ -552,7 +552,8 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
             u_cov[i] = np.full((2, 2), np.inf)
     # per-sample constraint count and total rank
     Jfull = ev.J[0]  # (m, n, 6, 2n)
-    per = Jfull.reshape(m, 6 * n, 2 * n)
+    pick = np.unique(np.linspace(0, m - 1, min(m, 16)).astype(int))  # a sample of samples suffices
+    per = Jfull[pick].reshape(len(pick), 6 * n, 2 * n)
     sv_per = np.linalg.svd(per, compute_uv=False)
     ref = np.sqrt(energy / m)
     cps = int(np.max(np.sum(sv_per > 1e-7 * max(ref, 1e-300), axis=-1)))

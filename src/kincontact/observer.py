@@ -348,39 +348,45 @@ class Observer:
         sc, opt = self.scene, self.options
         n = sc.n
         w_rel, v_rel, R = self._rel
-        s_new = self.s.copy()
+        c = np.empty((n, 3))
+        nrm = np.empty((n, 3))
+        S_f = np.empty((n, 3, 3))
+        for i, surf in enumerate(sc.surfaces):
+            c[i] = surf.point(self.s[i])
+            nrm[i] = surf.normal(c[i])
+            S_f[i] = surf.shape_operator(c[i])
+        nn = nrm[:, :, None] * nrm[:, None, :]
+        Pt = np.eye(3) - nn
+        kap = self.kappa[:, None, None]
+        A = S_f + kap * Pt + nn
+        Rt = np.swapaxes(R, -1, -2)
+        w_tip = (Rt @ w_rel[..., None])[..., 0]
+        sliding = np.array([ct is ContactType.SLIDING for ct in sc.contact_types])
+        v_tip = (Pt @ (Rt @ v_rel[..., None]))[..., 0] * sliding[:, None]
+        rhs = cross(w_tip, nrm) + self.kappa[:, None] * v_tip
+        Ainv = np.linalg.inv(A)
+        cdot = (Pt @ (Ainv @ rhs[..., None]))[..., 0] * self._in_contact[:, None]
+        c_new = c + cdot * dt
+        rn = np.linalg.norm(c_new, axis=-1, keepdims=True)
+        s_new = c_new / rn
+        dcdk = (Pt @ (Ainv @ (v_tip - cdot)[..., None]))[..., 0] * dt
+        dsdk = (dcdk - s_new * np.sum(s_new * dcdk, axis=-1, keepdims=True)) / rn
+        E_new = tangent_basis(s_new)
+        E_old = tangent_basis(self.s)
+        rate = np.linalg.norm(cdot, axis=-1)
+        size = np.array([sf.size for sf in sc.surfaces])
+        q = opt.process_std**2 * dt + (opt.rolling_rate_uncertainty * rate * dt / size) ** 2
+        q = q + (~self._in_contact) * (10 * opt.process_std) ** 2 * dt
         N = self.P.shape[0]
         F = np.eye(N)
         Q = np.zeros((N, N))
-        E_old = tangent_basis(self.s)
-        for i, (surf, ct) in enumerate(zip(sc.surfaces, sc.contact_types)):
-            c = surf.point(self.s[i])
-            nrm = surf.normal(c)
-            rate = 0.0
-            dsdk = np.zeros(3)
-            if self._in_contact[i]:
-                Pt = np.eye(3) - np.outer(nrm, nrm)
-                A = surf.shape_operator(c) + self.kappa[i] * Pt + np.outer(nrm, nrm)
-                w_tip = R[i].T @ w_rel[i]
-                v_tip = Pt @ (R[i].T @ v_rel[i]) if ct is ContactType.SLIDING else np.zeros(3)
-                rhs = cross(w_tip, nrm) + self.kappa[i] * v_tip
-                cdot = Pt @ np.linalg.solve(A, rhs)
-                c_new = c + cdot * dt
-                rn = np.linalg.norm(c_new)
-                s_new[i] = c_new / rn
-                rate = float(np.linalg.norm(cdot))
-                dcdk = Pt @ np.linalg.solve(A, v_tip - cdot) * dt
-                dsdk = (dcdk - s_new[i] * (s_new[i] @ dcdk)) / rn
-            E_new = tangent_basis(s_new[i])
-            F[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = E_new.T @ E_old[i]
-            if self._nk:
-                F[2 * i : 2 * i + 2, 2 * n + i] = E_new.T @ dsdk
-                Q[2 * n + i, 2 * n + i] = opt.curvature_process_std**2 * dt
-            q = opt.process_std**2 * dt + (opt.rolling_rate_uncertainty * rate * dt / surf.size) ** 2
-            if not self._in_contact[i]:
-                q += (10 * opt.process_std) ** 2 * dt
-            Q[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = q * np.eye(2)
-        self.s = s_new
+        ar = np.arange(n)
+        F[: 2 * n, : 2 * n].reshape(n, 2, n, 2)[ar, :, ar, :] = np.swapaxes(E_new, -1, -2) @ E_old
+        Q[: 2 * n, : 2 * n].reshape(n, 2, n, 2)[ar, :, ar, :] = q[:, None, None] * np.eye(2)
+        if self._nk:
+            F[: 2 * n, 2 * n :].reshape(n, 2, n)[ar, :, ar] = (np.swapaxes(E_new, -1, -2) @ dsdk[..., None])[..., 0] * self._in_contact[:, None]
+            Q[2 * n :, 2 * n :] = np.eye(n) * opt.curvature_process_std**2 * dt
+        self.s = np.where(self._in_contact[:, None], s_new, self.s)
         self.P = F @ self.P @ F.T + Q
 
 

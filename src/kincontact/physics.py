@@ -6,23 +6,35 @@ MuJoCo's URDF importer; nothing is downloaded):
 * **Hand**: fixed palm; the URDF's joint damping / friction loss (3-10 N m s/rad, 5-12 N m: values for a
   geared real hand) are replaced by light damping 0.02 N m s/rad and armature 1e-3 kg m²; every joint has
   a compliant position servo (``kp`` = 0.6 N m/rad, ``kv`` = 0.03 N m s/rad: soft, so the fingers are
-  pushed around by the object). The servo targets are the grasp configuration closed by ``squeeze``
-  rad, which gives a grasp force of roughly 1-2 N per finger.
+  pushed around by the object) with gravity compensation of the hand's links (``gravcomp``, as the
+  Allegro's own PD + gravity-compensation controller; without it the thumb, below the object, sags off).
+  The servo targets are the grasp configuration closed by ``squeeze`` rad, which gives a grasp force of
+  roughly 1-2 N per finger.
 * **Contacts**: only the four fingertip spheres (r = 12 mm) collide, and only with the object (the
   phalanx boxes do not collide), so every contact is a fingertip contact. ``condim = 6`` with sliding
   friction 1.5 (high, little slip), torsional friction 5 mm (resists spinning about the normal, like a
   soft pad) and rolling friction 1e-5 m (nearly free rolling: the tips are meant to roll), elliptic
   cones and ``impratio = 10`` (stiffer friction relative to the normal, less creep).
 * **Object**: a free sphere (r = 35 mm) or box, 50 g, moved through space by a mocap body attached to it
-  with a soft weld (``solref = 0.02 s, damping ratio 1``): the hand is not what holds it up, and it
-  yields to the contact forces. The mocap follows segments of smooth rotations about changing axes
-  through the object centre (plus small translations), so the contacts roll over the tips.
+  with a soft weld (``solref = 0.005 s, damping ratio 1``: about 2 kN/m for 50 g, so 1 N of grasp force
+  moves it ~0.5 mm; a 0.02 s weld let the fingers push it around by cm): the hand is not what holds it
+  up, and it yields a little to the contact forces. The mocap follows segments of smooth rotations about
+  changing axes through the object centre (plus small translations), each out and back (``sin²``), so
+  the contacts roll over the tips by 6-11 mm per 1.5 s segment and the rolling direction changes.
+  MuJoCo's ``noslip_iterations`` removes creep at rest but increased slip under this motion; off.
 * **Logs**: joint position / velocity sensors at ``rate`` Hz (``JointLog``); ground truth from
   ``d.contact``: the contact point (MuJoCo's midpoint moved by half the penetration to the tip
   surface) in tip coordinates and world, the tip's outward normal, penetration ``-dist``, the
   tangential slip velocity of the object relative to the tip at the contact, and an in-contact mask.
 
-Functions: :func:`simulate_allegro`, :func:`run_validation`. Needs ``kincontact[mujoco]``.
+Validation (:func:`validate`, :func:`run_validation`, ``bench/bench_validate.py``): the observer sees the
+joint log only (MuJoCo kinematic adapter; twist covariance from a joint-velocity model-error floor
+``VELOCITY_FLOOR`` plus, with encoder noise, the filtered velocity noise and the joint-angle noise through
+``Hand.fingertip_log(joint_cov=..., q_cov=...)``), ``rolling_twist`` on all four tips, started from the
+velocity-free guess :func:`facing_guess` (tips facing the centroid of the tip origins; no ground truth).
+Compared against the fixed-point and facing references (:func:`_references`).
+
+Needs ``kincontact[mujoco]``.
 """
 
 from __future__ import annotations
@@ -36,7 +48,7 @@ import numpy as np
 from .errors import InputError
 from .logs import JointLog
 
-__all__ = ["ALLEGRO_GRASP", "build_scene", "simulate_allegro", "run_validation", "rolling_distance"]
+__all__ = ["ALLEGRO_GRASP", "build_scene", "simulate_allegro", "validate", "run_validation", "rolling_distance", "observer_options", "facing_guess"]
 
 TIP_LINKS = ("link_3.0_tip", "link_7.0_tip", "link_11.0_tip", "link_15.0_tip")
 TIP_RADIUS = 0.012
@@ -55,7 +67,7 @@ def _allegro_path() -> Path:
     return example_robot_data_dir() / "allegro_hand_description/urdf/allegro_right_hand.urdf"
 
 
-def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.02, mass: float = 0.05, gravcomp: bool = False):
+def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.005, mass: float = 0.05, gravcomp: bool = True):
     """The MJCF text of the scene and a dict of facts (object geometry, grasp, servo targets)."""
     from .adapters import read_model, require
     from .adapters.mujoco_hand import urdf_for_mujoco
@@ -195,23 +207,6 @@ def _trajectory(duration: float, rng: np.random.Generator, settle: float, segmen
     return pose, segs
 
 
-def _press_targets(m, d, mujoco, jq, jv, tip_bodies, press: float) -> np.ndarray:
-    """Servo targets: the grasp with every tip centre moved ``press`` m towards the object centre (least-norm
-    joint change per finger through the tip's position Jacobian), so each compliant finger presses on the
-    object with about its Cartesian stiffness times ``press``."""
-    d.qpos[jq] = ALLEGRO_GRASP
-    mujoco.mj_forward(m, d)
-    target = ALLEGRO_GRASP.copy()
-    jp = np.zeros((3, m.nv))
-    for f, b in enumerate(tip_bodies):
-        mujoco.mj_jacBody(m, d, jp, None, b)
-        cols = jv[4 * f : 4 * f + 4]
-        u = ALLEGRO_OBJECT_POS - d.xpos[b]
-        u /= np.linalg.norm(u)
-        target[4 * f : 4 * f + 4] += np.linalg.pinv(jp[:, cols]) @ (press * u)
-    return target
-
-
 def simulate_allegro(
     object: str = "sphere",
     duration: float = 8.0,
@@ -219,19 +214,21 @@ def simulate_allegro(
     encoder_noise: float = 0.0,
     progress: bool = True,
     rate: float = 200.0,
-    settle: float = 0.6,
+    settle: float = 1.0,
     segment: float = 1.5,
     amplitude: float = 0.7,
     shift: float = 0.004,
     profile: str = "return",
-    press: float | None = None,
+    cutoff_hz: float = 10.0,
     **scene_kw,
 ) -> tuple[JointLog, dict]:
     """Simulate the Allegro hand holding a moving object; return the joint log and the ground truth.
 
     The first ``settle`` s (fingers closing onto the held object) are simulated but not logged.
-    ``encoder_noise`` (rad, std) is added to the logged angles; with noise the logged velocities are the
-    central differences of the noisy angles (as from encoders), without noise the velocity sensors.
+    ``encoder_noise`` (rad, std) is added to the logged angles; with noise the logged velocities are
+    derived from the noisy angles as from encoders (:func:`kincontact.io.joint_velocities`, zero-phase
+    Butterworth low-pass at ``cutoff_hz`` + spline derivative), without noise they are MuJoCo's joint
+    velocity sensors. Further keywords go to :func:`build_scene`.
 
     Truth (arrays with the logged sample axis first, fingers second, ``n = 4``):
     ``in_contact (m, n)``, ``contact_point_tip (m, n, 3)`` (on the tip surface, tip coordinates, m),
@@ -257,10 +254,7 @@ def simulate_allegro(
     # start slightly open, servo towards the squeezed grasp
     d.qpos[jq] = ALLEGRO_GRASP - 0.05 * (np.arange(16) % 4 != 0)
     tip_bodies = [m.body(b).id for b in TIP_LINKS]
-    if press is not None:
-        d.ctrl[:] = _press_targets(m, d, mujoco, jq, jv, tip_bodies, press)
-    else:
-        d.ctrl[:] = info["ctrl"]
+    d.ctrl[:] = info["ctrl"]
     mujoco.mj_forward(m, d)
     tip_geoms = [m.geom(g).id for g in info["tip_geoms"]]
     obj_geom = m.geom("object_geom").id
@@ -340,7 +334,9 @@ def simulate_allegro(
     q_log, qd_log = q_true, qd_true
     if encoder_noise > 0:
         q_log = q_true + rng.normal(scale=encoder_noise, size=q_true.shape)
-        qd_log = np.gradient(q_log, t_log, axis=0)
+        from .io import joint_velocities
+
+        qd_log = joint_velocities(t_log, q_log, cutoff_hz=cutoff_hz)
     seg_idx = np.clip(((A["t"] - settle) // segment).astype(int), 0, max(len(segs) - 1, 0))
     normal_tip = np.einsum("mfji,mfj->mfi", A["tR"], A["nw"])
     truth = dict(
@@ -369,6 +365,7 @@ def simulate_allegro(
         timestep=dt,
         rate=1.0 / (every * dt),
         encoder_noise=float(encoder_noise),
+        cutoff_hz=float(cutoff_hz) if encoder_noise > 0 else None,
     )
     log = JointLog(t_log, tuple(info["joints"]), q_log, qd_log, dict(truth))
     return log, {**truth, **facts}
@@ -395,111 +392,228 @@ def _angle_deg(a, b):
     return np.degrees(np.arccos(np.clip(c, -1, 1)))
 
 
-def _references(truth, surfaces):
-    """Velocity-free references: the run's mean contact point, and the tip point facing the object centre."""
+def _references(truth, surfaces, tip_rot, tip_pos):
+    """Velocity-free references (tip coordinates, and world normals).
+
+    * ``fixed point``: the run's mean true contact point (tip frame), projected onto the tip surface;
+    * ``facing object centre``: the tip point whose normal faces the *true* object centre (an oracle: for a
+      sphere this is the exact contact up to the penetration);
+    * ``facing grasp centre``: the tip point facing the centroid of the tip origins (joint angles only; the
+      observer's initial guess).
+    """
     pt, inc = truth["contact_point_tip"], truth["in_contact"]
-    R, P, c = truth["tip_rot"], truth["tip_pos"], truth["object_pos"]
+    c = truth["object_pos"]
+    R, P = tip_rot, tip_pos
     m, n = inc.shape
-    fixed = np.full((m, n, 3), np.nan)
-    facing = np.full((m, n, 3), np.nan)
-    fixed_n = np.full((m, n, 3), np.nan)
-    facing_n = np.full((m, n, 3), np.nan)
+    out = {k: (np.full((m, n, 3), np.nan), np.full((m, n, 3), np.nan)) for k in ("fixed point", "facing object centre", "facing grasp centre")}
+    g = P.mean(axis=1)
     for i, s in enumerate(surfaces):
         mean = np.nanmean(pt[inc[:, i], i], axis=0) if inc[:, i].any() else np.array([0, 0, 1.0])
         fp = s.project(mean)
-        fixed[:, i] = fp
-        fixed_n[:, i] = np.einsum("mij,j->mi", R[:, i], s.normal(fp))
-        d = np.einsum("mji,mj->mi", R[:, i], c - P[:, i])
-        sp = s.point(s.support_direction(d))
-        facing[:, i] = sp
-        facing_n[:, i] = np.einsum("mij,mj->mi", R[:, i], s.normal(sp))
-    return {"fixed point": (fixed, fixed_n), "facing object centre": (facing, facing_n)}
+        out["fixed point"][0][:, i] = fp
+        out["fixed point"][1][:, i] = np.einsum("mij,j->mi", R[:, i], s.normal(fp))
+        for key, centre in (("facing object centre", c), ("facing grasp centre", g)):
+            d = np.einsum("mji,mj->mi", R[:, i], centre - P[:, i])
+            sp = s.point(s.support_direction(d))
+            out[key][0][:, i] = sp
+            out[key][1][:, i] = np.einsum("mij,mj->mi", R[:, i], s.normal(sp))
+    return out
 
 
-def run_validation(out_dir, noise: float = 0.0, overwrite: bool = False, quick: bool = False, objects=("sphere", "box"), seed: int = 0) -> str:
-    """Simulate, run the observer (when ``kincontact.observer`` is available), compare with the truth.
+#: model-error floor of the joint velocities (rad/s, std) in the measurement covariance: MuJoCo's soft
+#: contacts creep (~0.2-1 mm/s at the contact, i.e. ~0.01 rad/s at the joints) and change their depth
+VELOCITY_FLOOR = 0.01
 
-    Writes ``errors_<object>.png`` (contact point / normal errors over time per finger) and
-    ``rolling_<object>.png`` into ``out_dir`` and returns a summary table (text; also written to
-    ``summary.txt``). ``quick`` simulates 3 s instead of 8 s.
+
+def observer_options():
+    """The :class:`~kincontact.observer.ObserverOptions` of the validation (see :func:`validate`)."""
+    from .observer import ObserverOptions
+
+    # the object curvature is not estimated: on this data the online estimate wanders (box: up to the
+    # 500/m bound, contacts lost) while the fixed plane of the paper keeps the box runs below both
+    # references; every other setting is the observer's default
+    return ObserverOptions(estimate_curvature=False, object_curvature=0.0)
+
+
+def facing_guess(flog, surfaces, j: int = 0) -> np.ndarray:
+    """Velocity-free initial guess ``u0 (n, 2)``: each tip's surface point facing the centroid of the tip
+    origins at sample ``j`` (joint angles only, no ground truth)."""
+    from .surfaces import params_from_direction
+
+    R, P = flog.tip_rot[j], flog.tip_pos[j]
+    d = np.einsum("fji,fj->fi", R, P.mean(axis=0) - P)
+    s = np.array([surf.support_direction(d[i]) for i, surf in enumerate(surfaces)])
+    return params_from_direction(s / np.linalg.norm(s, axis=-1, keepdims=True))
+
+
+def validate(object: str = "sphere", noise: float = 0.0, duration: float = 8.0, seed: int = 0, options=None, sim_kw=None) -> dict:
+    """Simulate, run the observer on the joint log only, and compare with MuJoCo's contacts.
+
+    The estimator sees the joint log only: fingertip log through the MuJoCo kinematic adapter with a
+    measurement covariance from the joint velocities (``VELOCITY_FLOOR`` model error, plus the filtered
+    encoder noise's velocity std, :func:`kincontact.io.velocity_noise_std`) and the joint-angle noise
+    (``q_cov``); scene ``rolling_twist`` on all four fingertips; initial guess :func:`facing_guess`
+    (velocity-free). Returns a dict with per-finger medians (``err_point_mm``, ``err_normal_deg``, the
+    same for each reference under ``refs``), ``contact_frac``, ``slip_mm_s`` (median), ``slip_p90_mm_s``,
+    ``pen_mm`` (median), ``pen_max_mm``, ``roll_mm`` (median span per segment), ``false_consistent``
+    (fraction of not-touching samples the observer still used), and the arrays for plots.
     """
+    from .io import velocity_noise_std
+    from .models import load_hand
+    from .observer import observe
+    from .scene import Scene
+
+    log, truth = simulate_allegro(object, duration=duration, seed=seed, encoder_noise=noise, progress=False, **(sim_kw or {}))
+    hand = load_hand("allegro_right", backend="mujoco")
+    vel_std = VELOCITY_FLOOR
+    if noise > 0:
+        vel_std = float(np.hypot(vel_std, velocity_noise_std(log.t, noise, truth["cutoff_hz"])))
+    flog = hand.fingertip_log(log, joint_cov=vel_std**2, q_cov=noise**2 if noise > 0 else None)
+    scene = Scene(hand.finger_names, hand.surfaces, "rolling_twist")
+    opt = options if options is not None else observer_options()
+    import time
+
+    t0 = time.perf_counter()
+    res = observe(flog, scene, u0=facing_guess(flog, hand.surfaces), options=opt)
+    t_obs = time.perf_counter() - t0
+    inc = truth["in_contact"]
+    pt, nw = truth["contact_point_tip"], truth["normal_world"]
+    ests = {"observer": (res.contact_point_tip, res.normal_world), **_references(truth, hand.surfaces, flog.tip_rot, flog.tip_pos)}
+    errs = {}
+    for k, (P, N) in ests.items():
+        ep = np.linalg.norm(P - pt, axis=-1) * 1e3
+        en = _angle_deg(N, nw)
+        ep[~inc], en[~inc] = np.nan, np.nan
+        errs[k] = (ep, en)
+
+    def med(a):
+        return np.array([np.nanmedian(a[:, i]) if np.isfinite(a[:, i]).any() else np.nan for i in range(a.shape[1])])
+
+    roll = rolling_distance(truth)
+    out = dict(
+        object=object,
+        noise=float(noise),
+        finger_names=hand.finger_names,
+        t=log.t,
+        duration=float(log.t[-1] - log.t[0]),
+        observer_seconds=t_obs,
+        velocity_std=vel_std,
+        err_point_mm=med(errs["observer"][0]),
+        err_normal_deg=med(errs["observer"][1]),
+        refs={k: (med(v[0]), med(v[1])) for k, v in errs.items() if k != "observer"},
+        contact_frac=inc.mean(axis=0),
+        slip_mm_s=med(np.where(inc, truth["slip_speed"], np.nan)) * 1e3,
+        slip_p90_mm_s=np.array([np.nanpercentile(truth["slip_speed"][inc[:, i], i], 90) * 1e3 if inc[:, i].any() else np.nan for i in range(inc.shape[1])]),
+        pen_mm=med(np.where(inc, truth["penetration"], np.nan)) * 1e3,
+        pen_max_mm=float(np.nanmax(truth["penetration"]) * 1e3),
+        roll_mm=np.nanmedian(roll, axis=0) * 1e3,
+        roll_min_mm=np.nanmin(roll, axis=0) * 1e3,
+        false_consistent=np.array([res.consistent[~inc[:, i], i].mean() if (~inc[:, i]).any() else np.nan for i in range(inc.shape[1])]),
+        errors=errs,
+        truth=truth,
+        result=res,
+    )
+    return out
+
+
+def format_table(rows) -> str:
+    """A text table of :func:`validate` results (one line per object, noise level and finger)."""
+    head = (
+        f"{'object':6s} {'noise':>6s} {'finger':13s} {'cont%':>5s} {'roll/seg':>8s} {'slip':>5s} {'slip90':>6s} {'pen':>5s} "
+        f"{'observer':>13s} {'fixed pt':>13s} {'facing ctr*':>13s} {'facing grasp':>13s} {'f.cons':>6s}"
+    )
+    unit = f"{'':6s} {'rad':>6s} {'':13s} {'':>5s} {'mm':>8s} {'mm/s':>5s} {'mm/s':>6s} {'mm':>5s} " + " ".join(f"{'mm / deg':>13s}" for _ in range(4)) + f" {'':>6s}"
+    lines = [head, unit]
+    for r in rows:
+        for i, f in enumerate(r["finger_names"]):
+            cells = [f"{r['err_point_mm'][i]:5.2f} / {r['err_normal_deg'][i]:5.1f}"]
+            for k in ("fixed point", "facing object centre", "facing grasp centre"):
+                cells.append(f"{r['refs'][k][0][i]:5.2f} / {r['refs'][k][1][i]:5.1f}")
+            fc = r["false_consistent"][i]
+            lines.append(
+                f"{r['object']:6s} {r['noise']:6.0e} {f:13s} {100 * r['contact_frac'][i]:5.1f} {r['roll_mm'][i]:8.2f} {r['slip_mm_s'][i]:5.2f} "
+                f"{r['slip_p90_mm_s'][i]:6.2f} {r['pen_mm'][i]:5.3f} " + " ".join(f"{c:>13s}" for c in cells) + f" {fc:6.2f}"
+            )
+        ok = [np.nanmedian(r["err_point_mm"]), np.nanmedian(r["refs"]["fixed point"][0]), np.nanmedian(r["refs"]["facing grasp centre"][0])]
+        lines.append(f"{'':6s} {'':6s} {'all fingers':13s} median point error: observer {ok[0]:.2f} mm, fixed point {ok[1]:.2f} mm, facing grasp centre {ok[2]:.2f} mm; max penetration {r['pen_max_mm']:.3f} mm")
+    lines += [
+        "",
+        "cont%: in-contact samples; roll/seg: median over segments of the span of the true contact over the tip; slip: median",
+        "(slip90: 90th percentile) tangential speed of the object relative to the tip at the contact; pen: median penetration;",
+        "errors: medians over in-contact samples, point error in the tip frame and normal error; references: fixed pt = the run's",
+        "mean true contact point, facing ctr* = the tip point facing the TRUE object centre (an oracle; exact for a sphere),",
+        "facing grasp = the tip point facing the centroid of the tip origins (joints only); f.cons: fraction of NOT-touching",
+        "samples the observer still flagged consistent (0 is right).",
+    ]
+    return "\n".join(lines)
+
+
+def _plots(r, out: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .contact import ContactType
-    from .models import load_hand
-    from .scene import Scene
+    names, t = r["finger_names"], r["t"]
+    tag = f"{r['object']}_{'noisy' if r['noise'] > 0 else 'clean'}"
+    n = len(names)
+    fig, axs = plt.subplots(2, n, figsize=(4 * n, 6), sharex=True, squeeze=False)
+    for i, f in enumerate(names):
+        for k, (ep, en) in r["errors"].items():
+            lw = 1.4 if k == "observer" else 0.8
+            axs[0, i].plot(t, ep[:, i], label=k, lw=lw)
+            axs[1, i].plot(t, en[:, i], label=k, lw=lw)
+        axs[0, i].set_title(f)
+        axs[1, i].set_xlabel("t [s]")
+        axs[0, i].set_ylim(0, 15)
+        axs[1, i].set_ylim(0, 75)
+    axs[0, 0].set_ylabel("contact point error [mm]")
+    axs[1, 0].set_ylabel("normal error [deg]")
+    axs[0, 0].legend(fontsize=7)
+    fig.suptitle(f"Allegro + {r['object']}, encoder noise {r['noise']:g} rad: errors over time (in-contact samples)")
+    fig.tight_layout()
+    fig.savefig(out / f"errors_{tag}.png", dpi=110)
+    plt.close(fig)
+    tr = r["truth"]
+    fig, axs = plt.subplots(3, n, figsize=(4 * n, 7.5), sharex=True, squeeze=False)
+    for i, f in enumerate(names):
+        axs[0, i].plot(t, tr["contact_point_tip"][:, i] * 1e3, lw=1)
+        axs[0, i].plot(t, r["result"].contact_point_tip[:, i] * 1e3, lw=0.8, ls="--")
+        axs[0, i].set_title(f"{f}: contact (tip frame); -- observer")
+        axs[1, i].plot(t, tr["slip_speed"][:, i] * 1e3, lw=0.8)
+        axs[2, i].plot(t, tr["penetration"][:, i] * 1e3, lw=0.8)
+        axs[2, i].set_xlabel("t [s]")
+    axs[0, 0].set_ylabel("x, y, z [mm]")
+    axs[1, 0].set_ylabel("slip [mm/s]")
+    axs[2, 0].set_ylabel("penetration [mm]")
+    fig.tight_layout()
+    fig.savefig(out / f"truth_{tag}.png", dpi=110)
+    plt.close(fig)
 
+
+def run_validation(out_dir, noise=(0.0, 1e-3), overwrite: bool = False, quick: bool = False, objects=("sphere", "box"), seed: int = 0, header: str = "") -> str:
+    """:func:`validate` for each object and noise level; writes ``errors_<object>_<clean|noisy>.png``,
+    ``truth_<...>.png`` and ``summary.txt`` into ``out_dir`` (refuses a non-empty one unless ``overwrite``)
+    and returns the summary table. ``quick`` simulates 3 s instead of 8 s."""
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise InputError(f"run_validation: {str(out)!r} exists and is not empty (pass overwrite=True)")
     out.mkdir(parents=True, exist_ok=True)
-    try:
-        from .observer import observe
-    except ImportError:
-        observe = None
-    hand = load_hand("allegro_right", backend="mujoco")
-    lines = [f"kincontact MuJoCo validation (Allegro hand; encoder noise {noise:g} rad; observer {'on' if observe else 'not available'})", ""]
-    header = f"{'object':7s} {'finger':14s} {'roll/seg mm':>12s} {'contact %':>9s} {'slip mm/s':>9s} {'pen mm':>7s} " + " ".join(
-        f"{k:>22s}" for k in ("observer pt mm / n deg", "fixed pt mm / n deg", "facing pt mm / n deg")
-    )
-    lines.append(header)
+    noises = (noise,) if np.isscalar(noise) else tuple(noise)
+    rows = []
     for obj in objects:
-        log, truth = simulate_allegro(obj, duration=3.0 if quick else 8.0, seed=seed, encoder_noise=noise, progress=False)
-        flog = hand.fingertip_log(log)
-        scene = Scene(hand.finger_names, hand.surfaces, (ContactType.ROLLING,) * hand.n)
-        est = {}
-        if observe is not None:
-            try:
-                res = observe(flog, scene)
-                est["observer"] = (np.asarray(res.contact_point_tip), np.asarray(res.normal_world))
-            except Exception as exc:  # noqa: BLE001 - report, keep the rest of the validation
-                lines.append(f"  observer failed on {obj}: {type(exc).__name__}: {exc}")
-        refs = _references(truth, hand.surfaces)
-        inc = truth["in_contact"]
-        roll = rolling_distance(truth)
-        fig, axs = plt.subplots(2, hand.n, figsize=(4 * hand.n, 6), sharex=True, squeeze=False)
-        for i, f in enumerate(hand.finger_names):
-            cols = []
-            for name, (P, N) in {**est, **refs}.items():
-                e_p = np.linalg.norm(P[:, i] - truth["contact_point_tip"][:, i], axis=-1) * 1e3
-                e_n = _angle_deg(N[:, i], truth["normal_world"][:, i])
-                e_p[~inc[:, i]] = np.nan
-                e_n[~inc[:, i]] = np.nan
-                axs[0, i].plot(log.t, e_p, label=name, lw=1)
-                axs[1, i].plot(log.t, e_n, label=name, lw=1)
-                cols.append(f"{np.nanmedian(e_p):9.2f} / {np.nanmedian(e_n):7.2f}   " if inc[:, i].any() else f"{'-':>22s}")
-            if "observer" not in est:
-                cols.insert(0, f"{'-':>22s}")
-            axs[0, i].set_title(f)
-            axs[1, i].set_xlabel("t [s]")
-            slip = np.nanmedian(truth["slip_speed"][inc[:, i], i]) * 1e3 if inc[:, i].any() else np.nan
-            pen = np.nanmedian(truth["penetration"][inc[:, i], i]) * 1e3 if inc[:, i].any() else np.nan
-            lines.append(
-                f"{obj:7s} {f:14s} {np.nanmedian(roll[:, i]) * 1e3 if np.isfinite(roll[:, i]).any() else np.nan:12.2f} "
-                f"{100 * inc[:, i].mean():9.1f} {slip:9.2f} {pen:7.3f} " + " ".join(cols)
-            )
-        axs[0, 0].set_ylabel("contact point error [mm]")
-        axs[1, 0].set_ylabel("normal error [deg]")
-        axs[0, 0].legend(fontsize=7)
-        fig.suptitle(f"Allegro + {obj}: errors over time (in-contact samples)")
-        fig.tight_layout()
-        fig.savefig(out / f"errors_{obj}.png", dpi=110)
-        plt.close(fig)
-        fig, axs = plt.subplots(1, hand.n, figsize=(4 * hand.n, 3.2), squeeze=False)
-        for i, f in enumerate(hand.finger_names):
-            P = truth["contact_point_tip"][:, i] * 1e3
-            axs[0, i].plot(log.t, P, lw=1)
-            axs[0, i].set_title(f"{f}: true contact (tip frame)")
-            axs[0, i].set_xlabel("t [s]")
-        axs[0, 0].set_ylabel("x, y, z [mm]")
-        fig.tight_layout()
-        fig.savefig(out / f"rolling_{obj}.png", dpi=110)
-        plt.close(fig)
-    lines += ["", "roll/seg: median over segments of the span of the true contact over the tip; slip: median tangential",
-              "relative speed at the contact; pen: median penetration; errors: medians over in-contact samples."]
+        for nz in noises:
+            r = validate(obj, float(nz), duration=3.0 if quick else 8.0, seed=seed)
+            _plots(r, out)
+            rows.append(r)
+    opt = observer_options()
+    lines = [header or "kincontact MuJoCo validation (Allegro hand, joints only -> contacts)", ""]
+    lines.append(
+        f"observer: rolling_twist on all 4 tips, u0 = tips facing the grasp centre; velocity floor {VELOCITY_FLOOR} rad/s; "
+        f"estimate_curvature={opt.estimate_curvature}, object_curvature={opt.object_curvature}"
+    )
+    lines.append("")
+    lines.append(format_table(rows))
     text = "\n".join(lines)
     (out / "summary.txt").write_text(text + os.linesep)
     return text
