@@ -376,8 +376,8 @@ def test_observe_option_errors(capsys, tmp_path, files, fake_hand_observer):
     out = tmp_path / "r.npz"
     code, _, err = run(capsys, "observe", jl, "--scene", files.scene, "--out", out)
     assert_one_error(code, err, "fingertip-level")
-    code, _, err = run(capsys, "observe", jl, "--hand", "h", "--out", out, "--joint-noise", "1e-3")
-    assert_one_error(code, err, "measured velocities", "--velocity-noise")
+    code, _, err = run(capsys, "observe", jl, "--hand", "h", "--out", out, "--cutoff", "5")
+    assert_one_error(code, err, "measured velocities", "--cutoff")
     code, _, err = run(capsys, "observe", jl, "--hand", "h", "--tips", "t.toml", "--out", out)
     assert_one_error(code, err, "--tips", "--model")
     code, _, err = run(capsys, "observe", jl, "--hand", "h", "--out", out, "--topic", "/js")

@@ -193,13 +193,13 @@ def cmd_observe(args) -> int:
                 if args.joint_noise is not None:
                     joint_cov = np.full(len(hand.joint_names), velocity_noise_std(log.t, args.joint_noise, args.cutoff) ** 2)
             else:
-                if args.joint_noise is not None or args.cutoff is not None:
-                    raise InputError(
-                        f"{args.log}: the log carries measured velocities; give their noise with --velocity-noise (rad/s), not --joint-noise/--cutoff"
-                    )
+                if args.cutoff is not None:
+                    raise InputError(f"{args.log}: the log carries measured velocities; --cutoff applies to derived velocities only")
                 if args.velocity_noise is not None:
                     joint_cov = np.full(len(hand.joint_names), float(args.velocity_noise) ** 2)
-            flog = hand.fingertip_log(log, joint_cov=joint_cov)
+            # joint-angle noise also moves the fingertip poses and Jacobians: propagated as well
+            q_cov = None if args.joint_noise is None else np.full(len(hand.joint_names), float(args.joint_noise) ** 2)
+            flog = hand.fingertip_log(log, joint_cov=joint_cov, q_cov=q_cov)
         else:
             if args.joint_noise is not None or args.velocity_noise is not None or args.cutoff is not None:
                 raise InputError("--joint-noise, --velocity-noise and --cutoff apply to joint-level logs")

@@ -479,7 +479,7 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     sc = problem.scene
     n, m = problem.n, problem.m
     s, cost, status, iters, trace = best
-    ev = evaluate(problem, s[None], full_jacobian=True, exact_rank=True)
+    ev = evaluate(problem, s[None], exact_rank=True)
     JtJ = ev.JtJ[0]
     energy = max(problem.energy, np.finfo(float).tiny)
     # noise variance: given covariance -> 1; otherwise from the residual
@@ -551,9 +551,8 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
             point_cov[i] = np.full((3, 3), np.inf)
             u_cov[i] = np.full((2, 2), np.inf)
     # per-sample constraint count and total rank
-    Jfull = ev.J[0]  # (m, n, 6, 2n)
     pick = np.unique(np.linspace(0, m - 1, min(m, 16)).astype(int))  # a sample of samples suffices
-    per = Jfull[pick].reshape(len(pick), 6 * n, 2 * n)
+    per = evaluate(problem.subset(pick), s[None], full_jacobian=True).J[0].reshape(len(pick), 6 * n, 2 * n)
     sv_per = np.linalg.svd(per, compute_uv=False)
     ref = np.sqrt(energy / m)
     cps = int(np.max(np.sum(sv_per > 1e-7 * max(ref, 1e-300), axis=-1)))
