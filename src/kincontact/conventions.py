@@ -104,6 +104,17 @@ The measured fingertip twists enter a least-squares fit. Their default weighting
 angular velocity weighs as much as `L` metres per second of the tip origin's velocity. `L` defaults to the
 mean characteristic size of the fingertips (the radius of a sphere). A user's covariance replaces it;
 covariances are given `LOCAL_WORLD_ALIGNED` at the tip origin, as 6x6 per finger or per sample.
+A given covariance is floored by `COV_FLOOR` (1e-4) of its largest eigenvalue, added isotropically in
+that metric (`kincontact.measure.whitening`): a finger with fewer than six joints has a singular twist
+covariance, and the directions it cannot move in are then trusted strongly, not infinitely.
+`Hand.fingertip_log(joint_log, joint_cov, q_cov)` propagates joint-velocity noise through the Jacobian
+and joint-angle noise through the change of the Jacobian and of the tip position.
+
+## Observer state
+The observer's state per finger is the ray direction `s` of the contact (a step `δ ∈ R²` in the tangent
+basis of the unit sphere) and, by default, an isotropic curvature `κ ≥ 0` (1/m) of the object at that
+contact (a sphere of radius `1/κ`; 0 is a plane, the paper's assumption). Covariances are reported for
+the contact point in tip coordinates (`point_cov_tip`, m², rank 2: tangent to the surface).
 """
 
 DOC_PAGE = "docs/conventions.md"
