@@ -24,7 +24,7 @@ runs it over a log and returns the same numbers as arrays.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from scipy.stats import chi2
@@ -419,8 +419,16 @@ class ObserverResult:
     inconsistency: np.ndarray
     iterations: np.ndarray
     curvature: np.ndarray
+    chi2: np.ndarray
     cycle_time: np.ndarray
     init: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_estimates(cls, finger_names, estimates, cycle_time, init=None) -> "ObserverResult":
+        """Stack a sequence of :class:`Estimate` (one per sample) into a result."""
+        names = [f.name for f in fields(cls) if f.name not in ("finger_names", "cycle_time", "init")]
+        arrays = {k: np.array([getattr(e, k) for e in estimates]) for k in names}
+        return cls(tuple(finger_names), cycle_time=np.asarray(cycle_time), init=init or {}, **arrays)
 
     def to_arrays(self) -> dict:
         """The ``RESULT.npz`` layout of ``kincontact observe``."""
@@ -439,6 +447,7 @@ class ObserverResult:
             "inconsistency": self.inconsistency,
             "iterations": self.iterations,
             "curvature": self.curvature,
+            "chi2": self.chi2,
             "cycle_time": self.cycle_time,
         }
 
@@ -502,31 +511,15 @@ def observe(
     else:
         init = {"how": "the given u0", "u": np.asarray(u0, dtype=float)}
     obs = Observer(scene, u0, options=options, P0=P0)
-    m, n = log.m, log.n
-    out = {k: [] for k in ("s", "u", "cp", "cw", "nw", "cov", "vo", "wo", "ok", "inc", "it", "kap", "dt")}
-    it = range(m)
+    it = range(log.m)
     if progress:
         from tqdm import tqdm
 
         it = tqdm(it, desc="observer", unit="sample", leave=False)
     V = log.twists
+    estimates, times = [], []
     for j in it:
         t0 = time.perf_counter()
-        e = obs.update(log.t[j], log.tip_rot[j], log.tip_pos[j], V[j], None if log.twist_cov is None else log.twist_cov[j], check=False)
-        out["dt"].append(time.perf_counter() - t0)
-        out["s"].append(e.s)
-        out["u"].append(e.u)
-        out["cp"].append(e.contact_point_tip)
-        out["cw"].append(e.contact_point_world)
-        out["nw"].append(e.normal_world)
-        out["cov"].append(e.point_cov_tip)
-        out["vo"].append(e.object_lin_vel)
-        out["wo"].append(e.object_ang_vel)
-        out["ok"].append(e.consistent)
-        out["inc"].append(e.inconsistency)
-        out["it"].append(e.iterations)
-        out["kap"].append(e.curvature)
-    a = {k: np.array(v) for k, v in out.items()}
-    return ObserverResult(
-        scene.finger_names, log.t.copy(), a["s"], a["u"], a["cp"], a["cw"], a["nw"], a["cov"], a["vo"], a["wo"], a["ok"], a["inc"], a["it"], a["kap"], a["dt"], init
-    )
+        estimates.append(obs.update(log.t[j], log.tip_rot[j], log.tip_pos[j], V[j], None if log.twist_cov is None else log.twist_cov[j], check=False))
+        times.append(time.perf_counter() - t0)
+    return ObserverResult.from_estimates(scene.finger_names, estimates, np.array(times), init)

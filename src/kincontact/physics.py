@@ -67,7 +67,7 @@ def _allegro_path() -> Path:
     return example_robot_data_dir() / "allegro_hand_description/urdf/allegro_right_hand.urdf"
 
 
-def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.005, mass: float = 0.05, gravcomp: bool = True):
+def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.005, mass: float = 0.05, gravcomp: bool = True, grip_force: float | None = None, torsion: float = 0.005, rolling: float = 1e-5, condim: int = 6):
     """The MJCF text of the scene and a dict of facts (object geometry, grasp, servo targets)."""
     from .adapters import read_model, require
     from .adapters.mujoco_hand import urdf_for_mujoco
@@ -100,8 +100,8 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
                 g.set("name", name)
                 g.set("contype", "2")
                 g.set("conaffinity", "1")
-                g.set("condim", "6")
-                g.set("friction", f"{friction} 0.005 0.00001")
+                g.set("condim", f"{condim}")
+                g.set("friction", f"{friction} {torsion} {rolling}")
                 tip_geoms.append(name)
             else:
                 g.set("contype", "0")
@@ -110,7 +110,7 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     c = ALLEGRO_OBJECT_POS
     obj = ET.SubElement(wb, "body", name="object", pos=" ".join(map(str, c)))
     ET.SubElement(obj, "freejoint", name="object_free")
-    geom_kw = dict(name="object_geom", contype="1", conaffinity="2", condim="6", friction=f"{friction} 0.005 0.00001", mass=f"{mass}", rgba="0.8 0.3 0.2 0.6")
+    geom_kw = dict(name="object_geom", contype="1", conaffinity="2", condim=f"{condim}", friction=f"{friction} {torsion} {rolling}", mass=f"{mass}", rgba="0.8 0.3 0.2 0.6")
     if object == "sphere":
         ET.SubElement(obj, "geom", type="sphere", size=f"{OBJECT_RADIUS}", **geom_kw)
         half = np.full(3, OBJECT_RADIUS)
@@ -139,7 +139,39 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     flex = [i for i in range(16) if i not in (0, 4, 8, 12)]
     target[flex] += squeeze
     info = dict(object=object, half_extents=half, object_pos=c.copy(), joints=joints, tip_geoms=tip_geoms, ctrl=target)
-    return ET.tostring(root, encoding="unicode"), info
+    xml = ET.tostring(root, encoding="unicode")
+    if grip_force is not None:
+        info["ctrl"] = _normal_targets(mujoco.MjModel.from_xml_string(xml), info, grip_force, kp)
+    return xml, info
+
+
+def _normal_targets(m, info, force: float, kp: float) -> np.ndarray:
+    """Servo targets that make each tip push on the object along the contact normal with ``force`` N at the
+    grasp configuration: ``ctrl = q + J^T (force n) / kp`` (``J``: the tip's translational Jacobian at the
+    contact point facing the object, ``n``: the unit normal from the tip into the object). Closing along
+    the flexion joints instead pushes the tips mostly tangentially (tangential / normal force at the
+    friction limit already at rest), so they creep and slip as soon as the object moves."""
+    import mujoco
+
+    d = mujoco.MjData(m)
+    jq = np.array([m.jnt_qposadr[m.joint(n).id] for n in info["joints"]])
+    jv = np.array([m.jnt_dofadr[m.joint(n).id] for n in info["joints"]])
+    d.qpos[jq] = ALLEGRO_GRASP
+    mujoco.mj_forward(m, d)
+    c, half = info["object_pos"], info["half_extents"]
+    tau = np.zeros(m.nv)
+    jp = np.zeros((3, m.nv))
+    for gname in info["tip_geoms"]:
+        g = m.geom(gname).id
+        x = d.geom_xpos[g]
+        if info["object"] == "sphere":
+            nrm = c - x
+        else:  # the closest point of the box (axis-aligned at the start) to the tip centre
+            nrm = c + np.clip(x - c, -half, half) - x
+        nrm = nrm / np.linalg.norm(nrm)
+        mujoco.mj_jac(m, d, jp, None, x + TIP_RADIUS * nrm, m.geom_bodyid[g])
+        tau += jp.T @ (force * nrm)
+    return ALLEGRO_GRASP + tau[jv] / kp
 
 
 def _restore_precision(m) -> None:

@@ -394,6 +394,21 @@ def tip_offset_for(kind: str, R_frame_geom: np.ndarray, p_frame_geom: np.ndarray
     return np.asarray(R_frame_geom, float), np.asarray(p_frame_geom, float)
 
 
+class EvaluatingHand:
+    """Mixin for backends that compute poses and Jacobians in one pass, ``_eval(q, jac) -> (R, p, J | None)``."""
+
+    def tip_poses(self, q):
+        R, p, _ = self._eval(q, False)
+        return R, p
+
+    def tip_jacobians(self, q):
+        return self._eval(q, True)[2]
+
+    def tip_poses_and_jacobians(self, q):
+        """``(R, p, J)`` in one pass over the samples."""
+        return self._eval(q, True)
+
+
 def apply_base(R_base, p_base, R, p, J=None):
     """Premultiply poses (and Jacobians) by the base pose."""
     R2 = R_base @ R

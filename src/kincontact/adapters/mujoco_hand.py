@@ -36,6 +36,7 @@ from ..errors import InputError, ModelError
 from ..hands import Hand
 from ..surfaces import Surface
 from . import (
+    EvaluatingHand,
     Coupling,
     JointMap,
     ModelSource,
@@ -119,7 +120,7 @@ def model_couplings(m) -> list[Coupling]:
 _SHAPES = {"mjGEOM_SPHERE": "sphere", "mjGEOM_CAPSULE": "capsule", "mjGEOM_ELLIPSOID": "ellipsoid"}
 
 
-class MujocoHand(Hand):
+class MujocoHand(EvaluatingHand, Hand):
     """A :class:`~kincontact.hands.Hand` computed by MuJoCo from an MJCF or URDF model.
 
     Same parameters as :class:`~kincontact.adapters.PinocchioHand`; ``tips`` name MuJoCo sites or bodies
@@ -264,17 +265,6 @@ class MujocoHand(Hand):
             return R.reshape(lead + (n, 3, 3)), p.reshape(lead + (n, 3)), J.reshape(lead + (n, 6, self.nq))
         R, p = apply_base(self._R_base, self._p_base, R, p)
         return R.reshape(lead + (n, 3, 3)), p.reshape(lead + (n, 3)), None
-
-    def tip_poses(self, q):
-        R, p, _ = self._eval(q, False)
-        return R, p
-
-    def tip_jacobians(self, q):
-        return self._eval(q, True)[2]
-
-    def tip_poses_and_jacobians(self, q):
-        """``(R, p, J)`` in one pass over the samples."""
-        return self._eval(q, True)
 
     def __repr__(self):
         return f"MujocoHand(fingers={list(self.finger_names)}, nq={self.nq})"

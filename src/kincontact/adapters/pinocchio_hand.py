@@ -32,6 +32,7 @@ from ..errors import InputError, ModelError
 from ..hands import Hand
 from ..surfaces import Surface
 from . import (
+    EvaluatingHand,
     Coupling,
     JointMap,
     apply_base,
@@ -60,7 +61,7 @@ def _shape_of(geometry):
     return None, None
 
 
-class PinocchioHand(Hand):
+class PinocchioHand(EvaluatingHand, Hand):
     """A :class:`~kincontact.hands.Hand` computed by Pinocchio from a URDF or MJCF model.
 
     Parameters
@@ -282,17 +283,6 @@ class PinocchioHand(Hand):
             return R.reshape(lead + (n, 3, 3)), p.reshape(lead + (n, 3)), J.reshape(lead + (n, 6, self.nq))
         R, p = apply_base(self._R_base, self._p_base, R, p)
         return R.reshape(lead + (n, 3, 3)), p.reshape(lead + (n, 3)), None
-
-    def tip_poses(self, q):
-        R, p, _ = self._eval(q, False)
-        return R, p
-
-    def tip_jacobians(self, q):
-        return self._eval(q, True)[2]
-
-    def tip_poses_and_jacobians(self, q):
-        """``(R, p, J)`` in one pass over the samples."""
-        return self._eval(q, True)
 
     def __repr__(self):
         return f"PinocchioHand({self.model.name!r}, fingers={list(self.finger_names)}, nq={self.nq})"
