@@ -99,7 +99,7 @@ class Problem:
         """Build from a fingertip log (twists ``LOCAL_WORLD_ALIGNED``) whose fingers match the scene in order."""
         if log.n != scene.n:
             raise InputError(f"finger count mismatch: the log has {log.n} fingers, the scene {scene.n}")
-        return cls.from_arrays(log.tip_rot, log.tip_pos, log.twists, scene, log.twist_cov)
+        return cls.from_arrays(log.tip_rot, log.tip_pos, log.twists, scene, log.twist_cov, check=False)  # validated by the log
 
     @classmethod
     def from_arrays(cls, R, p, twists, scene: Scene, twist_cov=None, *, check: bool = True) -> "Problem":

@@ -67,7 +67,7 @@ def _allegro_path() -> Path:
     return example_robot_data_dir() / "allegro_hand_description/urdf/allegro_right_hand.urdf"
 
 
-def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.005, mass: float = 0.05, gravcomp: bool = True, grip_force: float | None = None, torsion: float = 0.005, rolling: float = 1e-5, condim: int = 6):
+def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.005, mass: float = 0.05, gravcomp: bool = True, grip_force: float | None = None, torsion: float = 0.005, rolling: float = 1e-5, condim: int = 6, impratio: float = 10.0, contact_solref: float = 0.004):
     """The MJCF text of the scene and a dict of facts (object geometry, grasp, servo targets)."""
     from .adapters import read_model, require
     from .adapters.mujoco_hand import urdf_for_mujoco
@@ -83,7 +83,7 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     if comp is None:
         comp = ET.SubElement(root, "compiler")
     comp.set("balanceinertia", "true")
-    ET.SubElement(root, "option", timestep=f"{timestep}", cone="elliptic", impratio="10", integrator="implicitfast", noslip_iterations=f"{int(noslip)}")
+    ET.SubElement(root, "option", timestep=f"{timestep}", cone="elliptic", impratio=f"{impratio}", integrator="implicitfast", noslip_iterations=f"{int(noslip)}")
     for j in root.iter("joint"):
         for k in ("damping", "frictionloss", "actuatorfrcrange"):
             j.attrib.pop(k, None)
@@ -124,7 +124,7 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     ET.SubElement(eq, "weld", body1="object", body2="target", solref=f"{weld_timeconst} 1", solimp="0.9 0.95 0.001")
     for g in root.iter("geom"):
         if g.get("contype") != "0":
-            g.set("solref", "0.004 1")
+            g.set("solref", f"{contact_solref} 1")
             g.set("solimp", "0.95 0.99 0.0005")
     act = ET.SubElement(root, "actuator")
     sens = ET.SubElement(root, "sensor")
