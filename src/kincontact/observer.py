@@ -56,6 +56,8 @@ class ObserverOptions:
     estimate_curvature: bool = True
     """Estimate each contact's object curvature online (an isotropic curvature per finger, ≥ 0), from how
     the measured contacts move compared with the prediction. False: the fixed ``object_curvature``."""
+    shared_curvature: bool = False
+    """Estimate one curvature shared by all contacts (one object of roughly uniform curvature)."""
     curvature_std: float = 40.0
     """Prior standard deviation of the estimated curvatures (1/m)."""
     curvature_process_std: float = 2.0
@@ -126,13 +128,15 @@ class Observer:
             s0 = direction_from_params(u0)
         s0 = as_array(s0, "s0", (n, 3))
         self.s = s0 / np.linalg.norm(s0, axis=-1, keepdims=True)
-        self.kappa = np.full(n, float(opt.object_curvature))
-        self._nk = n if opt.estimate_curvature else 0
+        # curvature states: one per contact, one shared by all, or none (fixed); _kmap: finger -> state
+        self._kmap = np.zeros(n, dtype=int) if opt.shared_curvature else np.arange(n)
+        self._nk = (1 if opt.shared_curvature else n) if opt.estimate_curvature else 0
+        self.kappa = np.full(max(self._nk, 1), float(opt.object_curvature))
         N = 2 * n + self._nk
         self.P = np.zeros((N, N))
         self.P[: 2 * n, : 2 * n] = np.eye(2 * n) * opt.prior_std**2 if P0 is None else as_array(P0, "P0", (2 * n, 2 * n))
         if self._nk:
-            self.P[2 * n :, 2 * n :] = np.eye(n) * opt.curvature_std**2
+            self.P[2 * n :, 2 * n :] = np.eye(self._nk) * opt.curvature_std**2
         self._t = None
         self._rel = None  # (w_rel (n,3) world, v_rel (n,3) world, R (n,3,3)) of the last cycle
         self._in_contact = np.ones(n, dtype=bool)
@@ -202,7 +206,7 @@ class Observer:
             object_ang_vel=w_o.copy(),
             consistent=~bad,
             inconsistency=stat,
-            curvature=self.kappa.copy(),
+            curvature=self._kappa_f(),
             iterations=iters,
             chi2=float(ev.cost[0] / sigma2),
         )
@@ -323,6 +327,10 @@ class Observer:
             active[worst] = False
         return ~active, stat_out
 
+    def _kappa_f(self) -> np.ndarray:
+        """The object curvature used at each finger's contact (1/m), ``(n,)``."""
+        return self.kappa[self._kmap] if self._nk else np.full(self.scene.n, self.kappa[0])
+
     def _noise(self, pb: Problem, given: bool) -> float:
         opt = self.options
         if opt.measurement_std is not None:
@@ -357,13 +365,14 @@ class Observer:
             S_f[i] = surf.shape_operator(c[i])
         nn = nrm[:, :, None] * nrm[:, None, :]
         Pt = np.eye(3) - nn
-        kap = self.kappa[:, None, None]
+        kf = self._kappa_f()
+        kap = kf[:, None, None]
         A = S_f + kap * Pt + nn
         Rt = np.swapaxes(R, -1, -2)
         w_tip = (Rt @ w_rel[..., None])[..., 0]
         sliding = np.array([ct is ContactType.SLIDING for ct in sc.contact_types])
         v_tip = (Pt @ (Rt @ v_rel[..., None]))[..., 0] * sliding[:, None]
-        rhs = cross(w_tip, nrm) + self.kappa[:, None] * v_tip
+        rhs = cross(w_tip, nrm) + kf[:, None] * v_tip
         Ainv = np.linalg.inv(A)
         cdot = (Pt @ (Ainv @ rhs[..., None]))[..., 0] * self._in_contact[:, None]
         c_new = c + cdot * dt
@@ -384,8 +393,10 @@ class Observer:
         F[: 2 * n, : 2 * n].reshape(n, 2, n, 2)[ar, :, ar, :] = np.swapaxes(E_new, -1, -2) @ E_old
         Q[: 2 * n, : 2 * n].reshape(n, 2, n, 2)[ar, :, ar, :] = q[:, None, None] * np.eye(2)
         if self._nk:
-            F[: 2 * n, 2 * n :].reshape(n, 2, n)[ar, :, ar] = (np.swapaxes(E_new, -1, -2) @ dsdk[..., None])[..., 0] * self._in_contact[:, None]
-            Q[2 * n :, 2 * n :] = np.eye(n) * opt.curvature_process_std**2 * dt
+            dk = (np.swapaxes(E_new, -1, -2) @ dsdk[..., None])[..., 0] * self._in_contact[:, None]  # (n, 2)
+            for i in range(n):
+                F[2 * i : 2 * i + 2, 2 * n + self._kmap[i]] = dk[i]
+            Q[2 * n :, 2 * n :] = np.eye(self._nk) * opt.curvature_process_std**2 * dt
         self.s = np.where(self._in_contact[:, None], s_new, self.s)
         self.P = F @ self.P @ F.T + Q
 
