@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._linalg import cross, inv_small, skew_into
+from ._linalg import EYE3, EYE6, cross, inv_small, skew_into
 from ._validate import check_rotations
 from .contact import ContactType, skew
 from .errors import InputError
@@ -130,8 +130,8 @@ class Problem:
         centroid = p.mean(axis=1)
         r = p - centroid[:, None, :]
         X = np.zeros(r.shape[:2] + (6, 6))
-        X[..., :3, :3] = np.eye(3)
-        X[..., 3:, 3:] = np.eye(3)
+        X[..., :3, :3] = EYE3
+        X[..., 3:, 3:] = EYE3
         X[..., :3, 3:] = -skew(r)
         A = W @ X
         z = (W @ V[..., None])[..., 0]
@@ -157,7 +157,7 @@ def whitening(scene: Scene, m: int, n: int, twist_cov=None) -> np.ndarray:
     C = np.broadcast_to(np.asarray(twist_cov, dtype=float), (m, n, 6, 6))
     Cn = C / D[:, None] / D[None, :]
     top = np.linalg.eigvalsh(Cn)[..., -1]
-    Cn = Cn + (COV_FLOOR * top)[..., None, None] * np.eye(6)
+    Cn = Cn + (COV_FLOOR * top)[..., None, None] * EYE6
     try:
         Lc = np.linalg.cholesky(Cn)
     except np.linalg.LinAlgError:
@@ -252,7 +252,7 @@ def evaluate(
         B = W[None][:, :, idx] @ Psi  # (G, m, g, 6, k)
         Bt = np.swapaxes(B, -1, -2)
         Bp = inv_small(Bt @ B) @ Bt  # (G, m, g, k, 6): least-squares solution operator of the basis
-        P[:, :, idx] = np.eye(6) - B @ Bp
+        P[:, :, idx] = EYE6 - B @ Bp
         Bpinv[ct] = Bp
         Ts[ct] = T
     if problem.mask is not None:

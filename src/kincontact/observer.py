@@ -30,7 +30,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from ._validate import as_array, check_rotations
-from ._linalg import cross
+from ._linalg import EYE2, EYE3, cross
 from .contact import ContactType
 from .errors import InputError
 from .logs import FingertipLog
@@ -364,7 +364,7 @@ class Observer:
             nrm[i] = surf.normal(c[i])
             S_f[i] = surf.shape_operator(c[i])
         nn = nrm[:, :, None] * nrm[:, None, :]
-        Pt = np.eye(3) - nn
+        Pt = EYE3 - nn
         kf = self._kappa_f()
         kap = kf[:, None, None]
         A = S_f + kap * Pt + nn
@@ -391,7 +391,7 @@ class Observer:
         Q = np.zeros((N, N))
         ar = np.arange(n)
         F[: 2 * n, : 2 * n].reshape(n, 2, n, 2)[ar, :, ar, :] = np.swapaxes(E_new, -1, -2) @ E_old
-        Q[: 2 * n, : 2 * n].reshape(n, 2, n, 2)[ar, :, ar, :] = q[:, None, None] * np.eye(2)
+        Q[: 2 * n, : 2 * n].reshape(n, 2, n, 2)[ar, :, ar, :] = q[:, None, None] * EYE2
         if self._nk:
             dk = (np.swapaxes(E_new, -1, -2) @ dsdk[..., None])[..., 0] * self._in_contact[:, None]  # (n, 2)
             for i in range(n):
@@ -513,7 +513,7 @@ def observe(
             facing = cold_start_seeds(_Pb.from_log(window, scene), 1, np.random.default_rng(0))[0]
             s0[loose] = facing[loose]
             for i in np.flatnonzero(loose):
-                P0[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = np.eye(2) * (3 * options.prior_std) ** 2
+                P0[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = EYE2 * (3 * options.prior_std) ** 2
         u0 = params_from_direction(s0)
         how = f"batch identification over the first {k} samples ({res.status.value})"
         if loose.any():

@@ -68,7 +68,12 @@ def _allegro_path() -> Path:
 
 
 def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.005, mass: float = 0.05, gravcomp: bool = True, grip_force: float | None = None, torsion: float = 0.005, rolling: float = 1e-5, condim: int = 6, impratio: float = 10.0, contact_solref: float = 0.004):
-    """The MJCF text of the scene and a dict of facts (object geometry, grasp, servo targets)."""
+    """The MJCF text of the scene and a dict of facts (object geometry, grasp, servo targets).
+
+    ``grip_force`` (N): if given, the servo targets push each tip along its contact normal with this force
+    at the grasp (:func:`_normal_targets`) instead of closing the flexion joints by ``squeeze`` (which
+    loads the tips at the friction limit already at rest). ``torsion`` / ``rolling``: torsional and
+    rolling friction (m), ``condim``, ``impratio`` and ``contact_solref`` (s) of the tip-object contacts."""
     from .adapters import read_model, require
     from .adapters.mujoco_hand import urdf_for_mujoco
 
@@ -138,7 +143,7 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     target = ALLEGRO_GRASP.copy()
     flex = [i for i in range(16) if i not in (0, 4, 8, 12)]
     target[flex] += squeeze
-    info = dict(object=object, half_extents=half, object_pos=c.copy(), joints=joints, tip_geoms=tip_geoms, ctrl=target)
+    info = dict(object=object, half_extents=half, object_pos=c.copy(), joints=joints, tip_geoms=tip_geoms, ctrl=target, kp=kp)
     xml = ET.tostring(root, encoding="unicode")
     if grip_force is not None:
         info["ctrl"] = _normal_targets(mujoco.MjModel.from_xml_string(xml), info, grip_force, kp)
@@ -158,20 +163,30 @@ def _normal_targets(m, info, force: float, kp: float) -> np.ndarray:
     jv = np.array([m.jnt_dofadr[m.joint(n).id] for n in info["joints"]])
     d.qpos[jq] = ALLEGRO_GRASP
     mujoco.mj_forward(m, d)
-    c, half = info["object_pos"], info["half_extents"]
+    tips = [m.geom(g).id for g in info["tip_geoms"]]
+    return ALLEGRO_GRASP + _grip_torque(m, d, tips, info["object"], info["object_pos"], np.eye(3), info["half_extents"], force)[jv] / kp
+
+
+def _grip_torque(m, d, tip_geoms, object, c, R, half, force: float) -> np.ndarray:
+    """Joint torques ``(nv,)`` pushing every tip along the normal into the object (centre ``c``, rotation
+    ``R``) with ``force`` N: ``sum_i J_i^T (force n_i)`` at the tip point facing the object."""
+    import mujoco
+
     tau = np.zeros(m.nv)
     jp = np.zeros((3, m.nv))
-    for gname in info["tip_geoms"]:
-        g = m.geom(gname).id
+    for g in tip_geoms:
         x = d.geom_xpos[g]
-        if info["object"] == "sphere":
+        if object == "sphere":
             nrm = c - x
-        else:  # the closest point of the box (axis-aligned at the start) to the tip centre
-            nrm = c + np.clip(x - c, -half, half) - x
+        else:  # towards the closest point of the box
+            xl = R.T @ (x - c)
+            nrm = R @ (np.clip(xl, -half, half) - xl)
+            if np.linalg.norm(nrm) < 1e-9:
+                nrm = c - x
         nrm = nrm / np.linalg.norm(nrm)
         mujoco.mj_jac(m, d, jp, None, x + TIP_RADIUS * nrm, m.geom_bodyid[g])
         tau += jp.T @ (force * nrm)
-    return ALLEGRO_GRASP + tau[jv] / kp
+    return tau
 
 
 def _restore_precision(m) -> None:

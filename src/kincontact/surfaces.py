@@ -18,6 +18,7 @@ from typing import Callable
 
 import numpy as np
 
+from ._linalg import EYE2, EYE3
 from ._validate import as_array, positive
 from .errors import InputError
 
@@ -124,7 +125,7 @@ class Surface(ABC):
         g = self.grad(p)
         rho = self.radial(s)
         gs = np.einsum("...i,...i->...", g, s)
-        eye = np.broadcast_to(np.eye(3), p.shape[:-1] + (3, 3))
+        eye = np.broadcast_to(EYE3, p.shape[:-1] + (3, 3))
         return rho[..., None, None] * (eye - s[..., :, None] * g[..., None, :] / gs[..., None, None])
 
     def shape_operator(self, p: np.ndarray) -> np.ndarray:
@@ -135,7 +136,7 @@ class Surface(ABC):
         g = self.grad(p)
         gn = np.linalg.norm(g, axis=-1)
         n = g / gn[..., None]
-        P = np.eye(3) - n[..., :, None] * n[..., None, :]
+        P = EYE3 - n[..., :, None] * n[..., None, :]
         return P @ self.hess(p) @ P / gn[..., None, None]
 
     def direction_of(self, p: np.ndarray) -> np.ndarray:
@@ -163,7 +164,7 @@ class Surface(ABC):
             E = tangent_basis(s)
             D = self.shape_operator(p) @ self.point_jacobian(s) @ E  # d normal / d tangent step
             r = n - self.normal(p)
-            DtD = np.swapaxes(D, -1, -2) @ D + 1e-12 * np.eye(2) / max(self.size, _EPS) ** 2
+            DtD = np.swapaxes(D, -1, -2) @ D + 1e-12 * EYE2 / max(self.size, _EPS) ** 2
             step = np.linalg.solve(DtD, (np.swapaxes(D, -1, -2) @ r[..., None]))[..., 0]
             nrm = np.linalg.norm(step, axis=-1, keepdims=True)
             step = step * np.minimum(1.0, 0.5 / np.maximum(nrm, _EPS))
@@ -248,7 +249,7 @@ class Sphere(Surface):
         p = np.asarray(p, dtype=float)
         r = np.linalg.norm(p, axis=-1)
         n = p / r[..., None]
-        return (np.eye(3) - n[..., :, None] * n[..., None, :]) / r[..., None, None]
+        return (EYE3 - n[..., :, None] * n[..., None, :]) / r[..., None, None]
 
     def radial(self, s):
         return np.full(np.shape(s)[:-1], self.radius)
@@ -265,11 +266,11 @@ class Sphere(Surface):
 
     def point_jacobian(self, s):
         s = np.asarray(s, dtype=float)
-        return np.broadcast_to(self.radius * np.eye(3), s.shape[:-1] + (3, 3))
+        return np.broadcast_to(self.radius * EYE3, s.shape[:-1] + (3, 3))
 
     def shape_operator(self, p):
         n = np.asarray(p, dtype=float) / self.radius
-        return (np.eye(3) - n[..., :, None] * n[..., None, :]) / self.radius
+        return (EYE3 - n[..., :, None] * n[..., None, :]) / self.radius
 
     def scaled(self, factor):
         return Sphere(self.radius * factor)
@@ -303,7 +304,7 @@ class Ellipsoid(Surface):
         y = np.asarray(p) * self._inv
         r = np.linalg.norm(y, axis=-1)
         yh = y / r[..., None]
-        H = (np.eye(3) - yh[..., :, None] * yh[..., None, :]) / r[..., None, None]
+        H = (EYE3 - yh[..., :, None] * yh[..., None, :]) / r[..., None, None]
         return H * self._inv[:, None] * self._inv[None, :]
 
     def radial(self, s):
@@ -355,7 +356,7 @@ class Capsule(Surface):
         d = p - self._axis_point(p)
         r = np.linalg.norm(d, axis=-1)
         n = d / r[..., None]
-        H = np.eye(3) - n[..., :, None] * n[..., None, :]
+        H = EYE3 - n[..., :, None] * n[..., None, :]
         on_cyl = np.abs(p[..., 2]) < self.half_length
         H = H - on_cyl[..., None, None] * np.array([[0, 0, 0], [0, 0, 0], [0, 0, 1.0]])
         return H / r[..., None, None]
