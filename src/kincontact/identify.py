@@ -23,7 +23,7 @@ from .errors import InputError
 from .logs import FingertipLog
 from .measure import Evaluation, Problem, evaluate, retract
 from .scene import Scene
-from .surfaces import direction_from_params, params_from_direction
+from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
 __all__ = [
     "Status",
@@ -443,7 +443,6 @@ def identify(
         screen = problem
         if problem.m > options.screen_samples:
             screen = problem.subset(np.linspace(0, problem.m - 1, options.screen_samples).astype(int))
-        c0 = evaluate(screen, seeds, jacobian=False).cost
         # a few LM iterations on all seeds, then refine the best ones on the full data
         s_scr, c_scr, _, _, _ = levenberg_marquardt(screen, seeds, options, max_iter=6)
         order = np.argsort(c_scr)
@@ -451,7 +450,6 @@ def identify(
         s, cost, status, iters, trace = levenberg_marquardt(problem, s_scr[order][picked], options)
         for g in range(len(picked)):
             candidates.append((s[g], cost[g], status[g], iters[g], trace[:, g]))
-        _ = c0
     best = min(candidates, key=lambda c: c[1])
     # known symmetric alternatives, refined
     sym = _symmetric_candidates(problem, best[0])
@@ -516,24 +514,19 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     Cd = np.zeros((2 * n, 2 * n))
     for k in det:
         Cd += np.outer(Q[:, k], Q[:, k]) * (sigma2 / lam[k])
-    for k in undetermined:
-        Cd += np.outer(Q[:, k], Q[:, k]) * np.inf if False else 0.0
     point_cov = np.zeros((n, 3, 3))
     u_cov = np.zeros((n, 2, 2))
-    E = np.stack([_tb(s[i]) for i in range(n)])  # (n, 3, 2) tangent basis used by the steps
+    E = tangent_basis(s)  # (n, 3, 2) tangent basis used by the steps
     du = _u_jacobian(s)  # (n, 2, 3)
     for i in range(n):
         Ci = Cd[2 * i : 2 * i + 2, 2 * i : 2 * i + 2]
         point_cov[i] = dc[i] @ Ci @ dc[i].T
         Ju = du[i] @ E[i]
         u_cov[i] = Ju @ Ci @ Ju.T
-        if not ident[i]:
-            point_cov[i] = np.full((3, 3), np.inf)
-            u_cov[i] = np.full((2, 2), np.inf)
     # alternatives
     alts = []
-    tol = max(options.alt_cost_factor * sigma2 * 2 * n if not known else options.alt_cost_factor * 2 * n, 0.0)
-    tol = max(tol if cost > options.zero_cost_rtol * energy * 10 or known else 0.0, options.alt_cost_rtol * energy)
+    noisy = known or cost > 10 * options.zero_cost_rtol * energy  # sigma2 is 1 with a given covariance
+    tol = max(options.alt_cost_factor * 2 * n * sigma2 if noisy else 0.0, options.alt_cost_rtol * energy)
     best_pts = ev.c_tip[0]
     seen = [best_pts]
     for cand in sorted(candidates, key=lambda c: c[1]):
@@ -596,12 +589,6 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
         report=IdentifiabilityReport(sv, Q, np.array(point_dirs).reshape(-1, n, 3), tuple(alts), cps, total_rank, ident, tuple(notes)),
         trace=np.asarray(trace),
     )
-
-
-def _tb(s):
-    from .surfaces import tangent_basis
-
-    return tangent_basis(s)
 
 
 def _contact_velocities(problem: Problem, ev: Evaluation, s: np.ndarray) -> np.ndarray:

@@ -59,6 +59,8 @@ ALLEGRO_GRASP = np.array(
     [-0.284, 1.086, 0.451, 0.226, 0.002, 0.982, 0.521, 0.344, 0.287, 1.089, 0.449, 0.223, 1.246, 0.729, 0.412, 0.371]
 )
 ALLEGRO_OBJECT_POS = np.array([0.1321, 0.0002, 0.0015])
+#: scene options of the hand-driven motion (``drive="hand"``, the default of :func:`simulate_allegro`)
+HAND_DRIVE_SCENE = dict(weld_timeconst=0.02, weld_torquescale=0.0)
 
 
 def _allegro_path() -> Path:
@@ -67,7 +69,7 @@ def _allegro_path() -> Path:
     return example_robot_data_dir() / "allegro_hand_description/urdf/allegro_right_hand.urdf"
 
 
-def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.005, mass: float = 0.05, gravcomp: bool = True, grip_force: float | None = None, torsion: float = 0.005, rolling: float = 1e-5, condim: int = 6, impratio: float = 10.0, contact_solref: float = 0.004):
+def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.005, mass: float = 0.05, gravcomp: bool = True, grip_force: float | None = None, torsion: float = 0.005, rolling: float = 1e-5, condim: int = 6, impratio: float = 10.0, contact_solref: float = 0.004, weld_torquescale: float = 1.0):
     """The MJCF text of the scene and a dict of facts (object geometry, grasp, servo targets).
 
     ``grip_force`` (N): if given, the servo targets push each tip along its contact normal with this force
@@ -126,7 +128,7 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     tgt = ET.SubElement(wb, "body", name="target", mocap="true", pos=" ".join(map(str, c)))
     ET.SubElement(tgt, "site", name="target_site", size="0.004")
     eq = ET.SubElement(root, "equality")
-    ET.SubElement(eq, "weld", body1="object", body2="target", solref=f"{weld_timeconst} 1", solimp="0.9 0.95 0.001")
+    ET.SubElement(eq, "weld", body1="object", body2="target", solref=f"{weld_timeconst} 1", solimp="0.9 0.95 0.001", torquescale=f"{weld_torquescale}")
     for g in root.iter("geom"):
         if g.get("contype") != "0":
             g.set("solref", f"{contact_solref} 1")
@@ -254,6 +256,69 @@ def _trajectory(duration: float, rng: np.random.Generator, settle: float, segmen
     return pose, segs
 
 
+def _hand_trajectory(m, info, duration: float, rng: np.random.Generator, settle: float, segment: float = 1.5, amplitude: float = 0.006, ramp: float = 0.5):
+    """Servo targets over time for the hand-driven motion: the fingers roll the object between the tips.
+
+    In each segment the three fingers' tips are moved tangentially by ``amplitude`` m along a direction ``e``
+    of the grasp's tangent plane and the thumb's by the opposite, out and back (``sin²``), through the
+    damped pseudo-inverse of each finger's contact-point Jacobian at the grasp: the object (free to turn)
+    is rolled about ``n x e`` (``n``: the grasp axis, thumb to fingers), the contacts roll over the tips
+    and the rolling direction changes with ``e`` between segments. The first ``ramp`` s after ``settle``
+    are still (the grasp settles after the fingers closed)."""
+    import mujoco
+
+    d = mujoco.MjData(m)
+    jq = np.array([m.jnt_qposadr[m.joint(n).id] for n in info["joints"]])
+    jv = np.array([m.jnt_dofadr[m.joint(n).id] for n in info["joints"]])
+    d.qpos[jq] = ALLEGRO_GRASP
+    mujoco.mj_forward(m, d)
+    c = info["object_pos"]
+    tips = [m.geom(g).id for g in info["tip_geoms"]]
+    nrm, jac = [], []
+    jp = np.zeros((3, m.nv))
+    for g in tips:
+        x = d.geom_xpos[g]
+        nn = (c - x) / np.linalg.norm(c - x)
+        mujoco.mj_jac(m, d, jp, None, x + TIP_RADIUS * nn, m.geom_bodyid[g])
+        nrm.append(nn)
+        jac.append(jp[:, jv].copy())
+    # grasp axis: from the thumb (last tip) towards the fingers
+    n_ax = np.mean(nrm[:3], axis=0) * -1.0 + nrm[3]
+    n_ax = -n_ax / np.linalg.norm(n_ax)
+    u = np.cross(n_ax, [0.0, 1.0, 0.0])
+    if np.linalg.norm(u) < 0.3:
+        u = np.cross(n_ax, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n_ax, u)
+    nseg = int(np.ceil(max(duration - settle - ramp, 1e-9) / segment))
+    segs, dqs = [], []
+    for k in range(nseg):
+        phi = k * np.pi / 2.6 + 0.3 * rng.normal()
+        e = np.cos(phi) * u + np.sin(phi) * v
+        a = amplitude * (0.8 + 0.4 * rng.random()) * (1.0 if k % 2 == 0 else -1.0)
+        dq = np.zeros(16)
+        for i, J in enumerate(jac):
+            idx = np.arange(4 * i, 4 * i + 4)
+            Ji = J[:, idx]
+            dx = (a if i < 3 else -a) * e
+            dq[idx] = Ji.T @ np.linalg.solve(Ji @ Ji.T + 1e-6 * np.eye(3), dx)
+        segs.append((e, float(a), np.zeros(3)))
+        dqs.append(dq)
+    base = np.asarray(info["ctrl"], float)
+
+    def ctrl(t):
+        tau = t - settle - ramp
+        if tau <= 0:
+            return base
+        k = int(tau // segment)
+        if k >= nseg:
+            return base
+        s = (tau - k * segment) / segment
+        return base + np.sin(np.pi * s) ** 2 * dqs[k]
+
+    return ctrl, segs
+
+
 def simulate_allegro(
     object: str = "sphere",
     duration: float = 8.0,
@@ -267,6 +332,9 @@ def simulate_allegro(
     shift: float = 0.004,
     profile: str = "return",
     cutoff_hz: float = 10.0,
+    drive: str = "hand",
+    finger_amplitude: float = 0.006,
+    ramp: float = 0.5,
     **scene_kw,
 ) -> tuple[JointLog, dict]:
     """Simulate the Allegro hand holding a moving object; return the joint log and the ground truth.
@@ -289,12 +357,25 @@ def simulate_allegro(
     from .adapters import require
 
     mujoco = require("mujoco", "mujoco")
+    if drive not in ("hand", "object"):
+        raise InputError(f"drive: expected 'hand' or 'object', got {drive!r}")
+    if drive == "hand":
+        scene_kw = {**HAND_DRIVE_SCENE, **scene_kw}
     xml, info = build_scene(object, **scene_kw)
     m = mujoco.MjModel.from_xml_string(xml)
     _restore_precision(m)
     d = mujoco.MjData(m)
     rng = np.random.default_rng(seed)
-    pose, segs = _trajectory(duration, rng, settle, segment, amplitude, shift, profile)
+    ctrl_fn = None
+    if drive == "object":
+        pose, segs = _trajectory(duration, rng, settle, segment, amplitude, shift, profile)
+        seg_start = settle
+    else:
+        ctrl_fn, segs = _hand_trajectory(m, info, duration, rng, settle, segment, finger_amplitude, ramp)
+        seg_start = settle + ramp
+
+        def pose(t):
+            return ALLEGRO_OBJECT_POS.copy(), np.array([1.0, 0, 0, 0])
     nj = 16
     jq = np.array([m.jnt_qposadr[m.joint(n).id] for n in info["joints"]])
     jv = np.array([m.jnt_dofadr[m.joint(n).id] for n in info["joints"]])
@@ -326,6 +407,8 @@ def simulate_allegro(
         p, q = pose(t)
         d.mocap_pos[mocap] = p
         d.mocap_quat[mocap] = q
+        if ctrl_fn is not None:
+            d.ctrl[:] = ctrl_fn(t)
         mujoco.mj_step(m, d)
         t = (k + 1) * dt
         if t < settle - 1e-12 or (k + 1) % every:
@@ -384,7 +467,7 @@ def simulate_allegro(
         from .io import joint_velocities
 
         qd_log = joint_velocities(t_log, q_log, cutoff_hz=cutoff_hz)
-    seg_idx = np.clip(((A["t"] - settle) // segment).astype(int), 0, max(len(segs) - 1, 0))
+    seg_idx = np.clip(((A["t"] - seg_start) // segment).astype(int), 0, max(len(segs) - 1, 0))
     normal_tip = np.einsum("mfji,mfj->mfi", A["tR"], A["nw"])
     truth = dict(
         in_contact=A["inc"],
