@@ -1,26 +1,16 @@
-# Two entry points: `make demo` (the main job) and `make test`. Each creates .venv on first use.
+# Convenience wrappers around tasks.py (which needs only Python 3.11 and pip).
 PY ?= python3
-VENV := .venv
-BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
 
 .PHONY: demo test bench clean
 
-$(STAMP): pyproject.toml
-	$(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e ".[all,test]"
-	touch $(STAMP)
+demo:
+	$(PY) tasks.py demo
 
-demo: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/kincontact demo --out out/demo --overwrite
+test:
+	$(PY) tasks.py test
 
-test: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest
-
-bench: $(STAMP)
-	$(BIN)/python bench/bench_identify.py
-	$(BIN)/python bench/bench_observer.py
+bench:
+	$(PY) tasks.py bench
 
 clean:
-	rm -rf $(VENV) out
+	rm -rf .venv out
