@@ -81,3 +81,13 @@ def test_run_validation_files(tmp_path):
     assert "sphere" in text and (tmp_path / "v" / "errors_sphere_clean.png").is_file() and (tmp_path / "v" / "summary.txt").is_file()
     with pytest.raises(Exception, match="overwrite"):
         run_validation(tmp_path / "v", noise=0.0, quick=True, objects=("sphere",))
+
+
+def test_hand_drive_rolls_without_slip():
+    """drive="hand": the fingers roll the free sphere; every tip stays on, slip stays small, contacts roll."""
+    _, truth = simulate_allegro("sphere", duration=3.0, seed=1, progress=False, drive="hand")
+    inc = truth["in_contact"]
+    assert inc.mean(axis=0).min() > 0.99
+    assert np.nanmax(truth["slip_speed"][inc]) < 5e-3
+    assert np.all(np.nanmax(rolling_distance(truth), axis=0) > 2.0e-3)
+    assert truth["penetration"][inc].max() < 0.4e-3

@@ -5,22 +5,37 @@ MuJoCo's URDF importer; nothing is downloaded):
 
 * **Hand**: fixed palm; the URDF's joint damping / friction loss (3-10 N m s/rad, 5-12 N m: values for a
   geared real hand) are replaced by light damping 0.02 N m s/rad and armature 1e-3 kg m²; every joint has
-  a compliant position servo (``kp`` = 0.6 N m/rad, ``kv`` = 0.03 N m s/rad: soft, so the fingers are
-  pushed around by the object) with gravity compensation of the hand's links (``gravcomp``, as the
+  a compliant position servo with gravity compensation of the hand's links (``gravcomp``, as the
   Allegro's own PD + gravity-compensation controller; without it the thumb, below the object, sags off).
-  The servo targets are the grasp configuration closed by ``squeeze`` rad, which gives a grasp force of
-  roughly 1-2 N per finger.
+  Hand drive (``drive="hand"``, :data:`HAND_DRIVE_SCENE`): ``kp`` = 3 N m/rad, ``kv`` = 0.1 N m s/rad, and the
+  servo targets are offset so that each tip pushes along its contact normal (``grip_force`` = 3 N per
+  finger, 9 N for the thumb, which opposes the three fingers: the forces roughly balance instead of
+  loading the weld). Object drive (``drive="object"``, the default): ``kp`` = 0.6, ``kv`` = 0.03, targets closed by
+  ``squeeze`` rad along the flexion joints.
 * **Contacts**: only the four fingertip spheres (r = 12 mm) collide, and only with the object (the
   phalanx boxes do not collide), so every contact is a fingertip contact. ``condim = 6`` with sliding
-  friction 1.5 (high, little slip), torsional friction 5 mm (resists spinning about the normal, like a
-  soft pad) and rolling friction 1e-5 m (nearly free rolling: the tips are meant to roll), elliptic
-  cones and ``impratio = 10`` (stiffer friction relative to the normal, less creep).
-* **Object**: a free sphere (r = 35 mm) or box, 50 g, moved through space by a mocap body attached to it
-  with a soft weld (``solref = 0.005 s, damping ratio 1``: about 2 kN/m for 50 g, so 1 N of grasp force
-  moves it ~0.5 mm; a 0.02 s weld let the fingers push it around by cm): the hand is not what holds it
-  up, and it yields a little to the contact forces. The mocap follows segments of smooth rotations about
-  changing axes through the object centre (plus small translations), each out and back (``sin²``), so
-  the contacts roll over the tips by 6-11 mm per 1.5 s segment and the rolling direction changes.
+  friction 3 (hand drive; 1.5 for the object drive), torsional friction 5 mm and rolling friction 1e-5 m
+  (nearly free rolling: the tips are meant to roll), elliptic cones and ``impratio = 10``.
+* **Object**: a free sphere (r = 35 mm) or box (half extents 45 x 45 x 26 mm with the hand drive, so the
+  tips sit on the two large faces, away from the edges; 26 x 45 x 26 mm, contacts at an edge, with the
+  object drive), 50 g.
+* **Motion, hand-driven (``drive="hand"``, opt-in)**: the object is held in place by a weld to a fixed mocap body on its
+  *position only* (``weld_torquescale = 0``, ``solref = 0.02 s``: against drift and gravity), and is free
+  to turn. The hand rolls it: after ``settle`` s (fingers closing, not logged) and ``ramp`` s still, each
+  1.5 s segment turns a rotation ``theta(t) = roll_angle sin²(pi s)`` (out and back, smooth at both
+  ends; 0.2 rad ± 20 %) about an axis in the grasp's tangent plane that changes between segments; the
+  servo targets track, by one damped Gauss-Newton step per time step, the tip poses that carry each tip
+  centre with the object rotated by ``theta`` while the tip turns by ``-counter theta`` (the fingers have
+  4 joints for a 6-D tip pose: orientation weighted by ``rot_weight``), plus the grip offset recomputed
+  at the target pose along the rotated object's normals (:func:`_hand_trajectory`). The contacts roll
+  over the tips by about 2-4 mm per segment, in a direction that changes between segments, with
+  slip below ~1 mm/s (sphere) and short bursts up to ~8 mm/s (box). Not yet the default: the rolling is
+  below the 3 mm per segment aimed at, and on it the observer stays near its initial guess (worse than
+  the fixed-point reference, which is only ~1 mm off when the contacts roll this little).
+* **Motion, object-driven (``drive="object"``, the default)**: the mocap follows segments of smooth
+  rotations about changing axes through the object centre (``amplitude`` 0.7 rad, plus small ``shift``
+  translations) and drags the object by a soft 6-D weld (``solref = 0.005 s``); the contacts roll 6-11
+  mm per segment but the fingers cannot follow some phases: slip bursts of 20-86 mm/s and lost contacts.
   MuJoCo's ``noslip_iterations`` removes creep at rest but increased slip under this motion; off.
 * **Logs**: joint position / velocity sensors at ``rate`` Hz (``JointLog``); ground truth from
   ``d.contact``: the contact point (MuJoCo's midpoint moved by half the penetration to the tip
@@ -59,8 +74,8 @@ ALLEGRO_GRASP = np.array(
     [-0.284, 1.086, 0.451, 0.226, 0.002, 0.982, 0.521, 0.344, 0.287, 1.089, 0.449, 0.223, 1.246, 0.729, 0.412, 0.371]
 )
 ALLEGRO_OBJECT_POS = np.array([0.1321, 0.0002, 0.0015])
-#: scene options of the hand-driven motion (``drive="hand"``, the default of :func:`simulate_allegro`)
-HAND_DRIVE_SCENE = dict(weld_timeconst=0.02, weld_torquescale=0.0)
+#: scene options of the hand-driven motion (``simulate_allegro(drive="hand")``)
+HAND_DRIVE_SCENE = dict(weld_timeconst=0.02, weld_torquescale=0.0, grip_force=(3.0, 3.0, 3.0, 9.0), kp=3.0, kv=0.1, friction=3.0, box_half=(0.045, 0.045, 0.026))
 
 
 def _allegro_path() -> Path:
@@ -69,13 +84,17 @@ def _allegro_path() -> Path:
     return example_robot_data_dir() / "allegro_hand_description/urdf/allegro_right_hand.urdf"
 
 
-def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.005, mass: float = 0.05, gravcomp: bool = True, grip_force: float | None = None, torsion: float = 0.005, rolling: float = 1e-5, condim: int = 6, impratio: float = 10.0, contact_solref: float = 0.004, weld_torquescale: float = 1.0):
+def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.005, mass: float = 0.05, gravcomp: bool = True, grip_force=None, torsion: float = 0.005, rolling: float = 1e-5, condim: int = 6, impratio: float = 10.0, contact_solref: float = 0.004, weld_torquescale: float = 1.0, box_half=(0.026, 0.045, 0.026)):
     """The MJCF text of the scene and a dict of facts (object geometry, grasp, servo targets).
 
     ``grip_force`` (N): if given, the servo targets push each tip along its contact normal with this force
     at the grasp (:func:`_normal_targets`) instead of closing the flexion joints by ``squeeze`` (which
     loads the tips at the friction limit already at rest). ``torsion`` / ``rolling``: torsional and
-    rolling friction (m), ``condim``, ``impratio`` and ``contact_solref`` (s) of the tip-object contacts."""
+    rolling friction (m), ``condim``, ``impratio`` and ``contact_solref`` (s) of the tip-object contacts.
+    ``grip_force`` may be one value per tip (index, middle, ring, thumb). ``weld_torquescale``: the
+    rotational part of the object-mocap weld (0: the weld holds the position only). ``box_half``: the
+    box's half extents (m). :func:`simulate_allegro` with ``drive="hand"`` overrides the defaults with
+    :data:`HAND_DRIVE_SCENE`."""
     from .adapters import read_model, require
     from .adapters.mujoco_hand import urdf_for_mujoco
 
@@ -123,7 +142,7 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
         half = np.full(3, OBJECT_RADIUS)
     else:
         # faces along world x (fingers on the -x side, thumb... all contacts roughly along ±x / ±z)
-        half = np.array([0.026, 0.045, 0.026])
+        half = np.asarray(box_half, float)
         ET.SubElement(obj, "geom", type="box", size=" ".join(map(str, half)), **geom_kw)
     tgt = ET.SubElement(wb, "body", name="target", mocap="true", pos=" ".join(map(str, c)))
     ET.SubElement(tgt, "site", name="target_site", size="0.004")
@@ -147,6 +166,7 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     target[flex] += squeeze
     info = dict(object=object, half_extents=half, object_pos=c.copy(), joints=joints, tip_geoms=tip_geoms, ctrl=target, kp=kp)
     xml = ET.tostring(root, encoding="unicode")
+    info["grip_force"] = grip_force
     if grip_force is not None:
         info["ctrl"] = _normal_targets(mujoco.MjModel.from_xml_string(xml), info, grip_force, kp)
     return xml, info
@@ -176,7 +196,8 @@ def _grip_torque(m, d, tip_geoms, object, c, R, half, force: float) -> np.ndarra
 
     tau = np.zeros(m.nv)
     jp = np.zeros((3, m.nv))
-    for g in tip_geoms:
+    forces = np.broadcast_to(np.asarray(force, float), (len(tip_geoms),))
+    for g, f in zip(tip_geoms, forces):
         x = d.geom_xpos[g]
         if object == "sphere":
             nrm = c - x
@@ -187,7 +208,7 @@ def _grip_torque(m, d, tip_geoms, object, c, R, half, force: float) -> np.ndarra
                 nrm = c - x
         nrm = nrm / np.linalg.norm(nrm)
         mujoco.mj_jac(m, d, jp, None, x + TIP_RADIUS * nrm, m.geom_bodyid[g])
-        tau += jp.T @ (force * nrm)
+        tau += jp.T @ (f * nrm)
     return tau
 
 
@@ -256,65 +277,98 @@ def _trajectory(duration: float, rng: np.random.Generator, settle: float, segmen
     return pose, segs
 
 
-def _hand_trajectory(m, info, duration: float, rng: np.random.Generator, settle: float, segment: float = 1.5, amplitude: float = 0.006, ramp: float = 0.5):
+def _rotvec(v) -> np.ndarray:
+    """Rotation matrix of the rotation vector ``v`` (Rodrigues)."""
+    a = float(np.linalg.norm(v))
+    if a < 1e-12:
+        return np.eye(3)
+    k = np.asarray(v, float) / a
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+
+
+def _hand_trajectory(m, info, duration: float, rng: np.random.Generator, settle: float, segment: float = 1.5, angle: float = 0.25, ramp: float = 0.5, counter: float = 1.0, rot_weight: float = 0.01, grip=None, kp: float = 1.0):
     """Servo targets over time for the hand-driven motion: the fingers roll the object between the tips.
 
-    In each segment the three fingers' tips are moved tangentially by ``amplitude`` m along a direction ``e``
-    of the grasp's tangent plane and the thumb's by the opposite, out and back (``sin²``), through the
-    damped pseudo-inverse of each finger's contact-point Jacobian at the grasp: the object (free to turn)
-    is rolled about ``n x e`` (``n``: the grasp axis, thumb to fingers), the contacts roll over the tips
-    and the rolling direction changes with ``e`` between segments. The first ``ramp`` s after ``settle``
-    are still (the grasp settles after the fingers closed)."""
+    Each segment picks a rotation axis ``w`` (about the grasp's tangent directions, as :func:`_trajectory`)
+    and an angle (``angle`` rad ± 20 %, sign alternating), ``theta(t) = angle sin²(pi s)`` (out and back).
+    At every step the target joint angles ``q_d(t)`` track, by one damped Gauss-Newton step from the
+    previous ones (MuJoCo kinematics), the tip poses that carry each contact point ``p_i`` with the
+    object's surface rotated by ``theta w`` about its centre (rigidly consistent: the tips do not fight
+    each other) while the tips turn by ``-counter theta w`` (so the contact rolls over each tip by both
+    rotations; orientation weighted by ``rot_weight`` m/rad, the fingers have 4 joints for 6 pose
+    coordinates). The servo targets are ``q_d + tau_grip(q_d) / kp`` with the grip torque
+    (:func:`_grip_torque`, ``grip`` N per tip) along the normals of the *rotated* object at ``q_d``, so the
+    grasp force follows the motion instead of fading. The first ``ramp`` s after ``settle`` are still."""
     import mujoco
 
-    d = mujoco.MjData(m)
+    dk = mujoco.MjData(m)
     jq = np.array([m.jnt_qposadr[m.joint(n).id] for n in info["joints"]])
     jv = np.array([m.jnt_dofadr[m.joint(n).id] for n in info["joints"]])
-    d.qpos[jq] = ALLEGRO_GRASP
-    mujoco.mj_forward(m, d)
+    dk.qpos[jq] = ALLEGRO_GRASP
+    mujoco.mj_kinematics(m, dk)
     c = info["object_pos"]
     tips = [m.geom(g).id for g in info["tip_geoms"]]
-    nrm, jac = [], []
-    jp = np.zeros((3, m.nv))
-    for g in tips:
-        x = d.geom_xpos[g]
-        nn = (c - x) / np.linalg.norm(c - x)
-        mujoco.mj_jac(m, d, jp, None, x + TIP_RADIUS * nn, m.geom_bodyid[g])
-        nrm.append(nn)
-        jac.append(jp[:, jv].copy())
-    # grasp axis: from the thumb (last tip) towards the fingers
-    n_ax = np.mean(nrm[:3], axis=0) * -1.0 + nrm[3]
-    n_ax = -n_ax / np.linalg.norm(n_ax)
-    u = np.cross(n_ax, [0.0, 1.0, 0.0])
-    if np.linalg.norm(u) < 0.3:
-        u = np.cross(n_ax, [1.0, 0.0, 0.0])
-    u /= np.linalg.norm(u)
-    v = np.cross(n_ax, u)
+    bodies = [m.geom_bodyid[g] for g in tips]
+    p0, off, R0 = [], [], []
+    for g, b in zip(tips, bodies):
+        x = dk.geom_xpos[g].copy()
+        Rb = dk.xmat[b].reshape(3, 3).copy()
+        p0.append(x)
+        off.append(Rb.T @ (x - dk.xpos[b]))  # the tip sphere's centre in the tip body frame
+        R0.append(Rb)
+    axes = [np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]), np.array([0.7071, 0.7071, 0.0]), np.array([0.7071, -0.7071, 0.0])]
     nseg = int(np.ceil(max(duration - settle - ramp, 1e-9) / segment))
-    segs, dqs = [], []
+    segs = []
     for k in range(nseg):
-        phi = k * np.pi / 2.6 + 0.3 * rng.normal()
-        e = np.cos(phi) * u + np.sin(phi) * v
-        a = amplitude * (0.8 + 0.4 * rng.random()) * (1.0 if k % 2 == 0 else -1.0)
-        dq = np.zeros(16)
-        for i, J in enumerate(jac):
-            idx = np.arange(4 * i, 4 * i + 4)
-            Ji = J[:, idx]
-            dx = (a if i < 3 else -a) * e
-            dq[idx] = Ji.T @ np.linalg.solve(Ji @ Ji.T + 1e-6 * np.eye(3), dx)
-        segs.append((e, float(a), np.zeros(3)))
-        dqs.append(dq)
+        ax = axes[k % len(axes)] + 0.15 * rng.normal(size=3)
+        ax /= np.linalg.norm(ax)
+        a = angle * (0.8 + 0.4 * rng.random()) * (1.0 if k % 2 == 0 else -1.0)
+        segs.append((ax, float(a), np.zeros(3)))
     base = np.asarray(info["ctrl"], float)
+    state = dict(q=ALLEGRO_GRASP.copy())
+    lo, hi = m.jnt_range[[m.joint(n).id for n in info["joints"]]].T
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+
+    def theta(t):
+        tau = t - settle - ramp
+        k = int(tau // segment) if tau > 0 else -1
+        if k < 0 or k >= nseg:
+            return np.zeros(3)
+        s = (tau - k * segment) / segment
+        return segs[k][1] * np.sin(np.pi * s) ** 2 * segs[k][0]
 
     def ctrl(t):
-        tau = t - settle - ramp
-        if tau <= 0:
+        th = theta(t)
+        if not np.any(th):
+            state["q"] = ALLEGRO_GRASP.copy()
             return base
-        k = int(tau // segment)
-        if k >= nseg:
-            return base
-        s = (tau - k * segment) / segment
-        return base + np.sin(np.pi * s) ** 2 * dqs[k]
+        Ro = _rotvec(th)
+        Rt = _rotvec(-counter * th)
+        q = state["q"]
+        dk.qpos[jq] = q
+        mujoco.mj_kinematics(m, dk)
+        mujoco.mj_comPos(m, dk)
+        dq = np.zeros(16)
+        for i, b in enumerate(bodies):
+            Rb = dk.xmat[b].reshape(3, 3)
+            p = dk.xpos[b] + Rb @ off[i]
+            ep = c + Ro @ (p0[i] - c) - p
+            E = (Rt @ R0[i]) @ Rb.T
+            er = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+            mujoco.mj_jac(m, dk, jp, jr, p, b)
+            idx = np.arange(4 * i, 4 * i + 4)
+            J = np.vstack([jp[:, jv[idx]], rot_weight * jr[:, jv[idx]]])
+            e = np.r_[ep, rot_weight * er]
+            dq[idx] = np.linalg.solve(J.T @ J + 1e-5 * np.eye(4), J.T @ e)
+        q = np.clip(q + np.clip(dq, -0.01, 0.01), lo, hi)
+        state["q"] = q
+        if grip is None:
+            return base + (q - ALLEGRO_GRASP)
+        dk.qpos[jq] = q
+        mujoco.mj_kinematics(m, dk)
+        mujoco.mj_comPos(m, dk)
+        return q + _grip_torque(m, dk, tips, info["object"], c, Ro, info["half_extents"], grip)[jv] / kp
 
     return ctrl, segs
 
@@ -332,13 +386,22 @@ def simulate_allegro(
     shift: float = 0.004,
     profile: str = "return",
     cutoff_hz: float = 10.0,
-    drive: str = "hand",
-    finger_amplitude: float = 0.006,
+    drive: str = "object",
+    roll_angle: float = 0.2,
+    counter: float = 0.5,
+    rot_weight: float = 0.03,
     ramp: float = 0.5,
     **scene_kw,
 ) -> tuple[JointLog, dict]:
     """Simulate the Allegro hand holding a moving object; return the joint log and the ground truth.
 
+    ``drive="hand"``: the fingers roll the free object between the tips (:func:`_hand_trajectory`:
+    ``roll_angle`` rad per segment, tip counter-rotation ``counter``, orientation weight ``rot_weight`` m/rad,
+    ``ramp`` s still after the settle; scene options :data:`HAND_DRIVE_SCENE`, overridable by keywords).
+    ``drive="object"`` (default): the object dragged by a weld to a mocap body along
+    :func:`_trajectory` (``amplitude``, ``shift``, ``profile``) with :func:`build_scene`'s defaults.
+    ``segment_index`` counts ``segment``-s segments from the start of the motion (``settle`` for the object
+    drive, ``settle + ramp`` for the hand drive).
     The first ``settle`` s (fingers closing onto the held object) are simulated but not logged.
     ``encoder_noise`` (rad, std) is added to the logged angles; with noise the logged velocities are
     derived from the noisy angles as from encoders (:func:`kincontact.io.joint_velocities`, zero-phase
@@ -371,7 +434,7 @@ def simulate_allegro(
         pose, segs = _trajectory(duration, rng, settle, segment, amplitude, shift, profile)
         seg_start = settle
     else:
-        ctrl_fn, segs = _hand_trajectory(m, info, duration, rng, settle, segment, finger_amplitude, ramp)
+        ctrl_fn, segs = _hand_trajectory(m, info, duration, rng, settle, segment, roll_angle, ramp, counter, rot_weight, info.get("grip_force"), info["kp"])
         seg_start = settle + ramp
 
         def pose(t):
@@ -721,10 +784,11 @@ def _plots(r, out: Path) -> None:
     plt.close(fig)
 
 
-def run_validation(out_dir, noise=(0.0, 1e-3), overwrite: bool = False, quick: bool = False, objects=("sphere", "box"), seed: int = 0, header: str = "") -> str:
+def run_validation(out_dir, noise=(0.0, 1e-3), overwrite: bool = False, quick: bool = False, objects=("sphere", "box"), seed: int = 0, header: str = "", sim_kw=None) -> str:
     """:func:`validate` for each object and noise level; writes ``errors_<object>_<clean|noisy>.png``,
     ``truth_<...>.png`` and ``summary.txt`` into ``out_dir`` (refuses a non-empty one unless ``overwrite``)
-    and returns the summary table. ``quick`` simulates 3 s instead of 8 s."""
+    and returns the summary table. ``quick`` simulates 3 s instead of 8 s; ``sim_kw`` goes to
+    :func:`simulate_allegro` (e.g. ``dict(drive="hand")``)."""
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise InputError(f"run_validation: {str(out)!r} exists and is not empty (pass overwrite=True)")
@@ -733,7 +797,7 @@ def run_validation(out_dir, noise=(0.0, 1e-3), overwrite: bool = False, quick: b
     rows = []
     for obj in objects:
         for nz in noises:
-            r = validate(obj, float(nz), duration=3.0 if quick else 8.0, seed=seed)
+            r = validate(obj, float(nz), duration=3.0 if quick else 8.0, seed=seed, sim_kw=sim_kw)
             _plots(r, out)
             rows.append(r)
     opt = observer_options()
@@ -742,6 +806,7 @@ def run_validation(out_dir, noise=(0.0, 1e-3), overwrite: bool = False, quick: b
         f"observer: rolling_twist on all 4 tips, u0 = tips facing the grasp centre; velocity floor {VELOCITY_FLOOR} rad/s; "
         f"estimate_curvature={opt.estimate_curvature}, object_curvature={opt.object_curvature}"
     )
+    lines.append(f"scene: drive={(sim_kw or {}).get('drive', 'object')}")
     lines.append("")
     lines.append(format_table(rows))
     text = "\n".join(lines)
