@@ -417,6 +417,10 @@ def identify(
 ) -> IdentificationResult:
     """Identify fixed contacts from a fingertip log (paper eq. 9) and derive points, normals, twists (eq. 10).
 
+    The contacts must stay fixed on the fingertips over the samples (small test motions, the paper's
+    section 3). Data from rolling contacts can be fitted by fixed contacts elsewhere, and then are answered
+    with a biased point that the report cannot flag: for rolling contacts use :func:`kincontact.observe`.
+
     ``log``: fingertip poses and ``LOCAL_WORLD_ALIGNED`` twists, fingers in the scene's order (see
     :func:`kincontact.io.match_scene`); ``twist_cov`` if present weighs the samples (otherwise
     ``diag(L² I, I)``, ``docs/conventions.md``). ``u0 (n, 2)``: optional initial chart parameters (rad);
