@@ -490,7 +490,10 @@ def observe(
     """Run the :class:`Observer` over a fingertip log (fingers in the scene's order).
 
     Without ``u0 (n, 2)`` the observer starts from a batch identification over the first
-    ``options.init_window`` samples (a cold start). The streaming :meth:`Observer.update` called on the
+    ``options.init_window`` samples (a cold start). That identification assumes the contacts fixed over the
+    window; if they already roll there it can start millimetres off, and fingers the window does not
+    determine start at the tip point facing the others (both said in ``result.init``). An estimate from
+    test motions with fixed contacts (:func:`kincontact.identify`) is the better start. The streaming :meth:`Observer.update` called on the
     same samples gives the same numbers.
     """
     options = options or ObserverOptions()
