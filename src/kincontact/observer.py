@@ -493,8 +493,9 @@ def observe(
     ``options.init_window`` samples (a cold start). That identification assumes the contacts fixed over the
     window; if they already roll there it can start millimetres off, and fingers the window does not
     determine start at the tip point facing the others (both said in ``result.init``). An estimate from
-    test motions with fixed contacts (:func:`kincontact.identify`) is the better start. The streaming :meth:`Observer.update` called on the
-    same samples gives the same numbers.
+    test motions with fixed contacts (:func:`kincontact.identify`) is the better start.
+
+    The streaming :meth:`Observer.update` called on the same samples gives the same numbers.
     """
     options = options or ObserverOptions()
     if log.n != scene.n:
