@@ -11,7 +11,9 @@ from enum import Enum
 
 import numpy as np
 
+from ._linalg import cross, skew_into
 from .errors import InputError
+from .surfaces import tangent_basis
 
 __all__ = [
     "ContactType",
@@ -107,26 +109,28 @@ def free_basis(ctype: ContactType, d: np.ndarray, n: np.ndarray, T: np.ndarray |
     Columns: ``rolling_twist`` ``[[d]×; I]`` (k = 3), ``rolling`` ``[[d]× T; T]`` (k = 2), ``sliding``
     ``[T; 0]`` (k = 2). The span, not the particular columns, is what the contact type fixes.
     """
-    from .surfaces import tangent_basis
+    return free_basis_and_tangent(ctype, np.asarray(d, dtype=float), np.asarray(n, dtype=float), T)[0]
 
-    d = np.asarray(d, dtype=float)
-    if T is None:
-        T = tangent_basis(n)
+
+def free_basis_and_tangent(ctype: ContactType, d: np.ndarray, n: np.ndarray, T: np.ndarray | None = None):
+    """:func:`free_basis` and the tangent basis it used (``None`` for ``rolling_twist``), for the solver's hot path."""
     lead = d.shape[:-1]
     if ctype is ContactType.ROLLING_TWIST:
-        out = np.empty(lead + (6, 3))
-        out[..., :3, :] = skew(d)
-        out[..., 3:, :] = np.eye(3)
-    elif ctype is ContactType.ROLLING:
-        out = np.empty(lead + (6, 2))
-        out[..., :3, :] = skew(d) @ T
-        out[..., 3:, :] = T
+        Psi = np.zeros(lead + (6, 3))
+        skew_into(Psi[..., :3, :], d)
+        Psi[..., 3, 0] = Psi[..., 4, 1] = Psi[..., 5, 2] = 1.0
+        return Psi, None
+    if T is None:
+        T = tangent_basis(n)
+    Psi = np.zeros(lead + (6, 2))
+    if ctype is ContactType.ROLLING:
+        Psi[..., :3, :] = np.swapaxes(cross(d[..., None, :], np.swapaxes(T, -1, -2)), -1, -2)
+        Psi[..., 3:, :] = T
     elif ctype is ContactType.SLIDING:
-        out = np.zeros(lead + (6, 2))
-        out[..., :3, :] = T
+        Psi[..., :3, :] = T
     else:  # pragma: no cover - enum is closed
         raise InputError(f"unknown contact type {ctype!r}")
-    return out
+    return Psi, T
 
 
 def rolling_rates(

@@ -18,7 +18,7 @@ from enum import Enum
 
 import numpy as np
 
-from .contact import ContactType
+from .contact import ContactType, free_basis
 from .errors import InputError
 from .logs import FingertipLog
 from .measure import Evaluation, Problem, evaluate, retract
@@ -600,11 +600,9 @@ def _contact_velocities(problem: Problem, ev: Evaluation, s: np.ndarray) -> np.n
     sc = problem.scene
     m, n = problem.m, problem.n
     out = np.zeros((m, n, 6))
-    from .measure import _basis
-
     u = params_from_direction(s)
     for i, (surf, ct) in enumerate(zip(sc.surfaces, sc.contact_types)):
-        Psi, _ = _basis(ct, ev.d[0, :, i], ev.normal[0, :, i])
+        Psi = free_basis(ct, ev.d[0, :, i], ev.normal[0, :, i])
         rel = np.einsum("mik,mk->mi", Psi, ev.w[i][0])  # relative twist (object - tip) at tip origin, LWA
         # the model is z = A V + B w, i.e. tip twist = X V_o + Psi w: object - tip = -Psi w
         rel = -rel

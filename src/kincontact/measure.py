@@ -32,9 +32,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._linalg import EYE3, EYE6, cross, inv_small, skew_into
+from ._linalg import EYE3, EYE6, cross, inv_small
 from ._validate import check_rotations
-from .contact import ContactType, skew
+from .contact import ContactType, free_basis_and_tangent, skew
 from .errors import InputError
 from .logs import FingertipLog
 from .scene import Scene
@@ -248,7 +248,7 @@ def evaluate(
     Bpinv = {}
     Ts = {}
     for ct, idx in groups:
-        Psi, T = _basis(ct, d[:, :, idx], nw[:, :, idx])
+        Psi, T = free_basis_and_tangent(ct, d[:, :, idx], nw[:, :, idx])
         B = W[None][:, :, idx] @ Psi  # (G, m, g, 6, k)
         Bt = np.swapaxes(B, -1, -2)
         Bp = inv_small(Bt @ B) @ Bt  # (G, m, g, k, 6): least-squares solution operator of the basis
@@ -311,25 +311,6 @@ def evaluate(
         J.reshape(G, m, n, 6, n, 2)[:, :, ar, :, ar, :] -= np.moveaxis(np.swapaxes(Ph, -1, -2), 2, 0)
         out.J = J
     return out
-
-
-def _basis(ct: ContactType, d, n):
-    """Free basis (G, m, 6, k) in LOCAL_WORLD_ALIGNED at the tip origin, and the tangent basis used."""
-    lead = d.shape[:-1]
-    if ct is ContactType.ROLLING_TWIST:
-        Psi = np.zeros(lead + (6, 3))
-        skew_into(Psi[..., :3, :], d)
-        Psi[..., 3, 0] = Psi[..., 4, 1] = Psi[..., 5, 2] = 1.0
-        return Psi, None
-    T = tangent_basis(n)
-    if ct is ContactType.ROLLING:
-        Psi = np.zeros(lead + (6, 2))
-        Psi[..., :3, :] = np.swapaxes(cross(d[..., None, :], np.swapaxes(T, -1, -2)), -1, -2)
-        Psi[..., 3:, :] = T
-        return Psi, T
-    Psi = np.zeros(lead + (6, 2))
-    Psi[..., :3, :] = T
-    return Psi, T
 
 
 def _dpsi_w(ct: ContactType, d, n, T, w, dd, dn):
