@@ -175,8 +175,8 @@ class Observer:
             mask = (~bad).astype(float)[None]
             pb = Problem(sc, pb.R, pb.r, pb.centroid, pb.z, pb.W, pb.A, pb.energy, mask)
             ev0 = None
-        s, Pdd, ev, iters = self._lm(pb, sigma2, *prior, ev0=ev0)
-        self._posterior(prior, s, Pdd)
+        s, Pdd, ev, iters, T, d, Lam = self._lm(pb, sigma2, *prior, ev0=ev0)
+        self._posterior(s, Pdd, T, d, Lam)
         self._in_contact = ~bad
         if twist_cov is None and opt.measurement_std is None:
             self._learn_noise(ev, bad)
@@ -213,7 +213,10 @@ class Observer:
 
     # ---- pieces ------------------------------------------------------------------------------
     def _lm(self, pb: Problem, sigma2: float, s_pred: np.ndarray, P_pred: np.ndarray, ev0=None):
-        """Levenberg–Marquardt on χ over the tangent coordinates; returns (s, P_δδ posterior, evaluation, iterations).
+        """Levenberg–Marquardt on χ over the tangent coordinates.
+
+        Returns ``(s, P_δδ posterior, evaluation, iterations, T, d, Λ)``: ``T = E_predᵀ E(s)`` (block diagonal),
+        ``d`` the posterior's tangent coordinates about the prediction and ``Λ`` the prior information.
 
         Each iteration takes a Gauss–Newton step from the last Jacobian and evaluates the trial point
         (without Jacobian when it is the last); a step that increases χ is retried with damping.
@@ -254,25 +257,21 @@ class Observer:
         # posterior covariance from the latest Jacobian (at the final point, or one step before it)
         H = jac_ev.JtJ[0] / sigma2 + T.T @ Lam @ T
         P = np.linalg.inv(H)
-        return s, 0.5 * (P + P.T), ev, iters
+        return s, 0.5 * (P + P.T), ev, iters, T, d, Lam
 
-    def _posterior(self, prior, s, Pdd):
+    def _posterior(self, s, Pdd, T, d, Lam):
         """Set the state from the δ-posterior and update the curvatures through their correlation with δ.
 
         The measurement sees only δ; the curvatures follow from the Gaussian conditional
         ``κ | δ`` of the predicted joint distribution (exact for a linear-Gaussian ``κ``–``δ`` relation).
         """
         n = self.scene.n
-        s_pred, P_pred = prior
         if not self._nk:
             self.s, self.P = s, Pdd
             return
         P = self.P
-        E_pred = tangent_basis(s_pred)
-        T = _blockdiag(np.swapaxes(E_pred, -1, -2) @ tangent_basis(s))
-        d = np.sum(E_pred * (s - s_pred)[..., None], axis=1).reshape(-1)  # δ of the posterior in prior coordinates
         Pkd = P[2 * n :, : 2 * n]
-        K = Pkd @ np.linalg.inv(P_pred)  # (n, 2n)
+        K = Pkd @ Lam  # (n_κ, 2n); Λ = P_δδ⁻¹ of the prediction
         self.kappa = np.clip(self.kappa + K @ d, 0.0, self.options.max_curvature)
         Pdd_prior_coords = T @ Pdd @ T.T
         Pkk = P[2 * n :, 2 * n :] - K @ Pkd.T + K @ Pdd_prior_coords @ K.T
