@@ -28,7 +28,8 @@ EYE6 = np.eye(6)
 
 
 def normalize(x: np.ndarray) -> np.ndarray:
-    """``x / |x|`` over the last axis."""
+    """``x / |x|`` over the last axis (``x`` any array-like)."""
+    x = np.asarray(x, dtype=float)
     return x / np.sqrt(np.sum(x * x, axis=-1, keepdims=True))
 
 

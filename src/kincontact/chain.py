@@ -29,6 +29,7 @@ from typing import Sequence
 import numpy as np
 
 from ._validate import as_array, check_rotations
+from .contact import skew
 from .errors import InputError, ModelError
 from .hands import Hand
 from .surfaces import Sphere, Surface
@@ -401,7 +402,7 @@ class ChainHand(Hand):
             err = float(np.max(np.abs(r))) if r.size else 0.0
             if err < tol:
                 return q
-            Jp = (J[:, :3, :] - np.einsum("fij,fjk->fik", _skew(d), J[:, 3:, :]))[use].reshape(-1, self.nq)
+            Jp = (J[:, :3, :] - np.einsum("fij,fjk->fik", skew(d), J[:, 3:, :]))[use].reshape(-1, self.nq)
             H = Jp @ Jp.T + damping * np.eye(len(r))
             q = q + Jp.T @ np.linalg.solve(H, r)
         raise ModelError(f"inverse_kinematics: targets not reached (max error {err:.3e} m after {max_iter} iterations)")
@@ -527,10 +528,6 @@ class ChainHand(Hand):
         return f"ChainHand({self.name!r}, fingers={[f.name for f in self.fingers]}, nq={self.nq})"
 
 
-def _skew(a: np.ndarray) -> np.ndarray:
-    from .contact import skew
-
-    return skew(a)
 
 
 def _urdf_geometry(surface: Surface) -> str:

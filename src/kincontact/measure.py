@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._linalg import normalize as _normalize
 from ._linalg import EYE3, EYE6, cross, inv_small
 from ._validate import check_rotations
 from .contact import ContactType, free_basis_and_tangent, skew
@@ -47,9 +48,6 @@ RANK_RTOL = 1e-11
 #: measurement covariances are floored at this fraction of their largest eigenvalue (default weighting)
 COV_FLOOR = 1e-4
 
-
-def _normalize(x):
-    return x / np.linalg.norm(x, axis=-1, keepdims=True)
 
 
 def retract(s: np.ndarray, delta: np.ndarray) -> np.ndarray:

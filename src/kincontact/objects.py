@@ -20,6 +20,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from ._linalg import normalize as _normalize
 from ._validate import as_array, positive
 from .errors import InputError, KinContactError
 from .surfaces import Ellipsoid, Sphere
@@ -30,10 +31,6 @@ __all__ = ["GraspObject", "SphereObject", "EllipsoidObject", "BoxObject", "Conta
 class ContactLeftFaceError(KinContactError):
     """A contact on a flat face of a box reached the face's border (edges and corners are not modelled)."""
 
-
-def _normalize(x):
-    x = np.asarray(x, dtype=float)
-    return x / np.linalg.norm(x, axis=-1, keepdims=True)
 
 
 class GraspObject(ABC):

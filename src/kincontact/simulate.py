@@ -32,6 +32,7 @@ from typing import Callable
 
 import numpy as np
 
+from ._linalg import normalize as _normalize
 from ._validate import as_array, check_rotations
 from .chain import ChainHand, dlr_hand_ii
 from .contact import ContactType, rolling_rates, skew
@@ -65,9 +66,6 @@ PAPER_U = np.deg2rad([[0.0, 60.0], [0.0, 30.0], [0.0, 30.0]])
 class SimulationError(KinContactError):
     """The simulation cannot continue: singular finger, joint limit, infeasible contact constraints."""
 
-
-def _normalize(x):
-    return x / np.linalg.norm(x, axis=-1, keepdims=True)
 
 
 def _polar(R):

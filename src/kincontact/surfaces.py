@@ -18,6 +18,7 @@ from typing import Callable
 
 import numpy as np
 
+from ._linalg import normalize as _normalize
 from ._linalg import EYE2, EYE3
 from ._validate import as_array, positive
 from .errors import InputError
@@ -35,9 +36,6 @@ __all__ = [
 
 _EPS = 1e-12
 
-
-def _normalize(x: np.ndarray) -> np.ndarray:
-    return x / np.linalg.norm(x, axis=-1, keepdims=True)
 
 
 def direction_from_params(u: np.ndarray) -> np.ndarray:
