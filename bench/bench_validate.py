@@ -1,9 +1,9 @@
-"""Validation benchmark: the Allegro hand in MuJoCo holds a rolling sphere and box; the observer sees joints only.
+"""Validation benchmark: the Allegro hand in MuJoCo holds a rolling sphere and box; the estimators see joints only.
 
 Runs :func:`kincontact.physics.run_validation` (both objects, noise-free and with 1e-3 rad encoder noise by
 default), prints the table with the machine noted and writes the PNG plots and ``summary.txt`` to the output
 directory (default ``out/validate``; refuses a non-empty one unless ``--overwrite``).
-Usage: python bench/bench_validate.py [--out DIR] [--overwrite] [--quick] [--noise 0,1e-3] [--objects sphere,box] [--drive object|hand]
+Usage: python bench/bench_validate.py [--out DIR] [--overwrite] [--quick] [--noise 0,1e-3] [--objects sphere,box] [--drive follow|object|hand] [--seed N]
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     ap.add_argument("--noise", default="0,1e-3", help="comma-separated encoder noise levels, rad (default 0,1e-3)")
     ap.add_argument("--objects", default="sphere,box")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--drive", choices=("object", "hand"), default="object", help="scene motion: object dragged by a weld (default) or rolled by the fingers")
+    ap.add_argument("--drive", choices=("follow", "object", "hand"), default="follow", help="scene motion: object moved by a soft weld with the hand rolling along (follow, default), dragged with fixed servo targets (object), or rolled by the fingers (hand)")
     args = ap.parse_args(argv)
     noise = tuple(float(x) for x in args.noise.split(","))
     objects = tuple(x.strip() for x in args.objects.split(",") if x.strip())

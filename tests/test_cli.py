@@ -314,12 +314,16 @@ def fake_hand_observer(monkeypatch):
         seen["hand_args"] = (name, model, tips)
         return PlanarHand()
 
-    def observe(log, scene, u0=None):
-        seen.update(log=log, scene=scene, u0=u0)
+    def observe(log, scene, u0=None, progress=False, method="observer"):
+        seen.update(log=log, scene=scene, u0=u0, method=method)
         return Result(scene.finger_names)
+
+    def estimate_window(log, scene, u0=None, progress=False):
+        return observe(log, scene, u0, progress, method="window")
 
     fake_module(monkeypatch, "models", load_hand=load_hand)
     fake_module(monkeypatch, "observer", observe=observe)
+    fake_module(monkeypatch, "window", estimate_window=estimate_window)
     return seen
 
 

@@ -26,13 +26,13 @@ def test_log_shapes(sim):
 def test_grasp_holds_and_rolls(sim):
     _, truth = sim
     inc = truth["in_contact"]
-    # the three fingers stay on; the box's thumb lifts off at times (the observer must flag it)
-    assert inc[:, :3].mean(axis=0).min() > 0.8 and inc[:, 3].mean() > 0.3
+    assert inc.mean(axis=0).min() > 0.97  # every tip stays on the object
     roll = rolling_distance(truth)
     assert np.all(np.nanmax(roll, axis=0) > 4.0e-3)  # every tip: the contact rolled > 4 mm in a segment
     pen = truth["penetration"][inc]
     assert np.median(pen) < 0.15e-3 and pen.max() < 0.4e-3
-    assert np.nanmedian(truth["slip_speed"][inc]) < 1e-3  # m/s: mostly rolling, little slip
+    slip = truth["slip_speed"][inc]
+    assert np.median(slip) < 0.5e-3 and np.percentile(slip, 90) < 2e-3  # m/s: rolling, little slip
 
 
 def test_truth_mapping(sim):
@@ -65,15 +65,17 @@ def test_encoder_noise(tmp_path):
     assert np.median(np.abs(log.qd - truth["qd_true"])) < 0.01
 
 
-def test_observer_short_box_beats_fixed_point():
-    """Short run (4 s, box, seed 0, noise-free): the observer (joints only, velocity-free start) beats the
-    fixed-point reference over all fingers. A weaker bound than the 8 s done-criteria, and on the case that
-    works: the sphere and the noisy runs do not meet it yet (see the validation report)."""
-    r = validate("box", 0.0, duration=4.0, seed=0)
-    obs, fixed = np.nanmedian(r["err_point_mm"]), np.nanmedian(r["refs"]["fixed point"][0])
-    assert obs < fixed, (obs, fixed)
-    assert np.nanmedian(r["err_point_mm"]) < 3.0
-    assert np.all(r["roll_mm"] > 4.0)
+@pytest.mark.parametrize("obj, noise", [("sphere", 0.0), ("box", 1e-3)])
+def test_short_validation_beats_the_references(obj, noise):
+    """A short run (3 s, seed 0): the estimator (joints only, velocity-free start) meets the done-criteria's
+    bars (1.5 mm noise-free, 3 mm with 1e-3 rad encoder noise) and beats the velocity-free references."""
+    r = validate(obj, noise, duration=3.0, seed=0)
+    est = np.nanmedian(r["err_point_mm"])
+    assert est < (1.5 if noise == 0 else 3.0), est
+    assert est < np.nanmedian(r["refs"]["fixed point"][0]) and est < np.nanmedian(r["refs"]["facing grasp centre"][0])
+    if obj == "box":  # facing the true centre is a reference only off a sphere (on a sphere it is the contact)
+        assert est < np.nanmedian(r["refs"]["facing object centre"][0])
+    assert np.all(r["roll_mm"] > 3.0)
 
 
 def test_run_validation_files(tmp_path):

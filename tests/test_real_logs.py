@@ -18,6 +18,7 @@ def joint_log():
     jl = sim.joint_log
     rng = np.random.default_rng(0)
     t = jl.t + rng.uniform(-2e-3, 2e-3, jl.m) * (np.arange(jl.m) > 0)  # irregular stamps
+    t = np.round(t * 1e9) / 1e9  # on the nanosecond grid of ROS stamps, so every format carries the same times
     return JointLog(t, jl.joint_names, jl.q, jl.qd)
 
 
@@ -28,11 +29,12 @@ def _observe(capsys, path, out, *extra):
     return dict(np.load(out))
 
 
-def test_bag_csv_and_npz_give_the_same_estimates(tmp_path, capsys, joint_log):
+@pytest.mark.parametrize("method", ["window", "observer"])
+def test_bag_csv_and_npz_give_the_same_estimates(tmp_path, capsys, joint_log, method):
     io.save_joint_log(tmp_path / "log.npz", joint_log)
     io.save_joint_log(tmp_path / "log.csv", joint_log)
     io.write_joint_state_bag(tmp_path / "bag", joint_log)
-    u0 = ["--u0", "0,60,0,30,0,30"]
+    u0 = ["--u0", "0,60,0,30,0,30", "--method", method]
     a = _observe(capsys, tmp_path / "log.npz", tmp_path / "a.npz", *u0)
     b = _observe(capsys, tmp_path / "bag", tmp_path / "b.npz", *u0)
     c = _observe(capsys, tmp_path / "log.csv", tmp_path / "c.npz", *u0)

@@ -38,6 +38,8 @@ from .surfaces import ImplicitSurface as ImplicitSurface
 from .surfaces import Sphere as Sphere
 from .surfaces import Surface as Surface
 from .synthetic import synthetic_log as synthetic_log
+from .window import WindowOptions as WindowOptions
+from .window import estimate_window as estimate_window
 
 __all__ = [
     "__version__",
@@ -65,6 +67,8 @@ __all__ = [
     "ObserverResult",
     "Estimate",
     "observe",
+    "estimate_window",
+    "WindowOptions",
     "Scene",
     "solvability",
     "Surface",

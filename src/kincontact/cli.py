@@ -210,8 +210,12 @@ def cmd_observe(args) -> int:
         flog = _select(flog, names, "log")
     flog = match_scene(flog, scene)
     u0 = _degrees_list(args.u0, "--u0", scene.n)
-    observe = _lazy("observer", "observe")
-    res = observe(flog, scene, u0=u0)
+    if args.method == "window":
+        estimate = _lazy("window", "estimate_window")
+        res = estimate(flog, scene, u0=u0, progress=sys.stderr.isatty())
+    else:
+        observe = _lazy("observer", "observe")
+        res = observe(flog, scene, u0=u0)
     arrays = dict(res.to_arrays())
     arrays.setdefault("finger_names", np.array(scene.finger_names, dtype=str))
     save_arrays(out, arrays, overwrite=args.overwrite)
@@ -281,7 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--resolution", type=int, metavar="N", help="grid points per axis")
     s.set_defaults(func=cmd_landscape)
 
-    s = sub.add_parser("observe", help="track contact points over a log (observer)")
+    s = sub.add_parser("observe", help="track contact points over a log (moving-horizon estimator or observer)")
     s.add_argument("log", metavar="LOG", help="fingertip .npz, or joint log (.npz with q, .csv, ROS 2 bag directory, .mcap)")
     g = s.add_mutually_exclusive_group(required=True)
     g.add_argument("--scene", metavar="SCENE.toml", help="scene file (fingertip-level logs)")
@@ -295,6 +299,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--cutoff", type=float, metavar="HZ", help="low-pass cutoff for joint velocities derived from angles (default: none)")
     s.add_argument("--joint-noise", type=float, metavar="RAD", help="joint-angle noise std (rad), for logs without velocities")
     s.add_argument("--velocity-noise", type=float, metavar="RAD/S", help="joint-velocity noise std (rad/s), for logs with velocities")
+    s.add_argument(
+        "--method",
+        choices=("window", "observer"),
+        default="window",
+        help="window: moving-horizon estimator (default; the accurate one on real, soft contacts); observer: the streaming observer of the paper's section 4 (one sample per cycle)",
+    )
     s.set_defaults(func=cmd_observe)
 
     for name, func, default, help_ in (

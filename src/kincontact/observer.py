@@ -38,7 +38,7 @@ from .measure import Problem, evaluate, retract, whitening
 from .scene import Scene
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
-__all__ = ["ObserverOptions", "Estimate", "Observer", "ObserverResult", "observe"]
+__all__ = ["ObserverOptions", "Estimate", "Observer", "ObserverResult", "observe", "leave_one_out", "cold_start"]
 
 
 @dataclass(frozen=True)
@@ -284,47 +284,9 @@ class Observer:
         self.s, self.P = s, Pn
 
     def _consistency(self, ev, sigma2, energy_f):
-        """Flag fingers whose motion the others' contacts do not explain (greedy leave-one-out).
-
-        Repeatedly: for every finger still taking part, the increase of the fit's cost when it joins the
-        others (exact, from per-finger parts of the object-twist normal equations); the finger with the
-        largest increase is flagged if that increase is significant (chi-square at ``false_alarm``) and a
-        sizeable part of its own motion (``min_inconsistency``). With two fingers left, an inconsistency
-        cannot be attributed and both are flagged. Returns (flags, statistics in units of σ²).
-        """
-        from .measure import _pinv_sym
-
-        opt = self.options
-        Hf, gf, cf = ev.Hf[0, 0], ev.gf[0, 0], ev.cf[0, 0]
-        n = Hf.shape[0]
+        """Flag fingers whose motion the others' contacts do not explain (:func:`leave_one_out`)."""
         k = np.array([ct.n_free for ct in self.scene.contact_types])
-        active = np.ones(n, dtype=bool)
-        stat_out = np.zeros(n)
-        while active.sum() >= 2:
-            idx = np.flatnonzero(active)
-            H, g, c = Hf[idx].sum(0), gf[idx].sum(0), cf[idx].sum()
-            Hall = np.concatenate([H[None], H[None] - Hf[idx]])
-            gall = np.concatenate([g[None], g[None] - gf[idx]])
-            call = np.concatenate([[c], c - cf[idx]])
-            Hp, rk = _pinv_sym(Hall)
-            cost = call - np.einsum("fi,fij,fj->f", gall, Hp, gall)
-            na = len(idx)
-            dim_all = 6 * na - k[idx].sum() - int(rk[0])
-            dim_m = 6 * (na - 1) - (k[idx].sum() - k[idx]) - rk[1:]
-            dof = (dim_all - dim_m).astype(int)
-            stat = np.maximum(cost[0] - cost[1:], 0.0) / sigma2
-            if na == len(stat_out):
-                stat_out[idx] = stat
-            thr = np.array([self._chi[max(d, 1) - 1] for d in dof])
-            sig = (stat > thr) & (stat * sigma2 > opt.min_inconsistency * energy_f[idx]) & (dof > 0)
-            if not sig.any():
-                break
-            if na == 2:
-                active[idx] = False
-                break
-            worst = idx[np.argmax(np.where(sig, stat / thr, -np.inf))]
-            active[worst] = False
-        return ~active, stat_out
+        return leave_one_out(ev.Hf[0, 0], ev.gf[0, 0], ev.cf[0, 0], sigma2, energy_f, k, self._chi, self.options.min_inconsistency)
 
     def _kappa_f(self) -> np.ndarray:
         """The object curvature used at each finger's contact (1/m), ``(n,)``."""
@@ -399,6 +361,79 @@ class Observer:
         self.s = np.where(self._in_contact[:, None], s_new, self.s)
         self.P = F @ self.P @ F.T + Q
 
+
+
+def leave_one_out(Hf, gf, cf, sigma2: float, energy_f, n_free, chi_table, min_inconsistency: float):
+    """Greedy leave-one-out consistency test of one sample's fingers.
+
+    ``Hf (n, 6, 6)``, ``gf (n, 6)``, ``cf (n,)``: per-finger parts of the object-twist normal equations and
+    of the whitened data energy (:class:`kincontact.measure.Evaluation`), ``sigma2`` the residual scale,
+    ``energy_f (n,)`` each finger's whitened twist energy, ``n_free (n,)`` the contact types' free
+    components, ``chi_table[k-1]`` the chi-square threshold with ``k`` degrees of freedom.
+    Repeatedly: for every finger still taking part, the increase of the fit's cost when it joins the
+    others (exact); the finger with the largest increase is flagged if that increase is significant and
+    exceeds ``min_inconsistency`` of its own motion's energy. With two fingers left an inconsistency
+    cannot be attributed and both are flagged. Returns (flags ``(n,)``, statistics in units of σ²).
+    """
+    from .measure import _pinv_sym
+
+    n = Hf.shape[0]
+    k = np.asarray(n_free)
+    active = np.ones(n, dtype=bool)
+    stat_out = np.zeros(n)
+    while active.sum() >= 2:
+        idx = np.flatnonzero(active)
+        H, g, c = Hf[idx].sum(0), gf[idx].sum(0), cf[idx].sum()
+        Hall = np.concatenate([H[None], H[None] - Hf[idx]])
+        gall = np.concatenate([g[None], g[None] - gf[idx]])
+        call = np.concatenate([[c], c - cf[idx]])
+        Hp, rk = _pinv_sym(Hall)
+        cost = call - np.einsum("fi,fij,fj->f", gall, Hp, gall)
+        na = len(idx)
+        dim_all = 6 * na - k[idx].sum() - int(rk[0])
+        dim_m = 6 * (na - 1) - (k[idx].sum() - k[idx]) - rk[1:]
+        dof = (dim_all - dim_m).astype(int)
+        stat = np.maximum(cost[0] - cost[1:], 0.0) / sigma2
+        if na == n:
+            stat_out[idx] = stat
+        thr = np.array([chi_table[max(d, 1) - 1] for d in dof])
+        sig = (stat > thr) & (stat * sigma2 > min_inconsistency * energy_f[idx]) & (dof > 0)
+        if not sig.any():
+            break
+        if na == 2:
+            active[idx] = False
+            break
+        worst = idx[np.argmax(np.where(sig, stat / thr, -np.inf))]
+        active[worst] = False
+    return ~active, stat_out
+
+
+def cold_start(log: FingertipLog, scene: Scene, window: int = 40, prior_std: float = np.deg2rad(10.0)):
+    """Initial contacts without a guess: batch identification over the first ``window`` samples.
+
+    That identification assumes the contacts fixed over the window; if they already roll there it can start
+    millimetres off, and fingers the window does not determine start at the tip point facing the others,
+    with three times the prior std. Returns ``(u0 (n, 2), P0 (2n, 2n), info)`` (``info["how"]`` says what
+    was done).
+    """
+    from .identify import cold_start_seeds, identify
+
+    k = min(window, log.m)
+    win = log.slice(slice(0, k))
+    res = identify(win, scene)
+    s0 = res.s.copy()
+    P0 = np.eye(2 * scene.n) * prior_std**2
+    loose = ~res.identifiable
+    if loose.any():
+        facing = cold_start_seeds(Problem.from_log(win, scene), 1, np.random.default_rng(0))[0]
+        s0[loose] = facing[loose]
+        for i in np.flatnonzero(loose):
+            P0[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = EYE2 * (3 * prior_std) ** 2
+    u0 = params_from_direction(s0)
+    how = f"batch identification over the first {k} samples ({res.status.value})"
+    if loose.any():
+        how += "; not determined there, started facing the other tips: " + ", ".join(np.array(scene.finger_names)[loose])
+    return u0, P0, {"how": how, "u": u0}
 
 def _blockdiag(blocks: np.ndarray) -> np.ndarray:
     n = blocks.shape[0]
@@ -499,29 +534,9 @@ def observe(
     options = options or ObserverOptions()
     if log.n != scene.n:
         raise InputError(f"finger count mismatch: the log has {log.n} fingers, the scene {scene.n}")
-    init = {}
     P0 = None
     if u0 is None:
-        from .identify import cold_start_seeds, identify
-        from .measure import Problem as _Pb
-
-        k = min(options.init_window, log.m)
-        window = log.slice(slice(0, k))
-        res = identify(window, scene)
-        s0 = res.s.copy()
-        P0 = np.eye(2 * scene.n) * options.prior_std**2
-        loose = ~res.identifiable
-        if loose.any():
-            # fingers the window does not determine start at the tip point facing the others, loosely
-            facing = cold_start_seeds(_Pb.from_log(window, scene), 1, np.random.default_rng(0))[0]
-            s0[loose] = facing[loose]
-            for i in np.flatnonzero(loose):
-                P0[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = EYE2 * (3 * options.prior_std) ** 2
-        u0 = params_from_direction(s0)
-        how = f"batch identification over the first {k} samples ({res.status.value})"
-        if loose.any():
-            how += "; not determined there, started facing the other tips: " + ", ".join(np.array(scene.finger_names)[loose])
-        init = {"how": how, "u": u0}
+        u0, P0, init = cold_start(log, scene, options.init_window, options.prior_std)
     else:
         init = {"how": "the given u0", "u": np.asarray(u0, dtype=float)}
     obs = Observer(scene, u0, options=options, P0=P0)

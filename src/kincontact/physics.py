@@ -7,19 +7,40 @@ MuJoCo's URDF importer; nothing is downloaded):
   geared real hand) are replaced by light damping 0.02 N m s/rad and armature 1e-3 kg m²; every joint has
   a compliant position servo with gravity compensation of the hand's links (``gravcomp``, as the
   Allegro's own PD + gravity-compensation controller; without it the thumb, below the object, sags off).
-  Hand drive (``drive="hand"``, :data:`HAND_DRIVE_SCENE`): ``kp`` = 3 N m/rad, ``kv`` = 0.1 N m s/rad, and the
-  servo targets are offset so that each tip pushes along its contact normal (``grip_force`` = 3 N per
-  finger, 9 N for the thumb, which opposes the three fingers: the forces roughly balance instead of
-  loading the weld). Object drive (``drive="object"``, the default): ``kp`` = 0.6, ``kv`` = 0.03, targets closed by
-  ``squeeze`` rad along the flexion joints.
+  Follow drive (``drive="follow"``, the default, :data:`FOLLOW_DRIVE_SCENE`) and hand drive (``drive="hand"``,
+  :data:`HAND_DRIVE_SCENE`): ``kp`` = 3 N m/rad, ``kv`` = 0.1 N m s/rad, and the servo targets are offset so
+  that each tip pushes along its contact normal (``grip_force`` = 3 N per finger, 9 N for the thumb, which
+  opposes the three fingers: the normal forces roughly balance along the grasp axis; the rest loads the
+  weld). Object drive (``drive="object"``): ``kp`` = 0.6, ``kv`` = 0.03, targets closed by ``squeeze`` rad
+  along the flexion joints.
 * **Contacts**: only the four fingertip spheres (r = 12 mm) collide, and only with the object (the
   phalanx boxes do not collide), so every contact is a fingertip contact. ``condim = 6`` with sliding
-  friction 3 (hand drive; 1.5 for the object drive), torsional friction 5 mm and rolling friction 1e-5 m
+  friction 3 (follow and hand drives; 1.5 for the object drive), torsional friction 5 mm and rolling friction 1e-5 m
   (nearly free rolling: the tips are meant to roll), elliptic cones and ``impratio = 10``.
-* **Object**: a free sphere (r = 35 mm) or box (half extents 45 x 45 x 26 mm with the hand drive, so the
-  tips sit on the two large faces, away from the edges; 26 x 45 x 26 mm, contacts at an edge, with the
-  object drive), 50 g.
-* **Motion, hand-driven (``drive="hand"``, opt-in)**: the object is held in place by a weld to a fixed mocap body on its
+* **Object**: a free sphere (r = 35 mm) or box (half extents 45 x 45 x 26 mm with the follow and hand
+  drives, so the tips sit on the two large faces, away from the edges; 26 x 45 x 26 mm, contacts at an
+  edge, with the object drive), 50 g.
+* **Motion, follow drive (``drive="follow"``, the default)**: the object is moved through space by a soft 6-D
+  weld (``solref = 0.01 s``) to a mocap body, and the hand follows it by rolling (:func:`_follow_trajectory`).
+  After ``settle`` s (fingers closing, not logged) the motion ramps in over ``ramp`` s; the object turns by
+  the rotation vector ``theta(t) = A1 sin(2 pi f t + a) e1 + A2 sin(4 pi f t + 2 a) e2`` (a figure eight in
+  the grasp's tangent plane, ``e1`` ~ about world y, ``e2`` ~ about world x; ``f`` = 0.5 Hz ± 5 %, random
+  phase; ``A1, A2`` = 0.15, 0.35 rad for the sphere, 0.12, 0.28 rad for the box, :data:`FOLLOW_DRIVE_MOTION`)
+  about its centre, which also moves by 2-3 mm (sinusoids at 0.29-0.53 Hz along ``e1``, ``e2`` and the grasp
+  axis). A figure eight encloses two lobes of opposite sense, so the fingers' configuration does not drift
+  cycle after cycle (rolling is non-holonomic: an ellipse walks the thumb into its joint limits), and any
+  1 s window rolls the contacts about clearly different axes. The servo targets follow a joint
+  trajectory integrated every step that rolls each tip on the moving object without slip:
+  ``J_i qd_i = v_c + omega x (p_i - c)`` at the contact point ``p_i`` (damped pseudo-inverse of the 3x4
+  translational Jacobian, plus a correction keeping the tip on the object's surface), with the grip
+  offset recomputed at the target along the moved object's normals and a damping feed-forward
+  ``(kv / kp) qd``. Measured (8 s, seed 0, all four tips, sphere / box): contact 100 % of the samples;
+  rolling span per 1.5 s segment 5.4-6.8 / 5.3-7.5 mm (median per tip; the smallest segment 4.1 mm);
+  slip median 0.08-0.12 / 0.10-0.41 mm/s, 90th percentile <= 0.23 / 0.82 mm/s, max 0.3 / 1.5 mm/s;
+  penetration 0.05-0.17 mm (median per tip; max 0.17 mm); in every 1 s window the rolling directions
+  over each tip span >= 31 degrees (median 43-73); the object centre moves within 3-6 mm. About 6 s wall
+  time per 8 s run. Seeds 1-3: the same within ~1 mm and ~1 mm/s (box slip p90 up to 1.3 mm/s).
+* **Motion, hand-driven (``drive="hand"``)**: the object is held in place by a weld to a fixed mocap body on its
   *position only* (``weld_torquescale = 0``, ``solref = 0.02 s``: against drift and gravity), and is free
   to turn. The hand rolls it: after ``settle`` s (fingers closing, not logged) and ``ramp`` s still, each
   1.5 s segment turns a rotation ``theta(t) = roll_angle sin²(pi s)`` (out and back, smooth at both
@@ -29,10 +50,10 @@ MuJoCo's URDF importer; nothing is downloaded):
   4 joints for a 6-D tip pose: orientation weighted by ``rot_weight``), plus the grip offset recomputed
   at the target pose along the rotated object's normals (:func:`_hand_trajectory`). The contacts roll
   over the tips by about 2-4 mm per segment, in a direction that changes between segments, with
-  slip below ~1 mm/s (sphere) and short bursts up to ~8 mm/s (box). Not yet the default: the rolling is
-  below the 3 mm per segment aimed at, and on it the observer stays near its initial guess (worse than
-  the fixed-point reference, which is only ~1 mm off when the contacts roll this little).
-* **Motion, object-driven (``drive="object"``, the default)**: the mocap follows segments of smooth
+  slip below ~1 mm/s (sphere) and short bursts up to ~8 mm/s (box): the rolling is small, and on it the
+  observer stays near its initial guess (worse than the fixed-point reference, which is only ~1 mm off
+  when the contacts roll this little).
+* **Motion, object-driven (``drive="object"``)**: the mocap follows segments of smooth
   rotations about changing axes through the object centre (``amplitude`` 0.7 rad, plus small ``shift``
   translations) and drags the object by a soft 6-D weld (``solref = 0.005 s``); the contacts roll 6-11
   mm per segment but the fingers cannot follow some phases: slip bursts of 20-86 mm/s and lost contacts.
@@ -63,7 +84,7 @@ import numpy as np
 from .errors import InputError
 from .logs import JointLog
 
-__all__ = ["ALLEGRO_GRASP", "build_scene", "simulate_allegro", "validate", "run_validation", "rolling_distance", "observer_options", "facing_guess"]
+__all__ = ["ALLEGRO_GRASP", "build_scene", "simulate_allegro", "validate", "run_validation", "rolling_distance", "observer_options", "window_options", "facing_guess"]
 
 TIP_LINKS = ("link_3.0_tip", "link_7.0_tip", "link_11.0_tip", "link_15.0_tip")
 TIP_RADIUS = 0.012
@@ -74,6 +95,11 @@ ALLEGRO_GRASP = np.array(
     [-0.284, 1.086, 0.451, 0.226, 0.002, 0.982, 0.521, 0.344, 0.287, 1.089, 0.449, 0.223, 1.246, 0.729, 0.412, 0.371]
 )
 ALLEGRO_OBJECT_POS = np.array([0.1321, 0.0002, 0.0015])
+#: scene options of the follow drive (``simulate_allegro(drive="follow")``)
+FOLLOW_DRIVE_SCENE = dict(weld_timeconst=0.01, weld_torquescale=1.0, grip_force=(3.0, 3.0, 3.0, 9.0), kp=3.0, kv=0.1, friction=3.0, torsion=0.005, rolling=1e-5, box_half=(0.045, 0.045, 0.026))
+#: motion defaults of the follow drive per object: rotation amplitudes (rad) about e1 / e2 of the figure eight, and
+#: translation amplitudes (m) along e1, e2 and the grasp axis (the box rolls more per radian: smaller angles)
+FOLLOW_DRIVE_MOTION = dict(sphere=dict(amplitude=(0.15, 0.35), shift=(0.002, 0.003, 0.0015)), box=dict(amplitude=(0.12, 0.28), shift=(0.002, 0.003, 0.0015)))
 #: scene options of the hand-driven motion (``simulate_allegro(drive="hand")``)
 HAND_DRIVE_SCENE = dict(weld_timeconst=0.02, weld_torquescale=0.0, grip_force=(3.0, 3.0, 3.0, 9.0), kp=3.0, kv=0.1, friction=3.0, box_half=(0.045, 0.045, 0.026))
 
@@ -93,8 +119,8 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     rolling friction (m), ``condim``, ``impratio`` and ``contact_solref`` (s) of the tip-object contacts.
     ``grip_force`` may be one value per tip (index, middle, ring, thumb). ``weld_torquescale``: the
     rotational part of the object-mocap weld (0: the weld holds the position only). ``box_half``: the
-    box's half extents (m). :func:`simulate_allegro` with ``drive="hand"`` overrides the defaults with
-    :data:`HAND_DRIVE_SCENE`."""
+    box's half extents (m). :func:`simulate_allegro` overrides the defaults with :data:`FOLLOW_DRIVE_SCENE`
+    (``drive="follow"``, its default) or :data:`HAND_DRIVE_SCENE` (``drive="hand"``)."""
     from .adapters import read_model, require
     from .adapters.mujoco_hand import urdf_for_mujoco
 
@@ -164,7 +190,7 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     target = ALLEGRO_GRASP.copy()
     flex = [i for i in range(16) if i not in (0, 4, 8, 12)]
     target[flex] += squeeze
-    info = dict(object=object, half_extents=half, object_pos=c.copy(), joints=joints, tip_geoms=tip_geoms, ctrl=target, kp=kp)
+    info = dict(object=object, half_extents=half, object_pos=c.copy(), joints=joints, tip_geoms=tip_geoms, ctrl=target, kp=kp, kv=kv)
     xml = ET.tostring(root, encoding="unicode")
     info["grip_force"] = grip_force
     if grip_force is not None:
@@ -373,6 +399,138 @@ def _hand_trajectory(m, info, duration: float, rng: np.random.Generator, settle:
     return ctrl, segs
 
 
+def _follow_trajectory(m, info, duration: float, rng: np.random.Generator, settle: float, amplitude=0.5, freqs=(0.5, 1.0), shift: float = 0.003, null_roll: float = 0.3, null_freq: float = 0.7, ramp: float = 0.5, grip=None, kp: float = 1.0, kv: float = 0.0, gap_gain: float = 20.0, posture: float = 0.0, pivot: float = 0.0):
+    """Mocap pose and servo targets over time for the follow drive.
+
+    The object (held by the soft 6-D weld to the mocap) turns by the rotation vector
+    ``theta(t) = env(t) (A1 sin(2 pi f1 (t + t0)) e1 + A2 sin(2 pi f2 (t + t0)) e2)`` (``amplitude = (A1, A2)``;
+    a Lissajous path in the grasp's tangent plane ``e1, e2``, perpendicular to the grasp axis from the three
+    fingers to the thumb; ``f2 = 2 f1``: a figure eight, whose lobes of opposite sense keep the
+    non-holonomic drift of the fingers from accumulating) about a pivot (``pivot``: 0 the centre, 1 the
+    thumb's contact), while the centre also moves by ``shift`` m along ``e1, e2`` and the grasp axis
+    (sinusoids at 0.37, 0.53, 0.29 Hz); ``env`` ramps in over ``ramp`` s; ``t0`` and a ±5 % frequency
+    scale are random. The servo targets follow a joint trajectory that rolls each tip on the moving object
+    without slip: ``J_i(q) qd_i = v_c + omega x (p_i - c) + gap correction`` (``J_i``: translational
+    Jacobian of tip ``i`` at its contact point ``p_i``, damped pseudo-inverse) plus a motion in the null
+    space of ``J_i`` (a rotation of the tip about an axis through the contact point: extra pure rolling),
+    ``null_roll`` rad of tip rotation at ``null_freq`` Hz (phase per finger), and a pull of gain
+    ``posture`` towards :data:`ALLEGRO_GRASP` in the same null space. Integrated every step (kinematic
+    copy, joint limits clipped; the gap to the surface corrected at ``gap_gain`` 1/s); targets ``q_d + (kv / kp) qd_d + tau_grip(q_d) / kp`` (damping feed-forward and
+    the grip torque along the moved object's normals, :func:`_grip_torque`)."""
+    import mujoco
+
+    dk = mujoco.MjData(m)
+    jq = np.array([m.jnt_qposadr[m.joint(n).id] for n in info["joints"]])
+    jv = np.array([m.jnt_dofadr[m.joint(n).id] for n in info["joints"]])
+    dk.qpos[jq] = ALLEGRO_GRASP
+    mujoco.mj_kinematics(m, dk)
+    c0 = np.asarray(info["object_pos"], float)
+    half = np.asarray(info["half_extents"], float)
+    obj = info["object"]
+    tips = [m.geom(g).id for g in info["tip_geoms"]]
+    bodies = [m.geom_bodyid[g] for g in tips]
+    X = np.array([dk.geom_xpos[g] for g in tips])
+    ax = X[3] - X[:3].mean(axis=0)
+    ax /= np.linalg.norm(ax)
+    e1 = np.cross(ax, [1.0, 0.0, 0.0]) if abs(ax[0]) < 0.9 else np.cross(ax, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(ax, e1)
+    amp = np.broadcast_to(np.asarray(amplitude, float), (2,))
+    sh = np.broadcast_to(np.asarray(shift, float), (3,))  # translation amplitudes along e1, e2 and the grasp axis
+    fscale = 0.95 + 0.1 * rng.random()
+    f1, f2 = freqs[0] * fscale, freqs[1] * fscale
+    t0 = rng.uniform(0, 1.0 / min(f1, f2))  # a common time offset: keeps the shape (f2 = 2 f1: a figure eight)
+    ph = 2 * np.pi * np.array([f1, f2]) * t0
+    fs = (0.37, 0.53, 0.29)
+    phs = rng.uniform(0, 2 * np.pi, size=3)
+    nph = rng.uniform(0, 2 * np.pi) + np.arange(4) * np.pi / 2
+    start = settle
+
+    def env(t):
+        s = np.clip((t - start) / ramp, 0.0, 1.0) if ramp > 0 else float(t >= start)
+        return s * s * (3 - 2 * s)
+
+    def rotvec(t):
+        tau = t - start
+        return env(t) * (amp[0] * np.sin(2 * np.pi * f1 * tau + ph[0]) * e1 + amp[1] * np.sin(2 * np.pi * f2 * tau + ph[1]) * e2)
+
+    # the rotation is about a pivot on the line from the centre to the thumb's contact (``pivot`` = 0: the
+    # centre, 1: the thumb's contact), which shares the tip translations between the thumb and the fingers
+    o = c0 + pivot * OBJECT_RADIUS * (X[3] - c0) / np.linalg.norm(X[3] - c0)
+
+    def centre(t):
+        tau = t - start
+        s = np.array([np.sin(2 * np.pi * f * tau + p) for f, p in zip(fs, phs)])
+        return c0 + (np.eye(3) - _rotvec(rotvec(t))) @ (o - c0) + env(t) * np.column_stack([e1, e2, ax]) @ (sh * s)
+
+    def beta(t):
+        return env(t) * null_roll * np.sin(2 * np.pi * null_freq * (t - start) + nph)
+
+    def pose(t):
+        v = rotvec(t)
+        a = np.linalg.norm(v)
+        q = np.array([1.0, 0, 0, 0]) if a < 1e-12 else np.r_[np.cos(a / 2), np.sin(a / 2) * v / a]
+        return centre(t), q
+
+    lo, hi = m.jnt_range[[m.joint(n).id for n in info["joints"]]].T
+    state = dict(q=ALLEGRO_GRASP.copy())
+    zs = [np.ones(4) for _ in tips]
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    dt = m.opt.timestep
+    h = 1e-4
+
+    def ctrl(t):
+        q = state["q"]
+        dk.qpos[jq] = q
+        mujoco.mj_kinematics(m, dk)
+        mujoco.mj_comPos(m, dk)
+        c, Ro = centre(t), _rotvec(rotvec(t))
+        vc = (centre(t + h) - centre(t - h)) / (2 * h)
+        E = _rotvec(rotvec(t + h)) @ _rotvec(rotvec(t - h)).T
+        w = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]]) / (2 * h)
+        db = (beta(t + h) - beta(t - h)) / (2 * h)
+        qd = np.zeros(16)
+        if t >= start:
+            for i, (g, b) in enumerate(zip(tips, bodies)):
+                x = dk.geom_xpos[g]
+                if obj == "sphere":
+                    nrm = c - x
+                    gap = np.linalg.norm(nrm) - (OBJECT_RADIUS + TIP_RADIUS)
+                else:
+                    xl = Ro.T @ (x - c)
+                    nrm = Ro @ (np.clip(xl, -half, half) - xl)
+                    gap = np.linalg.norm(nrm) - TIP_RADIUS
+                    if np.linalg.norm(nrm) < 1e-9:  # the centre inside the box: the nearest face
+                        k = int(np.argmin(half - np.abs(xl)))
+                        nrm = -Ro[:, k] * np.sign(xl[k])
+                        gap = -(half[k] - abs(xl[k])) - TIP_RADIUS
+                nrm = nrm / np.linalg.norm(nrm)
+                p = x + TIP_RADIUS * nrm
+                mujoco.mj_jac(m, dk, jp, jr, p, b)
+                idx = jv[4 * i : 4 * i + 4]
+                J, Jr = jp[:, idx], jr[:, idx]
+                u = vc + np.cross(w, p - c) + gap_gain * gap * nrm
+                dqi = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), u)
+                z = np.linalg.svd(J)[2][-1]
+                z = z / max(np.linalg.norm(Jr @ z), 1e-9)  # unit tip angular speed
+                if z @ zs[i] < 0:  # continuous sign
+                    z = -z
+                zs[i] = z
+                g = posture * (ALLEGRO_GRASP[4 * i : 4 * i + 4] - q[4 * i : 4 * i + 4]) / (hi - lo)[4 * i : 4 * i + 4] ** 2
+                dqi = dqi + db[i] * z + z * (z @ g) / (z @ z)
+                qd[4 * i : 4 * i + 4] = dqi
+        q = np.clip(q + qd * dt, lo, hi)
+        state["q"] = q
+        dk.qpos[jq] = q
+        mujoco.mj_kinematics(m, dk)
+        mujoco.mj_comPos(m, dk)
+        tau = _grip_torque(m, dk, tips, obj, c, Ro, half, grip)[jv] if grip is not None else 0.0
+        return q + (kv / kp) * qd + tau / kp
+
+    ctrl.state = state  # the desired joint angles q_d (inspection)
+    return pose, ctrl, dict(e1=e1, e2=e2, freqs=(f1, f2), phases=ph, amplitude=amplitude, shift=shift, null_roll=null_roll, null_freq=null_freq)
+
+
 def simulate_allegro(
     object: str = "sphere",
     duration: float = 8.0,
@@ -382,26 +540,37 @@ def simulate_allegro(
     rate: float = 200.0,
     settle: float = 1.0,
     segment: float = 1.5,
-    amplitude: float = 0.7,
-    shift: float = 0.004,
+    amplitude: float | None = None,
+    shift: float | None = None,
     profile: str = "return",
     cutoff_hz: float = 10.0,
-    drive: str = "object",
+    drive: str = "follow",
     roll_angle: float = 0.2,
     counter: float = 0.5,
     rot_weight: float = 0.03,
     ramp: float = 0.5,
+    freqs=(0.5, 1.0),
+    null_roll: float = 0.0,
+    null_freq: float = 0.7,
     **scene_kw,
 ) -> tuple[JointLog, dict]:
     """Simulate the Allegro hand holding a moving object; return the joint log and the ground truth.
 
+    ``drive="follow"`` (default): the object moved by a soft weld to a mocap body along a figure-eight
+    rotation, the servo targets following by rolling without slip (:func:`_follow_trajectory`:
+    ``amplitude`` = rotation amplitudes (rad) about ``e1, e2``, ``freqs`` (Hz, the second twice the first:
+    a figure eight), ``shift`` = translation amplitudes (m) along ``e1, e2`` and the grasp axis, defaults per
+    object :data:`FOLLOW_DRIVE_MOTION`; ``ramp`` s ramp-in; ``null_roll`` rad of extra tip rolling in the
+    fingers' null space at ``null_freq`` Hz, off by default: it costs large joint motions; scene options
+    :data:`FOLLOW_DRIVE_SCENE`, overridable by keywords).
     ``drive="hand"``: the fingers roll the free object between the tips (:func:`_hand_trajectory`:
     ``roll_angle`` rad per segment, tip counter-rotation ``counter``, orientation weight ``rot_weight`` m/rad,
     ``ramp`` s still after the settle; scene options :data:`HAND_DRIVE_SCENE`, overridable by keywords).
-    ``drive="object"`` (default): the object dragged by a weld to a mocap body along
-    :func:`_trajectory` (``amplitude``, ``shift``, ``profile``) with :func:`build_scene`'s defaults.
+    ``drive="object"``: the object dragged by a weld to a mocap body along
+    :func:`_trajectory` (``amplitude`` default 0.7, ``shift`` default 0.004, ``profile``) with
+    :func:`build_scene`'s defaults.
     ``segment_index`` counts ``segment``-s segments from the start of the motion (``settle`` for the object
-    drive, ``settle + ramp`` for the hand drive).
+    and follow drives, ``settle + ramp`` for the hand drive).
     The first ``settle`` s (fingers closing onto the held object) are simulated but not logged.
     ``encoder_noise`` (rad, std) is added to the logged angles; with noise the logged velocities are
     derived from the noisy angles as from encoders (:func:`kincontact.io.joint_velocities`, zero-phase
@@ -420,10 +589,16 @@ def simulate_allegro(
     from .adapters import require
 
     mujoco = require("mujoco", "mujoco")
-    if drive not in ("hand", "object"):
-        raise InputError(f"drive: expected 'hand' or 'object', got {drive!r}")
+    if drive not in ("follow", "hand", "object"):
+        raise InputError(f"drive: expected 'follow', 'hand' or 'object', got {drive!r}")
     if drive == "hand":
         scene_kw = {**HAND_DRIVE_SCENE, **scene_kw}
+    elif drive == "follow":
+        scene_kw = {**FOLLOW_DRIVE_SCENE, **scene_kw}
+        amplitude = FOLLOW_DRIVE_MOTION.get(object, {}).get("amplitude", 0.3) if amplitude is None else amplitude
+        shift = FOLLOW_DRIVE_MOTION.get(object, {}).get("shift", 0.0) if shift is None else shift
+    amplitude = 0.7 if amplitude is None else amplitude
+    shift = 0.004 if shift is None else shift
     xml, info = build_scene(object, **scene_kw)
     m = mujoco.MjModel.from_xml_string(xml)
     _restore_precision(m)
@@ -433,6 +608,11 @@ def simulate_allegro(
     if drive == "object":
         pose, segs = _trajectory(duration, rng, settle, segment, amplitude, shift, profile)
         seg_start = settle
+    elif drive == "follow":
+        pose, ctrl_fn, motion = _follow_trajectory(m, info, duration, rng, settle, amplitude, freqs, shift, null_roll, null_freq, ramp, info.get("grip_force"), info["kp"], info["kv"])
+        seg_start = settle
+        nseg = int(np.ceil(max(duration - settle, 1e-9) / segment))
+        segs = [(motion["e1"], float(np.max(amplitude)), np.zeros(3)) for _ in range(nseg)]
     else:
         ctrl_fn, segs = _hand_trajectory(m, info, duration, rng, settle, segment, roll_angle, ramp, counter, rot_weight, info.get("grip_force"), info["kp"])
         seg_start = settle + ramp
@@ -639,39 +819,61 @@ def facing_guess(flog, surfaces, j: int = 0) -> np.ndarray:
     return params_from_direction(s / np.linalg.norm(s, axis=-1, keepdims=True))
 
 
-def validate(object: str = "sphere", noise: float = 0.0, duration: float = 8.0, seed: int = 0, options=None, sim_kw=None) -> dict:
-    """Simulate, run the observer on the joint log only, and compare with MuJoCo's contacts.
+def window_options():
+    """The :class:`~kincontact.window.WindowOptions` of the validation: the estimator's defaults (a 1 s
+    horizon at 50 Hz, one curvature shared by the contacts, estimated)."""
+    from .window import WindowOptions
 
-    The estimator sees the joint log only: fingertip log through the MuJoCo kinematic adapter with a
+    return WindowOptions()
+
+
+def validate(object: str = "sphere", noise: float = 0.0, duration: float = 8.0, seed: int = 0, options=None, sim_kw=None, window_opt=None, progress: bool = False) -> dict:
+    """Simulate, run the estimators on the joint log only, and compare with MuJoCo's contacts.
+
+    The estimators see the joint log only: fingertip log through the MuJoCo kinematic adapter with a
     measurement covariance from the joint velocities (``VELOCITY_FLOOR`` model error, plus the filtered
     encoder noise's velocity std, :func:`kincontact.io.velocity_noise_std`) and the joint-angle noise
     (``q_cov``); scene ``rolling_twist`` on all four fingertips; initial guess :func:`facing_guess`
-    (velocity-free). Returns a dict with per-finger medians (``err_point_mm``, ``err_normal_deg``, the
-    same for each reference under ``refs``), ``contact_frac``, ``slip_mm_s`` (median), ``slip_p90_mm_s``,
-    ``pen_mm`` (median), ``pen_max_mm``, ``roll_mm`` (median span per segment), ``false_consistent``
-    (fraction of not-touching samples the observer still used), and the arrays for plots.
+    (velocity-free). The estimator is the moving-horizon one (:func:`kincontact.window.estimate_window`,
+    ``window_opt``, default :func:`window_options`); the streaming observer (``options``, default
+    :func:`observer_options`) runs on the same log for comparison.
+    Returns a dict with per-finger medians over the in-contact samples (``err_point_mm``,
+    ``err_normal_deg`` of the estimator; ``observer`` and each reference under ``refs`` as
+    ``(point mm, normal deg)``), ``contact_frac``, ``slip_mm_s`` (median), ``slip_p90_mm_s``, ``pen_mm``
+    (median), ``pen_max_mm``, ``roll_mm`` (median span per segment), ``false_consistent`` (fraction of
+    not-touching samples the estimator still used), ``curvature`` (estimated, second half), the run times
+    and the arrays for plots.
     """
     from .io import velocity_noise_std
     from .models import load_hand
     from .observer import observe
     from .scene import Scene
 
-    log, truth = simulate_allegro(object, duration=duration, seed=seed, encoder_noise=noise, progress=False, **(sim_kw or {}))
+    log, truth = simulate_allegro(object, duration=duration, seed=seed, encoder_noise=noise, progress=progress, **(sim_kw or {}))
     hand = load_hand("allegro_right", backend="mujoco")
     vel_std = VELOCITY_FLOOR
     if noise > 0:
         vel_std = float(np.hypot(vel_std, velocity_noise_std(log.t, noise, truth["cutoff_hz"])))
     flog = hand.fingertip_log(log, joint_cov=vel_std**2, q_cov=noise**2 if noise > 0 else None)
     scene = Scene(hand.finger_names, hand.surfaces, "rolling_twist")
-    opt = options if options is not None else observer_options()
     import time
 
+    from .window import estimate_window
+
+    u0 = facing_guess(flog, hand.surfaces)
     t0 = time.perf_counter()
-    res = observe(flog, scene, u0=facing_guess(flog, hand.surfaces), options=opt)
+    res = estimate_window(flog, scene, u0=u0, options=window_opt if window_opt is not None else window_options(), progress=progress)
+    t_est = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    obs = observe(flog, scene, u0=u0, options=options if options is not None else observer_options())
     t_obs = time.perf_counter() - t0
     inc = truth["in_contact"]
     pt, nw = truth["contact_point_tip"], truth["normal_world"]
-    ests = {"observer": (res.contact_point_tip, res.normal_world), **_references(truth, hand.surfaces, flog.tip_rot, flog.tip_pos)}
+    ests = {
+        "estimator": (res.contact_point_tip, res.normal_world),
+        "observer": (obs.contact_point_tip, obs.normal_world),
+        **_references(truth, hand.surfaces, flog.tip_rot, flog.tip_pos),
+    }
     errs = {}
     for k, (P, N) in ests.items():
         ep = np.linalg.norm(P - pt, axis=-1) * 1e3
@@ -689,11 +891,13 @@ def validate(object: str = "sphere", noise: float = 0.0, duration: float = 8.0, 
         finger_names=hand.finger_names,
         t=log.t,
         duration=float(log.t[-1] - log.t[0]),
+        estimator_seconds=t_est,
         observer_seconds=t_obs,
         velocity_std=vel_std,
-        err_point_mm=med(errs["observer"][0]),
-        err_normal_deg=med(errs["observer"][1]),
-        refs={k: (med(v[0]), med(v[1])) for k, v in errs.items() if k != "observer"},
+        err_point_mm=med(errs["estimator"][0]),
+        err_normal_deg=med(errs["estimator"][1]),
+        observer=(med(errs["observer"][0]), med(errs["observer"][1])),
+        refs={k: (med(v[0]), med(v[1])) for k, v in errs.items() if k not in ("estimator", "observer")},
         contact_frac=inc.mean(axis=0),
         slip_mm_s=med(np.where(inc, truth["slip_speed"], np.nan)) * 1e3,
         slip_p90_mm_s=np.array([np.nanpercentile(truth["slip_speed"][inc[:, i], i], 90) * 1e3 if inc[:, i].any() else np.nan for i in range(inc.shape[1])]),
@@ -702,41 +906,51 @@ def validate(object: str = "sphere", noise: float = 0.0, duration: float = 8.0, 
         roll_mm=np.nanmedian(roll, axis=0) * 1e3,
         roll_min_mm=np.nanmin(roll, axis=0) * 1e3,
         false_consistent=np.array([res.consistent[~inc[:, i], i].mean() if (~inc[:, i]).any() else np.nan for i in range(inc.shape[1])]),
+        curvature=np.median(res.curvature[len(res.t) // 2 :], axis=0),
         errors=errs,
         truth=truth,
         result=res,
+        observer_result=obs,
     )
     return out
 
 
 def format_table(rows) -> str:
     """A text table of :func:`validate` results (one line per object, noise level and finger)."""
+    cols = ("estimator", "observer", "fixed point", "facing object centre", "facing grasp centre")
     head = (
         f"{'object':6s} {'noise':>6s} {'finger':13s} {'cont%':>5s} {'roll/seg':>8s} {'slip':>5s} {'slip90':>6s} {'pen':>5s} "
-        f"{'observer':>13s} {'fixed pt':>13s} {'facing ctr*':>13s} {'facing grasp':>13s} {'f.cons':>6s}"
+        f"{'estimator':>13s} {'observer':>13s} {'fixed pt':>13s} {'facing ctr*':>13s} {'facing grasp':>13s} {'f.cons':>6s}"
     )
-    unit = f"{'':6s} {'rad':>6s} {'':13s} {'':>5s} {'mm':>8s} {'mm/s':>5s} {'mm/s':>6s} {'mm':>5s} " + " ".join(f"{'mm / deg':>13s}" for _ in range(4)) + f" {'':>6s}"
+    unit = f"{'':6s} {'rad':>6s} {'':13s} {'':>5s} {'mm':>8s} {'mm/s':>5s} {'mm/s':>6s} {'mm':>5s} " + " ".join(f"{'mm / deg':>13s}" for _ in cols) + f" {'':>6s}"
     lines = [head, unit]
     for r in rows:
+        vals = {"estimator": (r["err_point_mm"], r["err_normal_deg"]), "observer": r["observer"], **r["refs"]}
         for i, f in enumerate(r["finger_names"]):
-            cells = [f"{r['err_point_mm'][i]:5.2f} / {r['err_normal_deg'][i]:5.1f}"]
-            for k in ("fixed point", "facing object centre", "facing grasp centre"):
-                cells.append(f"{r['refs'][k][0][i]:5.2f} / {r['refs'][k][1][i]:5.1f}")
+            cells = [f"{vals[k][0][i]:5.2f} / {vals[k][1][i]:5.1f}" for k in cols]
             fc = r["false_consistent"][i]
             lines.append(
                 f"{r['object']:6s} {r['noise']:6.0e} {f:13s} {100 * r['contact_frac'][i]:5.1f} {r['roll_mm'][i]:8.2f} {r['slip_mm_s'][i]:5.2f} "
                 f"{r['slip_p90_mm_s'][i]:6.2f} {r['pen_mm'][i]:5.3f} " + " ".join(f"{c:>13s}" for c in cells) + f" {fc:6.2f}"
             )
-        ok = [np.nanmedian(r["err_point_mm"]), np.nanmedian(r["refs"]["fixed point"][0]), np.nanmedian(r["refs"]["facing grasp centre"][0])]
-        lines.append(f"{'':6s} {'':6s} {'all fingers':13s} median point error: observer {ok[0]:.2f} mm, fixed point {ok[1]:.2f} mm, facing grasp centre {ok[2]:.2f} mm; max penetration {r['pen_max_mm']:.3f} mm")
+        med = {k: float(np.nanmedian(vals[k][0])) for k in cols}
+        lines.append(
+            f"{'':6s} {'':6s} {'all fingers':13s} median point error: estimator {med['estimator']:.2f} mm, observer {med['observer']:.2f} mm, "
+            f"fixed point {med['fixed point']:.2f} mm, facing object centre* {med['facing object centre']:.2f} mm, facing grasp centre "
+            f"{med['facing grasp centre']:.2f} mm; estimated curvature {np.median(r['curvature']):.1f} 1/m; max penetration "
+            f"{r['pen_max_mm']:.3f} mm; run time estimator {r['estimator_seconds']:.1f} s, observer {r['observer_seconds']:.1f} s "
+            f"for {r['duration']:.1f} s of log"
+        )
     lines += [
         "",
         "cont%: in-contact samples; roll/seg: median over segments of the span of the true contact over the tip; slip: median",
         "(slip90: 90th percentile) tangential speed of the object relative to the tip at the contact; pen: median penetration;",
-        "errors: medians over in-contact samples, point error in the tip frame and normal error; references: fixed pt = the run's",
-        "mean true contact point, facing ctr* = the tip point facing the TRUE object centre (an oracle; exact for a sphere),",
-        "facing grasp = the tip point facing the centroid of the tip origins (joints only); f.cons: fraction of NOT-touching",
-        "samples the observer still flagged consistent (0 is right).",
+        "errors: medians over in-contact samples, point error in the tip frame and normal error; estimator: the moving-horizon",
+        "estimator (kincontact.estimate_window, causal); observer: the streaming observer (kincontact.observe); references",
+        "(no velocities): fixed pt = the run's mean true contact point, facing ctr* = the tip point facing the TRUE object",
+        "centre (an oracle; for a sphere it is the exact contact up to the penetration), facing grasp = the tip point facing",
+        "the centroid of the tip origins (joints only; the estimators' initial guess); f.cons: fraction of NOT-touching samples",
+        "the estimator still flagged consistent (0 is right; nan: always touching).",
     ]
     return "\n".join(lines)
 
@@ -753,13 +967,13 @@ def _plots(r, out: Path) -> None:
     fig, axs = plt.subplots(2, n, figsize=(4 * n, 6), sharex=True, squeeze=False)
     for i, f in enumerate(names):
         for k, (ep, en) in r["errors"].items():
-            lw = 1.4 if k == "observer" else 0.8
+            lw = 1.6 if k == "estimator" else 0.8
             axs[0, i].plot(t, ep[:, i], label=k, lw=lw)
             axs[1, i].plot(t, en[:, i], label=k, lw=lw)
         axs[0, i].set_title(f)
         axs[1, i].set_xlabel("t [s]")
-        axs[0, i].set_ylim(0, 15)
-        axs[1, i].set_ylim(0, 75)
+        axs[0, i].set_ylim(0, 10)
+        axs[1, i].set_ylim(0, 50)
     axs[0, 0].set_ylabel("contact point error [mm]")
     axs[1, 0].set_ylabel("normal error [deg]")
     axs[0, 0].legend(fontsize=7)
@@ -772,7 +986,7 @@ def _plots(r, out: Path) -> None:
     for i, f in enumerate(names):
         axs[0, i].plot(t, tr["contact_point_tip"][:, i] * 1e3, lw=1)
         axs[0, i].plot(t, r["result"].contact_point_tip[:, i] * 1e3, lw=0.8, ls="--")
-        axs[0, i].set_title(f"{f}: contact (tip frame); -- observer")
+        axs[0, i].set_title(f"{f}: contact (tip frame); -- estimator")
         axs[1, i].plot(t, tr["slip_speed"][:, i] * 1e3, lw=0.8)
         axs[2, i].plot(t, tr["penetration"][:, i] * 1e3, lw=0.8)
         axs[2, i].set_xlabel("t [s]")
@@ -784,11 +998,11 @@ def _plots(r, out: Path) -> None:
     plt.close(fig)
 
 
-def run_validation(out_dir, noise=(0.0, 1e-3), overwrite: bool = False, quick: bool = False, objects=("sphere", "box"), seed: int = 0, header: str = "", sim_kw=None) -> str:
+def run_validation(out_dir, noise=(0.0, 1e-3), overwrite: bool = False, quick: bool = False, objects=("sphere", "box"), seed: int = 0, header: str = "", sim_kw=None, progress: bool = True) -> str:
     """:func:`validate` for each object and noise level; writes ``errors_<object>_<clean|noisy>.png``,
     ``truth_<...>.png`` and ``summary.txt`` into ``out_dir`` (refuses a non-empty one unless ``overwrite``)
     and returns the summary table. ``quick`` simulates 3 s instead of 8 s; ``sim_kw`` goes to
-    :func:`simulate_allegro` (e.g. ``dict(drive="hand")``)."""
+    :func:`simulate_allegro` (e.g. ``dict(drive="hand")``); ``progress``: progress bars (stderr)."""
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise InputError(f"run_validation: {str(out)!r} exists and is not empty (pass overwrite=True)")
@@ -797,16 +1011,20 @@ def run_validation(out_dir, noise=(0.0, 1e-3), overwrite: bool = False, quick: b
     rows = []
     for obj in objects:
         for nz in noises:
-            r = validate(obj, float(nz), duration=3.0 if quick else 8.0, seed=seed, sim_kw=sim_kw)
+            r = validate(obj, float(nz), duration=3.0 if quick else 8.0, seed=seed, sim_kw=sim_kw, progress=progress)
             _plots(r, out)
             rows.append(r)
-    opt = observer_options()
+    opt, wopt = observer_options(), window_options()
     lines = [header or "kincontact MuJoCo validation (Allegro hand, joints only -> contacts)", ""]
     lines.append(
-        f"observer: rolling_twist on all 4 tips, u0 = tips facing the grasp centre; velocity floor {VELOCITY_FLOOR} rad/s; "
-        f"estimate_curvature={opt.estimate_curvature}, object_curvature={opt.object_curvature}"
+        f"both estimators: rolling_twist on all 4 tips, u0 = tips facing the grasp centre; velocity floor {VELOCITY_FLOOR} rad/s"
     )
-    lines.append(f"scene: drive={(sim_kw or {}).get('drive', 'object')}")
+    lines.append(
+        f"estimator: moving horizon {wopt.window:g} s at {wopt.fit_rate:g} Hz, a fit every {wopt.stride} fit samples, "
+        f"curvature {'estimated (shared)' if wopt.estimate_curvature and wopt.shared_curvature else 'estimated' if wopt.estimate_curvature else wopt.object_curvature}; "
+        f"observer: estimate_curvature={opt.estimate_curvature}, object_curvature={opt.object_curvature}"
+    )
+    lines.append(f"scene: drive={(sim_kw or {}).get('drive', 'follow')}")
     lines.append("")
     lines.append(format_table(rows))
     text = "\n".join(lines)

@@ -1,0 +1,488 @@
+"""Moving-horizon contact estimator: fit the contact trajectory of a time window to all its samples.
+
+The per-sample inconsistency of :mod:`kincontact.measure` pins a rolling contact only across the
+instantaneous axis of relative rotation: along that axis (almost tangent to the tip under nearly pure
+rolling) one sample says little, and a sub-millimetre model error (a soft contact's depth) moves a
+one-sample answer by millimetres. The information is in the *sequence* of axes, tied together by the
+contact kinematics. This estimator therefore fits, for a window of the last ``window`` seconds:
+
+* **unknowns** ``θ``: each contact's location at the window's first sample (two tangent coordinates of
+  its ray direction, rad) and the object curvature at the contacts (one value shared by all contacts, or
+  one per contact, 1/m; optional);
+* **trajectory**: from ``θ`` the contacts are carried through the window by Montana's contact equations
+  (:func:`kincontact.contact.rolling_rates`, the observer's dynamic step), driven at every sample by the
+  relative twist that the sample's object-twist fit gives for the current contacts;
+* **cost**: the sum over the window of each sample's whitened inconsistency (object twist and contact
+  velocities eliminated, as in :func:`kincontact.measure.evaluate`) plus the *arrival cost* of ``θ``: what
+  the samples before the window said, carried forward by the kinematics with process noise (a Gaussian
+  from the previous window's Gauss–Newton information of the samples that left the window).
+
+Levenberg–Marquardt on ``θ`` with a Jacobian from a batched forward-difference rollout (all perturbed
+copies advance through the window together, so one rollout costs one pass over the window). The window
+slides by ``stride`` samples; each fit warm-starts from the previous trajectory.
+
+The output is causal: the estimate at sample ``j`` uses samples up to ``j`` only (the last fit's end
+state, carried on through the samples since by the same kinematics). The fits use every k-th sample
+(``fit_rate``); the causal estimates are produced at the log's full rate.
+
+Conventions: ``docs/conventions.md`` (twists ``LOCAL_WORLD_ALIGNED``, SI units).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+from ._linalg import EYE3, cross, normalize
+from .contact import ContactType, rolling_rates
+from .errors import InputError
+from .logs import FingertipLog
+from .measure import Problem, evaluate, retract
+from .observer import ObserverResult, cold_start, leave_one_out
+from .scene import Scene
+from .surfaces import direction_from_params, params_from_direction, tangent_basis
+
+__all__ = ["WindowOptions", "estimate_window"]
+
+
+@dataclass(frozen=True)
+class WindowOptions:
+    """Settings of :func:`estimate_window` (times in s, angles in rad of ray direction, curvature in 1/m)."""
+
+    window: float = 1.0
+    """Length of the horizon (s)."""
+    stride: int = 5
+    """Fit samples between fits."""
+    fit_rate: float = 50.0
+    """Rate (Hz) of the samples the fits use (every k-th sample of the log, k ≥ 1)."""
+    min_samples: int = 10
+    """The first fit waits for this many fit samples (earlier estimates are the initial guess)."""
+    prior_std: float = np.deg2rad(20.0)
+    """Standard deviation of the initial guess's tangent coordinates."""
+    process_std: float = 0.02
+    """Random-walk process noise of the contacts between windows, rad/√s (model error of the kinematics)."""
+    estimate_curvature: bool = True
+    """Estimate the object curvature at the contacts (≥ 0); False: the fixed ``object_curvature``."""
+    shared_curvature: bool = True
+    """One curvature for all contacts (an object of roughly uniform curvature) instead of one per contact."""
+    object_curvature: float = 0.0
+    """Object curvature (1/m): the prior mean when estimated, the value used otherwise; 0 = plane."""
+    curvature_std: float = 40.0
+    """Prior standard deviation of the curvature (1/m)."""
+    curvature_process_std: float = 2.0
+    """Random-walk process noise of the curvature between windows, (1/m)/√s."""
+    max_curvature: float = 500.0
+    """Upper bound of the curvature (1/m)."""
+    measurement_std: float | None = None
+    """Scale σ of the whitened residual. None: 1 with a given twist covariance, else estimated online from
+    the consistent fingers' residuals at the predictions (as the observer does)."""
+    min_relative_std: float = 1e-3
+    """Lower bound of an estimated σ relative to the RMS of the whitened twists."""
+    noise_memory: float = 50.0
+    """Number of samples over which the online noise estimate averages."""
+    max_iter: int = 6
+    """Most Levenberg–Marquardt iterations per fit."""
+    step_tol: float = 1e-5
+    """A fit stops after a step below this (rad, or 1/m over the curvature's prior std)."""
+    init_window: int = 40
+    """Without an initial guess: samples of the batch identification that starts the estimator
+    (:func:`kincontact.observer.cold_start`)."""
+    check_consistency: bool = True
+    """Leave out, sample by sample, fingers that the others' contacts do not explain (see the observer)."""
+    false_alarm: float = 1e-4
+    """False-alarm probability of the consistency test."""
+    min_inconsistency: float = 0.05
+    """... and the inconsistency must exceed this fraction of the finger's own whitened twist energy."""
+
+
+# ---- the per-sample path: one step of the rollout ---------------------------------------------------------
+def _step(sc: Scene, pb: Problem, tw: np.ndarray, s: np.ndarray, kappa: np.ndarray, dt: float, sliding: np.ndarray, mask=None, prev=None):
+    """Evaluate one sample at contacts ``s (K, n, 3)`` and advance them by ``dt``.
+
+    Returns ``(evaluation, s_next, cdot)``. ``kappa (K, n)`` object curvature at each contact; ``tw (n, 6)``
+    the sample's ``LOCAL_WORLD_ALIGNED`` tip twists; ``mask (n,)`` fingers taking part (others do not
+    move). With ``prev = (cdot_prev, dt_prev)`` the step is the two-step Adams–Bashforth rule (second
+    order: the fits use decimated samples), else an Euler step.
+    """
+    ev = evaluate(pb, s, jacobian=False)
+    if dt <= 0:
+        return ev, s, None
+    R, p = pb.R[0], pb.r[0] + pb.centroid[0]
+    V = ev.V[:, 0]  # (K, 6), linear part at the centroid
+    w_o = V[:, 3:]
+    v_o = V[:, :3] - cross(w_o, pb.centroid[0])
+    c_tip = ev.c_tip  # (K, n, 3)
+    cw = p + np.einsum("fij,kfj->kfi", R, c_tip)
+    w_f = tw[:, 3:]
+    v_f = tw[:, :3] + cross(w_f, cw - p)
+    v_oc = v_o[:, None] + cross(w_o[:, None], cw)
+    # relative twist at the contact, tip axes
+    w_rel = np.einsum("fji,kfj->kfi", R, w_o[:, None] - w_f)
+    v_rel = np.einsum("fji,kfj->kfi", R, v_oc - v_f) * sliding[:, None]
+    nrm = np.empty_like(c_tip)
+    S_f = np.empty(c_tip.shape + (3,))
+    for i, surf in enumerate(sc.surfaces):
+        nrm[:, i] = surf.normal(c_tip[:, i])
+        S_f[:, i] = surf.shape_operator(c_tip[:, i])
+    Pt = EYE3 - nrm[..., :, None] * nrm[..., None, :]
+    cdot, _ = rolling_rates(S_f, kappa[..., None, None] * Pt, nrm, v_rel, w_rel)
+    if mask is not None:
+        cdot = cdot * mask[:, None]
+    rate = cdot
+    if prev is not None and prev[0] is not None:
+        b = 0.5 * dt / prev[1]
+        rate = (1.0 + b) * cdot - b * prev[0]
+    return ev, normalize(c_tip + rate * dt), cdot
+
+
+@dataclass
+class _Rollout:
+    residual: np.ndarray  # (K, W, n*6) whitened (not yet divided by σ)
+    s: np.ndarray  # (K, W, n, 3)
+    V: np.ndarray  # (K, W, 6) object twist, linear part at the sample's centroid
+    evs: list  # per step: the Evaluation (all K copies)
+
+
+class _Data:
+    """The log cut into per-sample problems (built once)."""
+
+    def __init__(self, log: FingertipLog, sc: Scene):
+        self.sc = sc
+        self.pb = Problem.from_log(log, sc)
+        self.t = log.t
+        self.tw = log.twists
+        self.one = [self.pb.subset(slice(j, j + 1)) for j in range(log.m)]
+        self.sliding = np.array([ct is ContactType.SLIDING for ct in sc.contact_types], dtype=float)
+        self.mask = np.ones((log.m, sc.n))
+
+    def rollout(self, idx: np.ndarray, s0: np.ndarray, kappa: np.ndarray) -> _Rollout:
+        """Carry contacts ``s0 (K, n, 3)`` at sample ``idx[0]`` through the samples ``idx`` (increasing);
+        ``kappa (K, n)``. Each step uses the sample's own twists over the time to the next index."""
+        K = s0.shape[0]
+        W = len(idx)
+        n = self.sc.n
+        res = np.empty((K, W, n * 6))
+        S = np.empty((K, W, n, 3))
+        V = np.empty((K, W, 6))
+        s = s0
+        evs = []
+        prev = None
+        for k, j in enumerate(idx):
+            S[:, k] = s
+            pb = self.one[j]
+            mk = self.mask[j]
+            if not mk.all():
+                pb = Problem(pb.scene, pb.R, pb.r, pb.centroid, pb.z, pb.W, pb.A, pb.energy, mk[None])
+            dt = self.t[idx[k + 1]] - self.t[j] if k + 1 < W else 0.0
+            ev, s, cdot = _step(self.sc, pb, self.tw[j], s, kappa, dt, self.sliding, mk, prev)
+            prev = (cdot, dt)
+            res[:, k] = ev.residual[:, 0].reshape(K, n * 6)
+            V[:, k] = ev.V[:, 0]
+            evs.append(ev)
+        return _Rollout(res, S, V, evs)
+
+
+class _Fitter:
+    """Parameters ``θ = (δ (2n), κ (n_κ))`` about a reference ``s̄ (n, 3)`` and the arrival prior on them."""
+
+    def __init__(self, data: _Data, opt: WindowOptions, s_ref: np.ndarray, kappa_ref: np.ndarray, Lam: np.ndarray, sigma2: float):
+        """``kappa_ref``: the curvature state's reference (size ``n_κ``; empty: the fixed ``opt.object_curvature``)."""
+        self.data, self.opt = data, opt
+        n = data.sc.n
+        self.n = n
+        self.nk = kappa_ref.size
+        self.s_ref = s_ref
+        self.kappa_ref = kappa_ref
+        self.Lam = Lam
+        self.Lc = np.linalg.cholesky(0.5 * (Lam + Lam.T)).T  # prior residual Lc θ
+        self.sigma = np.sqrt(sigma2)
+        self.kmap = np.zeros(n, dtype=int) if self.nk == 1 else np.arange(n)
+        self.h = np.full(self.D, 1e-6)
+        self.h[2 * n :] = 1e-4
+
+    @property
+    def D(self) -> int:
+        return 2 * self.n + self.nk
+
+    def unpack(self, theta: np.ndarray):
+        """``θ (K, D)`` → contacts ``(K, n, 3)`` and curvatures per contact ``(K, n)``."""
+        K = theta.shape[0]
+        n = self.n
+        s = retract(np.broadcast_to(self.s_ref, (K, n, 3)), theta[:, : 2 * n].reshape(K, n, 2))
+        if self.nk:
+            kap = np.clip(self.kappa_ref + theta[:, 2 * n :], 0.0, self.opt.max_curvature)[:, self.kmap]
+        else:
+            kap = np.full((K, n), float(self.opt.object_curvature))
+        return s, kap
+
+    def residuals(self, theta: np.ndarray, idx: np.ndarray):
+        s, kap = self.unpack(theta)
+        ro = self.data.rollout(idx, s, kap)
+        r = np.concatenate([ro.residual.reshape(theta.shape[0], -1) / self.sigma, theta @ self.Lc.T], axis=1)
+        return r, ro
+
+    def jacobian(self, theta: np.ndarray, idx: np.ndarray):
+        """Residual, forward-difference Jacobian and the rollout (all ``D + 1`` copies) at ``θ``."""
+        TH = np.concatenate([theta[None], theta[None] + np.diag(self.h)])
+        r, ro = self.residuals(TH, idx)
+        return r[0], (r[1:] - r[0]).T / self.h, ro
+
+    def fit(self, theta0: np.ndarray, idx: np.ndarray):
+        """LM from ``θ0``; returns ``(θ, J, rollout at θ (K = 1), iterations, cost)``; ``J`` is the Jacobian
+        at the last linearisation point (``θ`` itself unless the last iteration moved)."""
+        opt = self.opt
+        theta = theta0.copy()
+        lambdas = np.array([0.0, 1e-2, 1e-1, 1.0, 10.0])
+        r0, J, ro = self.jacobian(theta, idx)
+        ro_theta = _take(ro, 0)
+        cost = r0 @ r0
+        iters = 0
+        scale = np.ones(self.D)
+        scale[2 * self.n :] = 1.0 / max(opt.curvature_std, 1e-9)
+        eye = np.eye(self.D)
+        while iters < opt.max_iter:
+            H = J.T @ J
+            g = J.T @ r0
+            dH = np.diag(np.diag(H)) + 1e-12 * np.trace(H) / self.D * eye
+            steps = np.array([-np.linalg.solve(H + lam * dH + 1e-14 * np.trace(H) * eye, g) for lam in lambdas])
+            TH = theta[None] + steps
+            if self.nk:  # keep the curvature inside its bounds
+                TH[:, 2 * self.n :] = np.clip(self.kappa_ref + TH[:, 2 * self.n :], 0.0, opt.max_curvature) - self.kappa_ref
+            rt, rot = self.residuals(TH, idx)
+            ct = np.sum(rt * rt, axis=1)
+            k = int(np.argmin(ct))
+            if not ct[k] < cost:
+                break
+            iters += 1
+            step = TH[k] - theta
+            theta, cost = TH[k], float(ct[k])
+            ro_theta = _take(rot, k)
+            if np.max(np.abs(step * scale)) < opt.step_tol or iters >= opt.max_iter:
+                break
+            r0, J, ro = self.jacobian(theta, idx)
+            ro_theta = _take(ro, 0)
+        return theta, J, ro_theta, iters, cost
+
+    def transport(self, theta: np.ndarray, idx: np.ndarray):
+        """State at ``idx[-1]`` carried from ``θ`` at ``idx[0]``: ``(s (n, 3), κ (n_κ), T)`` with ``T (D, D)``
+        the derivative of its tangent coordinates (about ``s``) and curvatures w.r.t. ``θ``."""
+        n, D = self.n, self.D
+        TH = np.concatenate([theta[None], theta[None] + np.diag(self.h)])
+        s, kap = self.unpack(TH)
+        if len(idx) > 1:
+            s = self.data.rollout(idx, s, kap).s[:, -1]  # state before the last sample's own step
+            # rollout records the state *at* each index: the last entry is the state at idx[-1]
+        E = tangent_basis(s[0])
+        dd = np.einsum("fia,kfi->kfa", E, s[1:] - s[0][None]).reshape(D, 2 * n) / self.h[:, None]
+        T = np.zeros((D, D))
+        T[: 2 * n] = dd.T
+        T[2 * n :, 2 * n :] = np.eye(self.nk)
+        kap_new = np.clip(self.kappa_ref + theta[2 * n :], 0.0, self.opt.max_curvature)
+        return s[0], kap_new, T
+
+
+def _take(ro: _Rollout, k: int) -> _Rollout:
+    return _Rollout(ro.residual[k : k + 1], ro.s[k : k + 1], ro.V[k : k + 1], None)
+
+
+def _subset_cost(Hf, gf, cf, keep) -> float:
+    """Inconsistency of one sample over the fingers ``keep`` (object twist re-fitted), from per-finger parts."""
+    from .measure import _pinv_sym
+
+    H, g = Hf[keep].sum(0), gf[keep].sum(0)
+    Hp, _ = _pinv_sym(H)
+    return float(max(cf[keep].sum() - g @ Hp @ g, 0.0))
+
+
+def _safe_inv(H: np.ndarray) -> np.ndarray:
+    lam, Q = np.linalg.eigh(0.5 * (H + H.T))
+    lam = np.maximum(lam, 1e-12 * max(lam.max(), 1e-300))
+    return (Q / lam) @ Q.T
+
+
+def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOptions | None = None, *, s0=None, progress: bool = False) -> ObserverResult:
+    """Track the contacts over a fingertip log with the moving-horizon estimator (module docstring).
+
+    ``u0 (n, 2)`` chart parameters (rad) or ``s0 (n, 3)`` ray directions: the initial guess (e.g.
+    :func:`kincontact.physics.facing_guess`, or a batch identification), loosely weighted by
+    ``options.prior_std``; without one, a batch identification over the first ``options.init_window``
+    samples (:func:`kincontact.observer.cold_start`). Fingers in the scene's order; twists ``LOCAL_WORLD_ALIGNED``. Returns an
+    :class:`~kincontact.observer.ObserverResult` (same layout as :func:`kincontact.observe`) with causal
+    estimates; samples before the first fit hold the initial guess (``init["estimated"]`` marks the
+    others). ``cycle_time`` holds the wall-clock time per sample (each fit's time spread over the samples
+    since the previous one).
+    """
+    opt = options or WindowOptions()
+    if log.n != scene.n:
+        raise InputError(f"finger count mismatch: the log has {log.n} fingers, the scene {scene.n}")
+    n, m = scene.n, log.m
+    init = {"how": "the given initial guess"}
+    P0 = np.eye(2 * n) * opt.prior_std**2
+    if s0 is None and u0 is None:
+        u0, P0, init = cold_start(log, scene, opt.init_window, opt.prior_std)
+    if s0 is None:
+        u0 = np.asarray(u0, dtype=float)
+        if u0.shape != (n, 2) or not np.all(np.isfinite(u0)):
+            raise InputError(f"u0: expected finite values of shape ({n}, 2), got shape {u0.shape}")
+        s0 = direction_from_params(u0)
+    s0 = np.asarray(s0, dtype=float)
+    if s0.shape != (n, 3) or not np.all(np.isfinite(s0)) or np.any(np.linalg.norm(s0, axis=-1) == 0):
+        raise InputError(f"s0: expected finite non-zero directions of shape ({n}, 3), got shape {s0.shape}")
+    s0 = normalize(s0)
+    for name in ("window", "fit_rate", "prior_std", "curvature_std"):
+        v = getattr(opt, name)
+        if not (np.isfinite(v) and v > 0):
+            raise InputError(f"WindowOptions.{name}: must be a positive number, got {v}")
+    if opt.stride < 1 or opt.min_samples < 2:
+        raise InputError("WindowOptions: stride ≥ 1 and min_samples ≥ 2 are required")
+
+    data = _Data(log, scene)
+    nk = (1 if opt.shared_curvature else n) if opt.estimate_curvature else 0
+    D = 2 * n + nk
+    # the sampling interval from the first samples only, so that later samples change nothing before them
+    dt_med = float(np.median(np.diff(log.t[:101]))) if m > 1 else 1.0
+    dec = max(1, int(round(1.0 / (opt.fit_rate * dt_med))))
+    grid = np.arange(0, m, dec)
+    Wg = max(opt.min_samples, int(round(opt.window / (dec * dt_med))) + 1)
+    given_cov = log.twist_cov is not None
+    learn_sigma = opt.measurement_std is None and not given_cov
+    # noise floor: min_relative_std of the RMS whitened twist of the samples seen so far
+    seen_energy = np.cumsum(np.sum(data.pb.z**2, axis=(1, 2)))
+    floor_at = lambda j: max(opt.min_relative_std**2 * seen_energy[j] / ((j + 1) * n * 6), 1e-300)  # noqa: E731
+    sigma2 = opt.measurement_std**2 if opt.measurement_std is not None else 1.0
+    learned = None
+    chi_tab = [chi2.ppf(1 - opt.false_alarm, k) for k in range(1, 7 * n)]
+    n_free = np.array([ct.n_free for ct in scene.contact_types])
+    check = opt.check_consistency and n >= 3
+
+    # arrival prior at grid position ga: mean (s̄, κ̄), information Λ in θ-coordinates about that mean
+    ga = 0
+    s_bar = s0.copy()
+    kap_bar = np.full(nk, float(opt.object_curvature))
+    Lam = np.zeros((D, D))
+    Lam[: 2 * n, : 2 * n] = np.linalg.inv(P0)
+    Lam[2 * n :, 2 * n :] = np.eye(nk) * opt.curvature_std**-2
+
+    S_out = np.repeat(s0[None], m, axis=0)
+    K_out = np.full((m, n), float(opt.object_curvature))
+    V_out = np.zeros((m, 6))
+    cov_out = np.broadcast_to(np.eye(2) * opt.prior_std**2, (m, n, 2, 2)).copy()
+    cons = np.ones((m, n), dtype=bool)
+    stat_out = np.zeros((m, n))
+    it_out = np.zeros(m, dtype=int)
+    chi_out = np.zeros(m)
+    times = np.zeros(m)
+    done = np.zeros(m, dtype=bool)
+
+    ends = list(range(min(opt.min_samples, len(grid)) - 1, len(grid), opt.stride))
+    if ends[-1] != len(grid) - 1:
+        ends.append(len(grid) - 1)
+    it = ends
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(ends, desc="window estimator", unit="fit", leave=False)
+    theta = np.zeros(D)
+    prev = None  # (fitter, θ, J, grid start, grid end) of the last fit
+    for ge in it:
+        t0 = time.perf_counter()
+        gs = max(0, ge - Wg + 1)
+        if prev is not None and gs > ga:
+            s_bar, kap_bar, Lam = _advance_prior(prev, gs, grid, opt, nk)
+            ga = gs
+            theta = np.zeros(D)
+        if learn_sigma:
+            sigma2 = max(learned if learned is not None else 0.0, floor_at(grid[ge]))
+        fitter = _Fitter(data, opt, s_bar, kap_bar, Lam, sigma2)
+        theta, J, ro, iters, cost = fitter.fit(theta, grid[ga : ge + 1])
+        prev = (fitter, theta, J, ga, ge)
+        # causal estimates from this fit's state at grid[ge] up to the next fit (full rate), with the
+        # consistency test at these predicted contacts (it sets the masks the next fit uses)
+        j0 = grid[ge]
+        j1 = grid[ends[ends.index(ge) + 1]] if ge != ends[-1] else m - 1
+        s_e, kap_e, T_e = fitter.transport(theta, grid[ga : ge + 1])
+        P_th = _safe_inv(J.T @ J)
+        P_e = T_e @ P_th @ T_e.T
+        kap_f = (np.clip(kap_e, 0, opt.max_curvature)[fitter.kmap] if nk else np.full(n, float(opt.object_curvature)))
+        idx = np.arange(j0, j1 + 1)
+        cont = data.rollout(idx, s_e[None], kap_f[None])
+        out = idx if ge == ends[-1] else idx[:-1]  # the next fit's own end sample is its to report
+        S_out[out] = cont.s[0, : len(out)]
+        V_out[out] = cont.V[0, : len(out)]
+        K_out[out] = kap_f
+        Eo = tangent_basis(S_out[out])
+        Ee = tangent_basis(s_e)
+        for i in range(n):
+            Ti = np.swapaxes(Eo[:, i], -1, -2) @ Ee[i]
+            cov_out[out, i] = Ti @ P_e[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] @ np.swapaxes(Ti, -1, -2)
+        it_out[out] = iters
+        chi_out[out] = np.sum(cont.residual[0, : len(out)] ** 2, axis=-1) / sigma2
+        done[out] = True
+        for k, j in enumerate(idx[1:], start=1):
+            ev = cont.evs[k]
+            Hf, gf, cf = ev.Hf[0, 0], ev.gf[0, 0], ev.cf[0, 0]
+            bad = np.zeros(n, dtype=bool)
+            if check:
+                energy = np.sum(data.one[j].z[0] ** 2, axis=-1)
+                bad, stat = leave_one_out(Hf, gf, cf, sigma2, energy, n_free, chi_tab, opt.min_inconsistency)
+                data.mask[j] = (~bad).astype(float)
+                cons[j] = ~bad
+                stat_out[j] = stat
+            if learn_sigma:  # the consistent fingers' cost at the prediction
+                keep = ~bad
+                dim = 6 * int(keep.sum()) - int(n_free[keep].sum()) - 6
+                if dim > 0:
+                    est = _subset_cost(Hf, gf, cf, keep) / dim
+                    a = 1.0 / opt.noise_memory
+                    learned = est if learned is None else (1 - a) * learned + a * est
+                    sigma2 = max(learned, floor_at(j))
+        times[out] = (time.perf_counter() - t0) / max(len(out), 1)
+
+    E = tangent_basis(S_out)
+    c_tip = np.stack([surf.point(S_out[:, i]) for i, surf in enumerate(scene.surfaces)], axis=1)
+    nrm_tip = np.stack([surf.normal(c_tip[:, i]) for i, surf in enumerate(scene.surfaces)], axis=1)
+    dc = np.stack([surf.point_jacobian(S_out[:, i]) @ E[:, i] for i, surf in enumerate(scene.surfaces)], axis=1)
+    point_cov = dc @ cov_out @ np.swapaxes(dc, -1, -2)
+    R, p = log.tip_rot, log.tip_pos
+    cw = p + np.einsum("mfij,mfj->mfi", R, c_tip)
+    nw = np.einsum("mfij,mfj->mfi", R, nrm_tip)
+    centroid = p.mean(axis=1)
+    w_o = V_out[:, 3:]
+    v_o = V_out[:, :3] - cross(w_o, centroid)
+    return ObserverResult(
+        finger_names=tuple(scene.finger_names),
+        t=log.t.copy(),
+        s=S_out,
+        u=params_from_direction(S_out),
+        contact_point_tip=c_tip,
+        contact_point_world=cw,
+        normal_world=nw,
+        point_cov_tip=point_cov,
+        object_lin_vel=v_o,
+        object_ang_vel=w_o,
+        consistent=cons,
+        inconsistency=stat_out,
+        iterations=it_out,
+        curvature=K_out,
+        chi2=chi_out,
+        cycle_time=times,
+        init={**init, "estimator": "moving horizon", "window_samples": Wg, "decimation": dec, "estimated": done},
+    )
+
+
+def _advance_prior(prev, gs: int, grid: np.ndarray, opt: WindowOptions, nk: int):
+    """Arrival prior at grid position ``gs`` from the last fit: the prior there plus the information of the
+    samples that leave the window, carried forward by the kinematics, with process noise."""
+    fitter, theta, J, ga, ge = prev
+    n, D = fitter.n, fitter.D
+    rows = (gs - ga) * n * 6
+    Jd = J[:rows]
+    P = _safe_inv(Jd.T @ Jd + fitter.Lam)
+    s_new, kap_new, T = fitter.transport(theta, grid[ga : gs + 1])
+    span = float(fitter.data.t[grid[gs]] - fitter.data.t[grid[ga]])
+    q = np.r_[np.full(2 * n, opt.process_std**2 * span), np.full(nk, opt.curvature_process_std**2 * span)]
+    Pn = T @ P @ T.T + np.diag(q)
+    return s_new, kap_new, _safe_inv(Pn)

@@ -1,0 +1,135 @@
+"""The moving-horizon estimator: recovery on simulated rolling, integrator order, causality, invariances,
+lifted fingers, bad input."""
+
+import numpy as np
+import pytest
+
+from kincontact.errors import InputError
+from kincontact.logs import FingertipLog
+from kincontact.simulate import box_scenario, paper_scenario
+from kincontact.window import WindowOptions, _Data, estimate_window
+
+
+@pytest.fixture(scope="module")
+def sphere_run():
+    sim = paper_scenario(t_end=6.0, progress=False)
+    return sim.fingertip_log, sim.scene(), sim.truth
+
+
+def _err_mm(res, tr):
+    return np.linalg.norm(res.contact_point_tip - tr["contact_point_tip"], axis=-1) * 1e3
+
+
+def test_converges_on_a_sphere_and_finds_its_curvature(sphere_run):
+    log, sc, tr = sphere_run
+    u0 = tr["u"][0].copy()
+    u0[1, 1] = np.deg2rad(33.0)  # the paper's initial error: 3 degrees (0.5 mm on the 10 mm tip)
+    res = estimate_window(log, sc, u0=u0)
+    e = _err_mm(res, tr)
+    assert e[0, 1] > 0.4
+    late = log.t >= 3.0
+    # exact data: the started-off finger's error falls from 0.5 mm; the weakest direction of this motion
+    # (about one axis per segment) converges slowly, the streaming observer is faster on exact data
+    assert np.median(e[late]) < 0.2 and e[late].max() < 0.6
+    assert np.all(np.abs(res.curvature[-1] - 1 / 0.035) < 3.0)  # one shared curvature, the sphere's
+    assert res.consistent.all()
+    # the reported covariance is of the right size: most errors inside 3 standard deviations
+    sd = np.sqrt(np.trace(res.point_cov_tip, axis1=-2, axis2=-1))
+    assert np.mean(e[late] * 1e-3 < 3 * sd[late] + 1e-5) > 0.8
+
+
+def test_converges_on_a_box():
+    sim = box_scenario(t_end=5.0, progress=False)
+    log, sc, tr = sim.fingertip_log, sim.scene(), sim.truth
+    u0 = tr["u"][0] + np.deg2rad([[4.0, -4.0], [-3.0, 3.0], [3.0, 4.0]])
+    res = estimate_window(log, sc, u0=u0)
+    e = _err_mm(res, tr)
+    assert e[0].max() > 0.4
+    late = log.t >= 2.5
+    assert np.median(e[late]) < 0.05
+    assert np.all(res.curvature[-1] < 5.0)  # flat faces
+
+
+def test_the_window_integrator_is_second_order(sphere_run):
+    """Carried from the true contacts through 1 s of samples, the contacts follow the truth; halving the
+    sample rate multiplies the error by about four (Adams–Bashforth 2), not two (Euler)."""
+    log, sc, tr = sphere_run
+    d = _Data(log, sc)
+    S = tr["s"]
+    kap = np.full((1, sc.n), 1 / 0.035)
+    errs = []
+    for step in (1, 2):
+        idx = np.arange(80, 121, step)
+        ro = d.rollout(idx, S[idx[0]][None], kap)
+        errs.append(np.abs(ro.s[0, -1] - S[idx[-1]]).max())
+    assert errs[0] < 2e-4  # rad of ray direction: 2 µm on the 10 mm tip, after 1 s of rolling
+    assert 2.8 < errs[1] / errs[0] < 6.0, errs
+
+
+def test_estimates_are_causal(sphere_run):
+    """Each estimate uses only the samples up to its own time: cutting the log off changes nothing before."""
+    log, sc, tr = sphere_run
+    opt = WindowOptions(fit_rate=40.0)
+    part = log.slice(slice(0, 120))
+    a = estimate_window(part, sc, u0=tr["u"][0], options=opt)
+    b = estimate_window(log.slice(slice(0, 160)), sc, u0=tr["u"][0], options=opt)
+    k = 115  # before the shorter log's last fit
+    np.testing.assert_array_equal(a.contact_point_tip[:k], b.contact_point_tip[:k])
+    np.testing.assert_array_equal(a.consistent[:k], b.consistent[:k])
+
+
+def test_finger_order_and_world_frame_do_not_matter(sphere_run):
+    log, sc, tr = sphere_run
+    log = log.slice(slice(0, 100))
+    ref = estimate_window(log, sc, u0=tr["u"][0])
+    perm = [2, 0, 1]
+    res = estimate_window(log.select(perm), sc.select(perm), u0=tr["u"][0][perm])
+    np.testing.assert_allclose(res.contact_point_tip, ref.contact_point_tip[:, perm], atol=1e-9)
+    # another world frame: rotate and shift every pose; LOCAL_WORLD_ALIGNED twists rotate with the axes
+    from scipy.spatial.transform import Rotation
+
+    Rw = Rotation.from_rotvec([0.3, -1.1, 0.7]).as_matrix()
+    moved = FingertipLog(
+        log.t,
+        log.tip_pos @ Rw.T + np.array([0.4, -0.2, 1.0]),
+        Rw @ log.tip_rot,
+        log.tip_lin_vel @ Rw.T,
+        log.tip_ang_vel @ Rw.T,
+        log.finger_names,
+    )
+    res = estimate_window(moved, sc, u0=tr["u"][0])
+    np.testing.assert_allclose(res.contact_point_tip, ref.contact_point_tip, atol=1e-9)
+    np.testing.assert_allclose(res.object_ang_vel, ref.object_ang_vel @ Rw.T, atol=1e-9)
+
+
+def test_a_lifted_finger_is_flagged_and_the_others_keep_tracking(sphere_run):
+    log, sc, tr = sphere_run
+    lin = log.tip_lin_vel.copy()
+    lifted = (log.t >= 3.5) & (log.t < 4.5)
+    # the middle finger moves away along its contact normal (it lifts off); the others keep contact
+    lin[lifted, 2] += 0.01 * tr["normal_world"][lifted, 2]
+    bad_log = FingertipLog(log.t, log.tip_pos, log.tip_rot, lin, log.tip_ang_vel, log.finger_names)
+    res = estimate_window(bad_log, sc, u0=tr["u"][0])
+    checked = res.init["estimated"]
+    assert (~res.consistent[lifted, 2]).mean() > 0.9
+    assert res.consistent[lifted, :2].mean() > 0.9
+    assert res.consistent[~lifted & checked].mean() > 0.97
+    e = _err_mm(res, tr)
+    assert e[lifted, :2].max() < 0.3
+
+
+def test_cold_start_and_bad_input(sphere_run):
+    log, sc, tr = sphere_run
+    short = log.slice(slice(0, 60))
+    res = estimate_window(short, sc)
+    assert "batch identification" in res.init["how"] and np.all(np.isfinite(res.contact_point_tip))
+    with pytest.raises(InputError, match="u0"):
+        estimate_window(short, sc, u0=np.zeros((2, 2)))
+    with pytest.raises(InputError, match="s0"):
+        estimate_window(short, sc, s0=np.zeros((3, 3)))
+    with pytest.raises(InputError, match="window"):
+        estimate_window(short, sc, u0=tr["u"][0], options=WindowOptions(window=0.0))
+    with pytest.raises(InputError, match="stride"):
+        estimate_window(short, sc, u0=tr["u"][0], options=WindowOptions(stride=0))
+    with pytest.raises(InputError, match="finger count"):
+        estimate_window(short.select([0, 1]), sc, u0=tr["u"][0])
