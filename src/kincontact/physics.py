@@ -63,7 +63,8 @@ MuJoCo's URDF importer; nothing is downloaded):
   surface) in tip coordinates and world, the tip's outward normal, penetration ``-dist``, the
   tangential slip velocity of the object relative to the tip at the contact, and an in-contact mask.
 
-Validation (:func:`validate`, :func:`run_validation`, ``bench/bench_validate.py``): the observer sees the
+Validation (:func:`validate`, :func:`run_validation`, ``bench/bench_validate.py``): the moving-horizon
+estimator (:func:`kincontact.window.estimate_window`) and, for comparison, the streaming observer see the
 joint log only (MuJoCo kinematic adapter; twist covariance from a joint-velocity model-error floor
 ``VELOCITY_FLOOR`` plus, with encoder noise, the filtered velocity noise and the joint-angle noise through
 ``Hand.fingertip_log(joint_cov=..., q_cov=...)``), ``rolling_twist`` on all four tips, started from the
@@ -820,7 +821,7 @@ def facing_guess(flog, surfaces, j: int = 0) -> np.ndarray:
 
 
 def window_options():
-    """The :class:`~kincontact.window.WindowOptions` of the validation: the estimator's defaults (a 1 s
+    """The :class:`~kincontact.window.WindowOptions` of the validation: the estimator's defaults (a 1.5 s
     horizon at 50 Hz, one curvature shared by the contacts, estimated)."""
     from .window import WindowOptions
 

@@ -52,7 +52,7 @@ __all__ = ["WindowOptions", "estimate_window"]
 class WindowOptions:
     """Settings of :func:`estimate_window` (times in s, angles in rad of ray direction, curvature in 1/m)."""
 
-    window: float = 1.0
+    window: float = 1.5
     """Length of the horizon (s)."""
     stride: int = 5
     """Fit samples between fits."""
@@ -83,7 +83,7 @@ class WindowOptions:
     """Lower bound of an estimated σ relative to the RMS of the whitened twists."""
     noise_memory: float = 50.0
     """Number of samples over which the online noise estimate averages."""
-    max_iter: int = 6
+    max_iter: int = 3
     """Most Levenberg–Marquardt iterations per fit."""
     step_tol: float = 1e-5
     """A fit stops after a step below this (rad, or 1/m over the curvature's prior std)."""
