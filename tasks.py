@@ -41,7 +41,7 @@ def main(argv: list[str]) -> int:
     commands = {
         "demo": [[str(BIN / "kincontact"), "demo", "--out", "out/demo", "--overwrite"]],
         "test": [[str(PY), "-m", "pytest"]],
-        "bench": [[str(PY), "bench/bench_identify.py"], [str(PY), "bench/bench_observer.py"]],
+        "bench": [[str(PY), "bench/bench_identify.py"], [str(PY), "bench/bench_observer.py"], [str(PY), "bench/bench_window.py"]],
     }
     if job not in commands:
         print(f"usage: python3 tasks.py {{{'|'.join(commands)}}}", file=sys.stderr)
