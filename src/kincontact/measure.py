@@ -41,7 +41,7 @@ from .logs import FingertipLog
 from .scene import Scene
 from .surfaces import tangent_basis
 
-__all__ = ["Problem", "Evaluation", "evaluate", "retract", "whitening", "RANK_RTOL", "COV_FLOOR"]
+__all__ = ["Problem", "Evaluation", "evaluate", "retract", "whitening", "relative_twists", "RANK_RTOL", "COV_FLOOR"]
 
 #: eigenvalues of the object-twist normal matrix below this fraction of the largest are treated as null
 RANK_RTOL = 1e-11
@@ -309,6 +309,21 @@ def evaluate(
         J.reshape(G, m, n, 6, n, 2)[:, :, ar, :, ar, :] -= np.moveaxis(np.swapaxes(Ph, -1, -2), 2, 0)
         out.J = J
     return out
+
+
+def relative_twists(V: np.ndarray, centroid: np.ndarray, p: np.ndarray, twists: np.ndarray, cw: np.ndarray):
+    """Relative twist object − fingertip of each finger at its contact point, world axes.
+
+    ``V (..., 6)``: object twist as in :class:`Evaluation` (world axes, linear part at ``centroid (3,)``);
+    ``p (n, 3)``: tip origins; ``twists (n, 6)``: the tips' ``LOCAL_WORLD_ALIGNED`` twists; ``cw (..., n, 3)``:
+    the contact points (world). Returns ``(ω_rel, v_rel) (..., n, 3)``, ``v_rel`` the velocity of the object's
+    material point at the contact relative to the tip's.
+    """
+    w_o = V[..., None, 3:]
+    v_o = V[..., None, :3] + cross(w_o, cw - centroid)
+    w_f = twists[:, 3:]
+    v_f = twists[:, :3] + cross(w_f, cw - p)
+    return w_o - w_f, v_o - v_f
 
 
 def _dpsi_w(ct: ContactType, d, n, T, w, dd, dn):

@@ -34,7 +34,7 @@ from ._linalg import EYE2, EYE3, cross
 from .contact import ContactType
 from .errors import InputError
 from .logs import FingertipLog
-from .measure import Problem, evaluate, retract, whitening
+from .measure import Problem, evaluate, relative_twists, retract, whitening
 from .scene import Scene
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
@@ -186,10 +186,7 @@ class Observer:
         v_o = V[:3] - cross(w_o, pb.centroid[0])
         c_tip = ev.c_tip[0]
         cw = p + (R @ c_tip[..., None])[..., 0]
-        w_f = twists[:, 3:]
-        v_f_at_c = twists[:, :3] + cross(w_f, cw - p)
-        v_o_at_c = v_o + cross(w_o, cw)
-        self._rel = (w_o - w_f, v_o_at_c - v_f_at_c, R)
+        self._rel = (*relative_twists(V, pb.centroid[0], p, twists, cw), R)
         E = tangent_basis(self.s)
         dc = np.stack([surf.point_jacobian(self.s[i]) @ E[i] for i, surf in enumerate(sc.surfaces)])
         Pb = np.stack([self.P[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] for i in range(n)])

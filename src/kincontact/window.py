@@ -40,7 +40,7 @@ from ._linalg import EYE3, cross, normalize
 from .contact import ContactType, rolling_rates
 from .errors import InputError
 from .logs import FingertipLog
-from .measure import Problem, evaluate, retract
+from .measure import Problem, evaluate, relative_twists, retract
 from .observer import ObserverResult, cold_start, leave_one_out
 from .scene import Scene
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
@@ -111,17 +111,12 @@ def _step(sc: Scene, pb: Problem, tw: np.ndarray, s: np.ndarray, kappa: np.ndarr
     if dt <= 0:
         return ev, s, None
     R, p = pb.R[0], pb.r[0] + pb.centroid[0]
-    V = ev.V[:, 0]  # (K, 6), linear part at the centroid
-    w_o = V[:, 3:]
-    v_o = V[:, :3] - cross(w_o, pb.centroid[0])
     c_tip = ev.c_tip  # (K, n, 3)
     cw = p + np.einsum("fij,kfj->kfi", R, c_tip)
-    w_f = tw[:, 3:]
-    v_f = tw[:, :3] + cross(w_f, cw - p)
-    v_oc = v_o[:, None] + cross(w_o[:, None], cw)
-    # relative twist at the contact, tip axes
-    w_rel = np.einsum("fji,kfj->kfi", R, w_o[:, None] - w_f)
-    v_rel = np.einsum("fji,kfj->kfi", R, v_oc - v_f) * sliding[:, None]
+    w_rel, v_rel = relative_twists(ev.V[:, 0], pb.centroid[0], p, tw, cw)
+    # in tip axes
+    w_rel = np.einsum("fji,kfj->kfi", R, w_rel)
+    v_rel = np.einsum("fji,kfj->kfi", R, v_rel) * sliding[:, None]
     nrm = np.empty_like(c_tip)
     S_f = np.empty(c_tip.shape + (3,))
     for i, surf in enumerate(sc.surfaces):
@@ -224,10 +219,13 @@ class _Fitter:
         r = np.concatenate([ro.residual.reshape(theta.shape[0], -1) / self.sigma, theta @ self.Lc.T], axis=1)
         return r, ro
 
+    def perturbed(self, theta: np.ndarray) -> np.ndarray:
+        """``θ`` and its ``D`` forward-difference perturbations, ``(D + 1, D)``."""
+        return np.concatenate([theta[None], theta[None] + np.diag(self.h)])
+
     def jacobian(self, theta: np.ndarray, idx: np.ndarray):
         """Residual, forward-difference Jacobian and the rollout (all ``D + 1`` copies) at ``θ``."""
-        TH = np.concatenate([theta[None], theta[None] + np.diag(self.h)])
-        r, ro = self.residuals(TH, idx)
+        r, ro = self.residuals(self.perturbed(theta), idx)
         return r[0], (r[1:] - r[0]).T / self.h, ro
 
     def fit(self, theta0: np.ndarray, idx: np.ndarray):
@@ -270,11 +268,9 @@ class _Fitter:
         """State at ``idx[-1]`` carried from ``θ`` at ``idx[0]``: ``(s (n, 3), κ (n_κ), T)`` with ``T (D, D)``
         the derivative of its tangent coordinates (about ``s``) and curvatures w.r.t. ``θ``."""
         n, D = self.n, self.D
-        TH = np.concatenate([theta[None], theta[None] + np.diag(self.h)])
-        s, kap = self.unpack(TH)
+        s, kap = self.unpack(self.perturbed(theta))
         if len(idx) > 1:
-            s = self.data.rollout(idx, s, kap).s[:, -1]  # state before the last sample's own step
-            # rollout records the state *at* each index: the last entry is the state at idx[-1]
+            s = self.data.rollout(idx, s, kap).s[:, -1]  # the rollout records the state at each index
         E = tangent_basis(s[0])
         dd = np.einsum("fia,kfi->kfa", E, s[1:] - s[0][None]).reshape(D, 2 * n) / self.h[:, None]
         T = np.zeros((D, D))
@@ -387,7 +383,8 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
         it = tqdm(ends, desc="window estimator", unit="fit", leave=False)
     theta = np.zeros(D)
     prev = None  # (fitter, θ, J, grid start, grid end) of the last fit
-    for ge in it:
+    for f, ge in enumerate(it):
+        last_fit = f == len(ends) - 1
         t0 = time.perf_counter()
         gs = max(0, ge - Wg + 1)
         if prev is not None and gs > ga:
@@ -402,14 +399,14 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
         # causal estimates from this fit's state at grid[ge] up to the next fit (full rate), with the
         # consistency test at these predicted contacts (it sets the masks the next fit uses)
         j0 = grid[ge]
-        j1 = grid[ends[ends.index(ge) + 1]] if ge != ends[-1] else m - 1
+        j1 = m - 1 if last_fit else grid[ends[f + 1]]
         s_e, kap_e, T_e = fitter.transport(theta, grid[ga : ge + 1])
         P_th = _safe_inv(J.T @ J)
         P_e = T_e @ P_th @ T_e.T
         kap_f = (np.clip(kap_e, 0, opt.max_curvature)[fitter.kmap] if nk else np.full(n, float(opt.object_curvature)))
         idx = np.arange(j0, j1 + 1)
         cont = data.rollout(idx, s_e[None], kap_f[None])
-        out = idx if ge == ends[-1] else idx[:-1]  # the next fit's own end sample is its to report
+        out = idx if last_fit else idx[:-1]  # the next fit's own end sample is its to report
         S_out[out] = cont.s[0, : len(out)]
         V_out[out] = cont.V[0, : len(out)]
         K_out[out] = kap_f
