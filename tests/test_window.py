@@ -1,5 +1,5 @@
 """The moving-horizon estimator: recovery on simulated rolling, integrator order, causality, invariances,
-lifted fingers, bad input."""
+lifted fingers, slip bursts, bad input."""
 
 import numpy as np
 import pytest
@@ -118,6 +118,37 @@ def test_a_lifted_finger_is_flagged_and_the_others_keep_tracking(sphere_run):
     assert e[lifted, :2].max() < 0.3
 
 
+def _slipping(log, tr, finger: int, speed: float, t0: float = 3.0, t1: float = 3.15):
+    """The log with ``finger`` slipping at ``speed`` m/s (tangential) between ``t0`` and ``t1``."""
+    lin = log.tip_lin_vel.copy()
+    burst = (log.t >= t0) & (log.t < t1)
+    tdir = np.cross(tr["normal_world"][:, finger], [0.0, 0.0, 1.0])
+    tdir /= np.linalg.norm(tdir, axis=-1, keepdims=True)
+    lin[burst, finger] += speed * tdir[burst]
+    return FingertipLog(log.t, log.tip_pos, log.tip_rot, lin, log.tip_ang_vel, log.finger_names), burst
+
+
+def test_robust_weights_keep_a_slip_burst_from_moving_the_contacts(sphere_run):
+    """A finger slips at 5 mm/s for 0.15 s. Without the robust weights (and without the consistency test,
+    to isolate them) the burst drags all three contacts by millimetres; with them the burst's samples get
+    weights near 0, most others (nearly) full weight, and the contacts stay within a fraction of a millimetre."""
+    log, sc, tr = sphere_run
+    log, tr = log.slice(slice(0, 181)), {k: tr[k][:181] for k in ("u", "contact_point_tip", "normal_world")}  # to 4.5 s
+    bad, burst = _slipping(log, tr, 1, 0.005)
+    after = log.t >= 3.15
+    plain = estimate_window(bad, sc, u0=tr["u"][0], options=WindowOptions(robust_scale=None, check_consistency=False))
+    assert np.median(_err_mm(plain, tr)[after]) > 1.0
+    res = estimate_window(bad, sc, u0=tr["u"][0], options=WindowOptions(check_consistency=False))
+    w = res.init["robust_weight"]
+    assert w[burst].max() < 0.05
+    assert np.median(w[~burst & res.init["estimated"]]) > 0.75
+    assert np.median(_err_mm(res, tr)[after]) < 0.2
+    # with the defaults the consistency test flags the slipping finger as well; the contacts stay put
+    res = estimate_window(bad, sc, u0=tr["u"][0])
+    assert (~res.consistent[burst, 1]).mean() > 0.5
+    assert np.median(_err_mm(res, tr)[after]) < 0.2
+
+
 def test_cold_start_and_bad_input(sphere_run):
     log, sc, tr = sphere_run
     short = log.slice(slice(0, 60))
@@ -129,6 +160,10 @@ def test_cold_start_and_bad_input(sphere_run):
         estimate_window(short, sc, s0=np.zeros((3, 3)))
     with pytest.raises(InputError, match="window"):
         estimate_window(short, sc, u0=tr["u"][0], options=WindowOptions(window=0.0))
+    with pytest.raises(InputError, match="robust_scale"):
+        estimate_window(short, sc, u0=tr["u"][0], options=WindowOptions(robust_scale=-1.0))
+    with pytest.raises(InputError, match="robust_span"):
+        estimate_window(short, sc, u0=tr["u"][0], options=WindowOptions(robust_span=np.nan))
     with pytest.raises(InputError, match="stride"):
         estimate_window(short, sc, u0=tr["u"][0], options=WindowOptions(stride=0))
     with pytest.raises(InputError, match="finger count"):

@@ -822,7 +822,7 @@ def facing_guess(flog, surfaces, j: int = 0) -> np.ndarray:
 
 def window_options():
     """The :class:`~kincontact.window.WindowOptions` of the validation: the estimator's defaults (a 1.5 s
-    horizon at 50 Hz, one curvature shared by the contacts, estimated)."""
+    horizon at 50 Hz, one curvature shared by the contacts, estimated, robust sample weights)."""
     from .window import WindowOptions
 
     return WindowOptions()
@@ -1022,7 +1022,7 @@ def run_validation(out_dir, noise=(0.0, 1e-3), overwrite: bool = False, quick: b
     )
     lines.append(
         f"estimator: moving horizon {wopt.window:g} s at {wopt.fit_rate:g} Hz, a fit every {wopt.stride} fit samples, "
-        f"curvature {'estimated (shared)' if wopt.estimate_curvature and wopt.shared_curvature else 'estimated' if wopt.estimate_curvature else wopt.object_curvature}; "
+        f"curvature {'estimated (shared)' if wopt.estimate_curvature and wopt.shared_curvature else 'estimated' if wopt.estimate_curvature else wopt.object_curvature}, robust weights {'c = ' + format(wopt.robust_scale, 'g') if wopt.robust_scale is not None else 'off'}; "
         f"observer: estimate_curvature={opt.estimate_curvature}, object_curvature={opt.object_curvature}"
     )
     lines.append(f"scene: drive={(sim_kw or {}).get('drive', 'follow')}")

@@ -31,6 +31,7 @@ Conventions: ``docs/conventions.md`` (twists ``LOCAL_WORLD_ALIGNED``, SI units).
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +47,9 @@ from .scene import Scene
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
 __all__ = ["WindowOptions", "estimate_window"]
+
+ROBUST_MEMORY = 200
+"""Number of recent samples whose median cost per degree of freedom scales the robust weights."""
 
 
 @dataclass(frozen=True)
@@ -96,15 +100,25 @@ class WindowOptions:
     """False-alarm probability of the consistency test."""
     min_inconsistency: float = 0.05
     """... and the inconsistency must exceed this fraction of the finger's own whitened twist energy."""
+    robust_scale: float | None = 1.0
+    """Scale ``c`` of the robust sample weights (with three or more fingers; Geman–McClure,
+    ``docs/derivations.md`` §7): a sample counts with the weight ``min(1, (1 + 1/c²)² / (1 + u/c²)²)`` (its
+    covariance inflated by the inverse), ``u`` its inconsistency over the typical one: first at the prediction (its cost
+    per degree of freedom over the median of recent predictions), then at every fit that contains it (its
+    residual averaged over ``robust_span``, over the window's median). A slip burst then pulls the contacts
+    little. None: all weights 1."""
+    robust_span: float = 0.25
+    """Time span (s) over which the re-weighting averages the residuals (0: each sample alone)."""
 
 
 # ---- the per-sample path: one step of the rollout ---------------------------------------------------------
-def _step(sc: Scene, pb: Problem, tw: np.ndarray, s: np.ndarray, kappa: np.ndarray, dt: float, sliding: np.ndarray, mask=None, prev=None):
+def _step(sc: Scene, pb: Problem, tw: np.ndarray, s: np.ndarray, kappa: np.ndarray, dt: float, sliding: np.ndarray, prev=None):
     """Evaluate one sample at contacts ``s (K, n, 3)`` and advance them by ``dt``.
 
     Returns ``(evaluation, s_next, cdot)``. ``kappa (K, n)`` object curvature at each contact; ``tw (n, 6)``
-    the sample's ``LOCAL_WORLD_ALIGNED`` tip twists; ``mask (n,)`` fingers taking part (others do not
-    move). With ``prev = (cdot_prev, dt_prev)`` the step is the two-step Adams–Bashforth rule (second
+    the sample's ``LOCAL_WORLD_ALIGNED`` tip twists; ``pb`` the sample's problem (its mask and weights: how
+    the fingers take part in the object twist; every contact moves with its relative twist to that object
+    twist, so a finger left out while it slips keeps rolling). With ``prev = (cdot_prev, dt_prev)`` the step is the two-step Adams–Bashforth rule (second
     order: the fits use decimated samples), else an Euler step.
     """
     ev = evaluate(pb, s, jacobian=False)
@@ -124,8 +138,6 @@ def _step(sc: Scene, pb: Problem, tw: np.ndarray, s: np.ndarray, kappa: np.ndarr
         S_f[:, i] = surf.shape_operator(c_tip[:, i])
     Pt = EYE3 - nrm[..., :, None] * nrm[..., None, :]
     cdot, _ = rolling_rates(S_f, kappa[..., None, None] * Pt, nrm, v_rel, w_rel)
-    if mask is not None:
-        cdot = cdot * mask[:, None]
     rate = cdot
     if prev is not None and prev[0] is not None:
         b = 0.5 * dt / prev[1]
@@ -152,6 +164,7 @@ class _Data:
         self.one = [self.pb.subset(slice(j, j + 1)) for j in range(log.m)]
         self.sliding = np.array([ct is ContactType.SLIDING for ct in sc.contact_types], dtype=float)
         self.mask = np.ones((log.m, sc.n))
+        self.weight = np.ones((log.m, sc.n))  # robust weights in (0, 1] (covariance inflated by 1/weight)
 
     def rollout(self, idx: np.ndarray, s0: np.ndarray, kappa: np.ndarray) -> _Rollout:
         """Carry contacts ``s0 (K, n, 3)`` at sample ``idx[0]`` through the samples ``idx`` (increasing);
@@ -168,11 +181,12 @@ class _Data:
         for k, j in enumerate(idx):
             S[:, k] = s
             pb = self.one[j]
-            mk = self.mask[j]
-            if not mk.all():
-                pb = Problem(pb.scene, pb.R, pb.r, pb.centroid, pb.z, pb.W, pb.A, pb.energy, mk[None])
+            mk, wk = self.mask[j], self.weight[j]
+            if not mk.all() or not np.all(wk == 1.0):
+                sw = np.sqrt(wk)[None, :, None]
+                pb = Problem(pb.scene, pb.R, pb.r, pb.centroid, pb.z * sw, pb.W * sw[..., None], pb.A * sw[..., None], pb.energy, mk[None])
             dt = self.t[idx[k + 1]] - self.t[j] if k + 1 < W else 0.0
-            ev, s, cdot = _step(self.sc, pb, self.tw[j], s, kappa, dt, self.sliding, mk, prev)
+            ev, s, cdot = _step(self.sc, pb, self.tw[j], s, kappa, dt, self.sliding, prev)
             prev = (cdot, dt)
             res[:, k] = ev.residual[:, 0].reshape(K, n * 6)
             V[:, k] = ev.V[:, 0]
@@ -293,6 +307,24 @@ def _subset_cost(Hf, gf, cf, keep) -> float:
     return float(max(cf[keep].sum() - g @ Hp @ g, 0.0))
 
 
+def _robust_weight(u, c: float):
+    """Robust weight of samples whose inconsistency is ``u`` times the typical one: Geman–McClure
+    ``(1 + 1/c²)² / (1 + u/c²)²``, capped at 1 (samples up to the typical inconsistency keep full weight)."""
+    return np.minimum(1.0, ((1.0 + 1.0 / (c * c)) / (1.0 + np.maximum(u, 0.0) / (c * c))) ** 2)
+
+
+def _window_weights(E: np.ndarray, half: int, c: float) -> np.ndarray:
+    """Robust weights ``(W,)`` of a window's samples from their full-weight whitened residuals ``E (W, d)``:
+    the residual vectors averaged over ``2 half + 1`` neighbouring samples (a slip lasts longer than a
+    sample; the noise averages out), their squared norms ``ρ`` over the window's median ``ρ̃`` into
+    :func:`_robust_weight`."""
+    from scipy.ndimage import uniform_filter1d
+
+    Es = uniform_filter1d(E, size=2 * half + 1, axis=0, mode="nearest") if half > 0 else E
+    rho = np.sum(Es * Es, axis=1)
+    return _robust_weight(rho / max(float(np.median(rho)), 1e-300), c)
+
+
 def _safe_inv(H: np.ndarray) -> np.ndarray:
     lam, Q = np.linalg.eigh(0.5 * (H + H.T))
     lam = np.maximum(lam, 1e-12 * max(lam.max(), 1e-300))
@@ -308,7 +340,8 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
     samples (:func:`kincontact.observer.cold_start`). Fingers in the scene's order; twists ``LOCAL_WORLD_ALIGNED``. Returns an
     :class:`~kincontact.observer.ObserverResult` (same layout as :func:`kincontact.observe`) with causal
     estimates; samples before the first fit hold the initial guess (``init["estimated"]`` marks the
-    others). ``cycle_time`` holds the wall-clock time per sample (each fit's time spread over the samples
+    others); ``init["robust_weight"] (m, n)`` holds the final robust weights (one per sample, repeated
+    over the fingers; 1 = full weight). ``cycle_time`` holds the wall-clock time per sample (each fit's time spread over the samples
     since the previous one).
     """
     opt = options or WindowOptions()
@@ -332,6 +365,10 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
         v = getattr(opt, name)
         if not (np.isfinite(v) and v > 0):
             raise InputError(f"WindowOptions.{name}: must be a positive number, got {v}")
+    if opt.robust_scale is not None and not (np.isfinite(opt.robust_scale) and opt.robust_scale > 0):
+        raise InputError(f"WindowOptions.robust_scale: must be a positive number or None, got {opt.robust_scale}")
+    if not (np.isfinite(opt.robust_span) and opt.robust_span >= 0):
+        raise InputError(f"WindowOptions.robust_span: must be a non-negative number of seconds, got {opt.robust_span}")
     if opt.stride < 1 or opt.min_samples < 2:
         raise InputError("WindowOptions: stride ≥ 1 and min_samples ≥ 2 are required")
 
@@ -350,9 +387,13 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
     floor_at = lambda j: max(opt.min_relative_std**2 * seen_energy[j] / ((j + 1) * n * 6), 1e-300)  # noqa: E731
     sigma2 = opt.measurement_std**2 if opt.measurement_std is not None else 1.0
     learned = None
+    typical = deque(maxlen=ROBUST_MEMORY)  # per-dof costs at the predictions (robust weights' scale)
+    half_span = int(round(opt.robust_span / (2 * dec * dt_med)))  # fit samples on either side
+    robust_scale2 = lambda j: max(float(np.median(typical)) if typical else sigma2, floor_at(j))  # noqa: E731
     chi_tab = [chi2.ppf(1 - opt.false_alarm, k) for k in range(1, 7 * n)]
     n_free = np.array([ct.n_free for ct in scene.contact_types])
     check = opt.check_consistency and n >= 3
+    robust = opt.robust_scale is not None and n >= 3
 
     # arrival prior at grid position ga: mean (s̄, κ̄), information Λ in θ-coordinates about that mean
     ga = 0
@@ -396,6 +437,11 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
         fitter = _Fitter(data, opt, s_bar, kap_bar, Lam, sigma2)
         theta, J, ro, iters, cost = fitter.fit(theta, grid[ga : ge + 1])
         prev = (fitter, theta, J, ga, ge)
+        if robust:  # re-weight the window's samples at the fitted contacts
+            win = grid[ga : ge + 1]
+            s_fit, kap_fit = fitter.unpack(theta[None])
+            E = data.rollout(win, s_fit, kap_fit).residual[0] / np.sqrt(data.weight[win, :1])  # full weight
+            data.weight[win] = _window_weights(E, half_span, opt.robust_scale)[:, None]
         # causal estimates from this fit's state at grid[ge] up to the next fit (full rate), with the
         # consistency test at these predicted contacts (it sets the masks the next fit uses)
         j0 = grid[ge]
@@ -428,11 +474,15 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
                 data.mask[j] = (~bad).astype(float)
                 cons[j] = ~bad
                 stat_out[j] = stat
-            if learn_sigma:  # the consistent fingers' cost at the prediction
-                keep = ~bad
-                dim = 6 * int(keep.sum()) - int(n_free[keep].sum()) - 6
-                if dim > 0:
-                    est = _subset_cost(Hf, gf, cf, keep) / dim
+            keep = ~bad
+            dim = 6 * int(keep.sum()) - int(n_free[keep].sum()) - 6
+            if (learn_sigma or robust) and dim > 0:  # the consistent fingers' cost at the prediction
+                cost = _subset_cost(Hf, gf, cf, keep)
+                if robust:
+                    data.weight[j] = _robust_weight(cost / (dim * robust_scale2(j)), opt.robust_scale)
+                    typical.append(cost / dim)
+                if learn_sigma:
+                    est = cost / dim
                     a = 1.0 / opt.noise_memory
                     learned = est if learned is None else (1 - a) * learned + a * est
                     sigma2 = max(learned, floor_at(j))
@@ -466,7 +516,7 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
         curvature=K_out,
         chi2=chi_out,
         cycle_time=times,
-        init={**init, "estimator": "moving horizon", "window_samples": Wg, "decimation": dec, "estimated": done},
+        init={**init, "estimator": "moving horizon", "window_samples": Wg, "decimation": dec, "estimated": done, "robust_weight": data.weight.copy()},
     )
 
 
