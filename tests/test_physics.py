@@ -78,6 +78,18 @@ def test_short_validation_beats_the_references(obj, noise):
     assert np.all(r["roll_mm"] > 3.0)
 
 
+def test_a_slip_burst_does_not_drag_the_estimate():
+    """Box, seed 1: the ring finger slips at up to ~8 mm/s for ~0.15 s at 1.3 s. The robust sample weights
+    keep the estimate under the bar; without them the burst drags all four contacts (2.2 mm)."""
+    from kincontact.window import WindowOptions
+
+    r = validate("box", 0.0, duration=3.0, seed=1)
+    assert np.nanmax(r["truth"]["slip_speed"]) > 4e-3  # the burst is there
+    est = np.nanmedian(r["err_point_mm"])
+    plain = validate("box", 0.0, duration=3.0, seed=1, window_opt=WindowOptions(robust_scale=None))
+    assert est < 1.5 and est < 0.75 * np.nanmedian(plain["err_point_mm"]), (est, np.nanmedian(plain["err_point_mm"]))
+
+
 def test_run_validation_files(tmp_path):
     text = run_validation(tmp_path / "v", noise=0.0, quick=True, objects=("sphere",))
     assert "sphere" in text and (tmp_path / "v" / "errors_sphere_clean.png").is_file() and (tmp_path / "v" / "summary.txt").is_file()
