@@ -59,5 +59,7 @@ def test_observe_runs_on_the_shipped_allegro_model(tmp_path, capsys):
     r = dict(np.load(tmp_path / "r.npz"))
     assert list(r["finger_names"]) == ["link_3.0_tip", "link_7.0_tip", "link_11.0_tip", "link_15.0_tip"]
     assert r["contact_point_tip"].shape == (m, 4, 3)
+    w = r["robust_weight"]  # the default window estimator writes its sample weights
+    assert w.shape == (m, 4) and np.all((w > 0) & (w <= 1))
     # fingers that move independently of any common object are not consistent with one grasp
     assert not r["consistent"].all()

@@ -473,7 +473,7 @@ class ObserverResult:
         return cls(tuple(finger_names), cycle_time=np.asarray(cycle_time), init=init or {}, **arrays)
 
     def to_arrays(self) -> dict:
-        """The ``RESULT.npz`` layout of ``kincontact observe``."""
+        """The ``RESULT.npz`` layout of ``kincontact observe`` (``docs/formats.md``)."""
         return {
             "finger_names": np.array(self.finger_names),
             "t": self.t,
@@ -491,6 +491,7 @@ class ObserverResult:
             "curvature": self.curvature,
             "chi2": self.chi2,
             "cycle_time": self.cycle_time,
+            **({"robust_weight": self.init["robust_weight"]} if "robust_weight" in self.init else {}),
         }
 
     def summary(self) -> str:
