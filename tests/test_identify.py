@@ -56,6 +56,23 @@ def test_gradient_and_jacobian_against_finite_differences(ct):
         np.testing.assert_allclose(J[..., k], fd, atol=1e-6 * np.abs(J).max(), err_msg=f"column {k}")
 
 
+def test_finger_weights_are_a_covariance_inflation():
+    """``Problem.weighted(weight=w)`` is the problem whose twist covariance is divided by ``w`` (the robust
+    weights of the window estimator rely on it): same residuals, object twist and gradient."""
+    sc = scene(4)
+    log, tr = synthetic_log(sc, m=12, rng=8, noise=0.01)
+    w = np.random.default_rng(2).uniform(0.05, 1.0, size=(log.m, sc.n))
+    a = Problem.from_log(log, sc).weighted(weight=w)
+    b = Problem.from_arrays(log.tip_rot, log.tip_pos, log.twists, sc, log.twist_cov / w[..., None, None])
+    s = retract(tr["s"][None], np.random.default_rng(3).normal(scale=0.1, size=(1, 4, 2)))
+    ea, eb = evaluate(a, s), evaluate(b, s)
+    np.testing.assert_allclose(ea.cost, eb.cost, rtol=1e-10)
+    np.testing.assert_allclose(ea.V, eb.V, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(ea.Jte, eb.Jte, rtol=1e-9, atol=1e-12 * np.abs(eb.Jte).max())
+    # and it is not the unweighted problem
+    assert abs(evaluate(Problem.from_log(log, sc), s).cost[0] - ea.cost[0]) > 0.1 * ea.cost[0]
+
+
 @pytest.mark.parametrize("ct", ["rolling_twist", "rolling"])
 @pytest.mark.parametrize("n", [2, 3, 4, 5])
 def test_cold_start_recovers_exact_contacts(ct, n):

@@ -136,6 +136,15 @@ class Problem:
         return cls(scene, R, r, centroid, z, W, A, float(np.sum(z**2)), mask)
 
 
+    def weighted(self, mask=None, weight=None) -> "Problem":
+        """The problem with fingers left out (``mask (m, n)`` in {0, 1}) and/or the fingers' equations weighted
+        by ``weight (m, n)`` > 0 (the whitening scaled by √weight: the covariance inflated by 1/weight)."""
+        z, W, A = self.z, self.W, self.A
+        if weight is not None:
+            sw = np.sqrt(np.asarray(weight, dtype=float))[..., None]
+            z, W, A = z * sw, W * sw[..., None], A * sw[..., None]
+        return Problem(self.scene, self.R, self.r, self.centroid, z, W, A, self.energy, self.mask if mask is None else mask)
+
     def subset(self, idx) -> "Problem":
         """The problem restricted to some samples."""
         z = self.z[idx]

@@ -173,7 +173,7 @@ class Observer:
         bad, stat = self._consistency(ev0, sigma2, energy_f)
         if bad.any():
             mask = (~bad).astype(float)[None]
-            pb = Problem(sc, pb.R, pb.r, pb.centroid, pb.z, pb.W, pb.A, pb.energy, mask)
+            pb = pb.weighted(mask=mask)
             ev0 = None
         s, Pdd, ev, iters, T, d, Lam = self._lm(pb, sigma2, *prior, ev0=ev0)
         self._posterior(s, Pdd, T, d, Lam)

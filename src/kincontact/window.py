@@ -183,8 +183,7 @@ class _Data:
             pb = self.one[j]
             mk, wk = self.mask[j], self.weight[j]
             if not mk.all() or not np.all(wk == 1.0):
-                sw = np.sqrt(wk)[None, :, None]
-                pb = Problem(pb.scene, pb.R, pb.r, pb.centroid, pb.z * sw, pb.W * sw[..., None], pb.A * sw[..., None], pb.energy, mk[None])
+                pb = pb.weighted(mask=mk[None], weight=wk[None])
             dt = self.t[idx[k + 1]] - self.t[j] if k + 1 < W else 0.0
             ev, s, cdot = _step(self.sc, pb, self.tw[j], s, kappa, dt, self.sliding, prev)
             prev = (cdot, dt)
