@@ -100,7 +100,7 @@ class WindowOptions:
     """False-alarm probability of the consistency test."""
     min_inconsistency: float = 0.05
     """... and the inconsistency must exceed this fraction of the finger's own whitened twist energy."""
-    robust_scale: float | None = 1.0
+    robust_scale: float | None = 2.0
     """Scale ``c`` of the robust sample weights (with three or more fingers; Geman–McClure,
     ``docs/derivations.md`` §7): a sample counts with the weight ``min(1, (1 + 1/c²)² / (1 + u/c²)²)`` (its
     covariance inflated by the inverse), ``u`` its inconsistency over the typical one: first at the prediction (its cost
