@@ -104,11 +104,9 @@ def test_finger_order_and_world_frame_do_not_matter(sphere_run):
 
 def test_a_lifted_finger_is_flagged_and_the_others_keep_tracking(sphere_run):
     log, sc, tr = sphere_run
-    lin = log.tip_lin_vel.copy()
     lifted = (log.t >= 3.5) & (log.t < 4.5)
     # the middle finger moves away along its contact normal (it lifts off); the others keep contact
-    lin[lifted, 2] += 0.01 * tr["normal_world"][lifted, 2]
-    bad_log = FingertipLog(log.t, log.tip_pos, log.tip_rot, lin, log.tip_ang_vel, log.finger_names)
+    bad_log = _pushed(log, 2, lifted, 0.01 * tr["normal_world"][lifted, 2])
     res = estimate_window(bad_log, sc, u0=tr["u"][0])
     checked = res.init["estimated"]
     assert (~res.consistent[lifted, 2]).mean() > 0.9
@@ -118,14 +116,19 @@ def test_a_lifted_finger_is_flagged_and_the_others_keep_tracking(sphere_run):
     assert e[lifted, :2].max() < 0.3
 
 
+def _pushed(log, finger: int, when, dv):
+    """The log with the linear velocity ``dv`` (m/s, world) added to ``finger`` at the samples ``when``."""
+    lin = log.tip_lin_vel.copy()
+    lin[when, finger] += dv
+    return FingertipLog(log.t, log.tip_pos, log.tip_rot, lin, log.tip_ang_vel, log.finger_names)
+
+
 def _slipping(log, tr, finger: int, speed: float, t0: float = 3.0, t1: float = 3.15):
     """The log with ``finger`` slipping at ``speed`` m/s (tangential) between ``t0`` and ``t1``."""
-    lin = log.tip_lin_vel.copy()
     burst = (log.t >= t0) & (log.t < t1)
-    tdir = np.cross(tr["normal_world"][:, finger], [0.0, 0.0, 1.0])
+    tdir = np.cross(tr["normal_world"][burst, finger], [0.0, 0.0, 1.0])
     tdir /= np.linalg.norm(tdir, axis=-1, keepdims=True)
-    lin[burst, finger] += speed * tdir[burst]
-    return FingertipLog(log.t, log.tip_pos, log.tip_rot, lin, log.tip_ang_vel, log.finger_names), burst
+    return _pushed(log, finger, burst, speed * tdir), burst
 
 
 def test_robust_weights_keep_a_slip_burst_from_moving_the_contacts(sphere_run):

@@ -436,10 +436,9 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
         fitter = _Fitter(data, opt, s_bar, kap_bar, Lam, sigma2)
         theta, J, ro, iters, cost = fitter.fit(theta, grid[ga : ge + 1])
         prev = (fitter, theta, J, ga, ge)
-        if robust:  # re-weight the window's samples at the fitted contacts
+        if robust:  # re-weight the window's samples at the fitted contacts (the fit's own rollout at θ)
             win = grid[ga : ge + 1]
-            s_fit, kap_fit = fitter.unpack(theta[None])
-            E = data.rollout(win, s_fit, kap_fit).residual[0] / np.sqrt(data.weight[win, :1])  # full weight
+            E = ro.residual[0] / np.sqrt(data.weight[win, :1])  # full weight
             data.weight[win] = _window_weights(E, half_span, opt.robust_scale)[:, None]
         # causal estimates from this fit's state at grid[ge] up to the next fit (full rate), with the
         # consistency test at these predicted contacts (it sets the masks the next fit uses)
