@@ -1,0 +1,108 @@
+"""From a joint log to contact estimates: the path ``kincontact observe`` takes, as one function.
+
+Joint log (angles, optional velocities) → velocities derived where missing → measurement noise (the
+user's hint, or estimated from the data: :mod:`kincontact.noise`) → fingertip log with twist covariances
+(:meth:`kincontact.hands.Hand.fingertip_log`) → estimator (:func:`kincontact.estimate_window` or
+:func:`kincontact.observe`). The validation and the command line both call :func:`estimate_joint_log`, so
+what is validated is what a user runs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .hands import Hand
+from .logs import FingertipLog, JointLog
+from .noise import JointNoise, estimate_joint_noise
+from .observer import ObserverResult
+from .scene import Scene
+
+__all__ = ["PipelineOptions", "joint_fingertip_log", "estimate_joint_log", "estimate_fingertip_log"]
+
+METHODS = ("window", "observer")
+
+
+@dataclass(frozen=True)
+class PipelineOptions:
+    """How a joint log is turned into a fingertip log (all optional hints; None: from the data)."""
+
+    joint_noise: float | None = None
+    """Standard deviation of the joint-angle noise (rad); None: estimated from the log."""
+    velocity_noise: float | None = None
+    """Standard deviation of measured joint velocities (rad/s); None: estimated from the log."""
+    cutoff: float | None = None
+    """Low-pass cutoff (Hz) for velocities derived from the angles; None: central differences."""
+
+
+def joint_fingertip_log(hand: Hand, log: JointLog, options: PipelineOptions | None = None) -> tuple[FingertipLog, JointNoise]:
+    """The fingertip log of a joint log with its twist covariance, and the noise model used.
+
+    Velocities missing from the log are derived (:func:`kincontact.io.joint_velocities`). The joint-angle and
+    velocity noise are the hints of ``options`` where given, else estimated from the log
+    (:func:`kincontact.noise.estimate_joint_noise`); both are propagated into ``twist_cov``.
+    """
+    from .io import joint_velocities
+
+    opt = options or PipelineOptions()
+    for name in ("joint_noise", "velocity_noise", "cutoff"):
+        v = getattr(opt, name)
+        if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v) and 0 < v < 1e3):
+            raise InputError(f"{name}: expected a positive number, got {v!r}")
+    derived = log.qd is None
+    if derived:
+        if opt.velocity_noise is not None:
+            raise InputError("the log has no velocities; give the joint-angle noise (joint_noise, --joint-noise) instead of velocity_noise")
+        log = JointLog(log.t, log.joint_names, log.q, joint_velocities(log.t, log.q, opt.cutoff), log.truth)
+    elif opt.cutoff is not None:
+        raise InputError("the log carries measured velocities; cutoff (--cutoff) applies to derived velocities only")
+    idx = [log.joint_names.index(j) if j in log.joint_names else -1 for j in hand.joint_names]
+    missing = [j for j, k in zip(hand.joint_names, idx) if k < 0]
+    if missing:
+        raise InputError(f"joint log: joints of the hand missing from the log: {missing} (log has {list(log.joint_names)})")
+    noise = estimate_joint_noise(log.t, log.q[:, idx], log.qd[:, idx], derived=derived, cutoff=opt.cutoff,
+                                 joint_noise=opt.joint_noise, velocity_noise=opt.velocity_noise)
+    flog = hand.fingertip_log(log, joint_cov=noise.qd_var, q_cov=noise.q_var)
+    return flog, noise
+
+
+def estimate_fingertip_log(flog: FingertipLog, scene: Scene, method: str = "window", u0=None, progress: bool = False) -> ObserverResult:
+    """Run the estimator ``method`` ("window": :func:`kincontact.estimate_window`, "observer":
+    :func:`kincontact.observe`) on a fingertip log whose fingers match ``scene``."""
+    if method == "window":
+        from .window import estimate_window
+
+        return estimate_window(flog, scene, u0=u0, progress=progress)
+    if method == "observer":
+        from .observer import observe
+
+        return observe(flog, scene, u0=u0, progress=progress)
+    raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+
+
+def estimate_joint_log(
+    hand: Hand,
+    log: JointLog,
+    *,
+    fingers: list[str] | None = None,
+    method: str = "window",
+    options: PipelineOptions | None = None,
+    u0=None,
+    progress: bool = False,
+) -> ObserverResult:
+    """Contact estimates for a joint log on ``hand`` (the default path of ``kincontact observe``).
+
+    ``fingers``: the hand's fingers to estimate (default: every tip the hand lists); ``u0 (n, 2)``: optional
+    initial chart parameters (rad). ``result.init["noise"]`` holds the noise model used (what was given,
+    what was estimated).
+    """
+    flog, noise = joint_fingertip_log(hand, log, options)
+    scene = Scene(tuple(hand.finger_names), tuple(hand.surfaces), "rolling_twist")
+    if fingers is not None:
+        scene = scene.select(fingers)
+        flog = flog.select(fingers)
+    res = estimate_fingertip_log(flog, scene, method, u0=u0, progress=progress)
+    res.init["noise"] = noise.describe()
+    return res
