@@ -23,6 +23,8 @@ __all__ = [
     "contact_jacobian",
     "free_basis",
     "rolling_rates",
+    "relative_curvature_pinv",
+    "CURVATURE_RCOND",
 ]
 
 
@@ -133,8 +135,51 @@ def free_basis_and_tangent(ctype: ContactType, d: np.ndarray, n: np.ndarray, T: 
     return Psi, T
 
 
+#: Relative cutoff of :func:`relative_curvature_pinv`: a principal relative curvature smaller than this
+#: fraction of the largest one counts as zero (a radius of relative curvature a million times larger
+#: than the tightest one is, for rolling, a flat direction).
+CURVATURE_RCOND = 1e-6
+
+
+def relative_curvature_pinv(S_f: np.ndarray, S_o: np.ndarray, n: np.ndarray, rcond: float = CURVATURE_RCOND) -> np.ndarray:
+    """Least-norm inverse ``(S_f + S_o)⁺ (..., 3, 3)`` of the relative curvature on the tangent plane (m).
+
+    ``S_f``, ``S_o (..., 3, 3)`` are the shape operators of finger and object at the contact (1/m, in
+    one common set of axes, each with respect to its own outward normal), ``n (..., 3)`` the finger's
+    outward unit normal. The sum is restricted to the plane orthogonal to ``n`` and pseudo-inverted
+    there: a principal direction whose relative curvature is at most ``rcond`` times the largest one
+    (in magnitude) is treated as flat and gets a zero inverse, as does the normal direction. Montana's
+    contact equations have no unique solution along a flat direction (a cylinder on a plane, moved
+    along its axis: the contact line does not pick a point); the least-norm solution assigns the
+    contact no motion there instead of an infinite one. Where both principal curvatures are kept this
+    is the ordinary inverse on the tangent plane. Closed form per 2x2 block (the hot paths call it on
+    large stacks).
+    """
+    n = np.asarray(n, dtype=float)
+    T = tangent_basis(n / np.linalg.norm(n, axis=-1, keepdims=True))  # (..., 3, 2)
+    H = np.asarray(S_f, dtype=float) + np.asarray(S_o, dtype=float)
+    K = np.swapaxes(T, -1, -2) @ H @ T
+    a, d = K[..., 0, 0], K[..., 1, 1]
+    b = 0.5 * (K[..., 0, 1] + K[..., 1, 0])
+    mean = 0.5 * (a + d)
+    rad = np.hypot(0.5 * (a - d), b)
+    big = np.where(mean >= 0, mean + rad, mean - rad)  # eigenvalue of larger magnitude
+    small = np.where(mean >= 0, mean - rad, mean + rad)
+    keep_big = np.abs(big) > 0
+    keep_small = np.abs(small) > rcond * np.abs(big)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        det = a * d - b * b
+        # both kept: the inverse by the adjugate; only the larger: its eigenprojector over its eigenvalue
+        both = np.stack([np.stack([d, -b], -1), np.stack([-b, a], -1)], -2) / det[..., None, None]
+        Ksym = np.stack([np.stack([a, b], -1), np.stack([b, d], -1)], -2)
+        proj = (Ksym - small[..., None, None] * np.eye(2)) / (big - small)[..., None, None]
+        one = proj / big[..., None, None]
+    Kp = np.where(keep_small[..., None, None], both, np.where(keep_big[..., None, None], one, 0.0))
+    return T @ Kp @ np.swapaxes(T, -1, -2)
+
+
 def rolling_rates(
-    S_f: np.ndarray, S_o: np.ndarray, n: np.ndarray, v: np.ndarray, w: np.ndarray
+    S_f: np.ndarray, S_o: np.ndarray, n: np.ndarray, v: np.ndarray, w: np.ndarray, rcond: float = CURVATURE_RCOND
 ) -> tuple[np.ndarray, np.ndarray]:
     """Velocities of the contact point over the finger and over the object (Montana's contact equations).
 
@@ -146,14 +191,14 @@ def rolling_rates(
 
     Returns ``(cdot_f, cdot_o)``: the rate of change of the contact location over the finger surface and
     over the object surface, as tangent vectors in the same axes (m/s):
-    ``cdot_f = (S_f + S_o)⁻¹ (w × n + S_o v)``, ``cdot_o = cdot_f − v``.
+    ``cdot_f = (S_f + S_o)⁺ (w × n + S_o v)``, ``cdot_o = cdot_f − v``, with the least-norm inverse of
+    :func:`relative_curvature_pinv` (``rcond``): along a direction without relative curvature (a
+    capsule's straight side on a flat object) the contact gets no rolling rate instead of an infinite one.
     """
     n = np.asarray(n, dtype=float)
     nn = n[..., :, None] * n[..., None, :]
     P = np.eye(3) - nn
     v_t = np.einsum("...ij,...j->...i", P, v)
     rhs = np.cross(w, n) + np.einsum("...ij,...j->...i", S_o, v_t)
-    A = S_f + S_o + nn  # invertible on the tangent plane, identity along n
-    cf = np.linalg.solve(A, rhs[..., None])[..., 0]
-    cf = np.einsum("...ij,...j->...i", P, cf)
+    cf = np.einsum("...ij,...j->...i", relative_curvature_pinv(S_f, S_o, n, rcond), rhs)
     return cf, cf - v_t
