@@ -223,6 +223,37 @@ def cmd_observe(args) -> int:
     return 0
 
 
+def cmd_view(args) -> int:
+    from .view import render_view
+
+    out = Path(args.out)
+    _refuse_file(out, args.overwrite)
+    if args.tips is not None and args.model is None:
+        raise InputError("--tips is used with --model")
+    load_hand = _lazy("models", "load_hand")
+    hand = load_hand(name=args.hand, model=args.model, tips=args.tips)
+    log = None
+    if args.log is not None:
+        from .io import load_log
+
+        log = load_log(args.log, topic=args.topic)
+    elif args.topic is not None:
+        raise InputError("--topic is used with --log")
+    _print(render_view(args.result, out, hand, log=log, overwrite=args.overwrite))
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from .resultplots import load_result, plot_result
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a directory")
+    paths = plot_result(load_result(args.result), out, overwrite=args.overwrite)
+    _print(f"plot: {len(paths)} figures in {out}: {', '.join(p.name for p in paths)}")
+    return 0
+
+
 def _run_dir_command(args, module: str, name: str) -> int:
     out = Path(args.out)
     _refuse_dir(out, args.overwrite)
@@ -306,6 +337,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="window: moving-horizon estimator (default; the accurate one on real, soft contacts); observer: the streaming observer of the paper's section 4 (one sample per cycle)",
     )
     s.set_defaults(func=cmd_observe)
+
+    s = sub.add_parser("view", help="write a 3-D view of a result (one HTML file, opens offline in a browser)")
+    s.add_argument("result", metavar="RESULT.npz", help="result of kincontact observe")
+    g = s.add_mutually_exclusive_group(required=True)
+    g.add_argument("--hand", metavar="NAME", help="the built-in hand the result came from")
+    g.add_argument("--model", metavar="FILE", help="the hand model file (URDF/MJCF) the result came from, with --tips")
+    s.add_argument("--tips", metavar="TIPS.toml", help="fingertip frames and surfaces for --model")
+    s.add_argument("--log", metavar="LOG", help="the log the result came from (joint or fingertip log): tip poses and finger chains; without it the tips are placed from the contacts")
+    s.add_argument("--topic", metavar="T", help="JointState topic of a bag --log (if it has several)")
+    out_opts(s, "VIEW.html")
+    s.set_defaults(func=cmd_view)
+
+    s = sub.add_parser("plot", help="write time-series figures (PNG) of a result")
+    s.add_argument("result", metavar="RESULT.npz", help="result of kincontact observe")
+    s.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    s.add_argument("--overwrite", action="store_true", help="replace existing figures")
+    s.set_defaults(func=cmd_plot)
 
     for name, func, default, help_ in (
         ("demo", cmd_demo, "out/demo", "run the end-to-end demo (simulated grasps, figures)"),
