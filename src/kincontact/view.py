@@ -116,42 +116,65 @@ def tip_poses_from_contacts(surfaces, result: dict) -> tuple[np.ndarray, np.ndar
     return R, p
 
 
+def _axis_lines(hand: Hand, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Joint axes seen from each tip: unit axes ``a (m, n, nq, 3)``, the axis points nearest the tip
+    ``o (m, n, nq, 3)``, ``|ω|² (m, n, nq)`` of the columns and the tip positions ``(m, n, 3)``.
+
+    Column ``j`` of a ``LOCAL_WORLD_ALIGNED`` tip Jacobian is ``(ω × (p_tip − o), ω)`` for a revolute joint
+    with axis ``ω`` through ``o``, so ``o = p_tip + ω × v / |ω|²`` is the axis point nearest the tip.
+    """
+    _R, p = hand.tip_poses(q)
+    J = hand.tip_jacobians(q)  # (m, n, 6, nq)
+    v, w = np.swapaxes(J[..., :3, :], -1, -2), np.swapaxes(J[..., 3:, :], -1, -2)  # (m, n, nq, 3)
+    w2 = np.sum(w * w, axis=-1)
+    safe = np.where(w2 > 1e-12, w2, 1.0)
+    a = w / np.sqrt(safe)[..., None]
+    o = p[..., None, :] + np.cross(w, v) / safe[..., None]
+    return a, o, w2, p
+
+
 def finger_chains(hand: Hand, q: np.ndarray) -> list[np.ndarray]:
     """Points along each finger, base to tip, ``(m, k_i + 1, 3)`` world (m), for joint angles ``q (m, nq)``.
 
-    Computed from the tip Jacobians alone, so it works for every backend: column ``j`` of a finger's
-    ``LOCAL_WORLD_ALIGNED`` Jacobian is ``(a × (p_tip − o), a)`` for a revolute joint with axis ``a``
-    through ``o``, which gives the axis line. Each joint is drawn at the foot of the common
-    perpendicular with the next joint's axis (the intersection for a 2-axis knuckle), or at the axis
-    point nearest the tip when the axes are parallel or it is the last joint; the tip origin ends the
-    chain. Prismatic joints (no angular part) are skipped. A coupled pair shares one column and is
-    drawn as one joint.
+    Computed from the tip Jacobians alone, so it works for every backend (:func:`_axis_lines` gives each
+    joint's axis line). The joints of a finger are ordered base to tip by which axes move when a joint
+    turns (a joint moves the axes after it, never those before), found once at the first sample. Each
+    joint is drawn at the foot of the common perpendicular with the next joint's axis (the intersection
+    for a two-axis knuckle), or at the axis point nearest the tip when the axes are parallel or it is the
+    last joint; the tip origin ends the chain. Prismatic joints (no angular part) are skipped; a coupled
+    pair shares one column and is drawn as one joint (on the line through the pair's weighted mean).
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))
-    R_tip, p_tip = hand.tip_poses(q)
-    J = hand.tip_jacobians(q)  # (m, n, 6, nq)
+    a, o, w2, p = _axis_lines(hand, q)
+    # which joint moves which axis line (Plücker coordinates a, o × a), at the first sample
+    h = 1e-4
+    a0, o0, _, _ = _axis_lines(hand, q[:1])
+    moved = np.zeros((hand.n, hand.nq, hand.nq), dtype=bool)  # [finger, j, k]: turning j moves axis k
+    for j in range(hand.nq):
+        dq = np.zeros(hand.nq)
+        dq[j] = h
+        a1, o1, _, _ = _axis_lines(hand, q[:1] + dq)
+        da = np.linalg.norm(a1[0] - a0[0], axis=-1)
+        dm = np.linalg.norm(np.cross(o1[0], a1[0]) - np.cross(o0[0], a0[0]), axis=-1)
+        moved[:, j, :] = (da + dm) > 1e-9 * h / 1e-4
     chains = []
     for i in range(hand.n):
-        v, w = J[:, i, :3, :], J[:, i, 3:, :]  # (m, 3, nq)
-        nw2 = np.sum(w * w, axis=1)  # (m, nq)
-        cols = [j for j in range(hand.nq) if np.all(nw2[:, j] > 1e-12)]
-        pt = p_tip[:, i]
+        cols = [j for j in range(hand.nq) if np.all(w2[:, i, j] > 1e-12)]
+        pt = p[:, i]
         if not cols:
             chains.append(pt[:, None, :])
             continue
-        a = np.stack([w[:, :, j] / np.sqrt(nw2[:, j])[:, None] for j in cols], axis=1)  # (m, k, 3) unit axes
-        # the axis point nearest the tip: p_tip - r_perp with r_perp = -(w × v) / |w|²
-        o = np.stack([pt + np.cross(w[:, :, j], v[:, :, j]) / nw2[:, j][:, None] for j in cols], axis=1)
-        order = np.argsort(-np.linalg.norm(o[0] - pt[0], axis=-1), kind="stable")  # base first (farthest from the tip)
-        a, o = a[:, order], o[:, order]
-        pts = o.copy()
+        before = {k: sum(moved[i, j, k] for j in cols if j != k) for k in cols}
+        cols.sort(key=lambda k: before[k])  # base first: moved by the fewest other joints
+        ai, oi = a[:, i, cols], o[:, i, cols]
+        pts = oi.copy()
         for k in range(len(cols) - 1):
-            a1, a2, d = a[:, k], a[:, k + 1], o[:, k + 1] - o[:, k]
+            a1, a2, d = ai[:, k], ai[:, k + 1], oi[:, k + 1] - oi[:, k]
             c = np.sum(a1 * a2, axis=-1)
             den = 1.0 - c * c
             ok = den > 1e-4  # not parallel
             s = (np.sum(d * a1, axis=-1) - c * np.sum(d * a2, axis=-1)) / np.where(ok, den, 1.0)
-            pts[:, k] = np.where(ok[:, None], o[:, k] + s[:, None] * a1, o[:, k])
+            pts[:, k] = np.where(ok[:, None], oi[:, k] + s[:, None] * a1, oi[:, k])
         chains.append(np.concatenate([pts, pt[:, None, :]], axis=1))
     return chains
 
