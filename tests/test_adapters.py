@@ -208,9 +208,12 @@ def test_floating_base_is_frozen():
     a, b = MujocoHand(fixed, ["tip3", "m2"]), MujocoHand(floating, ["tip3", "m2"])
     assert b.joint_names == a.joint_names and b.model.nq == a.model.nq + 7
     _agree(a, b, _rand_q(a, 5, 10))
-    # Pinocchio's MJCF importer misplaces top-level bodies: refused with a clear message
-    with pytest.raises(ModelError, match="backend='mujoco'"):
-        PinocchioHand(fixed, ["tip3", "m2"])
+    # Pinocchio's MJCF importer drops the pose of top-level bodies; the adapter wraps them (and freezes
+    # the free joint at the file's pose by removing it), so both backends agree
+    for model in (fixed, floating):
+        c = PinocchioHand(model, ["tip3", "m2"])
+        assert c.joint_names == a.joint_names and c.model.nq == a.model.nq
+        _agree(a, c, _rand_q(a, 5, 10))
 
 
 # ---- built-in hand ---------------------------------------------------------------------------------

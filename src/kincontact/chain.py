@@ -283,6 +283,9 @@ class ChainHand(Hand):
         self.all_joint_names = tuple(all_names)
         self.joint_names = tuple(n for n in all_names if n not in couplings)
         self.finger_names = tuple(tips)
+        #: ``{finger name: tip frame name}`` for fingers whose name differs from their tip's (``"thumb"``
+        #: selects ``"thumb_tip"``, e.g. in ``--fingers``)
+        self.finger_aliases = {f.name: f.tip_name for f in fingers if f.name != f.tip_name and f.name not in tips}
         self.surfaces = tuple(f.surface for f in fingers)
         nfull, nq = len(all_names), len(self.joint_names)
         A = np.zeros((nfull, nq))

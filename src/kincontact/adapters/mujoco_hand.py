@@ -20,13 +20,19 @@
 #   q1 = qpos0_1 + a0 + a1 (q2 - qpos0_2). Non-linear polycoef terms are refused.
 # * URDF import: MuJoCo fuses links attached by fixed joints ("fusestatic", on by default for URDF),
 #   which would remove the fingertip links; the adapter adds <mujoco><compiler fusestatic="false"
-#   discardvisual="true" .../></mujoco> to the URDF text it compiles and resolves package:// URIs.
+#   discardvisual="true" .../></mujoco> to the URDF text it compiles. The text is compiled from a string,
+#   for which MuJoCo resolves relative mesh paths against the working directory: every mesh path is made
+#   absolute first (package:// URIs resolved, relative paths taken relative to the URDF's folder).
+# * MJCF: compiled from its path, so <include>, meshdir and default classes are MuJoCo's own business.
+# * Tendon couplings: <equality><tendon tendon1= [tendon2=]> on fixed tendons (sums of joint angles, as
+#   the Shadow hand's J1/J2 pairs) are applied like joint equalities (kincontact.adapters.tendon_equality);
+#   the reference lengths are ``tendon_length0`` (at qpos0).
 # * Floating base: a free joint is frozen at qpos0 (the body's pose in the file); ``base_pose`` on top.
+#   Its 7 qpos / 6 dofs are not joints of the hand (a joint log does not measure them).
 """Hands from MJCF / URDF models through MuJoCo (``pip install kincontact[mujoco]``)."""
 
 from __future__ import annotations
 
-import copy
 import xml.etree.ElementTree as ET
 from typing import Sequence
 
@@ -40,17 +46,18 @@ from . import (
     Coupling,
     JointMap,
     ModelSource,
+    aliases_of,
     apply_base,
     check_base_pose,
-    package_dirs_for,
     quat_wxyz_to_matrix,
     read_model,
     require,
-    resolve_package_uri,
     surface_from_shape,
+    tendon_equality,
     tip_offset_for,
     tip_specs,
     urdf_joints,
+    urdf_mesh_paths,
 )
 
 __all__ = ["MujocoHand", "urdf_for_mujoco", "compile_model"]
@@ -58,7 +65,9 @@ __all__ = ["MujocoHand", "urdf_for_mujoco", "compile_model"]
 
 def urdf_for_mujoco(src: ModelSource, package_dirs=(), discard_visual: bool = True) -> str:
     """URDF text prepared for MuJoCo's importer: static links kept, package:// URIs resolved."""
-    root = copy.deepcopy(src.root)
+    old = src.root.find("mujoco/compiler")
+    meshdir = old.get("meshdir", "") if old is not None else ""
+    root = urdf_mesh_paths(src, package_dirs, meshdir)
     mj = root.find("mujoco")
     if mj is None:
         mj = ET.Element("mujoco")
@@ -66,6 +75,8 @@ def urdf_for_mujoco(src: ModelSource, package_dirs=(), discard_visual: bool = Tr
     comp = mj.find("compiler")
     if comp is None:
         comp = ET.SubElement(mj, "compiler")
+    if src.path is not None:
+        comp.attrib.pop("meshdir", None)  # folded into the (now absolute) mesh paths
     comp.set("fusestatic", "false")
     comp.set("discardvisual", "true" if discard_visual else "false")
     comp.set("balanceinertia", "true")
@@ -73,11 +84,6 @@ def urdf_for_mujoco(src: ModelSource, package_dirs=(), discard_visual: bool = Tr
     for k, v in (("boundmass", "1e-6"), ("boundinertia", "1e-12")):
         if comp.get(k) is None:
             comp.set(k, v)
-    dirs = package_dirs_for(src, package_dirs)
-    for mesh in root.iter("mesh"):
-        fn = mesh.get("filename")
-        if fn:
-            mesh.set("filename", resolve_package_uri(fn, dirs))
     return ET.tostring(root, encoding="unicode")
 
 
@@ -95,25 +101,41 @@ def compile_model(src: ModelSource, package_dirs=()):
         raise ModelError(f"MuJoCo cannot compile {where}: {exc}") from None
 
 
+def _fixed_tendon(m, t: int, mujoco) -> list[tuple[str, float]] | None:
+    """``[(joint, coef)]`` of a fixed tendon, ``None`` for a spatial one."""
+    out = []
+    for k in range(int(m.tendon_adr[t]), int(m.tendon_adr[t] + m.tendon_num[t])):
+        if int(m.wrap_type[k]) != int(mujoco.mjtWrap.mjWRAP_JOINT):
+            return None
+        out.append((m.joint(int(m.wrap_objid[k])).name, float(m.wrap_prm[k])))
+    return out
+
+
 def model_couplings(m) -> list[Coupling]:
-    """Linear joint couplings of the compiled model's active joint equalities."""
+    """Linear joint couplings of the compiled model's active joint and (fixed-)tendon equalities."""
     mujoco = require("mujoco", "mujoco")
     out = []
     active = getattr(m, "eq_active0", None)
+    ref = {m.joint(j).name: float(m.qpos0[m.jnt_qposadr[j]]) for j in range(m.njnt) if int(m.jnt_type[j]) in (2, 3)}
     for e in range(m.neq):
-        if int(m.eq_type[e]) != int(mujoco.mjtEq.mjEQ_JOINT) or (active is not None and not active[e]):
+        kind = int(m.eq_type[e])
+        if active is not None and not active[e]:
             continue
-        j1, j2 = int(m.eq_obj1id[e]), int(m.eq_obj2id[e])
+        o1, o2 = int(m.eq_obj1id[e]), int(m.eq_obj2id[e])
         a = np.asarray(m.eq_data[e, :5], float)
-        n1 = m.joint(j1).name
-        if np.any(np.abs(a[2:]) > 0):
-            raise ModelError(f"joint equality on {n1!r}: only linear polycoef is supported, got {a.tolist()}")
-        y0 = m.qpos0[m.jnt_qposadr[j1]]
-        if j2 < 0:
-            out.append(Coupling(n1, None, 0.0, float(y0 + a[0])))
+        if kind == int(mujoco.mjtEq.mjEQ_JOINT):
+            n1 = m.joint(o1).name
+            c = tendon_equality([(n1, 1.0)], [(m.joint(o2).name, 1.0)] if o2 >= 0 else None, a, ref, f"joint equality on {n1!r}")
+        elif kind == int(mujoco.mjtEq.mjEQ_TENDON):
+            t1 = _fixed_tendon(m, o1, mujoco)
+            t2 = _fixed_tendon(m, o2, mujoco) if o2 >= 0 else []
+            if t1 is None or t2 is None:
+                continue  # spatial tendons: not a joint coupling
+            c = tendon_equality(t1, t2 or None, a, ref, f"tendon equality on {m.tendon(o1).name!r}")
         else:
-            x0 = m.qpos0[m.jnt_qposadr[j2]]
-            out.append(Coupling(n1, m.joint(j2).name, float(a[1]), float(y0 + a[0] - a[1] * x0)))
+            continue
+        if c is not None:
+            out.append(c)
     return out
 
 
@@ -175,6 +197,7 @@ class MujocoHand(EvaluatingHand, Hand):
         self._dadr = np.array([scalar[n][1] for n in self.joint_map.all_names], dtype=int)
 
         self.finger_names = tuple(s.name for s in specs)
+        self.finger_aliases = aliases_of(specs)
         tips_b, surfs, offsets = [], [], []
         for s in specs:
             sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s.frame)
@@ -189,7 +212,7 @@ class MujocoHand(EvaluatingHand, Hand):
                     raise ModelError(f"{where}: no site or body named {s.frame!r} (sites: {sites}; bodies: {bodies})")
                 R_bf, p_bf = np.eye(3), np.zeros(3)
             surf = s.surface
-            R_off, p_off = np.eye(3), np.zeros(3)
+            R_off, p_off = s.pose if s.pose is not None else (np.eye(3), np.zeros(3))
             if surf is None:
                 kind, dims, R_bg, p_bg = self._tip_geometry(body, where, s.frame)
                 surf = surface_from_shape(kind, dims)

@@ -13,8 +13,16 @@
 #   Jacobian columns are picked at each joint's ``idx_v``.
 # * Mimic joints: models are built with ``mimic=False`` (every mimic joint is an ordinary joint in
 #   Pinocchio); the coupling is applied by the adapter's affine joint map (see kincontact.adapters).
-# * Floating base: a free flyer (URDF "floating", MJCF <freejoint>) is frozen at the neutral
-#   configuration (identity); ``base_pose`` is applied on top.
+# * Floating base: a URDF "floating" joint is frozen at the neutral configuration (identity, i.e. the
+#   joint's origin); an MJCF <freejoint> is removed before import, which freezes the body at its pose in
+#   the file (MuJoCo's qpos0, as the MuJoCo adapter does). ``base_pose`` is applied on top.
+# * MJCF import (pinocchio.buildModelFromMJCF, 3.x / 4.x) reads neither <include> nor the position /
+#   orientation that default classes give geoms and sites, and drops the pose of top-level bodies. The
+#   adapter therefore imports a prepared copy (kincontact.adapters.flatten_mjcf: includes inlined,
+#   default classes written out; then free joints removed, the top-level bodies wrapped in one body at
+#   the origin, mesh geoms and the sections kinematics does not need dropped) and, when MuJoCo is
+#   installed, checks every body placement against MuJoCo's compiler.
+# * URDF mesh paths: made absolute (kincontact.adapters.urdf_mesh_paths) before the geometry is read.
 # * Geometry: GeometryObject.placement is relative to its parent JOINT frame; Frame.placement too. The
 #   tip geometry in tip coordinates is ``frame.placement^-1 * geom.placement``. coal shapes: Sphere
 #   (radius), Capsule (radius, halfLength; axis z), Ellipsoid (radii).
@@ -22,8 +30,10 @@
 
 from __future__ import annotations
 
+import copy
 import os
 import tempfile
+import xml.etree.ElementTree as ET
 from typing import Sequence
 
 import numpy as np
@@ -35,8 +45,11 @@ from . import (
     EvaluatingHand,
     Coupling,
     JointMap,
+    ModelSource,
+    aliases_of,
     apply_base,
     check_base_pose,
+    flatten_mjcf,
     mjcf_joints,
     package_dirs_for,
     read_model,
@@ -45,9 +58,43 @@ from . import (
     tip_offset_for,
     tip_specs,
     urdf_joints,
+    urdf_mesh_paths,
 )
 
 __all__ = ["PinocchioHand"]
+
+
+_WRAPPER = "kincontact_world"
+_NOT_KINEMATIC = ("tendon", "equality", "actuator", "sensor", "contact", "keyframe", "custom", "extension", "visual", "statistic")
+
+
+def mjcf_for_pinocchio(src: ModelSource) -> tuple[str, ET.Element]:
+    """The MJCF text Pinocchio's importer is given, and the flattened XML (:func:`flatten_mjcf`) it was
+    made from (see the notes at the top of this module)."""
+    flat = flatten_mjcf(src)
+    root = copy.deepcopy(flat)
+    for tag in _NOT_KINEMATIC:
+        for el in root.findall(tag):
+            root.remove(el)
+    for asset in root.findall("asset"):
+        for el in [e for e in asset if e.tag in ("mesh", "hfield", "skin")]:
+            asset.remove(el)
+    for wb in root.findall("worldbody"):
+        for parent in wb.iter():
+            for c in list(parent):
+                if c.tag == "freejoint" or (c.tag == "joint" and c.get("type") == "free"):
+                    parent.remove(c)
+                elif c.tag == "geom" and (c.get("mesh") or c.get("type") in ("mesh", "hfield", "sdf")):
+                    parent.remove(c)
+        tops = [c for c in wb if c.tag == "body"]
+        if tops:
+            wrapper = ET.Element("body", {"name": _WRAPPER})
+            at = list(wb).index(tops[0])
+            for c in tops:
+                wb.remove(c)
+                wrapper.append(c)
+            wb.insert(at, wrapper)
+    return ET.tostring(root, encoding="unicode"), flat
 
 
 def _shape_of(geometry):
@@ -99,31 +146,29 @@ class PinocchioHand(EvaluatingHand, Hand):
         self.source = src
         dirs = package_dirs_for(src, package_dirs)
         try:
+            self._geom_error = None
             if src.fmt == "urdf":
                 order, _floating, model_couplings = urdf_joints(src.root)
-                self.model = pin.buildModelFromXML(src.text)
+                text = ET.tostring(urdf_mesh_paths(src, package_dirs), encoding="unicode")
+                self.model = pin.buildModelFromXML(text)
                 try:
-                    self.geom = pin.buildGeomFromUrdfString(self.model, src.text, pin.GeometryType.COLLISION, package_dirs=dirs)
-                except Exception:  # noqa: BLE001 - e.g. an unreadable collision mesh: go without geometry
-                    self.geom = None
+                    self.geom = pin.buildGeomFromUrdfString(self.model, text, pin.GeometryType.COLLISION, package_dirs=dirs)
+                except Exception as exc:  # noqa: BLE001 - e.g. an unreadable collision mesh: go without geometry
+                    self.geom, self._geom_error = None, " ".join(str(exc).split())
             else:
-                order, model_couplings = mjcf_joints(src.root)
-                path = src.path
-                tmp = None
-                if path is None:
-                    fd, tmp = tempfile.mkstemp(suffix=".xml")
-                    with os.fdopen(fd, "w") as fh:
-                        fh.write(src.text)
-                    path = tmp
+                text, flat = mjcf_for_pinocchio(src)
+                order, model_couplings = mjcf_joints(flat)
+                fd, tmp = tempfile.mkstemp(suffix=".xml")
                 try:
-                    self.model = pin.buildModelFromMJCF(str(path))
+                    with os.fdopen(fd, "w") as fh:
+                        fh.write(text)
+                    self.model = pin.buildModelFromMJCF(tmp)
                     try:
-                        self.geom = pin.buildGeomFromMJCF(self.model, str(path), pin.GeometryType.COLLISION)
-                    except Exception:  # noqa: BLE001
-                        self.geom = None
+                        self.geom = pin.buildGeomFromMJCF(self.model, tmp, pin.GeometryType.COLLISION)
+                    except Exception as exc:  # noqa: BLE001
+                        self.geom, self._geom_error = None, " ".join(str(exc).split())
                 finally:
-                    if tmp is not None:
-                        os.unlink(tmp)
+                    os.unlink(tmp)
         except (ModelError, InputError):
             raise
         except Exception as exc:  # noqa: BLE001 - pinocchio raises ValueError / RuntimeError / ...
@@ -145,8 +190,8 @@ class PinocchioHand(EvaluatingHand, Hand):
         missing = [n for n in order if n not in self._scalar]
         if src.fmt == "mjcf" and missing:
             raise ModelError(
-                f"{where}: Pinocchio's MJCF importer dropped joint(s) {missing} (it skips joints below top-level "
-                "bodies that have no joint); use backend='mujoco' (MujocoHand) or the model's URDF"
+                f"{where}: Pinocchio's MJCF importer dropped joint(s) {missing}; use the MuJoCo backend "
+                "(--backend mujoco, backend='mujoco') or the model's URDF"
             )
         all_names = [n for n in order if n in self._scalar]
         all_names += [n for n in self._scalar if n not in all_names]
@@ -157,6 +202,7 @@ class PinocchioHand(EvaluatingHand, Hand):
 
         # tips
         self.finger_names = tuple(s.name for s in specs)
+        self.finger_aliases = aliases_of(specs)
         frame_ids, surfs, offsets = [], [], []
         for s in specs:
             if not m.existFrame(s.frame):
@@ -164,7 +210,7 @@ class PinocchioHand(EvaluatingHand, Hand):
                 raise ModelError(f"{where}: no frame named {s.frame!r} (body / operational frames: {names})")
             fid = m.getFrameId(s.frame)
             surf = s.surface
-            R_off, p_off = np.eye(3), np.zeros(3)
+            R_off, p_off = s.pose if s.pose is not None else (np.eye(3), np.zeros(3))
             if surf is None:
                 kind, dims, R_fg, p_fg = self._tip_geometry(fid, where, s.frame)
                 surf = surface_from_shape(kind, dims)
@@ -187,8 +233,8 @@ class PinocchioHand(EvaluatingHand, Hand):
             self._check_mjcf_import(where)
 
     def _check_mjcf_import(self, where):
-        """Compare body placements with MuJoCo's compiler (when installed): Pinocchio's MJCF importer
-        (4.x) drops the placement of top-level bodies and may skip joints under a fixed top-level body."""
+        """Compare joints, body and site placements with MuJoCo's compiler (when installed), at the zero
+        joint angles: what Pinocchio's importer reads differently from MuJoCo is refused, not used."""
         try:
             from .mujoco_hand import compile_model
             import mujoco
@@ -202,17 +248,24 @@ class PinocchioHand(EvaluatingHand, Hand):
         pin.updateFramePlacements(m, d)
         mj_scalar = [mm.joint(j).name for j in range(mm.njnt) if int(mm.jnt_type[j]) in (2, 3)]  # slide, hinge
         if sorted(self._scalar) != sorted(mj_scalar):
-            raise ModelError(f"{where}: Pinocchio's MJCF importer did not import the same joints as MuJoCo; use backend='mujoco' (MujocoHand)")
-        for b in range(1, mm.nbody):
-            name = mm.body(b).name
+            raise ModelError(
+                f"{where}: Pinocchio's MJCF importer did not import the same joints as MuJoCo; use the MuJoCo backend (--backend mujoco, backend='mujoco')"
+            )
+        md.qpos[:] = mm.qpos0
+        for j in range(mm.njnt):
+            if int(mm.jnt_type[j]) in (2, 3):
+                md.qpos[mm.jnt_qposadr[j]] = 0.0
+        mujoco.mj_kinematics(mm, md)
+        placed = [("body", mm.body(b).name, md.xpos[b], md.xmat[b]) for b in range(1, mm.nbody)]
+        placed += [("site", mm.site(k).name, md.site_xpos[k], md.site_xmat[k]) for k in range(mm.nsite)]
+        for kind, name, p_mj, R_mj in placed:
             if not name or not m.existFrame(name):
                 continue
             M = d.oMf[m.getFrameId(name)]
-            R_mj = md.xmat[b].reshape(3, 3)
-            if np.abs(M.translation - md.xpos[b]).max() > 1e-9 or np.abs(M.rotation - R_mj).max() > 1e-9:
+            if np.abs(M.translation - p_mj).max() > 1e-9 or np.abs(M.rotation - R_mj.reshape(3, 3)).max() > 1e-9:
                 raise ModelError(
-                    f"{where}: Pinocchio's MJCF importer places body {name!r} differently from MuJoCo (it drops the pose of "
-                    "top-level bodies); put the hand's root body at the world origin or use backend='mujoco' (MujocoHand)"
+                    f"{where}: Pinocchio's MJCF importer places {kind} {name!r} differently from MuJoCo; use the MuJoCo "
+                    "backend (--backend mujoco, backend='mujoco')"
                 )
 
     # ------------------------------------------------------------------------------------------------
@@ -221,7 +274,9 @@ class PinocchioHand(EvaluatingHand, Hand):
         m = self.model
         f = m.frames[fid]
         if self.geom is None:
-            raise ModelError(f"{where}: the collision geometry could not be read; give the surface of tip {frame_name!r}")
+            raise ModelError(
+                f"{where}: the collision geometry could not be read ({self._geom_error}); give the surface of tip {frame_name!r} in the tips file"
+            )
         cands = []
         for go in self.geom.geometryObjects:
             if go.parentJoint != f.parentJoint:
