@@ -147,7 +147,7 @@ def test_finger_chains_follow_the_joints():
             assert ch.shape == (len(axes) + 1, 3)
             assert np.abs(ch[-1] - p[k, i]).max() < 1e-12  # ends at the tip
             # base to tip: each point lies on the matching joint's axis, the knuckle at the finger base
-            for pt, (o, a) in zip(ch[:-1], axes):
+            for pt, (o, a) in zip(ch[:-1], axes, strict=True):
                 assert np.linalg.norm(np.cross(pt - o, a)) < 1e-9
             assert np.abs(ch[0] - hand.fingers[i].base_pos).max() < 1e-9
 

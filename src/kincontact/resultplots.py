@@ -143,7 +143,7 @@ def plot_result(result: dict, out_dir, overwrite: bool = False, dpi: int = 110) 
 
     fig, axes = rows("contact point on each tip (tip frame), 95 % band; shaded: inconsistent / not in contact", "mm")
     for i, ax in enumerate(axes):
-        for k, (lab, col) in enumerate(zip("xyz", ("C0", "C1", "C2"))):
+        for k, (lab, col) in enumerate(zip("xyz", ("C0", "C1", "C2"), strict=True)):
             sd = np.sqrt(var[:, i, k])
             ax.plot(t, cpt[:, i, k], color=col, lw=1, label=lab)
             ax.fill_between(t, cpt[:, i, k] - Z95_1D * sd, cpt[:, i, k] + Z95_1D * sd, color=col, alpha=0.25, lw=0)
@@ -178,7 +178,7 @@ def plot_result(result: dict, out_dir, overwrite: bool = False, dpi: int = 110) 
                    extent=(t[0] - dt / 2, t[-1] + dt / 2, n - 0.5, -0.5))
     axes[0].set_yticks(range(n), names, fontsize=8)
     axes[0].set_title("finger state" + ("" if "in_contact" in result else " (no in_contact in the result: from consistent)"))
-    axes[0].legend(handles=[Patch(color=c, label=s) for c, s in zip(STATE_COLORS, STATE_NAMES)], fontsize=7, ncol=3, loc="upper right")
+    axes[0].legend(handles=[Patch(color=c, label=s) for c, s in zip(STATE_COLORS, STATE_NAMES, strict=True)], fontsize=7, ncol=3, loc="upper right")
     if "inconsistency" in result:
         for i in range(n):
             axes[1].semilogy(t, np.maximum(result["inconsistency"][:, i], 1e-6), lw=1, label=names[i])

@@ -296,7 +296,7 @@ def view_data(result: dict, hand: Hand, log=None, options: ViewOptions | None = 
         "title": opt.title or "kincontact result",
         "placed": placed,
         "level": opt.level,
-        "fingers": [{"name": nm, "verts": _r(vv), "quads": qq} for nm, (vv, qq) in zip(names, meshes)],
+        "fingers": [{"name": nm, "verts": _r(vv), "quads": qq} for nm, (vv, qq) in zip(names, meshes, strict=True)],
         "t": _r(t, 4),
         "samples": int(m),
         "state": state.tolist(),
@@ -358,7 +358,9 @@ function setCam() {
   const back = [cp * cy, cp * sy, sp];            // from the centre towards the eye
   const right = [-sy, cy, 0];
   const up = cross(back, right);
-  cam = {back, right, up, dist: 3.0 * size, f: zoom * 0.8 * Math.min(W, H) / size};
+  // fit the scene between the panel and the slider bar (perspective magnifies the near half by up to 1.4)
+  const top = document.getElementById("panel").offsetHeight + 8, bottom = document.getElementById("bar").offsetHeight + 8;
+  cam = {back, right, up, dist: 3.0 * size, f: zoom * 0.7 * Math.min(W, Math.max(H - top - bottom, 0.4 * H)) / size};
 }
 function proj(q) {   // world -> [x_px, y_px, depth]
   const d = [q[0] - centre[0], q[1] - centre[1], q[2] - centre[2]];
@@ -499,7 +501,7 @@ window.addEventListener("mousemove", ev => {
 });
 cv.addEventListener("wheel", ev => { ev.preventDefault(); zoom *= Math.exp(-0.001 * ev.deltaY); draw(); }, {passive: false});
 window.addEventListener("resize", draw);
-pan = [0, 0.07 * cv.clientHeight];   // below the panel
+pan = [0, 0.5 * (document.getElementById("panel").offsetHeight - document.getElementById("bar").offsetHeight)];   // below the panel
 const hashFrame = Number((location.hash.match(/frame=(\d+)/) || [])[1]);
 if (Number.isFinite(hashFrame)) { frame = Math.max(0, Math.min(N - 1, hashFrame)); slider.value = String(frame); }
 draw();
