@@ -6,48 +6,59 @@ command exits with status 2 (as argparse does for usage errors); a traceback mea
 write files refuse to replace existing ones unless given ``--overwrite``. Angles on the command line
 are in degrees, everything else in SI units. File formats: ``docs/formats.md``.
 
-The computational modules are imported inside each command, so ``kincontact --help`` and the other
-commands work even if one of them is missing.
+The computational modules (and with them scipy, matplotlib, Pinocchio, MuJoCo) are imported inside
+each command, so ``kincontact --help`` and the errors on bad arguments or missing files come in a
+fraction of a second. Inputs are checked before anything is computed: files must be regular files (or
+bag directories) within the size limits of ``docs/formats.md``, values plausible in SI units (a likely
+slip of units is named; ``--no-plausibility-check`` goes on regardless), outputs must not exist unless
+``--overwrite``.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
-import inspect
+import math
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 
+from ._validate import MAX_JOINT_VELOCITY, plausibility_checks
 from .errors import InputError, KinContactError
 
 __all__ = ["main", "build_parser"]
 
 PROG = "kincontact"
 
+#: Largest ``landscape --resolution`` (grid points per axis; the grid has its square).
+MAX_RESOLUTION = 1000
+#: Most samples ``identify`` (and a landscape centred by it) takes: a batch over every sample needs
+#: about 40 kB per sample for three fingers (2 GB at the limit); decimate longer logs.
+MAX_BATCH_SAMPLES = 50_000
+#: Largest joint-angle noise std (rad) the options accept: beyond it angles carry no information.
+MAX_JOINT_NOISE = 1.0
+BACKEND_CHOICES = ("auto", "pinocchio", "mujoco")
+
 
 # --------------------------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------------------------
-def _lazy(module: str, name: str):
-    """``module.name``, or a KinContactError saying the command is not available."""
-    try:
-        mod = importlib.import_module(f"kincontact.{module}")
-    except ImportError as exc:
-        raise KinContactError(f"kincontact.{module} is not available ({exc})") from None
-    fn = getattr(mod, name, None)
-    if fn is None:
-        raise KinContactError(f"kincontact.{module} has no {name}()")
-    return fn
+def _bounded(value: float | None, opt: str, upper: float, unit: str) -> float | None:
+    """``value`` if ``None`` or in ``(0, upper]``, else an InputError naming the option."""
+    if value is None:
+        return None
+    if not math.isfinite(value) or value <= 0 or value > upper:
+        raise InputError(f"{opt}: expected a positive number up to {upper:g} {unit}, got {value!r}")
+    return float(value)
 
 
-def _accepts(fn, name: str) -> bool:
-    try:
-        params = inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return False
-    return name in params or any(p.kind is p.VAR_KEYWORD for p in params.values())
+def _batch_size(log, what: str) -> None:
+    if log.m > MAX_BATCH_SAMPLES:
+        raise InputError(
+            f"{what} takes at most {MAX_BATCH_SAMPLES} samples (a batch over all of them), the log has {log.m}; "
+            "decimate it (every k-th sample) or cut it"
+        )
 
 
 def _degrees_list(text: str | None, what: str, n: int | None = None, pairs: bool = True) -> np.ndarray | None:
@@ -69,11 +80,14 @@ def _degrees_list(text: str | None, what: str, n: int | None = None, pairs: bool
     return np.radians(vals).reshape(-1, 2)
 
 
-def _refuse_file(path: Path, overwrite: bool) -> None:
-    if path.exists() and not overwrite:
-        raise InputError(f"{path} exists; pass --overwrite")
+def _refuse_file(path: Path, overwrite: bool, suffixes: tuple[str, ...] | None = None) -> None:
+    """Refuse an output path that exists (unless ``overwrite``), is a directory, or lacks one of ``suffixes``."""
+    if suffixes is not None and path.suffix.lower() not in suffixes:
+        raise InputError(f"--out: expected a file name ending in {' or '.join(suffixes)}, got {str(path)!r}")
     if path.is_dir():
         raise InputError(f"{path}: is a directory, expected a file path")
+    if (path.exists() or path.is_symlink()) and not overwrite:
+        raise InputError(f"{path} exists; pass --overwrite")
 
 
 def _refuse_dir(path: Path, overwrite: bool) -> None:
@@ -87,7 +101,7 @@ def _fingers(text: str | None) -> list[str] | None:
     if text is None:
         return None
     names = [x.strip() for x in text.split(",") if x.strip()]
-    if not names:
+    if not names or not all(x.isprintable() for x in names):
         raise InputError(f"--fingers: expected comma-separated finger names, got {text!r}")
     if len(set(names)) != len(names):
         raise InputError(f"--fingers: repeated names in {text!r}")
@@ -99,6 +113,39 @@ def _select(obj, names, what: str):
     if missing:
         raise InputError(f"--fingers: {', '.join(missing)} not among the {what}'s fingers ({', '.join(obj.finger_names)})")
     return obj.select(names)
+
+
+def _load_hand(args):
+    """The hand of ``--hand`` / ``--model`` / ``--tips`` / ``--backend`` (:func:`kincontact.models.load_hand`)."""
+    if args.tips is not None and args.hand is not None:
+        raise InputError("--tips goes with --model, or alone when the tips file names the model (not with --hand)")
+    if args.hand is None and args.model is None and args.tips is None:
+        raise InputError("give --hand NAME (--hand list: the known hands), --model FILE --tips TIPS.toml, or --tips TIPS.toml naming its model")
+    from .models import load_hand
+
+    kw = {"backend": args.backend} if args.backend is not None else {}
+    return load_hand(name=args.hand, model=args.model, tips=args.tips, **kw)
+
+
+def _hand_fingers(hand, names):
+    """``--fingers`` names → the hand's finger names (aliases such as ``thumb`` resolved by the models module)."""
+    if names is None or not getattr(hand, "finger_aliases", None):
+        return names
+    from .models import resolve_fingers
+
+    return resolve_fingers(hand, names)
+
+
+class _HandAction(argparse.Action):
+    """``--hand NAME``; ``--hand`` alone or ``--hand list`` prints the known hands and exits."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if values is None or values == "list":
+            from .models import describe_hands
+
+            print(describe_hands())
+            parser.exit(0)
+        setattr(namespace, self.dest, values)
 
 
 def _fingertip_scene(args):
@@ -123,13 +170,14 @@ def _print(text) -> None:
 # commands
 # --------------------------------------------------------------------------------------------
 def cmd_identify(args) -> int:
+    from .identify import identify
     from .io import save_arrays
 
     out = Path(args.out)
     _refuse_file(out, args.overwrite)
     log, scene = _fingertip_scene(args)
+    _batch_size(log, "identify")
     u0 = _degrees_list(args.u0, "--u0", scene.n)
-    identify = _lazy("identify", "identify")
     res = identify(log, scene, u0=u0)
     save_arrays(out, res.to_arrays(), overwrite=args.overwrite)
     _print(res.summary())
@@ -137,40 +185,44 @@ def cmd_identify(args) -> int:
 
 
 def cmd_landscape(args) -> int:
+    from .landscape import run_landscape
+    from .plots import IMAGE_SUFFIXES
+
     out = Path(args.out)
-    _refuse_file(out, args.overwrite)
-    log, scene = _fingertip_scene(args)
-    kw = {"center": _degrees_list(args.center, "--center", scene.n)}
+    _refuse_file(out, args.overwrite, IMAGE_SUFFIXES)
+    kw = {}
     if args.span is not None:
-        if not np.isfinite(args.span) or args.span <= 0:
-            raise InputError(f"--span: expected a positive angle in degrees, got {args.span!r}")
+        if not np.isfinite(args.span) or not 0 < args.span <= 180:
+            raise InputError(f"--span: expected a positive angle up to 180 degrees, got {args.span!r}")
         kw["span"] = float(np.radians(args.span))
     if args.resolution is not None:
-        if args.resolution < 2:
-            raise InputError(f"--resolution: expected an integer >= 2, got {args.resolution}")
+        if not 2 <= args.resolution <= MAX_RESOLUTION:
+            raise InputError(f"--resolution: expected an integer from 2 to {MAX_RESOLUTION}, got {args.resolution}")
         kw["resolution"] = int(args.resolution)
-    run_landscape = _lazy("landscape", "run_landscape")
-    if _accepts(run_landscape, "overwrite"):
-        kw["overwrite"] = args.overwrite
-    out.parent.mkdir(parents=True, exist_ok=True)
-    _print(run_landscape(log, scene, out, **kw))
+    log, scene = _fingertip_scene(args)
+    kw["center"] = _degrees_list(args.center, "--center", scene.n)
+    if kw["center"] is None:
+        _batch_size(log, "landscape without --center (it identifies the centre first)")
+    _print(run_landscape(log, scene, out, overwrite=args.overwrite, **kw))
     return 0
 
 
 def cmd_observe(args) -> int:
     from .io import joint_velocities, load_log, load_scene, match_scene, save_arrays, velocity_noise_std
     from .logs import FingertipLog, JointLog
+    from .observer import observe
     from .scene import Scene
+    from .window import estimate_window
 
     out = Path(args.out)
     _refuse_file(out, args.overwrite)
-    if args.tips is not None and args.model is None:
-        raise InputError("--tips is used with --model")
+    if args.scene is not None and (args.tips is not None or args.backend is not None):
+        raise InputError("--tips and --backend go with --hand / --model, not with --scene")
     if args.joint_noise is not None and args.velocity_noise is not None:
         raise InputError("give --joint-noise or --velocity-noise, not both")
-    for opt, val in (("--joint-noise", args.joint_noise), ("--velocity-noise", args.velocity_noise), ("--cutoff", args.cutoff)):
-        if val is not None and (not np.isfinite(val) or val <= 0):
-            raise InputError(f"{opt}: expected a positive number, got {val!r}")
+    _bounded(args.joint_noise, "--joint-noise", MAX_JOINT_NOISE, "rad")
+    _bounded(args.velocity_noise, "--velocity-noise", MAX_JOINT_VELOCITY, "rad/s")
+    _bounded(args.cutoff, "--cutoff", 1e6, "Hz")
     names = _fingers(args.fingers)
     log = load_log(args.log, topic=args.topic)
 
@@ -182,8 +234,8 @@ def cmd_observe(args) -> int:
         scene = load_scene(args.scene)
         flog = log
     else:
-        load_hand = _lazy("models", "load_hand")
-        hand = load_hand(name=args.hand, model=args.model, tips=args.tips)
+        hand = _load_hand(args)
+        names = _hand_fingers(hand, names)
         if isinstance(log, JointLog):
             joint_cov = None
             if log.qd is None:
@@ -211,10 +263,8 @@ def cmd_observe(args) -> int:
     flog = match_scene(flog, scene)
     u0 = _degrees_list(args.u0, "--u0", scene.n)
     if args.method == "window":
-        estimate = _lazy("window", "estimate_window")
-        res = estimate(flog, scene, u0=u0, progress=sys.stderr.isatty())
+        res = estimate_window(flog, scene, u0=u0, progress=sys.stderr.isatty())
     else:
-        observe = _lazy("observer", "observe")
         res = observe(flog, scene, u0=u0)
     arrays = dict(res.to_arrays())
     arrays.setdefault("finger_names", np.array(scene.finger_names, dtype=str))
@@ -228,10 +278,7 @@ def cmd_view(args) -> int:
 
     out = Path(args.out)
     _refuse_file(out, args.overwrite)
-    if args.tips is not None and args.model is None:
-        raise InputError("--tips is used with --model")
-    load_hand = _lazy("models", "load_hand")
-    hand = load_hand(name=args.hand, model=args.model, tips=args.tips)
+    hand = _load_hand(args)
     log = None
     if args.log is not None:
         from .io import load_log
@@ -254,25 +301,30 @@ def cmd_plot(args) -> int:
     return 0
 
 
-def _run_dir_command(args, module: str, name: str) -> int:
+def _run_dir_command(args, fn) -> int:
     out = Path(args.out)
     _refuse_dir(out, args.overwrite)
     kw = {"overwrite": args.overwrite, "quick": args.quick}
     if args.noise is not None:
         if not np.isfinite(args.noise) or args.noise < 0:
             raise InputError(f"--noise: expected an angle >= 0 in rad, got {args.noise!r}")
+        if args.noise > MAX_JOINT_NOISE:
+            raise InputError(f"--noise: expected an angle up to {MAX_JOINT_NOISE:g} rad, got {args.noise!r}")
         kw["noise"] = float(args.noise)
-    fn = _lazy(module, name)
     _print(fn(out, **kw))
     return 0
 
 
 def cmd_demo(args) -> int:
-    return _run_dir_command(args, "demo", "run_demo")
+    from .demo import run_demo
+
+    return _run_dir_command(args, run_demo)
 
 
 def cmd_validate(args) -> int:
-    return _run_dir_command(args, "physics", "run_validation")
+    from .physics import run_validation
+
+    return _run_dir_command(args, run_validation)
 
 
 # --------------------------------------------------------------------------------------------
@@ -295,7 +347,13 @@ def build_parser() -> argparse.ArgumentParser:
     def out_opts(sp, what="RESULT.npz"):
         sp.add_argument("--out", required=True, metavar=what, help="output file")
         sp.add_argument("--overwrite", action="store_true", help="replace an existing output")
+        sp.add_argument(
+            "--no-plausibility-check",
+            action="store_true",
+            help="go on although values look like a slip of units (degrees, milliseconds, millimetres; docs/formats.md)",
+        )
 
+    backend_help = "kinematics of --hand / --model: auto (default: MJCF with MuJoCo, URDF with Pinocchio), pinocchio or mujoco"
     u0_help = "initial contacts: longitude,colatitude per finger in degrees, e.g. '0,60,180,60'"
 
     s = sub.add_parser("identify", help="identify contact points from a fingertip log (batch)")
@@ -318,11 +376,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("observe", help="track contact points over a log (moving-horizon estimator or observer)")
     s.add_argument("log", metavar="LOG", help="fingertip .npz, or joint log (.npz with q, .csv, ROS 2 bag directory, .mcap)")
-    g = s.add_mutually_exclusive_group(required=True)
+    g = s.add_mutually_exclusive_group()
     g.add_argument("--scene", metavar="SCENE.toml", help="scene file (fingertip-level logs)")
-    g.add_argument("--hand", metavar="NAME", help="a built-in hand model")
+    g.add_argument("--hand", metavar="NAME", nargs="?", action=_HandAction, help="a known hand (--hand list: the known hands)")
     g.add_argument("--model", metavar="FILE", help="a hand model file (URDF/MJCF), with --tips")
-    s.add_argument("--tips", metavar="TIPS.toml", help="fingertip frames and surfaces for --model")
+    s.add_argument("--tips", metavar="TIPS.toml", help="fingertip frames and surfaces for --model (alone if it names the model; --model wins over its 'model')")
+    s.add_argument("--backend", choices=BACKEND_CHOICES, help=backend_help)
     out_opts(s)
     s.add_argument("--fingers", metavar="a,b,c", help="use only these fingers")
     s.add_argument("--u0", metavar="DEG,...", help=u0_help)
@@ -340,10 +399,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("view", help="write a 3-D view of a result (one HTML file, opens offline in a browser)")
     s.add_argument("result", metavar="RESULT.npz", help="result of kincontact observe")
-    g = s.add_mutually_exclusive_group(required=True)
-    g.add_argument("--hand", metavar="NAME", help="the built-in hand the result came from")
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--hand", metavar="NAME", nargs="?", action=_HandAction, help="the known hand the result came from (--hand list: the known hands)")
     g.add_argument("--model", metavar="FILE", help="the hand model file (URDF/MJCF) the result came from, with --tips")
-    s.add_argument("--tips", metavar="TIPS.toml", help="fingertip frames and surfaces for --model")
+    s.add_argument("--tips", metavar="TIPS.toml", help="fingertip frames and surfaces for --model (alone if it names the model; --model wins over its 'model')")
+    s.add_argument("--backend", choices=BACKEND_CHOICES, help=backend_help)
     s.add_argument("--log", metavar="LOG", help="the log the result came from (joint or fingertip log): tip poses and finger chains; without it the tips are placed from the contacts")
     s.add_argument("--topic", metavar="T", help="JointState topic of a bag --log (if it has several)")
     out_opts(s, "VIEW.html")
@@ -375,10 +435,17 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code) if isinstance(exc.code, int) else 2
+    def one_line_warning(message, category, filename, lineno, file=None, line=None):
+        print(f"{PROG}: warning: {' '.join(str(message).split())}", file=sys.stderr)
+
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings(), plausibility_checks(not getattr(args, "no_plausibility_check", False)):
+            warnings.showwarning = one_line_warning
+            return int(args.func(args) or 0)
     except (KinContactError, OSError) as exc:
         msg = " ".join(str(exc).split()) or type(exc).__name__
+        # names from files or argv may carry undecodable bytes (surrogates): print them escaped
+        msg = msg.encode("utf-8", "backslashreplace").decode("utf-8")
         print(f"{PROG}: error: {msg}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
