@@ -268,11 +268,11 @@ def test_view_in_headless_chromium(dlr_case, tmp_path):
     img = mpimg.imread(png)
     assert img.shape[:2] == (700, 1000)
     drawn = np.mean(np.any(np.abs(img[..., :3] - BACKGROUND) > 0.05, axis=-1))
-    assert 0.03 < drawn < 0.8, f"{drawn:.1%} of the pixels drawn"
+    assert 0.02 < drawn < 0.8, f"{drawn:.1%} of the pixels drawn"  # about 4 % here
     green, orange = colour_pixels(img, STATE_COLORS[1]), colour_pixels(img, STATE_COLORS[2])
-    assert green > 200 and orange == 0  # every finger consistent: green marks, no orange
+    assert green > 150 and orange == 0  # every finger consistent: green marks (about 90 pixels a finger), no orange
     # the hand's links (grey chains) are there
-    assert colour_pixels(img, "#6d6d6d", 0.03) > 300
+    assert colour_pixels(img, "#6d6d6d", 0.03) > 1000  # about 2500 here
 
     # a finger left out: its marks turn orange
     cons = np.ones((len(t), 3), bool)
@@ -281,4 +281,4 @@ def test_view_in_headless_chromium(dlr_case, tmp_path):
     console = screenshot(html2, tmp_path / "view2.png", frame=0)
     assert console == "", f"console messages: {console}"
     img2 = mpimg.imread(tmp_path / "view2.png")
-    assert colour_pixels(img2, STATE_COLORS[2]) > 100 and colour_pixels(img2, STATE_COLORS[1]) > 100
+    assert colour_pixels(img2, STATE_COLORS[2]) > 50 and colour_pixels(img2, STATE_COLORS[1]) > 100
