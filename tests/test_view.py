@@ -197,11 +197,19 @@ def test_states_and_result_checks(dlr_case, tmp_path):
         load_result(tmp_path / "text.npz")
 
 
-def test_view_data_subsamples_and_refuses_other_hands(dlr_case):
+def test_view_data_subsamples_and_refuses_other_hands(dlr_case, tmp_path):
     hand, t, q, res, _ = dlr_case
     data = view_data(res, hand, None, ViewOptions(max_frames=25))
     assert len(data["t"]) == 25 and data["t"][0] == round(t[0], 4) and data["t"][-1] == round(t[-1], 4)
     assert data["chains"] is None and data["samples"] == len(t)
+    # a sample without covariance and a single-sample result still make a page (no NaN in its JSON)
+    bad = dict(res)
+    bad["point_cov_tip"] = res["point_cov_tip"].copy()
+    bad["point_cov_tip"][3, 1] = np.nan
+    data = view_data(bad, hand)
+    assert data["std_mm"][3][1] == -1 and data["std_mm"][3][0] > 0
+    one = {k: (v[:1] if k != "finger_names" and isinstance(v, np.ndarray) and v.shape[:1] == (len(t),) else v) for k, v in res.items()}
+    assert write_view(tmp_path / "one.html", view_data(one, hand)).stat().st_size > 0
     other = ChainHand([replace(f, name=f.name + "x", tip_name=None) for f in hand.fingers])
     with pytest.raises(InputError, match="not fingers of the hand"):
         view_data(res, other)

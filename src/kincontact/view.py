@@ -40,9 +40,6 @@ __all__ = [
     "ellipse_axes",
 ]
 
-CHI2_2D_95 = 5.991464547107979  # 95 % quantile of chi-square with 2 degrees of freedom
-
-
 @dataclass(frozen=True)
 class ViewOptions:
     """What the 3-D view shows and how densely."""
@@ -239,8 +236,8 @@ def _surface_mesh(surface, rings: int) -> tuple[np.ndarray, list[list[int]]]:
 # page data
 # ------------------------------------------------------------------------------------------------
 def _r(x, digits: int = 6):
-    """A rounded nested list (JSON size)."""
-    return np.round(np.asarray(x, dtype=float), digits).tolist()
+    """A rounded nested list (JSON size); non-finite entries (nothing to draw) become 0."""
+    return np.round(np.nan_to_num(np.asarray(x, dtype=float), nan=0.0, posinf=0.0, neginf=0.0), digits).tolist()
 
 
 def view_data(result: dict, hand: Hand, log=None, options: ViewOptions | None = None) -> dict:
@@ -270,9 +267,12 @@ def view_data(result: dict, hand: Hand, log=None, options: ViewOptions | None = 
         placed = "from the contacts (no --log: spin about the normal unknown, no finger chains)"
     cw, nw = sub["contact_point_world"], sub["normal_world"]
     nw = nw / np.linalg.norm(nw, axis=-1, keepdims=True)
-    cov_w = np.einsum("...ij,...jk,...lk->...il", R, sub["point_cov_tip"], R)
+    cov = np.asarray(sub["point_cov_tip"], dtype=float)
+    known = np.all(np.isfinite(cov), axis=(-1, -2))  # a non-finite covariance: no ellipse, std "n/a"
+    cov_w = np.einsum("...ij,...jk,...lk->...il", R, np.where(known[..., None, None], cov, 0.0), R)
     axes = ellipse_axes(cov_w, opt.level)
     std_mm = np.sqrt(np.clip(np.linalg.eigvalsh(0.5 * (cov_w + np.swapaxes(cov_w, -1, -2)))[..., -1], 0, None)) * 1e3
+    std_mm = np.where(known, std_mm, -1.0)
     state = finger_states(sub)
     radius = max(float(np.max(np.linalg.norm(_surface_mesh(s, 6)[0], axis=-1))) for s in surfaces)
     nlen = opt.normal_length if opt.normal_length is not None else 1.5 * radius
@@ -285,7 +285,7 @@ def view_data(result: dict, hand: Hand, log=None, options: ViewOptions | None = 
         w = sub["object_ang_vel"]
         v = sub["object_lin_vel"] + np.cross(w, centroid)
         extent = float(np.ptp(cw.reshape(-1, 3), axis=0).max() + 2 * radius)
-        vmax, wmax = float(np.linalg.norm(v, axis=-1).max()), float(np.linalg.norm(w, axis=-1).max())
+        vmax, wmax = float(np.nanmax(np.linalg.norm(v, axis=-1), initial=0.0)), float(np.nanmax(np.linalg.norm(w, axis=-1), initial=0.0))
         # arrows: the longest is half the scene's extent
         sv = 0.5 * extent / vmax if vmax > 0 else 0.0
         sw = 0.5 * extent / wmax if wmax > 0 else 0.0
@@ -464,7 +464,7 @@ function panel() {
   for (let f = 0; f < F; f++) {
     const s = D.state[i][f], u = D.u_deg ? D.u_deg[i][f] : [null, null];
     h += `<tr><td style='text-align:left'><span class='sw' style='background:${D.state_colors[s]}'></span>${D.fingers[f].name}</td>` +
-         `<td>${D.state_names[s]}</td><td>${fmt(u[0], 1)}</td><td>${fmt(u[1], 1)}</td><td>${fmt(D.std_mm[i][f], 2)}</td></tr>`;
+         `<td>${D.state_names[s]}</td><td>${fmt(u[0], 1)}</td><td>${fmt(u[1], 1)}</td><td>${D.std_mm[i][f] < 0 ? "n/a" : fmt(D.std_mm[i][f], 2)}</td></tr>`;
   }
   document.getElementById("tab").innerHTML = h;
   let leg = `ellipses: ${Math.round(100 * D.level)} % of the contact point; blue: normals, contact polygon, contact paths.`;
