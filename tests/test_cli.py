@@ -176,13 +176,26 @@ def test_subprocess_error_is_one_line(tmp_path):
     assert proc.stderr.splitlines() == ["kincontact: error: missing.npz: no such file or directory"]
 
 
-def test_missing_module_is_one_line(capsys, files, monkeypatch):
-    monkeypatch.setitem(sys.modules, "kincontact.identify", None)  # import fails
-    code, _, err = run(capsys, "identify", files.log, "--scene", files.scene, "--out", files.dir / "r.npz")
-    assert_one_error(code, err, "kincontact.identify", "not available")
-    fake_module(monkeypatch, "identify")  # module without the function
-    code, _, err = run(capsys, "identify", files.log, "--scene", files.scene, "--out", files.dir / "r.npz")
-    assert_one_error(code, err, "no identify()")
+def test_help_and_input_errors_do_not_load_the_estimators(tmp_path):
+    """--help and an error on a missing file come before scipy.stats, the estimators, the hand backends
+    and matplotlib are imported (what makes them take seconds); checked in a fresh interpreter."""
+    code = (
+        "import sys, contextlib, io\n"
+        "from kincontact.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    assert main(['--help']) == 0\n"
+        "with contextlib.redirect_stderr(io.StringIO()):\n"
+        "    assert main(['observe', 'missing.npz', '--hand', 'allegro_right', '--out', 'r.npz']) == 2\n"
+        "    assert main(['identify', 'missing.npz', '--scene', 's.toml', '--out', 'r.npz']) == 2\n"
+        "    assert main(['landscape', 'missing.npz', '--scene', 's.toml', '--out', 'p.png']) == 2\n"
+        "heavy = [m for m in ('scipy.stats', 'scipy.optimize', 'matplotlib', 'pinocchio', 'mujoco', 'kincontact.observer', "
+        "'kincontact.window', 'kincontact.identify', 'kincontact.models') if m in sys.modules]\n"
+        "print(heavy)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": SRC}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
 
 
 def test_library_errors_from_commands_are_one_line(capsys, files, monkeypatch):

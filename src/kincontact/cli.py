@@ -170,7 +170,6 @@ def _print(text) -> None:
 # commands
 # --------------------------------------------------------------------------------------------
 def cmd_identify(args) -> int:
-    from .identify import identify
     from .io import save_arrays
 
     out = Path(args.out)
@@ -178,6 +177,8 @@ def cmd_identify(args) -> int:
     log, scene = _fingertip_scene(args)
     _batch_size(log, "identify")
     u0 = _degrees_list(args.u0, "--u0", scene.n)
+    from .identify import identify  # heavy (scipy): once the inputs are checked
+
     res = identify(log, scene, u0=u0)
     save_arrays(out, res.to_arrays(), overwrite=args.overwrite)
     _print(res.summary())
@@ -185,7 +186,6 @@ def cmd_identify(args) -> int:
 
 
 def cmd_landscape(args) -> int:
-    from .landscape import run_landscape
     from .plots import IMAGE_SUFFIXES
 
     out = Path(args.out)
@@ -203,6 +203,8 @@ def cmd_landscape(args) -> int:
     kw["center"] = _degrees_list(args.center, "--center", scene.n)
     if kw["center"] is None:
         _batch_size(log, "landscape without --center (it identifies the centre first)")
+    from .landscape import run_landscape  # heavy (scipy): once the inputs are checked
+
     _print(run_landscape(log, scene, out, overwrite=args.overwrite, **kw))
     return 0
 
@@ -210,9 +212,7 @@ def cmd_landscape(args) -> int:
 def cmd_observe(args) -> int:
     from .io import joint_velocities, load_log, load_scene, match_scene, save_arrays, velocity_noise_std
     from .logs import FingertipLog, JointLog
-    from .observer import observe
     from .scene import Scene
-    from .window import estimate_window
 
     out = Path(args.out)
     _refuse_file(out, args.overwrite)
@@ -262,9 +262,14 @@ def cmd_observe(args) -> int:
         flog = _select(flog, names, "log")
     flog = match_scene(flog, scene)
     u0 = _degrees_list(args.u0, "--u0", scene.n)
+    # the estimators (and scipy.stats) are imported once the inputs have been read and checked
     if args.method == "window":
+        from .window import estimate_window
+
         res = estimate_window(flog, scene, u0=u0, progress=sys.stderr.isatty())
     else:
+        from .observer import observe
+
         res = observe(flog, scene, u0=u0)
     arrays = dict(res.to_arrays())
     arrays.setdefault("finger_names", np.array(scene.finger_names, dtype=str))
@@ -322,6 +327,12 @@ def cmd_demo(args) -> int:
 
 
 def cmd_validate(args) -> int:
+    if getattr(args, "matrix", False):  # the scenario matrix (kincontact.matrix)
+        from .matrix import run_matrix_cli
+
+        _refuse_dir(Path(args.out), args.overwrite)
+        _print(run_matrix_cli(args.out, quick=args.quick, seeds=args.seeds, cells=args.cells, overwrite=args.overwrite))
+        return 0
     from .physics import run_validation
 
     return _run_dir_command(args, run_validation)
@@ -424,6 +435,10 @@ def build_parser() -> argparse.ArgumentParser:
         s.add_argument("--overwrite", action="store_true", help="replace existing outputs")
         s.add_argument("--quick", action="store_true", help="a short run (for smoke tests)")
         s.add_argument("--noise", type=float, metavar="RAD", help="joint-angle noise std in rad")
+        if name == "validate":
+            s.add_argument("--matrix", action="store_true", help="run the scenario matrix (kincontact.matrix; about an hour, --quick: minutes)")
+            s.add_argument("--seeds", metavar="S,...", help="with --matrix: seeds (default 0-9; 0-4 tuning, 5-9 held out)")
+            s.add_argument("--cells", metavar="NAME,...", help="with --matrix: cell names (default: all)")
         s.set_defaults(func=func)
     return p
 
