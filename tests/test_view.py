@@ -18,7 +18,7 @@ from kincontact.cli import main
 from kincontact.errors import InputError
 from kincontact.io import save_arrays
 from kincontact.logs import FingertipLog, JointLog
-from kincontact.resultplots import PLOT_FILES, STATE_COLORS, finger_states, load_result, plot_result
+from kincontact.resultplots import PLOT_FILES, STATE_COLORS, finger_states, load_result
 from kincontact.surfaces import Ellipsoid, direction_from_params
 from kincontact.view import (
     ViewOptions,
@@ -152,6 +152,18 @@ def test_finger_chains_follow_the_joints():
             assert np.abs(ch[0] - hand.fingers[i].base_pos).max() < 1e-9
 
 
+def test_finger_chains_agree_across_backends():
+    pytest.importorskip("pinocchio")
+    pytest.importorskip("mujoco")
+    from kincontact.models import load_hand
+
+    hp, hm = load_hand("allegro_right", backend="pinocchio"), load_hand("allegro_right", backend="mujoco")
+    _, q = joint_motion(hp, m=4)
+    for a, b in zip(finger_chains(hp, q), finger_chains(hm, q), strict=True):
+        assert a.shape == (4, 5, 3)  # four joints and the tip per Allegro finger
+        assert np.abs(a - b).max() < 1e-12
+
+
 def test_tip_poses_from_log(dlr_case):
     hand, t, q, res, _ = dlr_case
     # a denser log than the result: angles interpolated
@@ -231,8 +243,8 @@ def test_cli_view_and_plot(dlr_case, tmp_path, capsys):
     assert main(["view", str(d / "result.npz"), "--hand", "dlr_hand_ii", "--topic", "x", "--out", str(tmp_path / "v3.html")]) == 2
     assert main(["plot", str(d / "result.npz"), "--out", str(tmp_path / "plots")]) == 0
     assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == sorted(PLOT_FILES)
-    assert main(["plot", str(d / "result.npz"), "--out", str(tmp_path / "plots")]) == 2
-    assert plot_result(res, tmp_path / "plots", overwrite=True)
+    assert main(["plot", str(d / "result.npz"), "--out", str(tmp_path / "plots")]) == 2  # no overwrite
+    assert "exists; pass --overwrite" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------------------------------------

@@ -40,7 +40,7 @@ STATE_COLORS = ("#9e9e9e", "#2e9d4a", "#e8822a")
 Z95_1D = 1.959963984540054  # two-sided 95 % quantile of N(0, 1)
 
 
-def load_result(path) -> dict[str, np.ndarray]:
+def load_result(path: str | Path) -> dict[str, np.ndarray]:
     """The arrays of a ``RESULT.npz`` (``kincontact observe``), shapes checked.
 
     ``m`` samples and ``n`` fingers are taken from ``contact_point_world (m, n, 3)``; every array the
@@ -90,7 +90,7 @@ def finger_states(result: dict) -> np.ndarray:
     return np.where(inc, np.where(cons, 1, 2), 0).astype(np.int8)
 
 
-def _shade_states(ax, t, state) -> None:
+def _shade_states(ax, t: np.ndarray, state: np.ndarray) -> None:
     """Grey/orange background where a finger is not in contact / inconsistent."""
     for code in (0, 2):
         mask = state == code
@@ -98,7 +98,7 @@ def _shade_states(ax, t, state) -> None:
             ax.fill_between(t, 0, 1, where=mask, transform=ax.get_xaxis_transform(), color=STATE_COLORS[code], alpha=0.18, lw=0, step="mid")
 
 
-def plot_result(result: dict, out_dir, overwrite: bool = False, dpi: int = 110) -> list[Path]:
+def plot_result(result: dict, out_dir: str | Path, overwrite: bool = False, dpi: int = 110) -> list[Path]:
     """Write the PNGs of :data:`PLOT_FILES` for ``result`` (from :func:`load_result`) into ``out_dir``.
 
     Refuses to replace existing files unless ``overwrite``. Returns the paths written.

@@ -20,14 +20,20 @@ drawn.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import InputError
 from .hands import Hand
 from .resultplots import STATE_COLORS, STATE_NAMES, finger_states, load_result
+
+if TYPE_CHECKING:
+    from .logs import FingertipLog, JointLog
+    from .surfaces import Surface
 
 __all__ = [
     "ViewOptions",
@@ -94,7 +100,7 @@ def _min_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return R
 
 
-def tip_poses_from_contacts(surfaces, result: dict) -> tuple[np.ndarray, np.ndarray]:
+def tip_poses_from_contacts(surfaces: Sequence[Surface], result: dict) -> tuple[np.ndarray, np.ndarray]:
     """Tip poses ``R_world_tip (m, n, 3, 3)``, ``p_world_tip (m, n, 3)`` (m) completed from the contacts alone.
 
     Each tip is turned by the least rotation that takes its outward normal at ``contact_point_tip`` to
@@ -176,7 +182,7 @@ def finger_chains(hand: Hand, q: np.ndarray) -> list[np.ndarray]:
     return chains
 
 
-def tip_poses_from_log(hand: Hand, log, t: np.ndarray, fingers) -> tuple[np.ndarray, np.ndarray, list[np.ndarray] | None]:
+def tip_poses_from_log(hand: Hand, log: JointLog | FingertipLog, t: np.ndarray, fingers: Sequence[str]) -> tuple[np.ndarray, np.ndarray, list[np.ndarray] | None]:
     """Tip poses of ``fingers`` at times ``t (m,)`` s from the log a result came from, and finger chains.
 
     ``log``: a :class:`~kincontact.logs.JointLog` (angles interpolated linearly at ``t``, poses and chains
@@ -218,7 +224,7 @@ def tip_poses_from_log(hand: Hand, log, t: np.ndarray, fingers) -> tuple[np.ndar
     return R[:, fi], p[:, fi], [chains[i] for i in fi]
 
 
-def _surface_mesh(surface, rings: int) -> tuple[np.ndarray, list[list[int]]]:
+def _surface_mesh(surface: Surface, rings: int) -> tuple[np.ndarray, list[list[int]]]:
     """Vertices ``(k, 3)`` (tip coordinates, m) and quads of a surface over a (colatitude, longitude) grid."""
     from .surfaces import direction_from_params
 
@@ -235,12 +241,12 @@ def _surface_mesh(surface, rings: int) -> tuple[np.ndarray, list[list[int]]]:
 # ------------------------------------------------------------------------------------------------
 # page data
 # ------------------------------------------------------------------------------------------------
-def _r(x, digits: int = 6):
+def _r(x, digits: int = 6) -> list:
     """A rounded nested list (JSON size); non-finite entries (nothing to draw) become 0."""
     return np.round(np.nan_to_num(np.asarray(x, dtype=float), nan=0.0, posinf=0.0, neginf=0.0), digits).tolist()
 
 
-def view_data(result: dict, hand: Hand, log=None, options: ViewOptions | None = None) -> dict:
+def view_data(result: dict, hand: Hand, log: JointLog | FingertipLog | None = None, options: ViewOptions | None = None) -> dict:
     """The JSON-ready content of the view: everything :func:`write_view` draws, world coordinates (m).
 
     ``result``: from :func:`kincontact.resultplots.load_result`; its fingers must be fingers of ``hand``
@@ -509,7 +515,7 @@ draw();
 """
 
 
-def write_view(path, data: dict, overwrite: bool = False) -> Path:
+def write_view(path: str | Path, data: dict, overwrite: bool = False) -> Path:
     """Write the self-contained HTML page of ``data`` (:func:`view_data`) to ``path``; returns the path.
 
     Refuses to replace an existing file unless ``overwrite``. The page loads nothing from the network.
@@ -532,7 +538,7 @@ def write_view(path, data: dict, overwrite: bool = False) -> Path:
     return p
 
 
-def render_view(result_path, out, hand: Hand, log=None, overwrite: bool = False, options: ViewOptions | None = None) -> str:
+def render_view(result_path: str | Path, out: str | Path, hand: Hand, log: str | Path | JointLog | FingertipLog | None = None, overwrite: bool = False, options: ViewOptions | None = None) -> str:
     """Read ``result_path`` (``RESULT.npz``), write its 3-D view to ``out`` (HTML); returns a one-line summary.
 
     ``log``: optional log the result came from (a path, or a loaded joint / fingertip log) for the tip
