@@ -293,6 +293,10 @@ def test_view_in_headless_chromium(dlr_case, tmp_path):
     assert green > 150 and orange == 0  # every finger consistent: green marks (about 90 pixels a finger), no orange
     # the hand's links (grey chains) are there
     assert colour_pixels(img, "#6d6d6d", 0.03) > 1000  # about 2500 here
+    # the time slider moves the hand: another sample draws another picture
+    assert screenshot(html, tmp_path / "last.png", frame=len(t) - 1) == ""
+    changed = np.mean(np.any(np.abs(mpimg.imread(tmp_path / "last.png")[..., :3] - img[..., :3]) > 0.05, axis=-1))
+    assert changed > 0.002, f"{changed:.2%} of the pixels changed"  # about 2.4 % here; 0 for the same sample
 
     # a finger left out: its marks turn orange
     cons = np.ones((len(t), 3), bool)
