@@ -261,3 +261,115 @@ def test_start_at_optimum_and_bad_input():
         FingertipLog(log.t, log.tip_pos, log.tip_rot, bad, log.tip_ang_vel)
     with pytest.raises(InputError, match="no samples"):
         FingertipLog(log.t[:0], log.tip_pos[:0], log.tip_rot[:0], log.tip_lin_vel[:0], log.tip_ang_vel[:0])
+
+
+def _strip_cov(log):
+    return FingertipLog(log.t, log.tip_pos, log.tip_rot, log.tip_lin_vel, log.tip_ang_vel, log.finger_names)
+
+
+@pytest.mark.parametrize("case", ["radius_in_metres", "transposed_rotations", "non_rigid"])
+def test_model_that_does_not_fit_is_reported(case):
+    """Wrong units, transposed rotations and a non-rigid object: the cost is far above what the noise
+    explains, so the result says so instead of claiming contacts (the same data, right, pass)."""
+    sc = scene(3, "rolling_twist", [Sphere(0.012)] * 3)
+    log, tr = synthetic_log(sc, m=50, rng=21, noise=1e-3)
+    ok = identify(log, sc)
+    assert ok.status is not Status.MODEL_MISFIT and ok.identifiable.all() and 0.5 < ok.report.fit_ratio < 2
+    bad_sc = sc
+    if case == "radius_in_metres":
+        bad_sc = scene(3, "rolling_twist", [Sphere(12.0)] * 3)
+    elif case == "transposed_rotations":
+        log = FingertipLog(log.t, log.tip_pos, np.swapaxes(log.tip_rot, -1, -2), log.tip_lin_vel, log.tip_ang_vel, log.finger_names, log.twist_cov)
+    else:  # every tip's velocity disturbed independently, 20 times the noise: no rigid object explains it
+        g = np.random.default_rng(0)
+        lv = log.tip_lin_vel + g.normal(scale=0.02 * sc.L, size=log.tip_lin_vel.shape)
+        log = FingertipLog(log.t, log.tip_pos, log.tip_rot, lv, log.tip_ang_vel, log.finger_names, log.twist_cov)
+    res = identify(log, bad_sc)
+    assert res.status is Status.MODEL_MISFIT and not res.identifiable.any()
+    assert res.report.fit_ratio > 100 and np.all(np.isinf(res.point_cov_tip))
+    assert "does not fit" in res.summary()
+
+
+def test_misfit_without_a_noise_level_from_a_time_series():
+    """No covariance given: the noise comes from the twists' high-frequency content. A smooth time series
+    of fixed contacts with white noise fits; the same with a smooth non-rigid part does not."""
+    sc = scene(3, "rolling_twist", [Sphere(0.012)] * 3)
+    log, tr = synthetic_log(sc, m=80, rng=5, pose_spread=0.0)
+    # a smooth series: each sample's twists scaled by a slow sine, plus white noise
+    t = np.arange(log.m) * 0.01
+    a = np.sin(2 * np.pi * t / 0.8)[:, None, None]
+    g = np.random.default_rng(1)
+    sd = np.concatenate([np.full(3, 1e-3 * sc.L), np.full(3, 1e-3)])
+    base = np.concatenate([log.tip_lin_vel, log.tip_ang_vel], axis=-1)[:1]  # one configuration, one relative motion
+    V = a * base + g.normal(size=(log.m, 3, 6)) * sd
+    R = np.repeat(log.tip_rot[:1], log.m, axis=0)
+    p = np.repeat(log.tip_pos[:1], log.m, axis=0)
+    lg = FingertipLog(t, p, R, V[..., :3], V[..., 3:], log.finger_names)
+    res = identify(lg, sc)
+    assert res.report.noise_source == "estimated" and res.status is not Status.MODEL_MISFIT
+    assert 0.5 < res.report.fit_ratio < 2
+    # non-rigid: one tip's velocity gets a smooth extra part no rigid object explains (white, it would be noise)
+    Vb = V.copy()
+    Vb[:, 0, :3] += 0.05 * sc.L * np.cos(2 * np.pi * t / 0.5)[:, None] * np.array([0.6, 0.0, 0.8])
+    res = identify(FingertipLog(t, p, R, Vb[..., :3], Vb[..., 3:], log.finger_names), sc)
+    assert res.status is Status.MODEL_MISFIT and res.report.fit_ratio > 10 and not res.identifiable.any()
+    # the radius in metres also makes the default weighting's length scale 1000 times too large, which
+    # hides the linear residuals: then the fit is at the noise, but nothing is claimed
+    res = identify(lg, scene(3, "rolling_twist", [Sphere(12.0)] * 3))
+    assert res.status is Status.MODEL_MISFIT or not res.identifiable.any()
+
+
+def _one_finger_moving(sc, seed, noise):
+    """A grasp where only finger 0 moves relative to the object (the others are rigid with it), plus noise."""
+    from kincontact.contact import free_basis
+
+    log, tr = synthetic_log(sc, m=50, rng=seed, rigid=True)
+    V = log.twists.copy()
+    g = np.random.default_rng(seed + 999)
+    for j in range(log.m):
+        d = tr["contact_point_world"][j, 0] - log.tip_pos[j, 0]
+        Psi = free_basis(sc.contact_types[0], d, tr["normal_world"][j, 0])
+        V[j, 0] -= Psi @ g.normal(scale=0.3, size=Psi.shape[-1])
+    sd = np.concatenate([np.full(3, noise * sc.L), np.full(3, noise)])
+    V = V + g.normal(size=V.shape) * sd
+    cov = np.broadcast_to(np.diag(sd**2), (log.m, sc.n, 6, 6))
+    return FingertipLog(log.t, log.tip_pos, log.tip_rot, V[..., :3], V[..., 3:], log.finger_names, cov), tr
+
+
+def test_noise_alone_identifies_nothing():
+    """A rigid grasp with 1e-3 noise: any contact explains the data; the fitted relative motion is noise, so
+    no contact is identifiable (it used to be 'identifiable' 5-22 mm off). One moving finger: only it is."""
+    sc = scene(3, "rolling_twist", [Sphere(0.012)] * 3)
+    for seed in range(6):
+        log, tr = synthetic_log(sc, m=50, rng=seed, rigid=True, noise=1e-3)
+        res = identify(log, sc)
+        assert not res.identifiable.any(), (seed, res.summary())
+        assert np.all(res.report.motion_snr < 1.6)
+        log, tr = _one_finger_moving(sc, seed, 1e-3)
+        res = identify(log, sc)
+        assert res.identifiable.tolist() == [True, False, False], (seed, res.summary())
+        assert err(res, tr)[0] < 1e-4 and res.report.motion_snr[0] > 10
+
+
+@pytest.mark.parametrize("known", [True, False])
+def test_coverage_over_seeds_with_noise(known):
+    """20 seeds, 1e-3 noise, cold start: the truth inside the reported 95 % region (χ² with 2 dof in the
+    tangent plane) in 85-99 % of the contacts, whether the noise level is given or not; and no contact is
+    claimed identifiable while more than 3 of its standard deviations off."""
+    from scipy.stats import chi2 as chi2_dist
+
+    sc = scene(3, "rolling_twist", [Sphere(0.012)] * 3)
+    inside, total = 0, 0
+    for seed in range(100, 120):
+        log, tr = synthetic_log(sc, m=40, rng=seed, noise=1e-3, pose_spread=0.03)
+        if not known:
+            log = _strip_cov(log)
+        res = identify(log, sc)
+        for i in np.flatnonzero(res.identifiable):
+            e = res.contact_point_tip[i] - tr["contact_point_tip"][i]
+            d2 = e @ np.linalg.pinv(res.point_cov_tip[i], rcond=1e-8) @ e
+            inside += d2 < chi2_dist.ppf(0.95, 2)
+            total += 1
+            assert d2 < 3.0**2 * 2 or np.linalg.norm(e) < 1e-4, (seed, i, d2)
+    assert total >= 40
+    assert 0.85 <= inside / total <= 0.99, inside / total

@@ -9,6 +9,30 @@ The solver is a Levenberg–Marquardt on the variable-projection objective of :m
 (object twists and contact velocities eliminated per sample), stepping on the unit sphere of ray
 directions, vectorised over a batch of starting points. Without an initial guess it starts from many
 (the cold start, see :func:`cold_start_seeds`).
+
+What the result claims is tested against the noise:
+
+* **goodness of fit**: the cost is compared with what the noise explains, ``σ₀² χ²(dof)``, ``dof`` the
+  residual's degrees of freedom (constraints minus ``2n``). ``σ₀² = 1`` with a given twist covariance;
+  without one, ``σ₀²`` is the white-noise variance of the whitened twists estimated from their
+  high-frequency content (:func:`kincontact.noise.hf_noise_std`, which needs the samples to be a time
+  series; on samples that are not, the estimate errs high and the test only loses power), carried to the
+  residual per sample by the least-squares fit's residual-maker (so that a weighting that hides some
+  components hides their noise too). A cost far
+  above it (wrong scene units or rotations, contacts that roll or slip, a non-rigid object) is
+  :attr:`Status.MODEL_MISFIT` and no contact is claimed identifiable;
+* **covariance**: Gauss–Newton ``σ² (J^T J)^{-1}`` with ``σ²`` the fit's cost per degree of freedom, never
+  below ``σ₀²`` (a given covariance that understates the noise is inflated; a fit to noise that nothing
+  determines overfits, and its cost understates the noise). An estimated ``σ₀²`` more than
+  ``misfit_ratio`` times the cost per degree of freedom is the signal leaking into the high frequencies
+  (samples that are no time series), not noise, and is not used;
+* **relative motion above the noise**: a contact is located by the relative motion at it, and ``J``'s
+  columns of finger ``i`` are linear in that motion's fitted components ``w_i``. Fitted to noise alone
+  they have an energy ``N_i`` of the order ``σ² k_i m`` (``k_i`` free components, ``m`` samples; computed
+  exactly from the least-squares fit's covariance), which makes ``J^T J`` look informative when nothing
+  is there (a rigid grasp with noise). With ``E_i`` the fitted energy, the information of finger ``i`` is
+  therefore scaled by ``(E_i − N_i)/E_i`` (the columns by its square root), and is zero unless ``E_i``
+  exceeds the noise's quantile (``motion_false_alarm``): then the contact is not identifiable.
 """
 
 from __future__ import annotations
@@ -18,10 +42,14 @@ from enum import Enum
 
 import numpy as np
 
+from scipy.stats import chi2
+
+from ._validate import check_options
 from .contact import ContactType, free_basis
 from .errors import InputError
 from .logs import FingertipLog
 from .measure import Evaluation, Problem, evaluate, retract
+from .noise import hf_noise_std
 from .scene import Scene
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
@@ -46,6 +74,7 @@ class Status(str, Enum):
     ZERO_COST = "zero_cost"
     MAX_ITER = "max_iter"
     NOT_IDENTIFIABLE = "not_identifiable"
+    MODEL_MISFIT = "model_misfit"
 
 
 STATUS_MESSAGES = {
@@ -55,6 +84,10 @@ STATUS_MESSAGES = {
     Status.ZERO_COST: "converged: the data are fitted exactly (cost at round-off level)",
     Status.MAX_ITER: "stopped: maximum number of iterations reached before convergence",
     Status.NOT_IDENTIFIABLE: "the data do not determine the contacts (see the identifiability report)",
+    Status.MODEL_MISFIT: (
+        "the model does not fit the data: the cost is far above what the noise explains (scene units or "
+        "rotations wrong, contacts rolling or slipping over the samples, or a non-rigid object?)"
+    ),
 }
 
 
@@ -92,6 +125,17 @@ class IdentifyOptions:
     """Minima whose contact points differ by less than this fraction of the tip size are the same solution."""
     seed: int = 0
     """Random seed of the cold start (the result is deterministic for a given seed)."""
+    misfit_false_alarm: float = 1e-6
+    """The model does not fit when the cost exceeds the noise's χ²(dof) quantile at this probability …"""
+    misfit_ratio: float = 3.0
+    """… and is more than this many times the noise's expectation (the noise scale is an approximation:
+    an estimated one, or a covariance floored by :data:`kincontact.measure.COV_FLOOR`)."""
+    motion_false_alarm: float = 1e-3
+    """A finger's fitted relative motion counts as motion (not noise) above the noise's χ² quantile at this
+    probability (module docstring)."""
+
+    def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
+        check_options(self, nonnegative=("step_tol", "cost_tol", "grad_tol", "zero_cost_rtol", "null_rtol", "alt_cost_rtol", "alt_min_distance"), probability=("misfit_false_alarm", "motion_false_alarm"), from_zero=("seed", "n_refine"))
 
 
 @dataclass(frozen=True)
@@ -124,6 +168,14 @@ class IdentifiabilityReport:
     total_rank: int
     identifiable: np.ndarray
     notes: tuple[str, ...] = ()
+    fit_ratio: float = float("nan")
+    """The cost over what the noise explains (``σ₀² dof``; about 1 when the model fits); NaN when the noise is unknown."""
+    noise_source: str = "unknown"
+    """Where ``σ₀²`` comes from: ``"given"`` (the log's ``twist_cov``), ``"estimated"`` (the twists'
+    high-frequency content), ``"unreliable"`` (that estimate is far above the cost per degree of freedom: the
+    signal, not noise; the scale is the fit's own) or ``"unknown"`` (too few samples: the fit is not tested)."""
+    motion_snr: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """``(n,)``: each finger's fitted relative-motion energy over what noise alone gives (1: no motion seen)."""
 
 
 @dataclass(frozen=True)
@@ -138,7 +190,8 @@ class IdentificationResult:
     - ``contact_velocity (m, n, 6)``: the relative twist of object w.r.t. finger in the contact (Gauss)
       frame, (v, ω), ``LOCAL`` (the paper's ``v_c``; zero in the constrained components);
     - ``cost``: the weighted inconsistency (eq. 9's objective), dimensionless with a given covariance,
-      (rad/s)² with the default weighting; ``noise_variance``: the estimated (or given, then 1) variance scale;
+      (rad/s)² with the default weighting; ``noise_variance``: the variance scale ``σ²`` of the covariances
+      (the cost per degree of freedom; with a given covariance at least 1);
     - ``u_cov (n, 2, 2)`` rad² (NaN at the apex, where the chart is singular), ``point_cov_tip (n, 3, 3)`` m²;
     - ``identifiable (n,)``; ``status``, ``message``, ``iterations``; ``report``; ``trace`` (cost per iteration).
     """
@@ -187,6 +240,8 @@ class IdentificationResult:
             "singular_values": self.report.singular_values,
             "constraints_per_sample": np.array(self.report.constraints_per_sample),
             "total_rank": np.array(self.report.total_rank),
+            "fit_ratio": np.array(self.report.fit_ratio),
+            "motion_snr": self.report.motion_snr,
             "alternative_u": np.array([a.u for a in alts]) if alts else np.zeros((0, len(self.finger_names), 2)),
             "alternative_cost": np.array([a.cost for a in alts]),
             "trace": self.trace,
@@ -196,7 +251,8 @@ class IdentificationResult:
         """A readable summary table."""
         lines = [
             f"status: {self.status.value} ({self.message}) after {self.iterations} iterations",
-            f"cost: {self.cost:.3e}   samples: {self.contact_point_world.shape[0]}   "
+            f"cost: {self.cost:.3e} ({self.report.fit_ratio:.3g} × the noise's, noise {self.report.noise_source})   "
+            f"samples: {self.contact_point_world.shape[0]}   "
             f"constraints/sample: {self.report.constraints_per_sample}   rank: {self.report.total_rank}/{2 * len(self.finger_names)}",
             f"{'finger':>16} {'lon[deg]':>9} {'colat[deg]':>10} {'x_tip[mm]':>9} {'y_tip[mm]':>9} {'z_tip[mm]':>9} {'std[mm]':>8} identifiable",
         ]
@@ -484,11 +540,40 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     ev = evaluate(problem, s[None], exact_rank=True)
     JtJ = ev.JtJ[0]
     energy = max(problem.energy, np.finfo(float).tiny)
-    # noise variance: given covariance -> 1; otherwise from the residual
     resid_dim = int(np.sum(6 * n - sum(ct.n_free for ct in sc.contact_types) - ev.rank[0]))
     dof = max(resid_dim - 2 * n, 1)
     known = log.twist_cov is not None
-    sigma2 = 1.0 if known else float(cost) / dof
+    ops = _fit_operators(problem, ev)
+    # what the noise explains: sigma0^2 dof (given covariance: sigma0^2 = 1; otherwise the residual-maker
+    # I - X C X^T applied to the twists' high-frequency variances, per sample, over the s-fit's dof)
+    if known:
+        sigma0_2, noise_src = 1.0, "given"
+    else:
+        var = _twist_noise_variances(problem)
+        if var is None:
+            sigma0_2, noise_src = float("nan"), "unknown"
+        else:
+            X, C = ops[0], ops[1]
+            hat = np.einsum("mij,mjk,mlk->mil", X, C, X)  # (m, 6n, 6n)
+            expected = float(np.sum((1.0 - np.einsum("mii->mi", hat)) * var.reshape(1, -1)))
+            sigma0_2, noise_src = expected / max(resid_dim, 1), "estimated"
+    fit_ratio = float(cost) / (sigma0_2 * dof) if np.isfinite(sigma0_2) else float("nan")
+    misfit = bool(
+        np.isfinite(sigma0_2)
+        and fit_ratio > options.misfit_ratio
+        and chi2.sf(float(cost) / sigma0_2, dof) < options.misfit_false_alarm
+    )
+    # the covariances' scale: the fit's cost per degree of freedom, at least the noise's (a fit to noise that
+    # nothing determines overfits); an estimated noise far above the cost is the signal leaking into the
+    # high frequencies (samples that are no time series), not noise
+    fit_s2 = float(cost) / dof
+    if not known and np.isfinite(sigma0_2) and sigma0_2 > options.misfit_ratio * fit_s2:
+        noise_src = "unreliable"
+    sigma2 = max(fit_s2, sigma0_2) if noise_src in ("given", "estimated") else fit_s2
+    # information of each finger scaled by the part of its fitted relative motion the noise does not explain
+    snr, keep = _motion_above_noise(problem, ev, ops, sigma2, options.motion_false_alarm)
+    Dk = np.repeat(np.sqrt(keep), 2)
+    JtJ = JtJ * Dk[:, None] * Dk[None, :]
     lam, Q = np.linalg.eigh(JtJ)
     lam, Q = lam[::-1], Q[:, ::-1]
     sv = np.sqrt(np.maximum(lam, 0.0))
@@ -556,7 +641,15 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     total_rank = int(np.sum(lam > options.null_rtol * energy))
     notes = []
     st = status
-    if not ident.all():
+    for i in np.flatnonzero(keep == 0.0):
+        notes.append(f"{sc.finger_names[i]}: no relative motion above the noise at this contact")
+    if misfit:
+        ident[:] = False
+        point_cov[:] = np.inf
+        u_cov[:] = np.inf
+        st = Status.MODEL_MISFIT
+        notes.append(f"model does not fit: the cost is {fit_ratio:.3g} times what the noise ({noise_src}) explains")
+    elif not ident.all():
         if not ident.any():
             st = Status.NOT_IDENTIFIABLE
         bad = [sc.finger_names[i] for i in range(n) if not ident[i]]
@@ -590,9 +683,66 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
         status=st,
         message=STATUS_MESSAGES[st] + (" (cold start)" if cold else ""),
         iterations=int(iters),
-        report=IdentifiabilityReport(sv, Q, np.array(point_dirs).reshape(-1, n, 3), tuple(alts), cps, total_rank, ident, tuple(notes)),
+        report=IdentifiabilityReport(
+            sv, Q, np.array(point_dirs).reshape(-1, n, 3), tuple(alts), cps, total_rank, ident, tuple(notes), fit_ratio, noise_src, snr
+        ),
         trace=np.asarray(trace),
     )
+
+
+def _twist_noise_variances(problem: Problem) -> np.ndarray | None:
+    """White-noise variances ``(n, 6)`` of the whitened twist components from their high-frequency content
+    (:func:`kincontact.noise.hf_noise_std`); None with too few samples. Floored at 1e-12 of the mean
+    whitened energy per component (round-off)."""
+    m, n = problem.m, problem.n
+    est = hf_noise_std(problem.z.reshape(m, -1)) if m >= 12 else np.full(6 * n, np.nan)
+    if not np.any(np.isfinite(est)):
+        return None
+    floor = max(1e-12 * problem.energy / max(problem.z.size, 1), np.finfo(float).tiny)
+    var = np.where(np.isfinite(est), est**2, np.nanmean(est**2))
+    return np.maximum(var, floor).reshape(n, 6)
+
+
+def _fit_operators(problem: Problem, ev: Evaluation):
+    """Per sample the least-squares design ``X (m, 6n, p)`` of object twist and contact velocities together
+    (whitened), ``C = (X^T X)^+``, the fingers' whitened free bases ``B_i (m, 6, k_i)`` and the column
+    offsets of each finger's contact velocities in ``X``."""
+    sc = problem.scene
+    m, n = problem.m, problem.n
+    ks = [ct.n_free for ct in sc.contact_types]
+    off = np.concatenate([[6], 6 + np.cumsum(ks)]).astype(int)
+    X = np.zeros((m, 6 * n, off[-1]))
+    B = []
+    for i, ct in enumerate(sc.contact_types):
+        Bi = problem.W[:, i] @ free_basis(ct, ev.d[0, :, i], ev.normal[0, :, i])  # (m, 6, k)
+        B.append(Bi)
+        X[:, 6 * i : 6 * i + 6, :6] = problem.A[:, i]
+        X[:, 6 * i : 6 * i + 6, off[i] : off[i + 1]] = Bi
+    C = np.linalg.pinv(np.swapaxes(X, -1, -2) @ X, rcond=1e-10, hermitian=True)
+    return X, C, B, off
+
+
+def _motion_above_noise(problem: Problem, ev: Evaluation, ops, sigma2: float, false_alarm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per finger: the whitened energy ``E_i`` of the fitted relative motion over its expectation ``N_i``
+    under noise alone, and the factor ``(E_i − N_i)/E_i`` on the finger's information (0 when ``E_i`` is
+    below the noise's quantile at ``false_alarm``, a χ²(k_i m) scaled to the mean ``N_i``).
+
+    ``N_i = σ² Σ_j tr(B_ij C_ij B_ijᵀ)``: per sample the fitted ``B_i w_i`` is linear in the whitened
+    twists, ``C`` the covariance (over ``σ²``) of the least-squares fit of object twist and contact
+    velocities together (the object twist's error leaks into every finger's fitted motion)."""
+    _, C, B, off = ops
+    m, n = problem.m, problem.n
+    snr = np.zeros(n)
+    keep = np.zeros(n)
+    for i, ct in enumerate(problem.scene.contact_types):
+        energy = float(np.sum(np.einsum("mij,mj->mi", B[i], ev.w[i][0]) ** 2))
+        Cii = C[:, off[i] : off[i + 1], off[i] : off[i + 1]]
+        noise = sigma2 * float(np.einsum("mij,mjk,mik->", B[i], Cii, B[i]))
+        k = ct.n_free * m
+        snr[i] = energy / max(noise, np.finfo(float).tiny)
+        if noise <= 0 or energy > chi2.isf(false_alarm, k) / k * noise:
+            keep[i] = max(energy - noise, 0.0) / max(energy, np.finfo(float).tiny)
+    return snr, keep
 
 
 def _contact_velocities(problem: Problem, ev: Evaluation, s: np.ndarray) -> np.ndarray:
