@@ -5,29 +5,78 @@ Conventions (frames, twists (v, ω), units, surface parameters): ``docs/conventi
 :mod:`kincontact.conventions`. Heavy parts (Pinocchio, MuJoCo, ROS 2 bags) are imported lazily.
 """
 
-from typing import TYPE_CHECKING
+import importlib
+import sys
+import types
 
 from ._version import __version__ as __version__
 
-if TYPE_CHECKING:  # type checkers and IDEs see every public name
-    from .api import *  # noqa: F403
+# Public name -> the submodule that defines it. The names are loaded on first use (PEP 562), so that
+# ``import kincontact`` -- and the command line's --help and error messages -- do not pay seconds for
+# scipy.stats, numba and the estimators before they are needed. Add public names here.
+_PUBLIC = {
+    "ContactType": "contact",
+    "adjoint": "contact",
+    "contact_jacobian": "contact",
+    "free_basis": "contact",
+    "rolling_rates": "contact",
+    "KinContactError": "errors",
+    "InputError": "errors",
+    "ModelError": "errors",
+    "MissingDependencyError": "errors",
+    "IdentificationError": "errors",
+    "Hand": "hands",
+    "identify": "identify",
+    "IdentifyOptions": "identify",
+    "IdentificationResult": "identify",
+    "Status": "identify",
+    "landscape": "landscape",
+    "Landscape": "landscape",
+    "FingertipLog": "logs",
+    "JointLog": "logs",
+    "Observer": "observer",
+    "ObserverOptions": "observer",
+    "ObserverResult": "observer",
+    "Estimate": "observer",
+    "observe": "observer",
+    "estimate_window": "window",
+    "WindowOptions": "window",
+    "Scene": "scene",
+    "solvability": "solvability",
+    "Surface": "surfaces",
+    "Sphere": "surfaces",
+    "Ellipsoid": "surfaces",
+    "Capsule": "surfaces",
+    "ImplicitSurface": "surfaces",
+    "synthetic_log": "synthetic",
+    "load_hand": "models",
+}
+
+__all__ = ["__version__", *_PUBLIC]
 
 
 def __getattr__(name: str):
-    # The public names live in kincontact.api, imported on first use (PEP 562): ``import kincontact``
-    # stays cheap, and the command line starts without loading scipy.stats and the estimators.
-    if name == "api":  # the submodule itself, while it is being imported
-        raise AttributeError(name)
-    from . import api
-
-    if name == "__all__" or name in api.__all__:
-        return getattr(api, name)
-    if name in globals():  # a submodule that importing the API attached to the package
-        return globals()[name]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module = _PUBLIC.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # later look-ups are plain attribute reads
+    return value
 
 
 def __dir__() -> list[str]:
-    from . import api
+    return sorted(set(globals()) | set(_PUBLIC))
 
-    return sorted(set(globals()) | set(api.__all__))
+
+class _Package(types.ModuleType):
+    """The package's module type: importing a submodule that shares its name with a public function
+    (``kincontact.identify``, ``kincontact.landscape``, ...) must not replace the function by the module,
+    which the import system would otherwise do by setting the package attribute."""
+
+    def __setattr__(self, name: str, value) -> None:
+        if name in _PUBLIC and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
