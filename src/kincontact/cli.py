@@ -279,19 +279,22 @@ def cmd_observe(args) -> int:
 
 
 def cmd_view(args) -> int:
-    from .view import render_view
+    from .resultplots import load_result
 
     out = Path(args.out)
     _refuse_file(out, args.overwrite)
-    hand = _load_hand(args)
+    if args.topic is not None and args.log is None:
+        raise InputError("--topic is used with --log")
+    result = load_result(args.result)  # cheap checks first, the hand (backend imports) last
     log = None
     if args.log is not None:
         from .io import load_log
 
         log = load_log(args.log, topic=args.topic)
-    elif args.topic is not None:
-        raise InputError("--topic is used with --log")
-    _print(render_view(args.result, out, hand, log=log, overwrite=args.overwrite))
+    hand = _load_hand(args)
+    from .view import render_view
+
+    _print(render_view(result, out, hand, log=log, overwrite=args.overwrite))
     return 0
 
 

@@ -538,8 +538,9 @@ def write_view(path: str | Path, data: dict, overwrite: bool = False) -> Path:
     return p
 
 
-def render_view(result_path: str | Path, out: str | Path, hand: Hand, log: str | Path | JointLog | FingertipLog | None = None, overwrite: bool = False, options: ViewOptions | None = None) -> str:
-    """Read ``result_path`` (``RESULT.npz``), write its 3-D view to ``out`` (HTML); returns a one-line summary.
+def render_view(result_path: str | Path | dict, out: str | Path, hand: Hand, log: str | Path | JointLog | FingertipLog | None = None, overwrite: bool = False, options: ViewOptions | None = None) -> str:
+    """Write the 3-D view (HTML) of a ``RESULT.npz`` (a path, or its arrays from :func:`load_result`) to ``out``;
+    returns a one-line summary.
 
     ``log``: optional log the result came from (a path, or a loaded joint / fingertip log) for the tip
     poses and finger chains (:func:`tip_poses_from_log`).
@@ -547,14 +548,15 @@ def render_view(result_path: str | Path, out: str | Path, hand: Hand, log: str |
     out = Path(out)
     if out.exists() and not overwrite:  # before the work
         raise InputError(f"{out} exists; pass --overwrite")
-    result = load_result(result_path)
+    result = result_path if isinstance(result_path, dict) else load_result(result_path)
+    name = "result" if isinstance(result_path, dict) else Path(result_path).name
     if isinstance(log, (str, Path)):
         from .io import load_log
 
         log = load_log(log)
     opt = options or ViewOptions()
     if opt.title is None:
-        opt = ViewOptions(opt.level, opt.max_frames, opt.surface_resolution, opt.normal_length, f"kincontact: {Path(result_path).name}")
+        opt = ViewOptions(opt.level, opt.max_frames, opt.surface_resolution, opt.normal_length, f"kincontact: {name}")
     data = view_data(result, hand, log, opt)
     write_view(out, data, overwrite=overwrite)
     return f"view: {out} ({out.stat().st_size / 1e6:.2f} MB, {len(data['t'])} of {data['samples']} samples, tips placed {data['placed']})"
