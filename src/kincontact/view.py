@@ -5,7 +5,7 @@ the world, the fingers as lines between their joint axes and the palm between th
 contact points with their 95 % uncertainty ellipses (from ``point_cov_tip``) and their paths, the
 contact normals, the contact polygon and the object twist (arrows at the polygon's centroid), each
 finger coloured by its state (:func:`kincontact.resultplots.finger_states`: grey not in contact, green
-consistent, orange inconsistent). It needs no library and no network: the renderer is about 250 lines of
+consistent, orange inconsistent). It needs no library and no network: the renderer is about 170 lines of
 plain JavaScript on a 2-D canvas (no WebGL), embedded with the data, so the file opens offline in any
 browser and in headless browsers without a GPU.
 
