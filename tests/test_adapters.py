@@ -158,11 +158,11 @@ def test_mjcf_capsule_ellipsoid_sites_couplings_both_backends():
     _fd_check(b, q[0])
 
 
-I = '<inertial><mass value="0.1"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>'
+INERTIAL = '<inertial><mass value="0.1"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>'
 URDF = f"""<robot name="t">
-<link name="base">{I}</link><link name="l1">{I}</link><link name="l2">{I}</link>
-<link name="l3">{I}<collision><origin xyz="0.001 0.002 0.03" rpy="0.1 0.2 0.3"/><geometry><sphere radius="0.01"/></geometry></collision></link>
-<link name="m1">{I}</link><link name="m2">{I}<collision><origin xyz="0 0 0.02"/><geometry><sphere radius="0.008"/></geometry></collision></link>
+<link name="base">{INERTIAL}</link><link name="l1">{INERTIAL}</link><link name="l2">{INERTIAL}</link>
+<link name="l3">{INERTIAL}<collision><origin xyz="0.001 0.002 0.03" rpy="0.1 0.2 0.3"/><geometry><sphere radius="0.01"/></geometry></collision></link>
+<link name="m1">{INERTIAL}</link><link name="m2">{INERTIAL}<collision><origin xyz="0 0 0.02"/><geometry><sphere radius="0.008"/></geometry></collision></link>
 <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0.02 0.01" rpy="0.3 0 0.1"/><axis xyz="0 0 1"/><limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
 <joint name="j2" type="continuous"><parent link="l1"/><child link="l2"/><origin xyz="0 0 0.04"/><axis xyz="0 1 0"/></joint>
 <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/><origin xyz="0 0 0.03"/><axis xyz="0 1 0"/><limit lower="-2" upper="2" effort="1" velocity="1"/><mimic joint="j2" multiplier="0.7" offset="0.1"/></joint>

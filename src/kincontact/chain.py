@@ -428,7 +428,7 @@ class ChainHand(Hand):
         :class:`~kincontact.errors.ModelError` otherwise). Parsers recompute the matrices from the angles,
         so poses agree with this class to a few 1e-16.
         """
-        L = [f'<?xml version="1.0"?>', f'<robot name="{self.name}">', '  <link name="palm"/>']
+        L = ['<?xml version="1.0"?>', f'<robot name="{self.name}">', '  <link name="palm"/>']
 
         def origin(R, p):
             rpy = matrix_to_rpy(R)

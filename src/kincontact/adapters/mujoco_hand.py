@@ -42,8 +42,8 @@ from ..errors import InputError, ModelError
 from ..hands import Hand
 from ..surfaces import Surface
 from . import (
-    EvaluatingHand,
     Coupling,
+    EvaluatingHand,
     JointMap,
     ModelSource,
     aliases_of,

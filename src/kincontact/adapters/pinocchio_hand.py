@@ -42,8 +42,8 @@ from ..errors import InputError, ModelError
 from ..hands import Hand
 from ..surfaces import Surface
 from . import (
-    EvaluatingHand,
     Coupling,
+    EvaluatingHand,
     JointMap,
     ModelSource,
     aliases_of,
@@ -236,8 +236,9 @@ class PinocchioHand(EvaluatingHand, Hand):
         """Compare joints, body and site placements with MuJoCo's compiler (when installed), at the zero
         joint angles: what Pinocchio's importer reads differently from MuJoCo is refused, not used."""
         try:
-            from .mujoco_hand import compile_model
             import mujoco
+
+            from .mujoco_hand import compile_model
         except ImportError:
             return
         mm = compile_model(self.source)
@@ -270,7 +271,6 @@ class PinocchioHand(EvaluatingHand, Hand):
 
     # ------------------------------------------------------------------------------------------------
     def _tip_geometry(self, fid, where, frame_name):
-        pin = self._pin
         m = self.model
         f = m.frames[fid]
         if self.geom is None:
