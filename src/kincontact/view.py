@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -538,7 +538,14 @@ def write_view(path: str | Path, data: dict, overwrite: bool = False) -> Path:
     return p
 
 
-def render_view(result_path: str | Path | dict, out: str | Path, hand: Hand, log: str | Path | JointLog | FingertipLog | None = None, overwrite: bool = False, options: ViewOptions | None = None) -> str:
+def render_view(
+    result_path: str | Path | dict,
+    out: str | Path,
+    hand: Hand,
+    log: str | Path | JointLog | FingertipLog | None = None,
+    overwrite: bool = False,
+    options: ViewOptions | None = None,
+) -> str:
     """Write the 3-D view (HTML) of a ``RESULT.npz`` (a path, or its arrays from :func:`load_result`) to ``out``;
     returns a one-line summary.
 
@@ -556,7 +563,7 @@ def render_view(result_path: str | Path | dict, out: str | Path, hand: Hand, log
         log = load_log(log)
     opt = options or ViewOptions()
     if opt.title is None:
-        opt = ViewOptions(opt.level, opt.max_frames, opt.surface_resolution, opt.normal_length, f"kincontact: {name}")
+        opt = replace(opt, title=f"kincontact: {name}")
     data = view_data(result, hand, log, opt)
     write_view(out, data, overwrite=overwrite)
     return f"view: {out} ({out.stat().st_size / 1e6:.2f} MB, {len(data['t'])} of {data['samples']} samples, tips placed {data['placed']})"
