@@ -75,7 +75,7 @@ def read_tips(tips, resolve_model: bool = True) -> dict:
     "couplings": [Coupling], "joint_order": list | None, "model": Path | str | None, "description": str |
     None}``. ``model`` is resolved (relative to the tips file; ``example-robot-data:`` prefix) and checked
     to exist only if ``resolve_model``; else it is the file's text (``None`` if absent)."""
-    from .adapters import Coupling, tip_spec_from_dict, tip_specs
+    from .adapters import Coupling, TipSpec, tip_spec_from_dict, tip_specs
 
     base = None
     if isinstance(tips, (str, Path)):
@@ -93,7 +93,7 @@ def read_tips(tips, resolve_model: bool = True) -> dict:
     elif isinstance(tips, dict):
         data, where = tips, "tips"
     elif isinstance(tips, (list, tuple)):
-        data, where = {"finger": [t if isinstance(t, dict) else {"frame": str(t)} for t in tips]}, "tips"
+        data, where = {"finger": [t if isinstance(t, (dict, TipSpec)) else {"frame": str(t)} for t in tips]}, "tips"
     else:
         raise InputError(f"tips: expected a TOML file, a dict or a list of frame names, got {type(tips).__name__}")
     unknown = set(data) - set(_TOP_KEYS)
@@ -102,7 +102,7 @@ def read_tips(tips, resolve_model: bool = True) -> dict:
     fingers = data.get("finger")
     if not isinstance(fingers, list) or not fingers:
         raise InputError(f"{where}: no [[finger]] tables")
-    specs = tip_specs([tip_spec_from_dict(f, f"{where}, finger {k}") for k, f in enumerate(fingers)])
+    specs = tip_specs([f if isinstance(f, TipSpec) else tip_spec_from_dict(f, f"{where}, finger {k}") for k, f in enumerate(fingers)])
     couplings = []
     for k, c in enumerate(data.get("coupling", [])):
         w = f"{where}, coupling {k}"
