@@ -105,3 +105,48 @@ def test_hand_drive_rolls_without_slip():
     assert np.nanmax(truth["slip_speed"][inc]) < 5e-3
     assert np.all(np.nanmax(rolling_distance(truth), axis=0) > 2.0e-3)
     assert truth["penetration"][inc].max() < 0.4e-3
+
+
+def test_ellipsoid_closest_point_against_brute_force():
+    """surface_gap on an ellipsoid: the closest point is the minimum distance over the surface (dense sampling)."""
+    from kincontact.physics import surface_gap
+
+    a = np.array([0.048, 0.036, 0.030])
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 721), np.linspace(0, np.pi, 361))
+    S = np.stack([a[0] * np.cos(u) * np.sin(v), a[1] * np.sin(u) * np.sin(v), a[2] * np.cos(v)], -1).reshape(-1, 3)
+    rng = np.random.default_rng(3)
+    R = np.linalg.qr(rng.normal(size=(3, 3)))[0] * np.sign(np.linalg.det(np.linalg.qr(rng.normal(size=(3, 3)))[0]))
+    c = np.array([0.1, 0.0, 0.02])
+    for x_local in ([0.03, 0.01, 0.05], [-0.02, 0.05, -0.01], [0.01, -0.005, 0.02]):  # the last one inside
+        x = c + R @ np.asarray(x_local)
+        nrm, gap = surface_gap(("ellipsoid", a), c, R, x)
+        d = np.linalg.norm(S - np.asarray(x_local), axis=-1)
+        inside = np.sum((np.asarray(x_local) / a) ** 2) < 1
+        assert gap + TIP_RADIUS == pytest.approx(-d.min() if inside else d.min(), abs=2e-5)
+        p = S[np.argmin(d)]
+        to_p = R @ (p - np.asarray(x_local))
+        assert np.dot(nrm, to_p / np.linalg.norm(to_p)) * (-1 if inside else 1) > 0.999
+
+
+@pytest.mark.parametrize("obj", ["cylinder", "ellipsoid"])
+def test_new_objects_hold_and_roll(obj):
+    """A cylinder (curved side) and an ellipsoid: the solved grasp holds every tip on, the contacts roll, the
+    truth lies on the tip sphere."""
+    _, truth = simulate_allegro(obj, duration=2.5, seed=0, progress=False)
+    inc = truth["in_contact"]
+    assert inc.mean(axis=0).min() > 0.95
+    assert np.all(np.nanmax(rolling_distance(truth), axis=0) > 2.0e-3)
+    pt = truth["contact_point_tip"][inc]
+    assert np.all(np.abs(np.linalg.norm(pt, axis=-1) - TIP_RADIUS) <= truth["penetration"][inc] + 1e-7)
+
+
+def test_finger_gap_lifts_off_and_returns():
+    """finger_gap: the ring finger held 15 mm off never touches; the index finger's lift-off at 30 mm/s loses
+    its contact within ~50 ms of the start and regains it after the return; the others stay on."""
+    gaps = {2: [(0.0, 0.015)], 0: [(0.8, 0.0), (1.1, 0.009), (1.3, 0.009), (1.6, 0.0)]}
+    log, truth = simulate_allegro("sphere", duration=3.0, seed=0, progress=False, finger_gap=gaps)
+    t, inc = log.t, truth["in_contact"]
+    assert not inc[:, 2].any() and inc[:, [1, 3]].mean() > 0.97
+    assert inc[t < 0.8, 0].all() and not inc[(t > 0.85) & (t < 1.55), 0].any() and inc[t > 1.8, 0].all()
+    assert truth["gap_target"][np.argmin(np.abs(t - 1.2)), 0] == pytest.approx(0.009)
+    assert truth["gap_target"][:, 2] == pytest.approx(0.015)

@@ -85,11 +85,30 @@ import numpy as np
 from .errors import InputError
 from .logs import JointLog
 
-__all__ = ["ALLEGRO_GRASP", "build_scene", "simulate_allegro", "validate", "run_validation", "rolling_distance", "observer_options", "window_options", "facing_guess"]
+__all__ = [
+    "ALLEGRO_GRASP",
+    "DEFAULT_SIZE",
+    "OBJECTS",
+    "build_scene",
+    "facing_guess",
+    "observer_options",
+    "references",
+    "rolling_distance",
+    "run_validation",
+    "simulate_allegro",
+    "surface_gap",
+    "validate",
+    "window_options",
+]
 
 TIP_LINKS = ("link_3.0_tip", "link_7.0_tip", "link_11.0_tip", "link_15.0_tip")
 TIP_RADIUS = 0.012
 OBJECT_RADIUS = 0.035
+#: the object kinds of the scene (:func:`build_scene`)
+OBJECTS = ("sphere", "box", "cylinder", "ellipsoid")
+#: default sizes (m) of the objects other than the legacy sphere / box: cylinder (radius, half length; axis along
+#: the grasp's finger row, world y: the tips touch its curved side), ellipsoid semi-axes (ratio 1.6)
+DEFAULT_SIZE = dict(cylinder=(0.035, 0.06), ellipsoid=(0.048, 0.036, 0.030))
 #: a precision grasp of a sphere of radius 35 mm centred at ALLEGRO_OBJECT_POS (palm frame): contacts at
 #: 45° from the tip apex towards the palm side, joints well inside their limits (found by least squares)
 ALLEGRO_GRASP = np.array(
@@ -100,7 +119,12 @@ ALLEGRO_OBJECT_POS = np.array([0.1321, 0.0002, 0.0015])
 FOLLOW_DRIVE_SCENE = dict(weld_timeconst=0.01, weld_torquescale=1.0, grip_force=(3.0, 3.0, 3.0, 9.0), kp=3.0, kv=0.1, friction=3.0, torsion=0.005, rolling=1e-5, box_half=(0.045, 0.045, 0.026))
 #: motion defaults of the follow drive per object: rotation amplitudes (rad) about e1 / e2 of the figure eight, and
 #: translation amplitudes (m) along e1, e2 and the grasp axis (the box rolls more per radian: smaller angles)
-FOLLOW_DRIVE_MOTION = dict(sphere=dict(amplitude=(0.15, 0.35), shift=(0.002, 0.003, 0.0015)), box=dict(amplitude=(0.12, 0.28), shift=(0.002, 0.003, 0.0015)))
+FOLLOW_DRIVE_MOTION = dict(
+    sphere=dict(amplitude=(0.15, 0.35), shift=(0.002, 0.003, 0.0015)),
+    box=dict(amplitude=(0.12, 0.28), shift=(0.002, 0.003, 0.0015)),
+    cylinder=dict(amplitude=(0.15, 0.35), shift=(0.002, 0.003, 0.0015)),
+    ellipsoid=dict(amplitude=(0.15, 0.35), shift=(0.002, 0.003, 0.0015)),
+)
 #: scene options of the hand-driven motion (``simulate_allegro(drive="hand")``)
 HAND_DRIVE_SCENE = dict(weld_timeconst=0.02, weld_torquescale=0.0, grip_force=(3.0, 3.0, 3.0, 9.0), kp=3.0, kv=0.1, friction=3.0, box_half=(0.045, 0.045, 0.026))
 
@@ -111,7 +135,7 @@ def _allegro_path() -> Path:
     return example_robot_data_dir() / "allegro_hand_description/urdf/allegro_right_hand.urdf"
 
 
-def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.005, mass: float = 0.05, gravcomp: bool = True, grip_force=None, torsion: float = 0.005, rolling: float = 1e-5, condim: int = 6, impratio: float = 10.0, contact_solref: float = 0.004, weld_torquescale: float = 1.0, box_half=(0.026, 0.045, 0.026)):
+def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.005, mass: float = 0.05, gravcomp: bool = True, grip_force=None, torsion: float = 0.005, rolling: float = 1e-5, condim: int = 6, impratio: float = 10.0, contact_solref: float = 0.004, weld_torquescale: float = 1.0, box_half=(0.026, 0.045, 0.026), size=None):
     """The MJCF text of the scene and a dict of facts (object geometry, grasp, servo targets).
 
     ``grip_force`` (N): if given, the servo targets push each tip along its contact normal with this force
@@ -120,14 +144,24 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     rolling friction (m), ``condim``, ``impratio`` and ``contact_solref`` (s) of the tip-object contacts.
     ``grip_force`` may be one value per tip (index, middle, ring, thumb). ``weld_torquescale``: the
     rotational part of the object-mocap weld (0: the weld holds the position only). ``box_half``: the
-    box's half extents (m). :func:`simulate_allegro` overrides the defaults with :data:`FOLLOW_DRIVE_SCENE`
+    box's half extents (m). ``object`` is one of :data:`OBJECTS`; ``size`` (m): the sphere's radius (default
+    :data:`OBJECT_RADIUS`), the box's half extents (default ``box_half``), the cylinder's (radius, half
+    length) or the ellipsoid's semi-axes (defaults :data:`DEFAULT_SIZE`); an object other than the legacy
+    sphere / box (``size`` given, or a cylinder / ellipsoid) gets a grasp solved to touch it at rest
+    (``info["grasp"]``, :func:`_solve_grasp`) instead of :data:`ALLEGRO_GRASP`. :func:`simulate_allegro` overrides the defaults with :data:`FOLLOW_DRIVE_SCENE`
     (``drive="follow"``, its default) or :data:`HAND_DRIVE_SCENE` (``drive="hand"``)."""
     from .adapters import read_model, require
     from .adapters.mujoco_hand import urdf_for_mujoco
 
     mujoco = require("mujoco", "mujoco")
-    if object not in ("sphere", "box"):
-        raise InputError(f"object: expected 'sphere' or 'box', got {object!r}")
+    if object not in OBJECTS:
+        raise InputError(f"object: expected one of {', '.join(OBJECTS)}, got {object!r}")
+    legacy = size is None and object in ("sphere", "box")
+    if size is None:
+        size = (OBJECT_RADIUS,) if object == "sphere" else box_half if object == "box" else DEFAULT_SIZE[object]
+    size = tuple(float(v) for v in np.atleast_1d(np.asarray(size, float)))
+    if len(size) != {"sphere": 1, "box": 3, "cylinder": 2, "ellipsoid": 3}[object] or min(size) <= 0:
+        raise InputError(f"size: bad size {size} for a {object}")
     src = read_model(_allegro_path())
     spec = mujoco.MjSpec.from_string(urdf_for_mujoco(src))
     spec.compile()
@@ -165,12 +199,18 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     ET.SubElement(obj, "freejoint", name="object_free")
     geom_kw = dict(name="object_geom", contype="1", conaffinity="2", condim=f"{condim}", friction=f"{friction} {torsion} {rolling}", mass=f"{mass}", rgba="0.8 0.3 0.2 0.6")
     if object == "sphere":
-        ET.SubElement(obj, "geom", type="sphere", size=f"{OBJECT_RADIUS}", **geom_kw)
-        half = np.full(3, OBJECT_RADIUS)
-    else:
-        # faces along world x (fingers on the -x side, thumb... all contacts roughly along ±x / ±z)
-        half = np.asarray(box_half, float)
+        ET.SubElement(obj, "geom", type="sphere", size=f"{size[0]}", **geom_kw)
+        half = np.full(3, size[0])
+    elif object == "box":
+        # the fingers on the +z face, the thumb on the -z face (contacts at x ~ -24 / -11 mm, y within +-37 mm)
+        half = np.asarray(size, float)
         ET.SubElement(obj, "geom", type="box", size=" ".join(map(str, half)), **geom_kw)
+    elif object == "cylinder":  # MuJoCo's cylinder axis is the geom's z: turned onto the body's y
+        half = np.array([size[0], size[1], size[0]])
+        ET.SubElement(obj, "geom", type="cylinder", size=f"{size[0]} {size[1]}", quat="0.7071067811865476 -0.7071067811865476 0 0", **geom_kw)
+    else:
+        half = np.asarray(size, float)
+        ET.SubElement(obj, "geom", type="ellipsoid", size=" ".join(map(str, half)), **geom_kw)
     tgt = ET.SubElement(wb, "body", name="target", mocap="true", pos=" ".join(map(str, c)))
     ET.SubElement(tgt, "site", name="target_site", size="0.004")
     eq = ET.SubElement(root, "equality")
@@ -191,8 +231,11 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     target = ALLEGRO_GRASP.copy()
     flex = [i for i in range(16) if i not in (0, 4, 8, 12)]
     target[flex] += squeeze
-    info = dict(object=object, half_extents=half, object_pos=c.copy(), joints=joints, tip_geoms=tip_geoms, ctrl=target, kp=kp, kv=kv)
+    info = dict(object=object, half_extents=half, shape=(object, size), object_pos=c.copy(), joints=joints, tip_geoms=tip_geoms, ctrl=target, kp=kp, kv=kv, grasp=ALLEGRO_GRASP.copy())
     xml = ET.tostring(root, encoding="unicode")
+    if not legacy:
+        info["grasp"] = _solve_grasp(mujoco.MjModel.from_xml_string(xml), info)
+        info["ctrl"] = info["grasp"] + (target - ALLEGRO_GRASP)
     info["grip_force"] = grip_force
     if grip_force is not None:
         info["ctrl"] = _normal_targets(mujoco.MjModel.from_xml_string(xml), info, grip_force, kp)
@@ -210,33 +253,115 @@ def _normal_targets(m, info, force: float, kp: float) -> np.ndarray:
     d = mujoco.MjData(m)
     jq = np.array([m.jnt_qposadr[m.joint(n).id] for n in info["joints"]])
     jv = np.array([m.jnt_dofadr[m.joint(n).id] for n in info["joints"]])
-    d.qpos[jq] = ALLEGRO_GRASP
+    d.qpos[jq] = info["grasp"]
     mujoco.mj_forward(m, d)
     tips = [m.geom(g).id for g in info["tip_geoms"]]
-    return ALLEGRO_GRASP + _grip_torque(m, d, tips, info["object"], info["object_pos"], np.eye(3), info["half_extents"], force)[jv] / kp
+    return info["grasp"] + _grip_torque(m, d, tips, info["shape"], info["object_pos"], np.eye(3), force)[jv] / kp
 
 
-def _grip_torque(m, d, tip_geoms, object, c, R, half, force: float) -> np.ndarray:
-    """Joint torques ``(nv,)`` pushing every tip along the normal into the object (centre ``c``, rotation
-    ``R``) with ``force`` N: ``sum_i J_i^T (force n_i)`` at the tip point facing the object."""
+def _grip_torque(m, d, tip_geoms, shape, c, R, force, scale=None) -> np.ndarray:
+    """Joint torques ``(nv,)`` pushing every tip along the normal into the object (``shape`` = (kind,
+    size), centre ``c``, rotation ``R``) with ``force`` N: ``sum_i J_i^T (force n_i)`` at the tip point
+    facing the object; ``scale (n,)`` optional factors per tip (0: the tip does not push)."""
     import mujoco
 
     tau = np.zeros(m.nv)
     jp = np.zeros((3, m.nv))
     forces = np.broadcast_to(np.asarray(force, float), (len(tip_geoms),))
+    if scale is not None:
+        forces = forces * np.asarray(scale, float)
     for g, f in zip(tip_geoms, forces):
         x = d.geom_xpos[g]
-        if object == "sphere":
-            nrm = c - x
-        else:  # towards the closest point of the box
-            xl = R.T @ (x - c)
-            nrm = R @ (np.clip(xl, -half, half) - xl)
-            if np.linalg.norm(nrm) < 1e-9:
-                nrm = c - x
-        nrm = nrm / np.linalg.norm(nrm)
+        nrm, _ = surface_gap(shape, c, R, x)
         mujoco.mj_jac(m, d, jp, None, x + TIP_RADIUS * nrm, m.geom_bodyid[g])
         tau += jp.T @ (f * nrm)
     return tau
+
+
+def _ellipsoid_closest(a: np.ndarray, y: np.ndarray):
+    """Closest point ``p`` on the ellipsoid ``sum (p_i / a_i)^2 = 1`` to ``y`` (body frame) and the signed
+    distance (> 0 outside): ``p_i = a_i^2 y_i / (a_i^2 + t)`` with ``t`` the root of
+    ``sum (a_i y_i / (a_i^2 + t))^2 = 1``, by Newton's method from a start left of the root (the function
+    is convex and decreasing there, so the iterates rise monotonically to it)."""
+    a2 = a * a
+    k = int(np.argmin(a))
+    t = max(-a2[k] + a[k] * max(abs(y[k]), 1e-9), float(np.max(-a2 + a * np.abs(y))))
+    for _ in range(50):
+        r = a * y / (a2 + t)
+        f = r @ r - 1.0
+        df = -2.0 * np.sum(r * r / (a2 + t))
+        step = f / df
+        t -= step
+        if abs(step) < 1e-14:
+            break
+    p = a2 * y / (a2 + t)
+    return p, float(np.sign(t) * np.linalg.norm(y - p))
+
+
+def surface_gap(shape, c, R, x):
+    """Unit normal ``(3,)`` from a tip-sphere centre ``x`` (world) into the object, and the gap (m) between
+    the tip surface and the object surface (< 0: penetration). ``shape = (kind, size)``: ``("sphere", (r,))``,
+    ``("box", half extents)``, ``("cylinder", (r, half length))`` (axis along the object's y) or
+    ``("ellipsoid", semi-axes)``; the object at centre ``c`` with rotation ``R`` (world)."""
+    kind, size = shape
+    size = np.asarray(size, float)
+    if kind == "sphere":
+        nrm = c - x
+        gap = np.linalg.norm(nrm) - (size[0] + TIP_RADIUS)
+    elif kind == "box":
+        xl = R.T @ (x - c)
+        nrm = R @ (np.clip(xl, -size, size) - xl)
+        gap = np.linalg.norm(nrm) - TIP_RADIUS
+        if np.linalg.norm(nrm) < 1e-9:  # the centre inside the box: the nearest face
+            k = int(np.argmin(size - np.abs(xl)))
+            nrm = -R[:, k] * np.sign(xl[k])
+            gap = -(size[k] - abs(xl[k])) - TIP_RADIUS
+    elif kind == "cylinder":
+        xl = R.T @ (x - c)
+        rad = np.array([xl[0], 0.0, xl[2]])
+        nrm = -(R @ rad)
+        gap = np.linalg.norm(rad) - size[0] - TIP_RADIUS
+    elif kind == "ellipsoid":
+        xl = R.T @ (x - c)
+        p, sd = _ellipsoid_closest(size, xl)
+        nrm = -(R @ (p / size**2))  # minus the outward normal at the closest point
+        gap = sd - TIP_RADIUS
+    else:
+        raise InputError(f"object: expected one of {', '.join(OBJECTS)}, got {kind!r}")
+    return nrm / np.linalg.norm(nrm), float(gap)
+
+
+def _solve_grasp(m, info, iterations: int = 40, reg: float = 1e-3) -> np.ndarray:
+    """Joint angles near :data:`ALLEGRO_GRASP` at which every tip touches the object at rest (gap 0), by
+    damped Gauss-Newton per finger on ``gap_i(q)^2 + reg |q_i - q0_i|^2`` (MuJoCo kinematics; joint limits
+    kept). Used for objects other than the legacy sphere / box, whose grasps :data:`ALLEGRO_GRASP` is."""
+    import mujoco
+
+    d = mujoco.MjData(m)
+    jq = np.array([m.jnt_qposadr[m.joint(n).id] for n in info["joints"]])
+    jv = np.array([m.jnt_dofadr[m.joint(n).id] for n in info["joints"]])
+    lo, hi = m.jnt_range[[m.joint(n).id for n in info["joints"]]].T
+    tips = [m.geom(g).id for g in info["tip_geoms"]]
+    q = ALLEGRO_GRASP.copy()
+    jp = np.zeros((3, m.nv))
+    c, R = np.asarray(info["object_pos"], float), np.eye(3)
+    for _ in range(iterations):
+        d.qpos[jq] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        worst = 0.0
+        for i, g in enumerate(tips):
+            x = d.geom_xpos[g]
+            nrm, gap = surface_gap(info["shape"], c, R, x)
+            worst = max(worst, abs(gap))
+            mujoco.mj_jac(m, d, jp, None, x, m.geom_bodyid[g])
+            idx = np.arange(4 * i, 4 * i + 4)
+            Jg = -(nrm @ jp[:, jv[idx]])  # d gap / d q_i: moving the centre along nrm closes the gap
+            A = np.outer(Jg, Jg) + reg * np.eye(4)
+            q[idx] = np.clip(q[idx] - np.linalg.solve(A, Jg * gap + reg * (q[idx] - ALLEGRO_GRASP[idx])), lo[idx], hi[idx])
+        if worst < 2e-5:
+            break
+    return q
 
 
 def _restore_precision(m) -> None:
@@ -395,12 +520,12 @@ def _hand_trajectory(m, info, duration: float, rng: np.random.Generator, settle:
         dk.qpos[jq] = q
         mujoco.mj_kinematics(m, dk)
         mujoco.mj_comPos(m, dk)
-        return q + _grip_torque(m, dk, tips, info["object"], c, Ro, info["half_extents"], grip)[jv] / kp
+        return q + _grip_torque(m, dk, tips, info["shape"], c, Ro, grip)[jv] / kp
 
     return ctrl, segs
 
 
-def _follow_trajectory(m, info, duration: float, rng: np.random.Generator, settle: float, amplitude=0.5, freqs=(0.5, 1.0), shift: float = 0.003, null_roll: float = 0.3, null_freq: float = 0.7, ramp: float = 0.5, grip=None, kp: float = 1.0, kv: float = 0.0, gap_gain: float = 20.0, posture: float = 0.0, pivot: float = 0.0):
+def _follow_trajectory(m, info, duration: float, rng: np.random.Generator, settle: float, amplitude=0.5, freqs=(0.5, 1.0), shift: float = 0.003, null_roll: float = 0.3, null_freq: float = 0.7, ramp: float = 0.5, grip=None, kp: float = 1.0, kv: float = 0.0, gap_gain: float = 20.0, posture: float = 0.0, pivot: float = 0.0, gaps=None):
     """Mocap pose and servo targets over time for the follow drive.
 
     The object (held by the soft 6-D weld to the mocap) turns by the rotation vector
@@ -417,17 +542,23 @@ def _follow_trajectory(m, info, duration: float, rng: np.random.Generator, settl
     ``null_roll`` rad of tip rotation at ``null_freq`` Hz (phase per finger), and a pull of gain
     ``posture`` towards :data:`ALLEGRO_GRASP` in the same null space. Integrated every step (kinematic
     copy, joint limits clipped; the gap to the surface corrected at ``gap_gain`` 1/s); targets ``q_d + (kv / kp) qd_d + tau_grip(q_d) / kp`` (damping feed-forward and
-    the grip torque along the moved object's normals, :func:`_grip_torque`)."""
+    the grip torque along the moved object's normals, :func:`_grip_torque`).
+
+    ``gaps``: optional ``t -> (gap (n,), rate (n,))``, a desired gap (m) between each tip and the object and
+    its rate (m/s) at simulation time ``t``: a tip with a positive gap is held off the surface (the gap
+    correction tracks it, with the rate as feed-forward, also during the settle) and its grip force fades
+    out over the first 0.5 mm of gap (lift-off, renewed contact, late contact, a finger that never
+    touches)."""
     import mujoco
 
     dk = mujoco.MjData(m)
     jq = np.array([m.jnt_qposadr[m.joint(n).id] for n in info["joints"]])
     jv = np.array([m.jnt_dofadr[m.joint(n).id] for n in info["joints"]])
-    dk.qpos[jq] = ALLEGRO_GRASP
+    grasp = np.asarray(info["grasp"], float)
+    dk.qpos[jq] = grasp
     mujoco.mj_kinematics(m, dk)
     c0 = np.asarray(info["object_pos"], float)
-    half = np.asarray(info["half_extents"], float)
-    obj = info["object"]
+    shape = info["shape"]
     tips = [m.geom(g).id for g in info["tip_geoms"]]
     bodies = [m.geom_bodyid[g] for g in tips]
     X = np.array([dk.geom_xpos[g] for g in tips])
@@ -474,8 +605,12 @@ def _follow_trajectory(m, info, duration: float, rng: np.random.Generator, settl
         return centre(t), q
 
     lo, hi = m.jnt_range[[m.joint(n).id for n in info["joints"]]].T
-    state = dict(q=ALLEGRO_GRASP.copy())
+    state = dict(q=grasp.copy())
     zs = [np.ones(4) for _ in tips]
+    held = np.zeros(len(tips), bool)  # fingers with a gap schedule: tracked from the start
+    if gaps is not None:
+        ts = np.linspace(0.0, duration, 200)
+        held = np.array([gaps(tt)[0] for tt in ts]).max(axis=0) > 0
     jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     dt = m.opt.timestep
     h = 1e-4
@@ -491,41 +626,33 @@ def _follow_trajectory(m, info, duration: float, rng: np.random.Generator, settl
         w = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]]) / (2 * h)
         db = (beta(t + h) - beta(t - h)) / (2 * h)
         qd = np.zeros(16)
-        if t >= start:
-            for i, (g, b) in enumerate(zip(tips, bodies)):
-                x = dk.geom_xpos[g]
-                if obj == "sphere":
-                    nrm = c - x
-                    gap = np.linalg.norm(nrm) - (OBJECT_RADIUS + TIP_RADIUS)
-                else:
-                    xl = Ro.T @ (x - c)
-                    nrm = Ro @ (np.clip(xl, -half, half) - xl)
-                    gap = np.linalg.norm(nrm) - TIP_RADIUS
-                    if np.linalg.norm(nrm) < 1e-9:  # the centre inside the box: the nearest face
-                        k = int(np.argmin(half - np.abs(xl)))
-                        nrm = -Ro[:, k] * np.sign(xl[k])
-                        gap = -(half[k] - abs(xl[k])) - TIP_RADIUS
-                nrm = nrm / np.linalg.norm(nrm)
-                p = x + TIP_RADIUS * nrm
-                mujoco.mj_jac(m, dk, jp, jr, p, b)
-                idx = jv[4 * i : 4 * i + 4]
-                J, Jr = jp[:, idx], jr[:, idx]
-                u = vc + np.cross(w, p - c) + gap_gain * gap * nrm
-                dqi = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), u)
-                z = np.linalg.svd(J)[2][-1]
-                z = z / max(np.linalg.norm(Jr @ z), 1e-9)  # unit tip angular speed
-                if z @ zs[i] < 0:  # continuous sign
-                    z = -z
-                zs[i] = z
-                g = posture * (ALLEGRO_GRASP[4 * i : 4 * i + 4] - q[4 * i : 4 * i + 4]) / (hi - lo)[4 * i : 4 * i + 4] ** 2
-                dqi = dqi + db[i] * z + z * (z @ g) / (z @ z)
-                qd[4 * i : 4 * i + 4] = dqi
+        want, rate = gaps(t) if gaps is not None else (np.zeros(len(tips)), np.zeros(len(tips)))
+        for i, (g, b) in enumerate(zip(tips, bodies)):
+            if t < start and not held[i]:
+                continue
+            x = dk.geom_xpos[g]
+            nrm, gap = surface_gap(shape, c, Ro, x)
+            p = x + TIP_RADIUS * nrm
+            mujoco.mj_jac(m, dk, jp, jr, p, b)
+            idx = jv[4 * i : 4 * i + 4]
+            J, Jr = jp[:, idx], jr[:, idx]
+            u = vc + np.cross(w, p - c) + gap_gain * (gap - want[i]) * nrm - rate[i] * nrm
+            dqi = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), u)
+            z = np.linalg.svd(J)[2][-1]
+            z = z / max(np.linalg.norm(Jr @ z), 1e-9)  # unit tip angular speed
+            if z @ zs[i] < 0:  # continuous sign
+                z = -z
+            zs[i] = z
+            g = posture * (grasp[4 * i : 4 * i + 4] - q[4 * i : 4 * i + 4]) / (hi - lo)[4 * i : 4 * i + 4] ** 2
+            dqi = dqi + db[i] * z + z * (z @ g) / (z @ z)
+            qd[4 * i : 4 * i + 4] = dqi
         q = np.clip(q + qd * dt, lo, hi)
         state["q"] = q
         dk.qpos[jq] = q
         mujoco.mj_kinematics(m, dk)
         mujoco.mj_comPos(m, dk)
-        tau = _grip_torque(m, dk, tips, obj, c, Ro, half, grip)[jv] if grip is not None else 0.0
+        scale = np.clip(1.0 - want / 0.5e-3, 0.0, 1.0)
+        tau = _grip_torque(m, dk, tips, shape, c, Ro, grip, scale)[jv] if grip is not None else 0.0
         return q + (kv / kp) * qd + tau / kp
 
     ctrl.state = state  # the desired joint angles q_d (inspection)
@@ -553,6 +680,7 @@ def simulate_allegro(
     freqs=(0.5, 1.0),
     null_roll: float = 0.0,
     null_freq: float = 0.7,
+    finger_gap: dict | None = None,
     **scene_kw,
 ) -> tuple[JointLog, dict]:
     """Simulate the Allegro hand holding a moving object; return the joint log and the ground truth.
@@ -576,7 +704,12 @@ def simulate_allegro(
     ``encoder_noise`` (rad, std) is added to the logged angles; with noise the logged velocities are
     derived from the noisy angles as from encoders (:func:`kincontact.io.joint_velocities`, zero-phase
     Butterworth low-pass at ``cutoff_hz`` + spline derivative), without noise they are MuJoCo's joint
-    velocity sensors. Further keywords go to :func:`build_scene`.
+    velocity sensors. Further keywords go to :func:`build_scene` (e.g. ``size``: the object's size, m).
+    ``finger_gap`` (follow drive): ``{finger index: [(t, gap), ...]}``, breakpoints of a piecewise-linear
+    desired gap (m) between that tip and the object over log time ``t`` (s; constant before the first and
+    after the last breakpoint, so a breakpoint at ``t <= 0`` holds through the settle): ``[(0, 0.015)]`` a
+    finger that never touches; ``[(1.5, 0), (1.8, 0.009), (2.3, 0.009), (2.6, 0)]`` a lift-off at 30 mm/s
+    and renewed contact; ``[(1.5, 0.01), (2.5, 0)]`` a late contact at 10 mm/s.
 
     Truth (arrays with the logged sample axis first, fingers second, ``n = 4``):
     ``in_contact (m, n)``, ``contact_point_tip (m, n, 3)`` (on the tip surface, tip coordinates, m),
@@ -584,7 +717,7 @@ def simulate_allegro(
     ``normal_tip (m, n, 3)``, ``penetration (m, n)`` (m), ``slip_velocity (m, n, 3)`` (tangential
     velocity of the object relative to the tip at the contact, world, m/s), ``slip_speed (m, n)``,
     ``object_pos (m, 3)``, ``object_rot (m, 3, 3)``, ``tip_pos``/``tip_rot`` (MuJoCo's), ``q_true``,
-    ``qd_true``, ``segment_index (m,)``; and facts: ``finger_names``, ``object``, ``half_extents``, ...
+    ``qd_true``, ``segment_index (m,)``, ``gap_target (m, n)`` (the desired gaps of ``finger_gap``, m); and facts: ``finger_names``, ``object``, ``half_extents``, ...
     Missing contacts are NaN.
     """
     from .adapters import require
@@ -601,6 +734,21 @@ def simulate_allegro(
     amplitude = 0.7 if amplitude is None else amplitude
     shift = 0.004 if shift is None else shift
     xml, info = build_scene(object, **scene_kw)
+    gaps = None
+    if finger_gap:
+        if drive != "follow":
+            raise InputError("finger_gap: only with drive='follow'")
+        bps = {int(i): np.asarray(v, float).reshape(-1, 2) for i, v in finger_gap.items()}
+
+        def gaps(t):
+            want, rate = np.zeros(len(TIP_LINKS)), np.zeros(len(TIP_LINKS))
+            for i, bp in bps.items():
+                tl = t - settle
+                want[i] = np.interp(tl, bp[:, 0], bp[:, 1])
+                k = np.searchsorted(bp[:, 0], tl, side="right")
+                if 0 < k < len(bp):
+                    rate[i] = (bp[k, 1] - bp[k - 1, 1]) / max(bp[k, 0] - bp[k - 1, 0], 1e-9)
+            return want, rate
     m = mujoco.MjModel.from_xml_string(xml)
     _restore_precision(m)
     d = mujoco.MjData(m)
@@ -610,7 +758,7 @@ def simulate_allegro(
         pose, segs = _trajectory(duration, rng, settle, segment, amplitude, shift, profile)
         seg_start = settle
     elif drive == "follow":
-        pose, ctrl_fn, motion = _follow_trajectory(m, info, duration, rng, settle, amplitude, freqs, shift, null_roll, null_freq, ramp, info.get("grip_force"), info["kp"], info["kv"])
+        pose, ctrl_fn, motion = _follow_trajectory(m, info, duration, rng, settle, amplitude, freqs, shift, null_roll, null_freq, ramp, info.get("grip_force"), info["kp"], info["kv"], gaps=gaps)
         seg_start = settle
         nseg = int(np.ceil(max(duration - settle, 1e-9) / segment))
         segs = [(motion["e1"], float(np.max(amplitude)), np.zeros(3)) for _ in range(nseg)]
@@ -622,9 +770,8 @@ def simulate_allegro(
             return ALLEGRO_OBJECT_POS.copy(), np.array([1.0, 0, 0, 0])
     nj = 16
     jq = np.array([m.jnt_qposadr[m.joint(n).id] for n in info["joints"]])
-    jv = np.array([m.jnt_dofadr[m.joint(n).id] for n in info["joints"]])
     # start slightly open, servo towards the squeezed grasp
-    d.qpos[jq] = ALLEGRO_GRASP - 0.05 * (np.arange(16) % 4 != 0)
+    d.qpos[jq] = info["grasp"] - 0.05 * (np.arange(16) % 4 != 0)
     tip_bodies = [m.body(b).id for b in TIP_LINKS]
     d.ctrl[:] = info["ctrl"]
     mujoco.mj_forward(m, d)
@@ -636,7 +783,7 @@ def simulate_allegro(
     every = max(1, int(round(1.0 / (rate * dt))))
     nsteps = int(round(duration / dt))
     n = len(TIP_LINKS)
-    rec = {k: [] for k in ("t", "q", "qd", "pt", "pw", "nw", "pen", "slip", "inc", "op", "oR", "tp", "tR")}
+    rec = {k: [] for k in ("t", "gap", "q", "qd", "pt", "pw", "nw", "pen", "slip", "inc", "op", "oR", "tp", "tR")}
     jp1, jr1, jp2, jr2 = (np.zeros((3, m.nv)) for _ in range(4))
     it = range(nsteps)
     if progress:
@@ -658,6 +805,7 @@ def simulate_allegro(
         if t < settle - 1e-12 or (k + 1) % every:
             continue
         rec["t"].append(t)
+        rec["gap"].append(gaps(t)[0] if gaps is not None else np.zeros(len(TIP_LINKS)))
         rec["q"].append(d.sensordata[:nj].copy())
         rec["qd"].append(d.sensordata[nj : 2 * nj].copy())
         rec["op"].append(d.xpos[obj_body].copy())
@@ -729,11 +877,14 @@ def simulate_allegro(
         q_true=q_true,
         qd_true=qd_true,
         segment_index=seg_idx,
+        gap_target=A["gap"],
     )
     facts = dict(
         finger_names=TIP_LINKS,
         object=object,
         half_extents=info["half_extents"],
+        size=info["shape"][1],
+        finger_gap={int(k): [tuple(map(float, b)) for b in v] for k, v in (finger_gap or {}).items()},
         tip_radius=TIP_RADIUS,
         segments=[(a.tolist(), float(g), s.tolist()) for a, g, s in segs],
         timestep=dt,
@@ -766,7 +917,7 @@ def _angle_deg(a, b):
     return np.degrees(np.arccos(np.clip(c, -1, 1)))
 
 
-def _references(truth, surfaces, tip_rot, tip_pos):
+def references(truth, surfaces, tip_rot, tip_pos):
     """Velocity-free references (tip coordinates, and world normals).
 
     * ``fixed point``: the run's mean true contact point (tip frame), projected onto the tip surface;
@@ -873,7 +1024,7 @@ def validate(object: str = "sphere", noise: float = 0.0, duration: float = 8.0, 
     ests = {
         "estimator": (res.contact_point_tip, res.normal_world),
         "observer": (obs.contact_point_tip, obs.normal_world),
-        **_references(truth, hand.surfaces, flog.tip_rot, flog.tip_pos),
+        **references(truth, hand.surfaces, flog.tip_rot, flog.tip_pos),
     }
     errs = {}
     for k, (P, N) in ests.items():
