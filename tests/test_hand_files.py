@@ -323,14 +323,14 @@ def grasp_logs(tmp_path_factory):
     from kincontact.simulate import paper_motion, paper_scenario, simulate_grasp, solve_grasp
 
     d = tmp_path_factory.mktemp("grasps")
-    sim = paper_scenario(noise=1e-4, t_end=2.0, progress=False)
+    sim = paper_scenario(noise=1e-4, t_end=2.0, substeps=2, progress=False)
     save_joint_log(d / "sphere.npz", sim.joint_log)
     h0 = dlr_hand_ii()
     hc = ChainHand([dataclasses.replace(f, surface=Capsule(0.01, 0.004)) for f in h0.fingers], name="dlr_capsule")
     obj = SphereObject(0.035)
     g = solve_grasp(hc, obj, sim.initial.s, sim.joint_log.q[0], (np.eye(3), np.array([0.0, 0.0, 0.05])))
     simc = simulate_grasp(hc, obj, g.q, (g.R_world_obj, g.p_world_obj), paper_motion(g.p_world_obj), 2.0, 0.025,
-                          contacts0=g.s, progress=False, rng=0)
+                          contacts0=g.s, substeps=2, progress=False, rng=0)
     save_joint_log(d / "capsule.npz", simc.joint_log)
     return d, sim.joint_log.truth, simc.joint_log.truth
 
@@ -358,9 +358,9 @@ def test_cli_observe_menagerie_and_dex_urdf_hands_match_the_builtin_hand(capsys,
     runs = [
         ("--tips", TIPS["dlr_mjcf"]),  # auto: MuJoCo; --model from the tips file
         ("--model", HANDS / "dlr_mjcf/scene.xml", "--tips", TIPS["dlr_mjcf"], "--backend", "pinocchio"),
-        ("--tips", fixed_root / "tips.toml"),
+        ("--model", fixed_root / "scene.xml", "--tips", fixed_root / "tips.toml"),
         ("--tips", TIPS["dlr_urdf"]),  # auto: Pinocchio
-        ("--tips", TIPS["dlr_urdf"], "--backend", "mujoco"),
+        ("--model", HANDS / "dlr_urdf/dlr_hand.urdf", "--tips", TIPS["dlr_urdf"], "--backend", "mujoco"),
     ]
     for k, hand_args in enumerate(runs):
         res = _observe(capsys, d / "sphere.npz", elsewhere / f"r{k}.npz", *hand_args)
