@@ -14,21 +14,30 @@ Shared behaviour (implemented once, here):
 * **Joints.** ``joint_names`` lists the *independent* scalar joints (revolute, continuous, prismatic /
   hinge, slide), by default in the order in which they appear in the model file (both backends then
   agree; Pinocchio's internal order is depth-first and differs). ``joint_order=`` reorders them.
-* **Couplings.** URDF ``<mimic joint= multiplier= offset=>`` and MJCF ``<equality><joint joint1= joint2=
-  polycoef=>`` (linear part only: ``q1 = y0 + a0 + a1 (q2 - x0)``) are not enforced by the kinematics
-  of either backend (MuJoCo treats them as soft constraints of the *dynamics*). The adapters apply them
-  exactly through an affine map ``q_all = C q + c0`` from the independent joints to all scalar joints;
-  Jacobians are ``J_all C``. Extra couplings can be given as :class:`Coupling` objects.
-* **Base.** Fixed bases are used as they are. A floating base (URDF ``floating``, MJCF
-  ``<freejoint>``) is *frozen* at its reference configuration (identity / MuJoCo's ``qpos0``) and its
-  coordinates are not joints of the hand: a joint log does not measure them. ``base_pose=(R, p)``
-  places the whole model in the world (applied on top).
+* **Couplings.** URDF ``<mimic joint= multiplier= offset=>``, MJCF ``<equality><joint joint1= joint2=
+  polycoef=>`` (linear part only: ``q1 = y0 + a0 + a1 (q2 - x0)``) and MJCF ``<equality><tendon>`` on
+  fixed tendons (:func:`tendon_equality`; e.g. the Shadow hand's J1 = J2) are not enforced by the
+  kinematics of either backend (MuJoCo treats them as soft constraints of the *dynamics*). The adapters
+  apply them exactly through an affine map ``q_all = C q + c0`` from the independent joints to all scalar
+  joints; Jacobians are ``J_all C``. Extra couplings can be given as :class:`Coupling` objects. A joint log
+  that carries coupled joints is checked against the couplings (:meth:`EvaluatingHand.fingertip_log`
+  warns with the size of a violation).
+* **Base.** Fixed bases are used as they are, top-level bodies where the file puts them. A floating base
+  (URDF ``floating``, MJCF ``<freejoint>``) is *frozen* at its pose in the file (MuJoCo's ``qpos0``; a URDF
+  floating joint at its origin) and its coordinates are not joints of the hand: a joint log does not
+  measure them. ``base_pose=(R, p)`` places the whole model in the world (applied on top).
+* **Model files.** MJCF ``<include>``, default classes and ``fromto`` are MuJoCo's business for the MuJoCo
+  adapter; for Pinocchio the file is flattened first (:func:`flatten_mjcf`). URDF mesh paths are made
+  absolute (:func:`urdf_mesh_paths`: relative to the URDF's folder, ``package://`` resolved), so models
+  load from any working directory.
 * **Tips.** Each finger is a named frame (Pinocchio frame name; MuJoCo site or body name). Its surface is
   given, or read from the collision geometry attached to the tip link (sphere, capsule, ellipsoid).
   If that geometry's centre is not the frame origin, the tip frame of the hand is moved to the
   geometry centre (for a sphere only the origin moves; for a capsule / ellipsoid the frame takes the
-  geometry's axes too, since those surfaces are described along the tip axes). ``tip_offsets`` tells
-  the placement used, frame ← tip, per finger.
+  geometry's axes too, since those surfaces are described along the tip axes). A given surface can be
+  placed in the frame (:attr:`TipSpec.pose`, the tips file's ``origin`` / ``rpy`` / ``quat``): the tip
+  frame is then ``frame * pose``. ``tip_offsets`` tells the placement used, frame ← tip, per finger;
+  ``finger_aliases`` maps other names of the fingers (``"thumb"``) to their names.
 """
 
 from __future__ import annotations
@@ -56,6 +65,17 @@ __all__ = [
     "quat_wxyz_to_matrix",
     "matrix_to_quat_wxyz",
     "example_robot_data_dir",
+    "tip_spec_from_dict",
+    "tip_specs",
+    "surface_pose",
+    "aliases_of",
+    "flatten_mjcf",
+    "urdf_mesh_paths",
+    "mjcf_joints",
+    "urdf_joints",
+    "tendon_equality",
+    "coupling_violations",
+    "COUPLING_WARN_RMS",
 ]
 
 
