@@ -21,19 +21,22 @@ rolling and twist cannot see a rotation about the line through both contacts), a
 symmetric eigendecomposition that drops null directions (rank-revealing).
 
 The kernel is vectorised over a batch of estimates ``G`` and the ``m`` samples; its inputs and outputs are
-plain arrays so that a compiled implementation can replace :func:`evaluate` without changing callers.
+plain arrays. :func:`evaluate` runs its compiled twin (:mod:`kincontact.kernels`, numba) by default and the
+numpy code here, the reference, with ``KINCONTACT_KERNELS=numpy``; both agree to round-off.
 Derivatives are taken with respect to tangent steps ``δ_i ∈ R²`` of the ray directions on the unit sphere
 (``s_i ← normalise(s_i + E_i δ_i)``, ``E_i = tangent_basis(s_i)``), which has no pole.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
-from ._linalg import normalize as _normalize
 from ._linalg import EYE3, EYE6, cross, inv_small
+from ._linalg import normalize as _normalize
 from ._validate import check_rotations
 from .contact import ContactType, free_basis_and_tangent, skew
 from .errors import InputError
@@ -41,10 +44,21 @@ from .logs import FingertipLog
 from .scene import Scene
 from .surfaces import tangent_basis
 
+try:  # numba is a core dependency; without it (a broken install) the numpy reference is used, with a warning
+    from .kernels import SURF_GIVEN, backend, contact_codes, evaluate_kernel, pinv_sym_kernel, surface_codes
+
+    _HAVE_KERNELS, _KERNEL_IMPORT_ERROR = True, ""
+except ModuleNotFoundError as _exc:  # pragma: no cover - exercised only on installs without numba
+    if _exc.name not in ("numba", "llvmlite"):
+        raise
+    _HAVE_KERNELS, _KERNEL_IMPORT_ERROR = False, str(_exc)
+
 __all__ = ["Problem", "Evaluation", "evaluate", "retract", "whitening", "relative_twists", "RANK_RTOL", "COV_FLOOR"]
 
 #: eigenvalues of the object-twist normal matrix below this fraction of the largest are treated as null
 RANK_RTOL = 1e-11
+#: the default object-twist solve inverts ``H + ε I`` with ``ε`` this fraction of the mean eigenvalue of ``H``
+SHIFT_RTOL = 1e-13
 #: measurement covariances are floored at this fraction of their largest eigenvalue (default weighting)
 COV_FLOOR = 1e-4
 
@@ -136,6 +150,22 @@ class Problem:
         return cls(scene, R, r, centroid, z, W, A, float(np.sum(z**2)), mask)
 
 
+    @cached_property
+    def kernel_arrays(self) -> tuple:
+        """The problem's arrays in the compiled kernel's fixed layout (float64/int64, C-contiguous), built once.
+
+        ``((R, A, W, z, mask, contact codes, surface kinds, surface parameters), fingers whose surface the
+        kernel does not evaluate, free components per finger)``; the mask is ones when there is none. A
+        Problem is immutable, so this is computed on first use and kept.
+        """
+        m, n = self.m, self.n
+        f = np.ascontiguousarray
+        mask = np.ones((m, n)) if self.mask is None else f(np.broadcast_to(self.mask, (m, n)), dtype=float)
+        kind, par = surface_codes(self.scene.surfaces)
+        arrays = (f(self.R, dtype=float), f(self.A, dtype=float), f(self.W, dtype=float), f(self.z, dtype=float), mask,
+                  contact_codes(self.scene.contact_types), kind, par)
+        return arrays, np.flatnonzero(kind == SURF_GIVEN), [ContactType.parse(c).n_free for c in self.scene.contact_types]
+
     def weighted(self, mask=None, weight=None) -> "Problem":
         """The problem with fingers left out (``mask (m, n)`` in {0, 1}) and/or the fingers' equations weighted
         by ``weight (m, n)`` > 0 (the whitening scaled by √weight: the covariance inflated by 1/weight)."""
@@ -194,19 +224,61 @@ class Evaluation:
 
 
 def _pinv_sym(H: np.ndarray, rtol: float = RANK_RTOL) -> tuple[np.ndarray, np.ndarray]:
-    """Pseudo-inverse of symmetric PSD matrices ``(..., 6, 6)`` and their numerical ranks."""
-    lam, Q = np.linalg.eigh(H)
+    """Pseudo-inverse of symmetric PSD matrices ``(..., k, k)`` and their numerical ranks ``(...)``.
+
+    Eigenvalues at or below ``rtol`` times the largest are dropped. Works for finite input of any scale
+    (each matrix is scaled by a power of two, exactly, before the decomposition); raises
+    :class:`InputError` for non-finite input.
+    """
+    H = np.asarray(H, dtype=float)
+    if H.ndim < 2 or H.shape[-1] != H.shape[-2]:
+        raise InputError(f"pseudo-inverse: expected square matrices (..., k, k), got shape {H.shape}")
+    if not np.all(np.isfinite(H)):
+        raise InputError("pseudo-inverse: the matrix contains non-finite values")
+    lead, k = H.shape[:-2], H.shape[-1]
+    if _use_compiled():
+        Hp, rank = pinv_sym_kernel(np.ascontiguousarray(H.reshape((-1, k, k))), float(rtol))
+        return Hp.reshape(H.shape), rank.reshape(lead)
+    return _pinv_sym_numpy(H, rtol)
+
+
+def _pinv_sym_numpy(H: np.ndarray, rtol: float) -> tuple[np.ndarray, np.ndarray]:
+    """The numpy reference of :func:`_pinv_sym` (finite ``H`` checked by the caller)."""
+    big = np.max(np.abs(H), axis=(-2, -1), keepdims=True)
+    e = np.frexp(np.where(big > 0, big, 1.0))[1]
+    Hs = np.ldexp(0.5 * (H + np.swapaxes(H, -1, -2)), -e)  # entries in [-1, 1]: LAPACK's comfort zone
+    try:
+        lam, Q = np.linalg.eigh(Hs)
+    except np.linalg.LinAlgError:  # pragma: no cover - not seen on scaled finite input; SVD as a safety net
+        U, sv, _ = np.linalg.svd(Hs)
+        lam, Q = sv[..., ::-1], U[..., ::-1]
     tol = rtol * np.maximum(lam[..., -1:], np.finfo(float).tiny)
     keep = lam > tol
     inv = np.where(keep, 1.0 / np.where(keep, lam, 1.0), 0.0)
-    return np.einsum("...ik,...k,...jk->...ij", Q, inv, Q), keep.sum(axis=-1)
+    Hp = np.einsum("...ik,...k,...jk->...ij", Q, inv, Q)
+    with np.errstate(over="ignore"):
+        return np.ldexp(Hp, -e), keep.sum(axis=-1)
 
 
-def _shifted_inverse(H: np.ndarray, rtol: float = 1e-13) -> np.ndarray:
+def _shifted_inverse(H: np.ndarray, rtol: float = SHIFT_RTOL) -> np.ndarray:
     """Inverse of ``H + ε I`` for symmetric PSD ``(..., 6, 6)``, ``ε = rtol · trace(H) / 6``."""
     eps = rtol * np.trace(H, axis1=-2, axis2=-1) / H.shape[-1] + np.finfo(float).tiny
     Hs = H + eps[..., None, None] * np.eye(H.shape[-1])
     return np.linalg.solve(Hs, np.broadcast_to(np.eye(H.shape[-1]), Hs.shape))
+
+
+_warned = False
+
+
+def _use_compiled() -> bool:
+    """Whether the compiled kernels are selected (``$KINCONTACT_KERNELS``, default compiled) and available."""
+    global _warned
+    if not _HAVE_KERNELS:  # pragma: no cover - only on installs without numba
+        if not _warned:
+            warnings.warn(f"kincontact: numba unavailable ({_KERNEL_IMPORT_ERROR}); using the numpy kernels", stacklevel=3)
+            _warned = True
+        return False
+    return backend() == "numba"
 
 
 def evaluate(
@@ -219,11 +291,62 @@ def evaluate(
     finger 0 (δ₁, δ₂), finger 1 (δ₁, δ₂), ...
 
     The object-twist step: with ``exact_rank`` a symmetric eigendecomposition that drops null directions
-    (rank reported per sample, minimum-norm object twist); otherwise a Cholesky-based solve with a shift of
-    ``RANK_RTOL`` times the mean eigenvalue. Both give the same residual and Jacobian: a null direction
+    (rank reported per sample, minimum-norm object twist); otherwise an inverse of the normal matrix shifted by
+    ``SHIFT_RTOL`` times its mean eigenvalue, with one refinement step. Both give the same residual and Jacobian: a null direction
     of the normal matrix is one the residual does not depend on, and the right-hand sides have no
     component along it; only the reported object twist's null component differs.
+
+    Runs the compiled kernel (:mod:`kincontact.kernels`) unless ``KINCONTACT_KERNELS=numpy`` selects the
+    numpy reference; both give the same numbers to round-off.
     """
+    if _use_compiled():
+        return _evaluate_compiled(problem, s, jacobian or full_jacobian, full_jacobian, exact_rank)
+    return _evaluate_numpy(problem, s, jacobian, full_jacobian, exact_rank)
+
+
+_NO_GEOMETRY = (np.zeros((1, 1, 3)), np.zeros((1, 1, 3)), np.zeros((1, 1, 3, 2)), np.zeros((1, 1, 3, 2)))
+
+
+def _given_geometry(problem: Problem, s: np.ndarray, todo: np.ndarray, need_j: bool):
+    """Contact point, normal and derivatives ``(G, n, 3[, 2])`` of the fingers ``todo`` whose surface the kernel
+    does not evaluate itself (e.g. implicit surfaces), from the surfaces' own methods; zeros elsewhere."""
+    if not todo.size:  # the kernel reads none of it
+        return _NO_GEOMETRY
+    G, n = s.shape[:2]
+    c, nr = np.zeros((G, n, 3)), np.zeros((G, n, 3))
+    dc, dn = np.zeros((G, n, 3, 2)), np.zeros((G, n, 3, 2))
+    E = tangent_basis(s[:, todo]) if need_j else None
+    for k, i in enumerate(todo):
+        surf, si = problem.scene.surfaces[i], s[:, i]
+        c[:, i] = surf.point(si)
+        nr[:, i] = surf.normal(c[:, i])
+        if need_j:
+            dc[:, i] = surf.point_jacobian(si) @ E[:, k]
+            dn[:, i] = surf.shape_operator(c[:, i]) @ dc[:, i]
+    return c, nr, dc, dn
+
+
+def _evaluate_compiled(problem: Problem, s, need_j: bool, full_jacobian: bool, exact_rank: bool) -> Evaluation:
+    """:func:`evaluate` by the compiled kernel (same fields, same numbers to round-off)."""
+    s = np.ascontiguousarray(s, dtype=float)
+    if s.ndim != 3 or s.shape[1:] != (problem.n, 3):
+        raise InputError(f"evaluate: expected ray directions s (G, {problem.n}, 3), got shape {s.shape}")
+    arrays, todo, n_free = problem.kernel_arrays
+    geo = _given_geometry(problem, s, todo, need_j)
+    cost, e, V, w, d, nw, c_tip, dc_tip, rank, Hf, gf, cf, JtJ, Jte, J = evaluate_kernel(
+        *arrays, s, *geo, need_j, full_jacobian, exact_rank, RANK_RTOL, SHIFT_RTOL
+    )
+    ws = [w[:, :, i, :k] for i, k in enumerate(n_free)]
+    out = Evaluation(cost, e, V, ws, d, nw, c_tip, dc_tip if need_j else None, rank if exact_rank else None, Hf, gf, cf)
+    if need_j:
+        out.JtJ, out.Jte = JtJ, Jte
+        if full_jacobian:
+            out.J = J
+    return out
+
+
+def _evaluate_numpy(problem: Problem, s, jacobian: bool, full_jacobian: bool, exact_rank: bool) -> Evaluation:
+    """The numpy reference of :func:`evaluate`."""
     sc = problem.scene
     s = np.asarray(s, dtype=float)
     G, n = s.shape[0], s.shape[1]
@@ -272,7 +395,7 @@ def evaluate(
     H = Hf.sum(axis=2)
     g = gf.sum(axis=2)
     if exact_rank:
-        Hp, rank = _pinv_sym(H)
+        Hp, rank = _pinv_sym_numpy(H, RANK_RTOL)
         V = (Hp @ g[..., None])[..., 0]
     else:
         Hp, rank = _shifted_inverse(H), None
@@ -285,7 +408,8 @@ def evaluate(
         wg = (Bpinv[ct] @ q[:, :, idx, :, None])[..., 0]
         for k, i in enumerate(idx):
             w[i] = wg[:, :, k]
-    out = Evaluation(cost, e, V, w, d, nw, c_tip, dc_tip if need_j else None, rank, Hf, gf, np.sum(z[None] * (P @ z[None, ..., None])[..., 0], axis=-1))
+    cf = np.sum(z[None] * (P @ z[None, ..., None])[..., 0], axis=-1)
+    out = Evaluation(cost, e, V, w, d, nw, c_tip, dc_tip if need_j else None, rank, Hf, gf, cf)
     if not need_j:
         return out
 
