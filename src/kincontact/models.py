@@ -47,7 +47,11 @@ def describe_hands() -> str:
     lines = []
     for name in available_hands():
         if name in _BUILTIN:
-            desc, fingers = _BUILTIN[name], "thumb_tip (thumb), index_tip (index), middle_tip (middle)"
+            from . import chain
+
+            hand = getattr(chain, name)()
+            alias = {t: a for a, t in hand.finger_aliases.items()}
+            desc, fingers = _BUILTIN[name], ", ".join(f + (f" ({alias[f]})" if f in alias else "") for f in hand.finger_names)
         else:
             spec = read_tips(DATA_DIR / _FILE_HANDS[name])
             desc = spec["description"] or ""
