@@ -83,6 +83,7 @@ def files(tmp_path):
 class Result:
     def __init__(self, names):
         self.names = tuple(names)
+        self.init = {}
 
     def to_arrays(self):
         return {"finger_names": np.array(self.names), "u": np.zeros((len(self.names), 2))}

@@ -1,8 +1,25 @@
-"""Validation helpers used at the public boundary (messages say what was received)."""
+"""Validation helpers used at the public boundary (messages say what was received).
+
+Three kinds of checks:
+
+* **well-formed** (:func:`as_array`, :func:`check_rotations`, :func:`positive`, :func:`check_options`):
+  types, shapes, finiteness, ranges that no input can violate and still mean something;
+* **representable** (:data:`MAX_MAGNITUDE`): values so large or small that the estimators' products
+  overflow in floating point are refused always;
+* **plausible** (:func:`implausible` with the ranges below): values that are valid numbers but almost
+  certainly a slip of units (degrees for radians, milliseconds for seconds, millimetres for metres).
+  These raise :class:`InputError` naming the likely slip; a user whose data really are like that turns
+  the checks off with ``with plausibility_checks(False): ...`` (``--no-plausibility-check`` on the
+  command line). One switch for all of them.
+"""
 
 from __future__ import annotations
 
-from typing import Sequence
+import contextlib
+import contextvars
+import dataclasses
+import math
+from typing import Iterator, Sequence
 
 import numpy as np
 
@@ -10,21 +27,121 @@ from .errors import InputError
 
 ROT_TOL = 1e-6
 
+#: Largest magnitude of any input value in SI units: beyond it the estimators' squares and products
+#: of values and inverse covariances overflow (always refused, whatever the plausibility switch).
+MAX_MAGNITUDE = 1e30
+
+# ---- plausible ranges (SI units); docs/formats.md states them ------------------------------------
+#: median sample interval (s): 0.1 ms (10 kHz) to 1 s (1 Hz)
+SAMPLE_INTERVAL_RANGE = (1e-4, 1.0)
+#: largest plausible |joint angle| (rad) of a revolute finger joint; a degree value exceeds it
+MAX_JOINT_ANGLE = 2.0 * np.pi
+#: how far (rad) a joint angle may lie outside the model's limits before it is called implausible
+JOINT_LIMIT_MARGIN = 0.5
+#: largest plausible |joint velocity| (rad/s)
+MAX_JOINT_VELOCITY = 100.0
+#: largest plausible fingertip surface size (m): a radius of 0.1 m is a hand-sized ball, not a tip
+MAX_TIP_SIZE = 0.1
+#: largest plausible |fingertip position| (m) from the world origin, distance between two fingertips
+#: of one hand at one sample (m), and fingertip speeds
+MAX_TIP_POSITION = 1e4
+MAX_TIP_SPREAD = 1.0
+MAX_TIP_SPEED = 10.0  # m/s
+MAX_TIP_ANGULAR_SPEED = 100.0  # rad/s
+
+_PLAUSIBILITY = contextvars.ContextVar("kincontact_plausibility_checks", default=True)
+PLAUSIBILITY_HINT = "if the values are right, pass --no-plausibility-check (Python: with kincontact.io.plausibility_checks(False))"
+
+
+@contextlib.contextmanager
+def plausibility_checks(enabled: bool) -> Iterator[None]:
+    """Context manager: turn the plausibility checks (units slips) on or off inside the block.
+
+    The well-formedness checks (shapes, finiteness, magnitudes that overflow) stay on.
+    """
+    token = _PLAUSIBILITY.set(bool(enabled))
+    try:
+        yield
+    finally:
+        _PLAUSIBILITY.reset(token)
+
+
+def plausibility_enabled() -> bool:
+    """Whether the plausibility checks are on (the default) in the current context."""
+    return _PLAUSIBILITY.get()
+
+
+def implausible(message: str) -> None:
+    """Raise :class:`InputError` with ``message`` and the hint how to go on, unless checks are off."""
+    if _PLAUSIBILITY.get():
+        raise InputError(f"{message}; {PLAUSIBILITY_HINT}")
+
+
+def _units_hint(value: float, lo: float, hi: float, units: Sequence[tuple[float, str]]) -> str:
+    """'looks like <unit>' for the first factor that brings ``value`` into ``[lo, hi]``, else ''."""
+    for factor, name in units:
+        if lo <= value * factor <= hi:
+            return f" (looks like {name})"
+    return ""
+
+
+def check_sample_intervals(t: np.ndarray, name: str = "t") -> None:
+    """Plausibility of the median sample interval of stamps ``t`` (s): within :data:`SAMPLE_INTERVAL_RANGE`."""
+    if t.shape[0] < 2:
+        return
+    dt = float(np.median(np.diff(t)))
+    lo, hi = SAMPLE_INTERVAL_RANGE
+    if not lo <= dt <= hi:
+        hint = _units_hint(dt, lo, hi, ((1e-3, "milliseconds"), (1e-6, "microseconds"), (1e-9, "nanoseconds")))
+        implausible(f"{name}: median sample interval {dt:.3g} s is outside {lo:g} s to {hi:g} s{hint}; time stamps are in seconds")
+
+
+def check_magnitude(a: np.ndarray, name: str, limit: float, unit: str, units: Sequence[tuple[float, str]] = ()) -> None:
+    """Plausibility: ``max |a| <= limit``; the message names a units slip that would explain it."""
+    if a.size == 0:
+        return
+    big = float(np.max(np.abs(a)))
+    if big > limit:
+        hint = _units_hint(big, 0.0, limit, units)
+        implausible(f"{name}: |value| up to {big:.4g} {unit} exceeds the plausible {limit:g} {unit}{hint}")
+
+
+_KIND_NAMES = {"c": "complex", "M": "datetime", "m": "timedelta", "U": "string", "S": "bytes string", "V": "structured", "O": "object"}
+
 
 def as_array(x, name: str, shape: Sequence[int | None] | None = None, *, finite: bool = True) -> np.ndarray:
-    """Return ``x`` as a float64 array, checking its shape (``None`` = any size) and finiteness."""
+    """Return ``x`` as a float64 array, checking its dtype (real numbers or booleans), its shape
+    (``None`` = any size), finiteness and magnitude (:data:`MAX_MAGNITUDE`)."""
     try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
+        raw = np.asarray(x)
+    except Exception as exc:  # ragged nested sequences, objects whose __array__ fails
+        raise InputError(f"{name}: expected a numeric array, got {type(x).__name__} ({exc})") from None
+    kind = raw.dtype.kind
+    if kind in "cMmUSV":
+        what = _KIND_NAMES[kind]
+        hint = {
+            "c": "; complex values have no meaning here (take .real only if the imaginary part is noise)",
+            "M": "; give time stamps as float seconds, e.g. (t - t[0]) / np.timedelta64(1, 's')",
+            "m": "; give durations as float seconds",
+            "U": "; numbers are expected (parse the text first)",
+            "S": "; numbers are expected (parse the text first)",
+        }.get(kind, "")
+        raise InputError(f"{name}: expected a numeric array of real numbers, got a {what} array (dtype {raw.dtype}){hint}")
+    try:
+        a = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
         raise InputError(f"{name}: expected a numeric array, got {type(x).__name__} ({exc})") from None
     if shape is not None:
         ok = a.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, a.shape))
         if not ok:
             want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
             raise InputError(f"{name}: expected shape {want}, got {a.shape}")
-    if finite and not np.all(np.isfinite(a)):
-        bad = np.argwhere(~np.isfinite(a))
-        raise InputError(f"{name}: contains {len(bad)} non-finite value(s), first at index {tuple(int(i) for i in bad[0])}")
+    if finite:
+        if not np.all(np.isfinite(a)):
+            bad = np.argwhere(~np.isfinite(a))
+            raise InputError(f"{name}: contains {len(bad)} non-finite value(s), first at index {tuple(int(i) for i in bad[0])}")
+        if a.size and float(np.max(np.abs(a))) > MAX_MAGNITUDE:
+            raise InputError(f"{name}: |value| up to {float(np.max(np.abs(a))):.3g} exceeds {MAX_MAGNITUDE:g} (SI units); such values overflow the estimators")
     return a
 
 
@@ -40,14 +157,67 @@ def check_rotations(R: np.ndarray, name: str, tol: float = ROT_TOL) -> None:
         )
 
 
-def positive(value, name: str) -> float:
-    """Return ``value`` as a float, raising unless it is finite and > 0."""
-    if isinstance(value, (str, bytes, bool)):
-        raise InputError(f"{name}: expected a positive number, got {value!r}")
+def _number(value, name: str, what: str) -> float:
+    if isinstance(value, (str, bytes, bool)) or value is None:
+        raise InputError(f"{name}: expected {what}, got {value!r}")
     try:
         v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}: expected a positive number, got {value!r}") from None
-    if not np.isfinite(v) or v <= 0.0:
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"{name}: expected {what}, got {value!r}") from None
+    if not math.isfinite(v):
+        raise InputError(f"{name}: expected {what}, got {value!r}")
+    return v
+
+
+def positive(value, name: str) -> float:
+    """Return ``value`` as a float, raising unless it is finite and > 0."""
+    v = _number(value, name, "a positive number")
+    if v <= 0.0:
         raise InputError(f"{name}: expected a positive number, got {value!r}")
     return v
+
+
+def check_options(
+    opts,
+    *,
+    nonnegative: Sequence[str] = (),
+    real: Sequence[str] = (),
+    probability: Sequence[str] = (),
+    from_zero: Sequence[str] = (),
+) -> None:
+    """Validate the fields of an option dataclass ``opts`` by their annotated types (for ``__post_init__``).
+
+    ``bool`` fields must be booleans; ``int`` fields integers >= 1 (>= 0 if named in ``from_zero``);
+    ``float`` fields finite numbers > 0, or >= 0 if named in ``nonnegative``, any finite number if in
+    ``real``, strictly between 0 and 1 if in ``probability``; ``... | None`` fields also accept ``None``.
+    Raises :class:`InputError` naming the class and the field.
+    """
+    cls = type(opts).__name__
+    for f in dataclasses.fields(opts):
+        value = getattr(opts, f.name)
+        ann = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+        optional = "None" in ann
+        base = ann.replace("| None", "").replace("None |", "").strip()
+        where = f"{cls}.{f.name}"
+        if optional and value is None:
+            continue
+        if base == "bool":
+            if not isinstance(value, (bool, np.bool_)):
+                raise InputError(f"{where}: expected True or False, got {value!r}")
+        elif base == "int":
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+                raise InputError(f"{where}: expected an integer, got {value!r}")
+            low = 0 if f.name in from_zero else 1
+            if value < low:
+                raise InputError(f"{where}: expected an integer >= {low}, got {value!r}")
+        elif base == "float":
+            if f.name in real:
+                _number(value, where, "a finite number")
+            elif f.name in nonnegative:
+                if _number(value, where, "a number >= 0") < 0:
+                    raise InputError(f"{where}: expected a number >= 0, got {value!r}")
+            elif f.name in probability:
+                if not 0.0 < _number(value, where, "a probability in (0, 1)") < 1.0:
+                    raise InputError(f"{where}: expected a probability in (0, 1), got {value!r}")
+            else:
+                positive(value, where)

@@ -12,6 +12,7 @@ from enum import Enum
 import numpy as np
 
 from ._linalg import cross, skew_into
+from ._validate import as_array
 from .errors import InputError
 from .surfaces import tangent_basis
 
@@ -61,9 +62,23 @@ class ContactType(str, Enum):
         return 6 - self.n_free
 
 
+def _vectors(a, name: str) -> np.ndarray:
+    a = as_array(a, name, finite=False)
+    if a.ndim < 1 or a.shape[-1] != 3:
+        raise InputError(f"{name}: expected vectors of shape (..., 3), got {a.shape}")
+    return a
+
+
+def _matrices(a, name: str) -> np.ndarray:
+    a = as_array(a, name, finite=False)
+    if a.ndim < 2 or a.shape[-2:] != (3, 3):
+        raise InputError(f"{name}: expected matrices of shape (..., 3, 3), got {a.shape}")
+    return a
+
+
 def skew(a: np.ndarray) -> np.ndarray:
     """Cross-product matrices ``[a]× (..., 3, 3)`` of vectors ``a (..., 3)``: ``[a]× b = a × b``."""
-    a = np.asarray(a, dtype=float)
+    a = _vectors(a, "skew: a")
     z = np.zeros(a.shape[:-1])
     return np.stack(
         [
@@ -80,9 +95,9 @@ def adjoint(R: np.ndarray, p: np.ndarray) -> np.ndarray:
 
     Maps a ``LOCAL`` twist (v, ω) of the frame with pose ``(R, p)`` to a ``WORLD`` twist (the paper's γ₂⁻¹).
     """
-    R = np.asarray(R, dtype=float)
-    p = np.asarray(p, dtype=float)
-    out = np.zeros(R.shape[:-2] + (6, 6))
+    R = _matrices(R, "adjoint: R")
+    p = _vectors(p, "adjoint: p")
+    out = np.zeros(np.broadcast_shapes(R.shape[:-2], p.shape[:-1]) + (6, 6))
     out[..., :3, :3] = R
     out[..., :3, 3:] = skew(p) @ R
     out[..., 3:, 3:] = R
@@ -111,7 +126,8 @@ def free_basis(ctype: ContactType, d: np.ndarray, n: np.ndarray, T: np.ndarray |
     Columns: ``rolling_twist`` ``[[d]×; I]`` (k = 3), ``rolling`` ``[[d]× T; T]`` (k = 2), ``sliding``
     ``[T; 0]`` (k = 2). The span, not the particular columns, is what the contact type fixes.
     """
-    return free_basis_and_tangent(ctype, np.asarray(d, dtype=float), np.asarray(n, dtype=float), T)[0]
+    ctype = ContactType.parse(ctype, "free_basis: ctype")
+    return free_basis_and_tangent(ctype, _vectors(d, "free_basis: d"), _vectors(n, "free_basis: n"), T)[0]
 
 
 def free_basis_and_tangent(ctype: ContactType, d: np.ndarray, n: np.ndarray, T: np.ndarray | None = None):
@@ -155,9 +171,9 @@ def relative_curvature_pinv(S_f: np.ndarray, S_o: np.ndarray, n: np.ndarray, rco
     is the ordinary inverse on the tangent plane. Closed form per 2x2 block (the hot paths call it on
     large stacks).
     """
-    n = np.asarray(n, dtype=float)
+    n = _vectors(n, "relative_curvature_pinv: n")
     T = tangent_basis(n / np.linalg.norm(n, axis=-1, keepdims=True))  # (..., 3, 2)
-    H = np.asarray(S_f, dtype=float) + np.asarray(S_o, dtype=float)
+    H = _matrices(S_f, "relative_curvature_pinv: S_f") + _matrices(S_o, "relative_curvature_pinv: S_o")
     K = np.swapaxes(T, -1, -2) @ H @ T
     a, d = K[..., 0, 0], K[..., 1, 1]
     b = 0.5 * (K[..., 0, 1] + K[..., 1, 0])
@@ -195,7 +211,9 @@ def rolling_rates(
     :func:`relative_curvature_pinv` (``rcond``): along a direction without relative curvature (a
     capsule's straight side on a flat object) the contact gets no rolling rate instead of an infinite one.
     """
-    n = np.asarray(n, dtype=float)
+    n = _vectors(n, "rolling_rates: n")
+    S_f, S_o = _matrices(S_f, "rolling_rates: S_f"), _matrices(S_o, "rolling_rates: S_o")
+    v, w = _vectors(v, "rolling_rates: v"), _vectors(w, "rolling_rates: w")
     nn = n[..., :, None] * n[..., None, :]
     P = np.eye(3) - nn
     v_t = np.einsum("...ij,...j->...i", P, v)

@@ -12,7 +12,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from ._validate import as_array
+from ._validate import JOINT_LIMIT_MARGIN, as_array, implausible
 from .errors import InputError
 from .logs import FingertipLog, JointLog
 from .surfaces import Surface
@@ -29,6 +29,8 @@ class Hand(ABC):
         joints are driven from them inside the backend).
     finger_names : tuple of str, the ``n`` fingertip frame names.
     surfaces : tuple of :class:`~kincontact.surfaces.Surface`, one per fingertip, in tip coordinates.
+    lower, upper : optional arrays ``(nq,)`` of joint limits (rad, or m), set by backends whose model
+        states them; :meth:`fingertip_log` then refuses angles far outside them (likely degrees).
     """
 
     joint_names: tuple[str, ...]
@@ -59,6 +61,24 @@ class Hand(ABC):
             raise InputError(f"{name}: expected last axis of length {self.nq} (joints {list(self.joint_names)}), got shape {q.shape}")
         return q
 
+    def _check_limits(self, q: np.ndarray) -> None:
+        """Plausibility: joint angles ``q (m, nq)`` within the model's limits (if known) ± JOINT_LIMIT_MARGIN."""
+        lo, hi = getattr(self, "lower", None), getattr(self, "upper", None)
+        if lo is None or hi is None:
+            return
+        lo = np.broadcast_to(np.asarray(lo, dtype=float), (self.nq,))
+        hi = np.broadcast_to(np.asarray(hi, dtype=float), (self.nq,))
+        over = np.maximum(lo - JOINT_LIMIT_MARGIN - q, q - hi - JOINT_LIMIT_MARGIN)  # > 0: too far out
+        over = np.where(np.isfinite(over), over, -np.inf)
+        if np.any(over > 0):
+            i, j = np.unravel_index(int(np.argmax(over)), over.shape)
+            deg = q[:, j] * np.pi / 180.0
+            hint = " (looks like degrees)" if np.all((deg >= lo[j] - JOINT_LIMIT_MARGIN) & (deg <= hi[j] + JOINT_LIMIT_MARGIN)) else ""
+            implausible(
+                f"joint log: joint {self.joint_names[j]!r} at {q[i, j]:.4g} rad (sample {i}) is more than {JOINT_LIMIT_MARGIN:g} rad "
+                f"outside the model's limits [{lo[j]:.3g}, {hi[j]:.3g}] rad{hint}"
+            )
+
     def tip_twists(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Fingertip twists ``(..., n, 6)``, ``LOCAL_WORLD_ALIGNED``, (v, ω), for ``q, qd (..., nq)``."""
         q = self._check_q(q)
@@ -82,6 +102,7 @@ class Hand(ABC):
         if log.qd is None:
             raise InputError("joint log: no joint velocities (qd); derive them first (kincontact.io.joint_velocities)")
         q = log.q[:, idx]
+        self._check_limits(q)
         qd = log.qd[:, idx]
         R, p = self.tip_poses(q)
         J = self.tip_jacobians(q)

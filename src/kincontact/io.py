@@ -15,13 +15,20 @@ Functions
 - :func:`write_joint_state_bag` — a ROS 2 bag of ``sensor_msgs/msg/JointState`` messages;
 - :func:`joint_velocities`, :func:`velocity_noise_std` — joint velocities from irregularly stamped angles;
 - :func:`load_scene`, :func:`save_scene`, :func:`match_scene` — scene files;
-- :func:`save_arrays` — a result ``.npz``.
+- :func:`save_arrays` — a result ``.npz``;
+- :func:`check_input_file`, :func:`read_toml` — the checks every reader makes before it reads
+  (a regular file or directory, within :data:`MAX_LOG_BYTES` / :data:`MAX_TOML_BYTES`), for other readers.
+
+Readers also check that the values are plausible in SI units (sample intervals, joint angles, tip sizes,
+...; ``docs/formats.md``): a likely slip of units raises :class:`~kincontact.errors.InputError` naming it,
+unless the checks are switched off with :func:`plausibility_checks` (``--no-plausibility-check``).
 """
 
 from __future__ import annotations
 
 import csv
 import os
+import stat
 import shutil
 import tempfile
 import tomllib
@@ -32,7 +39,24 @@ from typing import Mapping
 
 import numpy as np
 
-from ._validate import ROT_TOL, as_array, check_rotations, positive
+from ._validate import (
+    JOINT_LIMIT_MARGIN,
+    MAX_JOINT_ANGLE,
+    MAX_JOINT_VELOCITY,
+    MAX_TIP_ANGULAR_SPEED,
+    MAX_TIP_POSITION,
+    MAX_TIP_SIZE,
+    MAX_TIP_SPEED,
+    MAX_TIP_SPREAD,
+    ROT_TOL,
+    as_array,
+    check_magnitude,
+    check_rotations,
+    check_sample_intervals,
+    implausible,
+    plausibility_checks,
+    positive,
+)
 from .contact import ContactType
 from .errors import InputError, MissingDependencyError
 from .logs import FingertipLog, JointLog
@@ -52,6 +76,13 @@ __all__ = [
     "save_scene",
     "match_scene",
     "save_arrays",
+    "check_input_file",
+    "check_tip_sizes",
+    "read_toml",
+    "plausibility_checks",
+    "MAX_LOG_BYTES",
+    "MAX_TOML_BYTES",
+    "JOINT_LIMIT_MARGIN",
     "TRUTH_PREFIX",
     "VEL_SUFFIX",
 ]
@@ -66,6 +97,10 @@ _FINGERTIP_OPTIONAL = ("finger_names", "twist_cov")
 _JOINT_REQUIRED = ("t", "joint_names", "q")
 _JOINT_OPTIONAL = ("qd",)
 _BAG_SUFFIXES = (".mcap", ".db3")
+#: Largest log a reader accepts (bytes on disk, and uncompressed for the arrays of an ``.npz``).
+MAX_LOG_BYTES = 1 << 30
+#: Largest TOML file (scene, tips) a reader accepts, in bytes.
+MAX_TOML_BYTES = 1 << 20
 _JOINT_STATE = "sensor_msgs/msg/JointState"
 
 
@@ -78,18 +113,87 @@ def _prefixed(where: str, exc: InputError) -> InputError:
     return InputError(f"{where}: {msg}")
 
 
-def _check_exists(path: Path) -> None:
-    if not path.exists():
-        raise InputError(f"{path}: no such file or directory")
+def _size_text(n: int) -> str:
+    return f"{n / (1 << 20):.1f} MiB" if n >= 1 << 20 else f"{n} bytes"
+
+
+def check_input_file(path, max_bytes: int = MAX_LOG_BYTES, *, directory: bool = False) -> os.stat_result:
+    """Check, before reading, that ``path`` is a regular file of at most ``max_bytes`` bytes (or, with
+    ``directory=True``, also a directory whose files total at most that); symbolic links are followed.
+
+    FIFOs, devices and sockets are refused up front (reading them could block forever or never end),
+    as are files above the limit. Returns the ``os.stat`` result; raises :class:`InputError`.
+    """
+    path = Path(path)
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file or directory") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot access ({exc.strerror or exc})") from None
+    mode = st.st_mode
+    if stat.S_ISDIR(mode):
+        if not directory:
+            raise InputError(f"{path}: is a directory, expected a file")
+        total = 0
+        for root, _dirs, names in os.walk(path):
+            for nm in names:
+                f = Path(root) / nm
+                try:
+                    fst = f.stat()
+                except OSError:
+                    continue
+                if not stat.S_ISREG(fst.st_mode):
+                    raise InputError(f"{f}: is not a regular file (a FIFO, device or socket); refusing to read it")
+                total += fst.st_size
+        if total > max_bytes:
+            raise InputError(f"{path}: {_size_text(total)} exceeds the limit of {_size_text(max_bytes)} for one input; split it")
+        return st
+    if not stat.S_ISREG(mode):
+        kind = "a FIFO" if stat.S_ISFIFO(mode) else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode) else "not a regular file"
+        raise InputError(f"{path}: is {kind}, not a regular file; refusing to read it")
+    if st.st_size > max_bytes:
+        raise InputError(f"{path}: {_size_text(st.st_size)} exceeds the limit of {_size_text(max_bytes)} for one input; split it")
+    return st
+
+
+def read_toml(path, max_bytes: int = MAX_TOML_BYTES) -> dict:
+    """Parse a TOML file after :func:`check_input_file`; any failure (syntax, encoding, nesting so deep
+    that the parser recurses without end) raises :class:`InputError` naming the file."""
+    path = Path(path)
+    check_input_file(path, max_bytes)
+    try:
+        with open(path, "rb") as f:
+            data = f.read(max_bytes + 1)
+        return tomllib.loads(data.decode("utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML ({' '.join(str(exc).split())})") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not valid UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except RecursionError:
+        raise InputError(f"{path}: not valid TOML (nested too deeply)") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror or exc})") from None
+
+
+def _check_exists(path: Path, directory: bool = False) -> None:
+    check_input_file(path, MAX_LOG_BYTES, directory=directory)
 
 
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
     """All arrays of an ``.npz`` file, loaded eagerly (no pickles); any failure -> InputError."""
-    _check_exists(path)
     if path.is_dir():
         raise InputError(f"{path}: is a directory, expected an .npz file")
+    _check_exists(path)
     if not zipfile.is_zipfile(path):
         raise InputError(f"{path}: not a readable .npz file (not a zip archive)")
+    try:
+        with zipfile.ZipFile(path) as zf:  # the arrays' size before they are decompressed
+            total = sum(i.file_size for i in zf.infolist())
+    except Exception as exc:
+        raise InputError(f"{path}: not a readable .npz file ({type(exc).__name__}: {exc})") from None
+    if total > MAX_LOG_BYTES:
+        raise InputError(f"{path}: its arrays take {_size_text(total)} uncompressed, above the limit of {_size_text(MAX_LOG_BYTES)}; split the log")
     try:
         with np.load(path, allow_pickle=False) as z:
             if not hasattr(z, "files"):
@@ -108,7 +212,10 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
 def _names_array(a: np.ndarray, name: str, n: int | None = None) -> tuple[str, ...]:
     a = np.asarray(a)
     if a.dtype.kind == "S":
-        a = np.char.decode(a, "utf-8")
+        try:
+            a = np.char.decode(a, "utf-8")
+        except UnicodeDecodeError as exc:
+            raise InputError(f"{name}: names are not valid UTF-8 ({exc.reason} at byte {exc.start})") from None
     if a.dtype.kind != "U":
         raise InputError(f"{name}: expected an array of strings, got dtype {a.dtype}")
     if a.ndim != 1:
@@ -116,6 +223,9 @@ def _names_array(a: np.ndarray, name: str, n: int | None = None) -> tuple[str, .
     if n is not None and a.shape[0] != n:
         raise InputError(f"{name}: expected {n} names, got {a.shape[0]}")
     names = tuple(str(x) for x in a)
+    bad = [s for s in names if not s.isprintable()]
+    if bad:
+        raise InputError(f"{name}: names must be printable text, got {bad[0]!r}")
     if any(not s.strip() for s in names):
         raise InputError(f"{name}: names must be non-empty")
     dup = sorted({s for s in names if names.count(s) > 1})
@@ -132,7 +242,7 @@ def _check_time(t, name: str = "t") -> np.ndarray:
     if np.any(d <= 0):
         i = int(np.argmax(d <= 0))
         raise InputError(
-            f"{name}: time stamps must be strictly increasing, but {name}[{i + 1}] = {t[i + 1]!r} <= {name}[{i}] = {t[i]!r}"
+            f"{name}: time stamps must be strictly increasing, but {name}[{i + 1}] = {float(t[i + 1])!r} <= {name}[{i}] = {float(t[i])!r}"
         )
     return t
 
@@ -200,6 +310,38 @@ def _atomic_write(path: Path, overwrite: bool, write) -> Path:
     return path
 
 
+_DEGREES = ((np.pi / 180.0, "degrees"),)
+
+
+def _plausible_fingertip_log(log: FingertipLog) -> FingertipLog:
+    """Plausibility of a fingertip log read from a file (SI units): sample intervals, positions, speeds."""
+    check_sample_intervals(log.t)
+    check_magnitude(log.tip_pos, "tip_pos", MAX_TIP_POSITION, "m", ((1e-3, "millimetres"),))
+    if log.n > 1:  # the fingertips of one hand lie within a hand's span of each other
+        spread = np.linalg.norm(log.tip_pos[:, :, None] - log.tip_pos[:, None, :], axis=-1)
+        check_magnitude(spread, "tip_pos (distance between fingertips)", MAX_TIP_SPREAD, "m", ((1e-3, "millimetres"),))
+    check_magnitude(log.tip_lin_vel, "tip_lin_vel", MAX_TIP_SPEED, "m/s", ((1e-3, "millimetres per second"),))
+    check_magnitude(log.tip_ang_vel, "tip_ang_vel", MAX_TIP_ANGULAR_SPEED, "rad/s", ((np.pi / 180.0, "degrees per second"),))
+    return log
+
+
+def _plausible_joint_log(log: JointLog) -> JointLog:
+    """Plausibility of a joint log read from a file (SI units): sample intervals, angles, velocities."""
+    check_sample_intervals(log.t)
+    check_magnitude(log.q, "q", MAX_JOINT_ANGLE, "rad", _DEGREES)
+    if log.qd is not None:
+        check_magnitude(log.qd, "qd", MAX_JOINT_VELOCITY, "rad/s", ((np.pi / 180.0, "degrees per second"),))
+    return log
+
+
+def check_tip_sizes(names, surfaces, where: str) -> None:
+    """Plausibility of fingertip surfaces (m): a size above :data:`MAX_TIP_SIZE` is likely millimetres."""
+    for name, surf in zip(names, surfaces):
+        if surf.size > MAX_TIP_SIZE:
+            hint = " (looks like millimetres)" if surf.size * 1e-3 <= MAX_TIP_SIZE else ""
+            implausible(f"{where}: finger {name!r}: a {type(surf).__name__.lower()} of size {surf.size:g} m is larger than a fingertip ({MAX_TIP_SIZE:g} m){hint}")
+
+
 # --------------------------------------------------------------------------------------------
 # results
 # --------------------------------------------------------------------------------------------
@@ -248,7 +390,7 @@ def _fingertip_log_from_arrays(a: Mapping[str, np.ndarray], where: str) -> Finge
         av = as_array(a["tip_ang_vel"], "tip_ang_vel", (m, n, 3))
         names = _names_array(a["finger_names"], "finger_names", n) if "finger_names" in a else ()
         cov = _check_twist_cov(a["twist_cov"], m, n) if "twist_cov" in a else None
-        return FingertipLog(t, pos, rot, lv, av, names, cov, truth)
+        return _plausible_fingertip_log(FingertipLog(t, pos, rot, lv, av, names, cov, truth))
     except InputError as exc:
         raise _prefixed(where, exc) from None
 
@@ -293,7 +435,7 @@ def _joint_log(t, names, q, qd, truth, where: str) -> JointLog:
             raise InputError("q: the log has no joints (nq = 0)")
         if qd is not None:
             qd = as_array(qd, "qd", q.shape)
-        return JointLog(t, names, q, qd, dict(truth))
+        return _plausible_joint_log(JointLog(t, names, q, qd, dict(truth)))
     except InputError as exc:
         raise _prefixed(where, exc) from None
 
@@ -311,7 +453,7 @@ def _load_joint_npz(path: Path) -> JointLog:
 def _load_joint_csv(path: Path) -> JointLog:
     _check_exists(path)
     try:
-        with open(path, newline="", encoding="utf-8") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:  # -sig: a byte-order mark (spreadsheets) is skipped
             lines = [(i + 1, row) for i, row in enumerate(csv.reader(f))]
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise InputError(f"{path}: cannot read as CSV ({exc})") from None
@@ -371,7 +513,7 @@ def _rosbags():
 
 
 def _load_joint_bag(path: Path, topic: str | None) -> JointLog:
-    _check_exists(path)
+    _check_exists(path, directory=True)
     AnyReader, typestore = _rosbags()
     where = str(path)
     msgs: list[tuple[int, int, list[str], np.ndarray, np.ndarray]] = []
@@ -463,7 +605,7 @@ def load_joint_log(path, topic: str | None = None) -> JointLog:
     installation needed; ``header.stamp`` is the time, joints are matched by name in every message.
     """
     path = Path(path)
-    _check_exists(path)
+    _check_exists(path, directory=True)
     if _is_bag(path):
         return _load_joint_bag(path, topic)
     if topic is not None:
@@ -480,7 +622,7 @@ def load_joint_log(path, topic: str | None = None) -> JointLog:
 def load_log(path, topic: str | None = None) -> FingertipLog | JointLog:
     """Read a fingertip log (an ``.npz`` with ``tip_pos``) or else a joint log (:func:`load_joint_log`)."""
     path = Path(path)
-    _check_exists(path)
+    _check_exists(path, directory=True)
     if path.suffix.lower() == ".npz" and path.is_file():
         a = _read_npz(path)
         if "tip_pos" in a:
@@ -602,9 +744,11 @@ def _uniform_grid(t: np.ndarray) -> np.ndarray:
     return np.linspace(t[0], t[-1], max(N, 2))
 
 
-def _butter(cutoff_hz: float, fs: float, order: int):
+def _butter(cutoff_hz: float, fs: float, order: int, span: float):
     from scipy.signal import butter
 
+    if cutoff_hz * span < 1.0:  # below that the filter's response is longer than the log (and singular)
+        raise InputError(f"cutoff_hz: {cutoff_hz:g} Hz is below 1 / (the log's duration {span:g} s); a low-pass this slow leaves no motion")
     if cutoff_hz >= 0.5 * fs:
         raise InputError(f"cutoff_hz: {cutoff_hz:g} Hz must be below the Nyquist frequency {0.5 * fs:g} Hz of the median sample spacing")
     return butter(order, cutoff_hz, btype="low", fs=fs)
@@ -642,7 +786,7 @@ def joint_velocities(t, q, cutoff_hz: float | None = None, *, order: int = 2) ->
         raise InputError(f"order: expected a positive integer, got {order!r}")
     grid = _uniform_grid(t)
     fs = (len(grid) - 1) / (grid[-1] - grid[0])
-    b, a = _butter(fc, fs, int(order))
+    b, a = _butter(fc, fs, int(order), float(t[-1] - t[0]))
     qg = CubicSpline(t, qa, axis=0)(grid)
     padlen = min(3 * max(len(a), len(b)), len(grid) - 1)
     qf = filtfilt(b, a, qg, axis=0, padlen=padlen)
@@ -668,7 +812,7 @@ def velocity_noise_std(t, sigma_q: float, cutoff_hz: float | None = None, *, ord
     from scipy.signal import filtfilt
 
     fc = positive(cutoff_hz, "cutoff_hz")
-    b, a = _butter(fc, 1.0 / dt, int(order))
+    b, a = _butter(fc, 1.0 / dt, int(order), float(t[-1] - t[0]))
     L = int(20.0 / (fc * dt)) + 50
     x = np.zeros(2 * L + 1)
     x[L] = 1.0
@@ -688,14 +832,7 @@ def load_scene(path) -> Scene:
     ``length_scale`` (m) and one ``[[finger]]`` table per finger with ``name``, ``surface`` and
     optionally its own ``contact``."""
     path = Path(path)
-    _check_exists(path)
-    try:
-        with open(path, "rb") as f:
-            doc = tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read ({exc})") from None
+    doc = read_toml(path)
     extra = sorted(set(doc) - _SCENE_KEYS)
     if extra:
         raise InputError(f"{path}: unknown top-level key(s) {', '.join(extra)} (expected {', '.join(sorted(_SCENE_KEYS))})")
@@ -712,8 +849,8 @@ def load_scene(path) -> Scene:
     for k, fd in enumerate(fingers):
         name = fd.get("name")
         where = f"{path}: finger {name!r}" if isinstance(name, str) and name.strip() else f"{path}: finger #{k + 1}"
-        if not isinstance(name, str) or not name.strip():
-            raise InputError(f"{where}: needs a non-empty string 'name'")
+        if not isinstance(name, str) or not name.strip() or not name.isprintable():
+            raise InputError(f"{where}: needs a non-empty string 'name' of printable characters")
         extra = sorted(set(fd) - _FINGER_KEYS)
         if extra:
             raise InputError(f"{where}: unknown key(s) {', '.join(extra)} (expected {', '.join(sorted(_FINGER_KEYS))})")
@@ -729,6 +866,7 @@ def load_scene(path) -> Scene:
         surfaces.append(surface_from_dict(sd, where))
         cts.append(ContactType.parse(fd.get("contact", default_ct), where))
         names.append(name)
+    check_tip_sizes(names, surfaces, str(path))
     try:
         return Scene(tuple(names), tuple(surfaces), tuple(cts), L)
     except InputError as exc:

@@ -11,13 +11,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._validate import as_array, positive
 from .errors import InputError
 from .logs import FingertipLog
 from .measure import Problem, evaluate
 from .scene import Scene
 from .surfaces import direction_from_params
 
-__all__ = ["Landscape", "landscape", "run_landscape"]
+__all__ = ["Landscape", "landscape", "run_landscape", "MAX_RESOLUTION"]
+
+#: Largest grid resolution (points per axis) :func:`landscape` accepts.
+MAX_RESOLUTION = 1000
+#: Grid points x samples x fingers evaluated at once (bounds the memory to a few hundred MB).
+_WORK_PER_CHUNK = 400_000
 
 
 @dataclass(frozen=True)
@@ -48,25 +54,35 @@ def landscape(
     y_params=None,
     span: float = np.deg2rad(30.0),
     resolution: int = 121,
-    chunk: int = 2048,
+    chunk: int | None = None,
 ) -> Landscape:
     """Evaluate ``L`` (eq. 8 summed over the log's samples) on a grid around ``center (n, 2)``.
 
     ``x_params`` / ``y_params``: the chart parameters ``(finger, 0 | 1)`` set to the x / y grid value
     (several tied together = the same value); the default y is the colatitude of all fingers but the
-    first (the paper's fig. 7). The grid spans ``center ± span`` (rad) with ``resolution`` points per axis.
+    first (the paper's fig. 7). The grid spans ``center ± span`` (rad) with ``resolution`` points per axis
+    (2 to :data:`MAX_RESOLUTION`); ``chunk`` grid points are evaluated at once (default: as many as keep
+    the memory to a few hundred MB).
     """
-    center = np.asarray(center, dtype=float)
-    if center.shape != (scene.n, 2):
-        raise InputError(f"landscape center: expected shape ({scene.n}, 2), got {center.shape}")
-    if resolution < 2:
-        raise InputError(f"landscape resolution: expected >= 2, got {resolution}")
+    if not isinstance(log, FingertipLog) or not isinstance(scene, Scene):
+        raise InputError(f"landscape: expected a FingertipLog and a Scene, got {type(log).__name__} and {type(scene).__name__}")
+    center = as_array(center, "landscape center", (scene.n, 2))
+    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or not 2 <= resolution <= MAX_RESOLUTION:
+        raise InputError(f"landscape resolution: expected an integer from 2 to {MAX_RESOLUTION}, got {resolution!r}")
+    span = positive(span, "landscape span")
+    if chunk is None:
+        chunk = max(1, _WORK_PER_CHUNK // (log.m * scene.n))
+    elif isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise InputError(f"landscape chunk: expected an integer >= 1, got {chunk!r}")
     if y_params is None:
         y_params = tuple((i, 1) for i in range(1, scene.n))
-    x_params, y_params = tuple(tuple(p) for p in x_params), tuple(tuple(p) for p in y_params)
-    for f, k in x_params + y_params:
-        if not (0 <= f < scene.n and k in (0, 1)):
-            raise InputError(f"landscape parameter ({f}, {k}) does not exist for {scene.n} fingers")
+    try:
+        x_params, y_params = tuple(tuple(p) for p in x_params), tuple(tuple(p) for p in y_params)
+        ok = bool(x_params) and bool(y_params) and all(len(p) == 2 and 0 <= p[0] < scene.n and p[1] in (0, 1) for p in x_params + y_params)
+    except TypeError:
+        ok = False
+    if not ok:
+        raise InputError(f"landscape x_params / y_params: expected pairs (finger 0..{scene.n - 1}, 0 | 1), got {x_params!r} / {y_params!r}")
     x0 = center[x_params[0]]
     y0 = center[y_params[0]]
     xs = x0 + np.linspace(-span, span, resolution)

@@ -14,9 +14,15 @@ from .errors import InputError
 
 __all__ = ["FingertipLog", "JointLog"]
 
+#: smallest allowed largest variance of a twist covariance matrix (in the log's units squared): below it
+#: the inverse overflows in floating point
+MIN_COVARIANCE = 1e-60
+
 
 def _indices(fingers, names: tuple[str, ...]) -> list[int]:
     """Indices of fingers given by name or index; InputError for unknown ones."""
+    if isinstance(fingers, (str, bytes)) or not hasattr(fingers, "__iter__"):
+        raise InputError(f"fingers: expected a sequence of finger names or indices, got {fingers!r}")
     out = []
     for f in fingers:
         if isinstance(f, str):
@@ -24,6 +30,8 @@ def _indices(fingers, names: tuple[str, ...]) -> list[int]:
                 raise InputError(f"unknown finger {f!r} (known: {', '.join(names)})")
             out.append(names.index(f))
         else:
+            if isinstance(f, bool) or not isinstance(f, (int, np.integer)):
+                raise InputError(f"finger {f!r}: expected a finger name or an integer index")
             i = int(f)
             if not -len(names) <= i < len(names):
                 raise InputError(f"finger index {i} out of range for {len(names)} fingers")
@@ -98,6 +106,11 @@ class FingertipLog:
             lam = np.linalg.eigvalsh(c)
             if np.any(lam[..., 0] < -1e-9 * np.maximum(lam[..., -1], 1e-300)) or np.any(lam[..., -1] <= 0):
                 raise InputError("twist_cov: covariance matrices must be positive semidefinite and non-zero")
+            if np.any(lam[..., -1] < MIN_COVARIANCE):
+                raise InputError(
+                    f"twist_cov: a largest variance of {lam[..., -1].min():.3g} is below {MIN_COVARIANCE:g}; "
+                    "its inverse overflows (for exact data leave twist_cov out)"
+                )
             object.__setattr__(self, "twist_cov", np.ascontiguousarray(c))
 
     @property
@@ -131,6 +144,8 @@ class FingertipLog:
 
     def slice(self, sl: slice) -> "FingertipLog":
         """The log restricted to a range of samples."""
+        if not isinstance(sl, slice):
+            raise InputError(f"slice: expected a slice of samples, got {type(sl).__name__}")
         return FingertipLog(
             self.t[sl],
             self.tip_pos[sl],

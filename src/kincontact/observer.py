@@ -29,12 +29,13 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from scipy.stats import chi2
 
-from ._validate import as_array, check_rotations
+from ._validate import as_array, check_options, check_rotations
 from ._linalg import EYE2, EYE3, cross
-from .contact import ContactType
+from .contact import ContactType, relative_curvature_pinv
 from .errors import InputError
 from .logs import FingertipLog
 from .measure import Problem, evaluate, relative_twists, retract, whitening
+from .presence import Presence, classify_fingers, leave_one_out
 from .scene import Scene
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
@@ -80,6 +81,11 @@ class ObserverOptions:
     """Number of cycles over which the online noise estimate averages."""
     init_window: int = 40
     """Samples used by :func:`observe` to initialise by batch identification when no ``u0`` is given."""
+    presence_span: float = 0.1
+    """Time span (s) over which the contact-presence test pools each finger's evidence (:mod:`kincontact.presence`)."""
+
+    def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
+        check_options(self, nonnegative=("process_std", "rolling_rate_uncertainty", "curvature_process_std", "min_relative_std", "iter_step_tol", "min_inconsistency"), real=("object_curvature",), probability=("false_alarm",))
 
 
 @dataclass(frozen=True)

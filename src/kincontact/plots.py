@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
 from pathlib import Path
 from typing import Sequence
 
@@ -9,16 +11,40 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["plot_landscape", "plot_series", "check_writable"]
+__all__ = ["plot_landscape", "plot_series", "check_writable", "IMAGE_SUFFIXES"]
+
+#: File name endings the plots are written in (the format follows the ending; nothing is appended).
+IMAGE_SUFFIXES = (".png", ".pdf", ".svg")
 
 
 def check_writable(path, overwrite: bool) -> Path:
-    """The output path, refusing to replace an existing file unless ``overwrite``; creates parent folders."""
+    """The output path, refusing to replace an existing file unless ``overwrite`` and refusing a name
+    without one of :data:`IMAGE_SUFFIXES` (matplotlib would append ``.png`` to it and write another
+    file than the one checked); creates parent folders."""
     p = Path(path)
-    if p.exists() and not overwrite:
+    if p.suffix.lower() not in IMAGE_SUFFIXES:
+        raise InputError(f"{p}: expected an image file name ending in {', '.join(IMAGE_SUFFIXES)}")
+    if p.is_dir():
+        raise InputError(f"{p}: is a directory, expected a file path")
+    if (p.exists() or p.is_symlink()) and not overwrite:
         raise InputError(f"{p} exists; pass overwrite=True (--overwrite) to replace it")
     p.parent.mkdir(parents=True, exist_ok=True)
     return p
+
+
+def _save(fig, p: Path, dpi: int = 110) -> None:
+    """Write ``fig`` to ``p`` through a temporary file in the same folder (an error leaves no partial file)."""
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            fig.savefig(f, dpi=dpi, format=p.suffix[1:].lower())
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
 
 
 def _plt():
@@ -49,7 +75,7 @@ def plot_landscape(landscapes: Sequence, out_png, titles: Sequence[str] | None =
         if titles:
             ax.set_title(titles[a])
     fig.tight_layout()
-    fig.savefig(p, dpi=110)
+    _save(fig, p)
     plt.close(fig)
     return p
 
@@ -71,6 +97,6 @@ def plot_series(t, series: dict, out_png, ylabel: str, title: str = "", overwrit
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, ncol=2)
     fig.tight_layout()
-    fig.savefig(p, dpi=110)
+    _save(fig, p)
     plt.close(fig)
     return p

@@ -31,6 +31,11 @@ class Scene:
     length_scale: float | None = None
 
     def __post_init__(self):
+        for what in ("finger_names", "surfaces"):
+            if isinstance(getattr(self, what), (str, bytes)) or not hasattr(getattr(self, what), "__iter__"):
+                raise InputError(f"scene {what}: expected a sequence, got {type(getattr(self, what)).__name__}")
+        if not isinstance(self.contact_types, (str, ContactType)) and not hasattr(self.contact_types, "__iter__"):
+            raise InputError(f"scene contact_types: expected a contact type or a sequence of them, got {self.contact_types!r}")
         names = tuple(str(x) for x in self.finger_names)
         n = len(names)
         if n < 2:
@@ -56,6 +61,8 @@ class Scene:
     @classmethod
     def uniform(cls, surfaces, contact: ContactType | str = ContactType.ROLLING_TWIST, names=None, length_scale=None) -> "Scene":
         """A scene whose fingers all share one contact type; names default to ``finger0, finger1, ...``."""
+        if isinstance(surfaces, Surface) or not hasattr(surfaces, "__iter__"):
+            raise InputError(f"Scene.uniform: expected a sequence of Surface objects, got {type(surfaces).__name__}")
         surfaces = tuple(surfaces)
         names = tuple(names) if names is not None else tuple(f"finger{i}" for i in range(len(surfaces)))
         return cls(names, surfaces, (ContactType.parse(contact),) * len(surfaces), length_scale)
@@ -86,6 +93,7 @@ class Scene:
 
     def scaled(self, factor: float) -> "Scene":
         """The same scene with every length multiplied by ``factor``."""
+        factor = positive(factor, "scaled factor")
         return Scene(
             self.finger_names,
             tuple(s.scaled(factor) for s in self.surfaces),

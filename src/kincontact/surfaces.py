@@ -331,9 +331,10 @@ class Capsule(Surface):
 
     def __init__(self, radius: float, half_length: float):
         self.radius = positive(radius, "capsule radius")
-        hl = float(half_length)
-        if not np.isfinite(hl) or hl < 0:
+        hl = half_length
+        if isinstance(hl, (str, bytes, bool)) or not isinstance(hl, (int, float, np.integer, np.floating)) or not np.isfinite(hl) or hl < 0:
             raise InputError(f"capsule half_length: expected a number >= 0, got {half_length!r}")
+        hl = float(hl)
         self.half_length = hl
         self.size = self.radius
 

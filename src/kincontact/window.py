@@ -37,16 +37,18 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
+from ._validate import check_options
 from ._linalg import EYE3, cross, normalize
 from .contact import ContactType, rolling_rates
 from .errors import InputError
 from .logs import FingertipLog
 from .measure import Problem, evaluate, relative_twists, retract
-from .observer import ObserverResult, cold_start, leave_one_out
+from .observer import ObserverResult, cold_start
+from .presence import Presence, classify_fingers, pinv_sym
 from .scene import Scene
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
-__all__ = ["WindowOptions", "estimate_window"]
+__all__ = ["WindowOptions", "estimate_window", "smooth_twists", "correlation_time"]
 
 ROBUST_MEMORY = 200
 """Number of recent samples whose median cost per degree of freedom scales the robust weights."""
@@ -109,6 +111,13 @@ class WindowOptions:
     little. None: all weights 1."""
     robust_span: float = 0.25
     """Time span (s) over which the re-weighting averages the residuals (0: each sample alone)."""
+    presence_span: float = 0.1
+    """Time span (s) over which the contact-presence test pools each finger's evidence
+    (:mod:`kincontact.presence`); a finger out of contact is left out of the fits (its contact moves on
+    with its relative twist, as for any finger left out) and reported with the prior's uncertainty."""
+
+    def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
+        check_options(self, nonnegative=("process_std", "curvature_process_std", "min_relative_std", "step_tol", "min_inconsistency", "robust_span", "presence_span"), real=("object_curvature",), probability=("false_alarm",))
 
 
 # ---- the per-sample path: one step of the rollout ---------------------------------------------------------
