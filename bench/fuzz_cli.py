@@ -274,7 +274,7 @@ def csv_cases(ja) -> list[Case]:
         ("csv-duplicate-column", good.replace(ja["joint_names"][1], ja["joint_names"][0], 1).encode(), True),
         ("csv-huge-field", (head + "\n" + "1" * 200_000 + "\n").encode(), True),
         ("csv-semicolons", good.replace(",", ";").encode(), True),
-        ("csv-bom", b"\xef\xbb\xbf" + good.encode(), True),
+        ("csv-bom", b"\xef\xbb\xbf" + good.encode(), False),  # a byte-order mark (spreadsheets) is fine
         ("csv-1e400", good.replace(rows[3].split(",")[1], "1e400", 1).encode(), True),
     ]
     out = []
@@ -463,6 +463,25 @@ def argument_cases(fa, ja) -> list[Case]:
         for v in ["1e300", "-1", "nan", "inf", "abc"]:
             out.append(Case(f"arg {cmd} --noise {v!r}", lambda d, cmd=cmd, v=v: [cmd, "--out", str(d / "o"), "--quick", "--noise", v]))
     out.append(Case("joint log in degrees, --no-plausibility-check", _degrees_flag(ja), False))
+    # the result readers of view and plot
+    for label, writer in [
+        ("missing", lambda p: None),
+        ("empty", lambda p: p.write_bytes(b"")),
+        ("random", lambda p: p.write_bytes(np.random.default_rng(1).bytes(999))),
+        ("a log, not a result", lambda p: _npz(p, fa)),
+        ("result with NaN", lambda p: _npz(p, {"t": fa["t"], "finger_names": fa["finger_names"], "contact_point_tip": np.full((M, 3, 3), np.nan)})),
+        ("result with strings", lambda p: _npz(p, {"t": fa["t"].astype(str), "finger_names": fa["finger_names"]})),
+        ("fifo", lambda p: os.mkfifo(p)),
+    ]:
+        for cmd in ("view", "plot"):
+            def build(d, writer=writer, cmd=cmd):
+                p = d / "res.npz"
+                writer(p)
+                if cmd == "view":
+                    return ["view", str(p), "--hand", "dlr_hand_ii", "--out", str(d / "v.html")]
+                return ["plot", str(p), "--out", str(d / "plots")]
+
+            out.append(Case(f"result {label} [{cmd}]", build, True))
     return out
 
 

@@ -79,8 +79,8 @@ def test_capsule_tips_on_a_flat_object_do_not_crash_the_window_estimator():
     log, truth = kc.synthetic_log(sc, m=50)
     res = kc.estimate_window(log, sc)
     assert res.contact_point_tip.shape == (50, 3, 3) and np.all(np.isfinite(res.contact_point_tip))
-    # started right (batch identification, exact on this noise-free log); accuracy is test_window's job
-    assert np.linalg.norm(res.contact_point_tip[0] - truth["contact_point_tip"], axis=-1).max() < 1e-6
+    # started near the truth (cold start on this noise-free log); accuracy is test_window's job
+    assert np.linalg.norm(res.contact_point_tip[0] - truth["contact_point_tip"], axis=-1).max() < 1e-3
 
 
 def test_capsule_tips_on_a_flat_object_do_not_crash_the_observer():

@@ -221,3 +221,22 @@ def check_options(
                     raise InputError(f"{where}: expected a probability in (0, 1), got {value!r}")
             else:
                 positive(value, where)
+
+
+def check_log_and_scene(log, scene, where: str) -> None:
+    """Raise :class:`InputError` unless ``log`` is a :class:`~kincontact.logs.FingertipLog` and
+    ``scene`` a :class:`~kincontact.scene.Scene` with as many fingers (for the estimators' entry points)."""
+    from .logs import FingertipLog
+    from .scene import Scene
+
+    if not isinstance(log, FingertipLog) or not isinstance(scene, Scene):
+        raise InputError(f"{where}: expected a FingertipLog and a Scene, got {type(log).__name__} and {type(scene).__name__}")
+    if log.n != scene.n:
+        raise InputError(f"{where}: the log has {log.n} fingers, the scene {scene.n}")
+
+
+def check_instance(value, cls: type, name: str):
+    """``value`` if it is a ``cls`` (e.g. an options dataclass), else :class:`InputError` naming ``name``."""
+    if not isinstance(value, cls):
+        raise InputError(f"{name}: expected a {cls.__name__}, got {type(value).__name__}")
+    return value

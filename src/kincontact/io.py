@@ -78,6 +78,7 @@ __all__ = [
     "save_arrays",
     "check_input_file",
     "check_tip_sizes",
+    "read_npz",
     "read_toml",
     "plausibility_checks",
     "MAX_LOG_BYTES",
@@ -180,8 +181,11 @@ def _check_exists(path: Path, directory: bool = False) -> None:
     check_input_file(path, MAX_LOG_BYTES, directory=directory)
 
 
-def _read_npz(path: Path) -> dict[str, np.ndarray]:
-    """All arrays of an ``.npz`` file, loaded eagerly (no pickles); any failure -> InputError."""
+def read_npz(path) -> dict[str, np.ndarray]:
+    """All arrays of an ``.npz`` file, loaded eagerly, after the checks of :func:`check_input_file`
+    (a regular file within :data:`MAX_LOG_BYTES`, also uncompressed); object (pickled) arrays are refused.
+    Any failure raises :class:`InputError` naming the file."""
+    path = Path(path)
     if path.is_dir():
         raise InputError(f"{path}: is a directory, expected an .npz file")
     _check_exists(path)
@@ -400,7 +404,7 @@ def load_fingertip_log(path) -> FingertipLog:
     ``tip_lin_vel``, ``tip_ang_vel`` (``LOCAL_WORLD_ALIGNED``), optional ``finger_names``, ``twist_cov``
     and ``true_*`` ground truth (into ``log.truth`` without the prefix)."""
     path = Path(path)
-    return _fingertip_log_from_arrays(_read_npz(path), str(path))
+    return _fingertip_log_from_arrays(read_npz(path), str(path))
 
 
 def save_fingertip_log(path, log: FingertipLog, overwrite: bool = False) -> Path:
@@ -441,7 +445,7 @@ def _joint_log(t, names, q, qd, truth, where: str) -> JointLog:
 
 
 def _load_joint_npz(path: Path) -> JointLog:
-    a = _read_npz(path)
+    a = read_npz(path)
     missing = [k for k in _JOINT_REQUIRED if k not in a]
     if missing:
         hint = " (this looks like a fingertip log)" if "tip_pos" in a else ""
@@ -624,7 +628,7 @@ def load_log(path, topic: str | None = None) -> FingertipLog | JointLog:
     path = Path(path)
     _check_exists(path, directory=True)
     if path.suffix.lower() == ".npz" and path.is_file():
-        a = _read_npz(path)
+        a = read_npz(path)
         if "tip_pos" in a:
             if topic is not None:
                 raise InputError(f"{path}: topic= applies only to ROS 2 bags")
