@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import csv
 import os
-import stat
 import shutil
+import stat
 import tempfile
 import tomllib
 import zipfile

@@ -17,13 +17,13 @@ __all__ = ["plot_landscape", "plot_series", "check_writable", "IMAGE_SUFFIXES"]
 IMAGE_SUFFIXES = (".png", ".pdf", ".svg")
 
 
-def check_writable(path, overwrite: bool) -> Path:
-    """The output path, refusing to replace an existing file unless ``overwrite`` and refusing a name
-    without one of :data:`IMAGE_SUFFIXES` (matplotlib would append ``.png`` to it and write another
-    file than the one checked); creates parent folders."""
+def check_writable(path, overwrite: bool, suffixes: tuple[str, ...] | None = None) -> Path:
+    """The output path, refusing to replace an existing file unless ``overwrite`` and, with
+    ``suffixes``, a name without one of them (for plots :data:`IMAGE_SUFFIXES`: matplotlib would append
+    ``.png`` to a bare name and write another file than the one checked); creates parent folders."""
     p = Path(path)
-    if p.suffix.lower() not in IMAGE_SUFFIXES:
-        raise InputError(f"{p}: expected an image file name ending in {', '.join(IMAGE_SUFFIXES)}")
+    if suffixes is not None and p.suffix.lower() not in suffixes:
+        raise InputError(f"{p}: expected a file name ending in {', '.join(suffixes)}")
     if p.is_dir():
         raise InputError(f"{p}: is a directory, expected a file path")
     if (p.exists() or p.is_symlink()) and not overwrite:
@@ -58,7 +58,7 @@ def _plt():
 
 def plot_landscape(landscapes: Sequence, out_png, titles: Sequence[str] | None = None, overwrite=False) -> Path:
     """Density plots of ``log10 L`` (one panel per landscape), the centre marked (red +); returns the path."""
-    p = check_writable(out_png, overwrite)
+    p = check_writable(out_png, overwrite, IMAGE_SUFFIXES)
     plt = _plt()
     k = len(landscapes)
     fig, axes = plt.subplots(1, k, figsize=(4.2 * k, 3.8), squeeze=False)
@@ -84,7 +84,7 @@ def plot_series(t, series: dict, out_png, ylabel: str, title: str = "", overwrit
     """Line plot of named series over time ``t`` (s); each value is ``(m,)`` or ``(m, k)``."""
     if not series:
         raise InputError("plot_series: nothing to plot")
-    p = check_writable(out_png, overwrite)
+    p = check_writable(out_png, overwrite, IMAGE_SUFFIXES)
     plt = _plt()
     fig, ax = plt.subplots(figsize=(9, 4))
     for name, y in series.items():

@@ -18,8 +18,8 @@ from typing import Callable
 
 import numpy as np
 
-from ._linalg import normalize as _normalize
 from ._linalg import EYE2, EYE3
+from ._linalg import normalize as _normalize
 from ._validate import as_array, positive
 from .errors import InputError
 
