@@ -210,8 +210,9 @@ def cmd_landscape(args) -> int:
 
 
 def cmd_observe(args) -> int:
-    from .io import joint_velocities, load_log, load_scene, match_scene, save_arrays, velocity_noise_std
+    from .io import load_log, load_scene, match_scene, save_arrays
     from .logs import FingertipLog, JointLog
+    from .pipeline import PipelineOptions, estimate_fingertip_log, joint_fingertip_log
     from .scene import Scene
 
     out = Path(args.out)
@@ -225,6 +226,7 @@ def cmd_observe(args) -> int:
     _bounded(args.cutoff, "--cutoff", 1e6, "Hz")
     names = _fingers(args.fingers)
     log = load_log(args.log, topic=args.topic)
+    noise_model = None
 
     if args.scene is not None:
         if not isinstance(log, FingertipLog):
@@ -237,21 +239,13 @@ def cmd_observe(args) -> int:
         hand = _load_hand(args)
         names = _hand_fingers(hand, names)
         if isinstance(log, JointLog):
-            joint_cov = None
-            if log.qd is None:
-                if args.velocity_noise is not None:
-                    raise InputError(f"{args.log}: the log has no velocities; give the joint-angle noise with --joint-noise")
-                log = JointLog(log.t, log.joint_names, log.q, joint_velocities(log.t, log.q, args.cutoff), log.truth)
-                if args.joint_noise is not None:
-                    joint_cov = np.full(len(hand.joint_names), velocity_noise_std(log.t, args.joint_noise, args.cutoff) ** 2)
-            else:
-                if args.cutoff is not None:
-                    raise InputError(f"{args.log}: the log carries measured velocities; --cutoff applies to derived velocities only")
-                if args.velocity_noise is not None:
-                    joint_cov = np.full(len(hand.joint_names), float(args.velocity_noise) ** 2)
-            # joint-angle noise also moves the fingertip poses and Jacobians: propagated as well
-            q_cov = None if args.joint_noise is None else np.full(len(hand.joint_names), float(args.joint_noise) ** 2)
-            flog = hand.fingertip_log(log, joint_cov=joint_cov, q_cov=q_cov)
+            if log.qd is None and args.velocity_noise is not None:
+                raise InputError(f"{args.log}: the log has no velocities; give the joint-angle noise with --joint-noise")
+            if log.qd is not None and args.cutoff is not None:
+                raise InputError(f"{args.log}: the log carries measured velocities; --cutoff applies to derived velocities only")
+            # the noise not given is estimated from the log (kincontact.noise), as the validation does
+            hints = PipelineOptions(joint_noise=args.joint_noise, velocity_noise=args.velocity_noise, cutoff=args.cutoff)
+            flog, noise_model = joint_fingertip_log(hand, log, hints)
         else:
             if args.joint_noise is not None or args.velocity_noise is not None or args.cutoff is not None:
                 raise InputError("--joint-noise, --velocity-noise and --cutoff apply to joint-level logs")
@@ -263,14 +257,9 @@ def cmd_observe(args) -> int:
     flog = match_scene(flog, scene)
     u0 = _degrees_list(args.u0, "--u0", scene.n)
     # the estimators (and scipy.stats) are imported once the inputs have been read and checked
-    if args.method == "window":
-        from .window import estimate_window
-
-        res = estimate_window(flog, scene, u0=u0, progress=sys.stderr.isatty())
-    else:
-        from .observer import observe
-
-        res = observe(flog, scene, u0=u0)
+    res = estimate_fingertip_log(flog, scene, args.method, u0=u0, progress=sys.stderr.isatty())
+    if noise_model is not None:
+        res.init["noise"] = noise_model.describe()
     arrays = dict(res.to_arrays())
     arrays.setdefault("finger_names", np.array(scene.finger_names, dtype=str))
     save_arrays(out, arrays, overwrite=args.overwrite)

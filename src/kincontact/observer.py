@@ -37,6 +37,7 @@ from .logs import FingertipLog
 from .measure import Problem, evaluate, relative_twists, retract, whitening
 from .presence import Presence, classify_fingers, leave_one_out
 from .scene import Scene
+from .start import cold_start
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
 __all__ = ["ObserverOptions", "Estimate", "Observer", "ObserverResult", "observe", "leave_one_out", "cold_start"]
@@ -114,6 +115,8 @@ class Estimate:
     iterations: int
     chi2: float = 0.0
     """Measurement cost at the estimate in units of σ² (expected ≈ the residual dimension when consistent)."""
+    in_contact: np.ndarray | None = None
+    """``(n,)`` the fingers judged to touch the object (pooled presence test, :mod:`kincontact.presence`)."""
 
 
 class Observer:
@@ -149,6 +152,7 @@ class Observer:
         self._sigma2 = None
         self._W0 = whitening(scene, 1, n, None)
         self._chi = [chi2.ppf(1 - opt.false_alarm, k) for k in range(1, 7 * n)]
+        self._presence = Presence(n, opt.presence_span, opt.false_alarm, opt.min_inconsistency)
 
     # ---- the cycle ---------------------------------------------------------------------------
     def update(self, t: float, R: np.ndarray, p: np.ndarray, twists: np.ndarray, twist_cov=None, *, check: bool = True) -> Estimate:
@@ -212,6 +216,7 @@ class Observer:
             curvature=self._kappa_f(),
             iterations=iters,
             chi2=float(ev.cost[0] / sigma2),
+            in_contact=self._presence.in_contact.copy(),
         )
 
     # ---- pieces ------------------------------------------------------------------------------
@@ -287,9 +292,9 @@ class Observer:
         self.s, self.P = s, Pn
 
     def _consistency(self, ev, sigma2, energy_f):
-        """Flag fingers whose motion the others' contacts do not explain (:func:`leave_one_out`)."""
+        """Flag fingers out of contact or inconsistent in this sample (:func:`kincontact.presence.classify_fingers`)."""
         k = np.array([ct.n_free for ct in self.scene.contact_types])
-        return leave_one_out(ev.Hf[0, 0], ev.gf[0, 0], ev.cf[0, 0], sigma2, energy_f, k, self._chi, self.options.min_inconsistency)
+        return classify_fingers(self._t, ev.Hf[0, 0], ev.gf[0, 0], ev.cf[0, 0], self._presence, k, sigma2, energy_f, self._chi, self.options.min_inconsistency)
 
     def _kappa_f(self) -> np.ndarray:
         """The object curvature used at each finger's contact (1/m), ``(n,)``."""
@@ -331,13 +336,14 @@ class Observer:
         Pt = EYE3 - nn
         kf = self._kappa_f()
         kap = kf[:, None, None]
-        A = S_f + kap * Pt + nn
         Rt = np.swapaxes(R, -1, -2)
         w_tip = (Rt @ w_rel[..., None])[..., 0]
         sliding = np.array([ct is ContactType.SLIDING for ct in sc.contact_types])
         v_tip = (Pt @ (Rt @ v_rel[..., None]))[..., 0] * sliding[:, None]
         rhs = cross(w_tip, nrm) + kf[:, None] * v_tip
-        Ainv = np.linalg.inv(A)
+        # least-norm inverse on the tangent plane: a direction without relative curvature (a capsule's side
+        # on a flat object) gets no rolling rate instead of an infinite one
+        Ainv = relative_curvature_pinv(S_f, kap * Pt, nrm)
         cdot = (Pt @ (Ainv @ rhs[..., None]))[..., 0] * self._in_contact[:, None]
         c_new = c + cdot * dt
         rn = np.linalg.norm(c_new, axis=-1, keepdims=True)
@@ -365,79 +371,6 @@ class Observer:
         self.P = F @ self.P @ F.T + Q
 
 
-
-def leave_one_out(Hf, gf, cf, sigma2: float, energy_f, n_free, chi_table, min_inconsistency: float):
-    """Greedy leave-one-out consistency test of one sample's fingers.
-
-    ``Hf (n, 6, 6)``, ``gf (n, 6)``, ``cf (n,)``: per-finger parts of the object-twist normal equations and
-    of the whitened data energy (:class:`kincontact.measure.Evaluation`), ``sigma2`` the residual scale,
-    ``energy_f (n,)`` each finger's whitened twist energy, ``n_free (n,)`` the contact types' free
-    components, ``chi_table[k-1]`` the chi-square threshold with ``k`` degrees of freedom.
-    Repeatedly: for every finger still taking part, the increase of the fit's cost when it joins the
-    others (exact); the finger with the largest increase is flagged if that increase is significant and
-    exceeds ``min_inconsistency`` of its own motion's energy. With two fingers left an inconsistency
-    cannot be attributed and both are flagged. Returns (flags ``(n,)``, statistics in units of σ²).
-    """
-    from .measure import _pinv_sym
-
-    n = Hf.shape[0]
-    k = np.asarray(n_free)
-    active = np.ones(n, dtype=bool)
-    stat_out = np.zeros(n)
-    while active.sum() >= 2:
-        idx = np.flatnonzero(active)
-        H, g, c = Hf[idx].sum(0), gf[idx].sum(0), cf[idx].sum()
-        Hall = np.concatenate([H[None], H[None] - Hf[idx]])
-        gall = np.concatenate([g[None], g[None] - gf[idx]])
-        call = np.concatenate([[c], c - cf[idx]])
-        Hp, rk = _pinv_sym(Hall)
-        cost = call - np.einsum("fi,fij,fj->f", gall, Hp, gall)
-        na = len(idx)
-        dim_all = 6 * na - k[idx].sum() - int(rk[0])
-        dim_m = 6 * (na - 1) - (k[idx].sum() - k[idx]) - rk[1:]
-        dof = (dim_all - dim_m).astype(int)
-        stat = np.maximum(cost[0] - cost[1:], 0.0) / sigma2
-        if na == n:
-            stat_out[idx] = stat
-        thr = np.array([chi_table[max(d, 1) - 1] for d in dof])
-        sig = (stat > thr) & (stat * sigma2 > min_inconsistency * energy_f[idx]) & (dof > 0)
-        if not sig.any():
-            break
-        if na == 2:
-            active[idx] = False
-            break
-        worst = idx[np.argmax(np.where(sig, stat / thr, -np.inf))]
-        active[worst] = False
-    return ~active, stat_out
-
-
-def cold_start(log: FingertipLog, scene: Scene, window: int = 40, prior_std: float = np.deg2rad(10.0)):
-    """Initial contacts without a guess: batch identification over the first ``window`` samples.
-
-    That identification assumes the contacts fixed over the window; if they already roll there it can start
-    millimetres off, and fingers the window does not determine start at the tip point facing the others,
-    with three times the prior std. Returns ``(u0 (n, 2), P0 (2n, 2n), info)`` (``info["how"]`` says what
-    was done).
-    """
-    from .identify import cold_start_seeds, identify
-
-    k = min(window, log.m)
-    win = log.slice(slice(0, k))
-    res = identify(win, scene)
-    s0 = res.s.copy()
-    P0 = np.eye(2 * scene.n) * prior_std**2
-    loose = ~res.identifiable
-    if loose.any():
-        facing = cold_start_seeds(Problem.from_log(win, scene), 1, np.random.default_rng(0))[0]
-        s0[loose] = facing[loose]
-        for i in np.flatnonzero(loose):
-            P0[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = EYE2 * (3 * prior_std) ** 2
-    u0 = params_from_direction(s0)
-    how = f"batch identification over the first {k} samples ({res.status.value})"
-    if loose.any():
-        how += "; not determined there, started facing the other tips: " + ", ".join(np.array(scene.finger_names)[loose])
-    return u0, P0, {"how": how, "u": u0}
-
 def _blockdiag(blocks: np.ndarray) -> np.ndarray:
     n = blocks.shape[0]
     out = np.zeros((2 * n, 2 * n))
@@ -464,6 +397,7 @@ class ObserverResult:
     object_lin_vel: np.ndarray
     object_ang_vel: np.ndarray
     consistent: np.ndarray
+    in_contact: np.ndarray
     inconsistency: np.ndarray
     iterations: np.ndarray
     curvature: np.ndarray
@@ -492,6 +426,7 @@ class ObserverResult:
             "object_lin_vel": self.object_lin_vel,
             "object_ang_vel": self.object_ang_vel,
             "consistent": self.consistent,
+            "in_contact": self.in_contact,
             "inconsistency": self.inconsistency,
             "iterations": self.iterations,
             "curvature": self.curvature,
@@ -501,20 +436,28 @@ class ObserverResult:
         }
 
     def summary(self) -> str:
-        """A readable summary."""
+        """A readable summary: the method, per finger the share of samples in contact and consistent, the
+        final contact (chart parameters) and its standard deviation, and how the run was initialised."""
         m = len(self.t)
+        method = self.init.get("estimator", "observer")
         lines = [
-            f"observer: {m} samples over {self.t[-1] - self.t[0]:.3f} s, median cycle {np.median(self.cycle_time) * 1e6:.0f} µs",
-            f"{'finger':>16} {'consistent':>10} {'final lon[deg]':>14} {'final colat[deg]':>16} {'std[mm]':>8}",
+            f"{method}: {m} samples over {self.t[-1] - self.t[0]:.3f} s, median time per sample {np.median(self.cycle_time) * 1e6:.0f} µs",
+            f"{'finger':>16} {'in contact':>10} {'consistent':>10} {'final lon[deg]':>14} {'final colat[deg]':>16} {'std[mm]':>8}",
         ]
         for i, name in enumerate(self.finger_names):
             std = np.sqrt(max(np.trace(self.point_cov_tip[-1, i]), 0)) * 1e3
             lines.append(
-                f"{name:>16} {100 * self.consistent[:, i].mean():9.1f}% {np.rad2deg(self.u[-1, i, 0]):14.2f} "
-                f"{np.rad2deg(self.u[-1, i, 1]):16.2f} {std:8.3f}"
+                f"{name:>16} {100 * self.in_contact[:, i].mean():9.1f}% {100 * self.consistent[:, i].mean():9.1f}% "
+                f"{np.rad2deg(self.u[-1, i, 0]):14.2f} {np.rad2deg(self.u[-1, i, 1]):16.2f} {std:8.3f}"
             )
         if self.init:
             lines.append(f"initialised by {self.init.get('how', '?')}")
+        noise = self.init.get("noise")
+        if noise:
+            lines.append(
+                f"noise: joint angles {noise['q_std_median']:.2g} rad ({noise['q_source']}), "
+                f"joint velocities {noise['qd_std_median']:.2g} rad/s ({noise['qd_source']}); median over joints"
+            )
         return "\n".join(lines)
 
 

@@ -10,6 +10,7 @@ what is validated is what a user runs.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,8 +18,10 @@ from .errors import InputError
 from .hands import Hand
 from .logs import FingertipLog, JointLog
 from .noise import JointNoise, estimate_joint_noise
-from .observer import ObserverResult
 from .scene import Scene
+
+if TYPE_CHECKING:  # the estimators (and scipy.stats) load only when one runs
+    from .observer import ObserverResult
 
 __all__ = ["PipelineOptions", "joint_fingertip_log", "estimate_joint_log", "estimate_fingertip_log"]
 
@@ -68,7 +71,7 @@ def joint_fingertip_log(hand: Hand, log: JointLog, options: PipelineOptions | No
     return flog, noise
 
 
-def estimate_fingertip_log(flog: FingertipLog, scene: Scene, method: str = "window", u0=None, progress: bool = False) -> ObserverResult:
+def estimate_fingertip_log(flog: FingertipLog, scene: Scene, method: str = "window", u0=None, progress: bool = False) -> "ObserverResult":
     """Run the estimator ``method`` ("window": :func:`kincontact.estimate_window`, "observer":
     :func:`kincontact.observe`) on a fingertip log whose fingers match ``scene``."""
     if method == "window":
@@ -91,7 +94,7 @@ def estimate_joint_log(
     options: PipelineOptions | None = None,
     u0=None,
     progress: bool = False,
-) -> ObserverResult:
+) -> "ObserverResult":
     """Contact estimates for a joint log on ``hand`` (the default path of ``kincontact observe``).
 
     ``fingers``: the hand's fingers to estimate (default: every tip the hand lists); ``u0 (n, 2)``: optional

@@ -43,9 +43,10 @@ from .contact import ContactType, rolling_rates
 from .errors import InputError
 from .logs import FingertipLog
 from .measure import Problem, evaluate, relative_twists, retract
-from .observer import ObserverResult, cold_start
+from .observer import ObserverResult
 from .presence import Presence, classify_fingers, pinv_sym
 from .scene import Scene
+from .start import cold_start
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
 __all__ = ["WindowOptions", "estimate_window", "smooth_twists", "correlation_time"]
@@ -308,10 +309,8 @@ def _take(ro: _Rollout, k: int) -> _Rollout:
 
 def _subset_cost(Hf, gf, cf, keep) -> float:
     """Inconsistency of one sample over the fingers ``keep`` (object twist re-fitted), from per-finger parts."""
-    from .measure import _pinv_sym
-
     H, g = Hf[keep].sum(0), gf[keep].sum(0)
-    Hp, _ = _pinv_sym(H)
+    Hp, _ = pinv_sym(H)
     return float(max(cf[keep].sum() - g @ Hp @ g, 0.0))
 
 
@@ -331,6 +330,44 @@ def _window_weights(E: np.ndarray, half: int, c: float) -> np.ndarray:
     Es = uniform_filter1d(E, size=2 * half + 1, axis=0, mode="nearest") if half > 0 else E
     rho = np.sum(Es * Es, axis=1)
     return _robust_weight(rho / max(float(np.median(rho)), 1e-300), c)
+
+
+def smooth_twists(log: FingertipLog, k: int) -> FingertipLog:
+    """The log with its twists averaged over ``k`` samples centred on each sample (``k`` rounded up to odd),
+    their covariance divided by ``k``: the anti-aliasing step before the fits take every ``k``-th sample, so
+    that the samples between carry their information into the fit instead of being dropped. (For white
+    noise the average's covariance is the given one over ``k``; for velocities differenced from noisy
+    angles it is smaller still, which the estimated noise scale takes up.) The estimate at a sample then
+    uses the samples up to ``k // 2`` after it."""
+    from scipy.ndimage import uniform_filter1d
+
+    if k <= 1 or log.m < 3:
+        return log
+    size = min(k + (1 - k % 2), log.m - (1 - log.m % 2))
+    lv = uniform_filter1d(log.tip_lin_vel, size=size, axis=0, mode="nearest")
+    av = uniform_filter1d(log.tip_ang_vel, size=size, axis=0, mode="nearest")
+    cov = None if log.twist_cov is None else log.twist_cov / size
+    return FingertipLog(log.t, log.tip_pos, log.tip_rot, lv, av, log.finger_names, cov, log.truth)
+
+
+def correlation_time(E: np.ndarray) -> float:
+    """Integrated correlation time (in samples, ≥ 1) of a residual series ``E (W, d)``:
+    ``τ = 1 + 2 Σ_l ρ_l`` over the lags ``l ≥ 1`` up to the first non-positive autocorrelation ``ρ_l`` of the
+    residual vectors (Geyer's initial positive sequence), at most ``W``. White residuals give 1; a model
+    error that persists over ``k`` samples gives about ``k``, and the data's information shrinks by ``τ``."""
+    E = np.asarray(E, dtype=float)
+    W = E.shape[0]
+    E = E - E.mean(axis=0)
+    c0 = float(np.sum(E * E))
+    if W < 3 or c0 <= 0:
+        return 1.0
+    tau = 1.0
+    for lag in range(1, W // 2):
+        rho = float(np.sum(E[lag:] * E[:-lag])) / c0
+        if rho <= 0:
+            break
+        tau += 2.0 * rho
+    return float(min(max(tau, 1.0), W))
 
 
 def _safe_inv(H: np.ndarray) -> np.ndarray:
@@ -380,12 +417,12 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
     if opt.stride < 1 or opt.min_samples < 2:
         raise InputError("WindowOptions: stride ≥ 1 and min_samples ≥ 2 are required")
 
-    data = _Data(log, scene)
     nk = (1 if opt.shared_curvature else n) if opt.estimate_curvature else 0
     D = 2 * n + nk
     # the sampling interval from the first samples only, so that later samples change nothing before them
     dt_med = float(np.median(np.diff(log.t[:101]))) if m > 1 else 1.0
     dec = max(1, int(round(1.0 / (opt.fit_rate * dt_med))))
+    data = _Data(smooth_twists(log, dec), scene)
     grid = np.arange(0, m, dec)
     Wg = max(opt.min_samples, int(round(opt.window / (dec * dt_med))) + 1)
     given_cov = log.twist_cov is not None
@@ -401,6 +438,8 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
     chi_tab = [chi2.ppf(1 - opt.false_alarm, k) for k in range(1, 7 * n)]
     n_free = np.array([ct.n_free for ct in scene.contact_types])
     check = opt.check_consistency and n >= 3
+    presence = Presence(n, opt.presence_span, opt.false_alarm, opt.min_inconsistency)
+    inc_out = np.ones((m, n), dtype=bool)
     robust = opt.robust_scale is not None and n >= 3
 
     # arrival prior at grid position ga: mean (s̄, κ̄), information Λ in θ-coordinates about that mean
@@ -444,7 +483,10 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
             sigma2 = max(learned if learned is not None else 0.0, floor_at(grid[ge]))
         fitter = _Fitter(data, opt, s_bar, kap_bar, Lam, sigma2)
         theta, J, ro, iters, cost = fitter.fit(theta, grid[ga : ge + 1])
-        prev = (fitter, theta, J, ga, ge)
+        # residuals correlated in time (model error) carry less information than as many independent
+        # samples: the data's information is divided by their integrated correlation time
+        tau = correlation_time(ro.residual[0])
+        prev = (fitter, theta, J, ga, ge, tau)
         if robust:  # re-weight the window's samples at the fitted contacts (the fit's own rollout at θ)
             win = grid[ga : ge + 1]
             E = ro.residual[0] / np.sqrt(data.weight[win, :1])  # full weight
@@ -454,7 +496,8 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
         j0 = grid[ge]
         j1 = m - 1 if last_fit else grid[ends[f + 1]]
         s_e, kap_e, T_e = fitter.transport(theta, grid[ga : ge + 1])
-        P_th = _safe_inv(J.T @ J)
+        Jdat = J[: (ge - ga + 1) * n * 6]
+        P_th = _safe_inv(Jdat.T @ Jdat / tau + fitter.Lam)
         P_e = T_e @ P_th @ T_e.T
         kap_f = (np.clip(kap_e, 0, opt.max_curvature)[fitter.kmap] if nk else np.full(n, float(opt.object_curvature)))
         idx = np.arange(j0, j1 + 1)
@@ -477,8 +520,10 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
             bad = np.zeros(n, dtype=bool)
             if check:
                 energy = np.sum(data.one[j].z[0] ** 2, axis=-1)
-                bad, stat = leave_one_out(Hf, gf, cf, sigma2, energy, n_free, chi_tab, opt.min_inconsistency)
+                bad, stat = classify_fingers(data.t[j], Hf, gf, cf, presence, n_free, sigma2, energy, chi_tab, opt.min_inconsistency)
+                inc = presence.in_contact
                 data.mask[j] = (~bad).astype(float)
+                inc_out[j] = inc
                 cons[j] = ~bad
                 stat_out[j] = stat
             keep = ~bad
@@ -495,6 +540,8 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
                     sigma2 = max(learned, floor_at(j))
         times[out] = (time.perf_counter() - t0) / max(len(out), 1)
 
+    # a finger out of contact has no contact to report: its held estimate gets the prior's uncertainty
+    cov_out[~inc_out] = np.eye(2) * opt.prior_std**2
     E = tangent_basis(S_out)
     c_tip = np.stack([surf.point(S_out[:, i]) for i, surf in enumerate(scene.surfaces)], axis=1)
     nrm_tip = np.stack([surf.normal(c_tip[:, i]) for i, surf in enumerate(scene.surfaces)], axis=1)
@@ -518,6 +565,7 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
         object_lin_vel=v_o,
         object_ang_vel=w_o,
         consistent=cons,
+        in_contact=inc_out,
         inconsistency=stat_out,
         iterations=it_out,
         curvature=K_out,
@@ -530,11 +578,11 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
 def _advance_prior(prev, gs: int, grid: np.ndarray, opt: WindowOptions, nk: int):
     """Arrival prior at grid position ``gs`` from the last fit: the prior there plus the information of the
     samples that leave the window, carried forward by the kinematics, with process noise."""
-    fitter, theta, J, ga, ge = prev
+    fitter, theta, J, ga, ge, tau = prev
     n, D = fitter.n, fitter.D
     rows = (gs - ga) * n * 6
     Jd = J[:rows]
-    P = _safe_inv(Jd.T @ Jd + fitter.Lam)
+    P = _safe_inv(Jd.T @ Jd / tau + fitter.Lam)
     s_new, kap_new, T = fitter.transport(theta, grid[ga : gs + 1])
     span = float(fitter.data.t[grid[gs]] - fitter.data.t[grid[ga]])
     q = np.r_[np.full(2 * n, opt.process_std**2 * span), np.full(nk, opt.curvature_process_std**2 * span)]

@@ -1,0 +1,178 @@
+"""Contact presence: which listed fingers touch the object, sample by sample, from the joint log alone.
+
+The per-sample consistency test (:func:`leave_one_out`) asks whether one sample's
+motion of a finger is explained by the others' object twist at the finger's estimated contact. A finger
+that does not touch the object often passes it on a single sample (its motion is small, or noise covers
+the mismatch), and a touching finger fails it now and then (noise, a short slip). Presence pools the
+evidence over a short span instead: with ``a_ij`` the cost increase (in units of the residual variance
+σ²) when finger ``i`` joins the others at sample ``j`` and ``k_i`` its degrees of freedom, the finger is
+**out of contact** when over the last ``span`` seconds both
+
+* ``Σ_j a_ij > χ²_{1-α}(Σ_j k_i)`` — the mismatch is statistically significant, and
+* ``Σ_j a_ij σ_j² > ρ Σ_j e_ij`` — it is a sizeable part ``ρ`` of the finger's own measured motion
+  (energy ``e_ij``), so that model errors far below the noise of a long span do not count,
+
+and **in contact** otherwise; it is back in as soon as the pooled test passes at its estimated contact.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+from scipy.stats import chi2
+
+__all__ = ["Presence", "join_statistics", "leave_one_out", "classify_fingers", "pinv_sym"]
+
+
+class Presence:
+    """Pooled contact-presence test over the samples of the last ``span`` seconds for ``n`` fingers
+    (module docstring). ``false_alarm`` α and ``min_inconsistency`` ρ as in the per-sample test.
+    """
+
+    def __init__(self, n: int, span: float, false_alarm: float, min_inconsistency: float):
+        self.n = n
+        self.span = float(span)
+        self.alpha = float(false_alarm)
+        self.rho = float(min_inconsistency)
+        self._buf: deque = deque()
+        self._thr: dict[int, float] = {}
+        self.in_contact = np.ones(n, dtype=bool)
+
+    def _threshold(self, dof: int) -> float:
+        if dof not in self._thr:
+            self._thr[dof] = float(chi2.ppf(1.0 - self.alpha, max(dof, 1)))
+        return self._thr[dof]
+
+    def update(self, t: float, stat: np.ndarray, dof: np.ndarray, sigma2: float, energy: np.ndarray) -> np.ndarray:
+        """Add the per-finger statistics of the sample at time ``t`` (s) and return the fingers in contact ``(n,)``.
+
+        ``stat (n,)``: cost increase when each finger joins the others, units of σ²; ``dof (n,)``: its
+        degrees of freedom (0: not testable at this sample); ``sigma2``: the residual variance used;
+        ``energy (n,)``: each finger's whitened twist energy.
+        """
+        self._buf.append((float(t), np.asarray(stat, dtype=float), np.asarray(dof, dtype=int), float(sigma2), np.asarray(energy, dtype=float)))
+        while self._buf[0][0] <= t - self.span:
+            self._buf.popleft()
+        S = np.zeros(self.n)
+        K = np.zeros(self.n, dtype=int)
+        A = np.zeros(self.n)
+        Eg = np.zeros(self.n)
+        for _, st, k, s2, e in self._buf:
+            S += st
+            K += k
+            A += st * s2
+            Eg += e
+        out = np.array([K[i] > 0 and S[i] > self._threshold(int(K[i])) and A[i] > self.rho * Eg[i] for i in range(self.n)])
+        self.in_contact = ~out
+        return self.in_contact.copy()
+
+
+def pinv_sym(H: np.ndarray, rtol: float = 1e-11) -> tuple[np.ndarray, np.ndarray]:
+    """Pseudo-inverse of symmetric PSD matrices ``(..., k, k)`` and their numerical ranks (eigenvalues at
+    most ``rtol`` times the largest are dropped)."""
+    lam, Q = np.linalg.eigh(0.5 * (H + np.swapaxes(H, -1, -2)))
+    tol = rtol * np.maximum(lam[..., -1:], np.finfo(float).tiny)
+    keep = lam > tol
+    inv = np.where(keep, 1.0 / np.where(keep, lam, 1.0), 0.0)
+    return np.einsum("...ik,...k,...jk->...ij", Q, inv, Q), keep.sum(axis=-1)
+
+
+def _cost_rank(H: np.ndarray, g: np.ndarray, c: float, rtol: float = 1e-11) -> tuple[float, int]:
+    """``c − gᵀ H⁺ g`` and the numerical rank of symmetric PSD ``H (6, 6)``."""
+    lam, Q = np.linalg.eigh(0.5 * (H + H.T))
+    keep = lam > rtol * max(float(lam[-1]), 1e-300)
+    y = Q.T @ g
+    return float(c - np.sum(y[keep] ** 2 / lam[keep])), int(keep.sum())
+
+
+def join_statistics(Hf: np.ndarray, gf: np.ndarray, cf: np.ndarray, members: np.ndarray, n_free: np.ndarray, sigma2: float):
+    """Per finger, the increase of one sample's cost when it joins the other ``members`` (in σ² units) and
+    its degrees of freedom; fingers whose other members are fewer than two get ``(0, 0)`` (not testable).
+
+    ``Hf (n, 6, 6)``, ``gf (n, 6)``, ``cf (n,)``: per-finger parts of the object-twist normal equations
+    (:class:`kincontact.measure.Evaluation`); ``members (n,)`` bool; ``n_free (n,)`` free contact components.
+    """
+    n = Hf.shape[0]
+    stat = np.zeros(n)
+    dof = np.zeros(n, dtype=int)
+    for i in range(n):
+        base = members.copy()
+        base[i] = False
+        if base.sum() < 2:
+            continue
+        c0, r0 = _cost_rank(Hf[base].sum(0), gf[base].sum(0), float(cf[base].sum()))
+        c1, r1 = _cost_rank(Hf[base].sum(0) + Hf[i], gf[base].sum(0) + gf[i], float(cf[base].sum() + cf[i]))
+        k = 6 - int(n_free[i]) - (r1 - r0)
+        if k > 0:
+            stat[i] = max(c1 - c0, 0.0) / sigma2
+            dof[i] = k
+    return stat, dof
+
+
+def leave_one_out(Hf, gf, cf, sigma2: float, energy_f, n_free, chi_table, min_inconsistency: float):
+    """Greedy leave-one-out consistency test of one sample's fingers.
+
+    ``Hf (n, 6, 6)``, ``gf (n, 6)``, ``cf (n,)``: per-finger parts of the object-twist normal equations and
+    of the whitened data energy (:class:`kincontact.measure.Evaluation`), ``sigma2`` the residual scale,
+    ``energy_f (n,)`` each finger's whitened twist energy, ``n_free (n,)`` the contact types' free
+    components, ``chi_table[k-1]`` the chi-square threshold with ``k`` degrees of freedom.
+    Repeatedly: for every finger still taking part, the increase of the fit's cost when it joins the
+    others (exact); the finger with the largest increase is flagged if that increase is significant and
+    exceeds ``min_inconsistency`` of its own motion's energy. With two fingers left an inconsistency
+    cannot be attributed and both are flagged. Returns (flags ``(n,)``, statistics in units of σ²).
+    """
+    n = Hf.shape[0]
+    k = np.asarray(n_free)
+    active = np.ones(n, dtype=bool)
+    stat_out = np.zeros(n)
+    while active.sum() >= 2:
+        idx = np.flatnonzero(active)
+        H, g, c = Hf[idx].sum(0), gf[idx].sum(0), cf[idx].sum()
+        Hall = np.concatenate([H[None], H[None] - Hf[idx]])
+        gall = np.concatenate([g[None], g[None] - gf[idx]])
+        call = np.concatenate([[c], c - cf[idx]])
+        Hp, rk = pinv_sym(Hall)
+        cost = call - np.einsum("fi,fij,fj->f", gall, Hp, gall)
+        na = len(idx)
+        dim_all = 6 * na - k[idx].sum() - int(rk[0])
+        dim_m = 6 * (na - 1) - (k[idx].sum() - k[idx]) - rk[1:]
+        dof = (dim_all - dim_m).astype(int)
+        stat = np.maximum(cost[0] - cost[1:], 0.0) / sigma2
+        if na == n:
+            stat_out[idx] = stat
+        thr = np.array([chi_table[max(d, 1) - 1] for d in dof])
+        sig = (stat > thr) & (stat * sigma2 > min_inconsistency * energy_f[idx]) & (dof > 0)
+        if not sig.any():
+            break
+        if na == 2:
+            active[idx] = False
+            break
+        worst = idx[np.argmax(np.where(sig, stat / thr, -np.inf))]
+        active[worst] = False
+    return ~active, stat_out
+
+
+def classify_fingers(t: float, Hf, gf, cf, presence: Presence, n_free, sigma2: float, energy, chi_table, min_inconsistency: float):
+    """The verdict on each finger of the sample at time ``t`` (s): ``(left_out (n,), statistic (n,))``.
+
+    First the per-sample test (:func:`leave_one_out`) among the fingers in contact; then each finger's
+    presence evidence (:func:`join_statistics`) against the fingers in contact that this sample finds
+    consistent, pooled by ``presence`` (updated in place). A finger is left out of this sample's estimate
+    when it is out of contact or inconsistent here. ``statistic``: the leave-one-out increase for fingers
+    in contact, the joining increase for the others (units of σ²).
+    """
+    n = Hf.shape[0]
+    members = presence.in_contact.copy()
+    bad = ~members
+    ii = np.flatnonzero(members)
+    stat = np.zeros(n)
+    if len(ii) >= 2:
+        b_in, s_in = leave_one_out(Hf[ii], gf[ii], cf[ii], sigma2, energy[ii], np.asarray(n_free)[ii], chi_table, min_inconsistency)
+        bad[ii] = b_in
+        stat[ii] = s_in
+    a, dof = join_statistics(Hf, gf, cf, ~bad, n_free, sigma2)
+    inc = presence.update(t, a, dof, sigma2, energy)
+    out = ~members
+    stat[out] = a[out]
+    return bad | ~inc, stat
