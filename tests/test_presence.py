@@ -1,0 +1,134 @@
+"""Contact presence: the joining statistic against a brute-force recomputation, the pooled test's false
+alarms and detection, and end to end: a listed finger that never touches, a finger that lifts off and
+touches again (detection delays), and the pieces of the window estimator that make its answer honest."""
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from kincontact.logs import FingertipLog
+from kincontact.measure import Problem, evaluate
+from kincontact.presence import Presence, join_statistics
+from kincontact.scene import Scene
+from kincontact.simulate import paper_scenario
+from kincontact.surfaces import Sphere
+from kincontact.synthetic import synthetic_log
+from kincontact.window import correlation_time, estimate_window, smooth_twists
+
+
+def test_join_statistic_is_the_cost_increase_when_the_finger_joins():
+    sc = Scene.uniform([Sphere(0.012)] * 4, "rolling_twist")
+    log, tr = synthetic_log(sc, m=1, noise=0.05, rng=4)
+    pb = Problem.from_log(log, sc)
+    s = tr["s"] + 0.05 * np.random.default_rng(0).standard_normal((4, 3))
+    s /= np.linalg.norm(s, axis=-1, keepdims=True)
+    ev = evaluate(pb, s[None], jacobian=False)
+    members = np.array([True, True, True, False])
+    stat, dof = join_statistics(ev.Hf[0, 0], ev.gf[0, 0], ev.cf[0, 0], members, np.full(4, 3), 2.0)
+
+    def cost(keep):
+        return evaluate(pb.weighted(mask=keep.astype(float)[None]), s[None], jacobian=False).cost[0]
+
+    for i in range(4):
+        base = members.copy()
+        base[i] = False
+        with_i = base.copy()
+        with_i[i] = True
+        np.testing.assert_allclose(stat[i], (cost(with_i) - cost(base)) / 2.0, rtol=1e-8, atol=1e-12)
+    assert list(dof) == [2, 2, 2, 3]  # two fingers leave the rotation about their line free
+
+
+def test_pooled_test_rarely_fires_on_noise_and_fires_on_a_persistent_mismatch():
+    rng = np.random.default_rng(0)
+    n, dt = 2, 0.005
+    p = Presence(n, span=0.1, false_alarm=1e-4, min_inconsistency=0.05)
+    out = []
+    for j in range(4000):
+        stat = np.array([chi2.rvs(3, random_state=rng), 3.0 * chi2.rvs(3, random_state=rng)])  # finger 1: 3x the noise
+        out.append(~p.update(j * dt, stat, np.array([3, 3]), 1.0, np.array([1.0, 1.0])))
+    out = np.array(out)
+    assert out[:, 0].mean() < 1e-3
+    assert out[20:, 1].mean() > 0.99
+    # a big but tiny-relative mismatch (model error far below the finger's own motion) does not count
+    p = Presence(1, span=0.1, false_alarm=1e-4, min_inconsistency=0.05)
+    for j in range(100):
+        inc = p.update(j * dt, np.array([30.0]), np.array([3]), 1e-6, np.array([1.0]))
+    assert inc[0]
+
+
+@pytest.fixture(scope="module")
+def sphere_run():
+    sim = paper_scenario(t_end=6.0, progress=False)
+    return sim.fingertip_log, sim.scene(), sim.truth
+
+
+def _with_idle_finger(log, sc):
+    """The log with a fourth listed finger that never touches: a tip held still beside the thumb."""
+    p4 = log.tip_pos[:, :1] + np.array([0.0, 0.03, 0.0])
+    R4 = log.tip_rot[:, :1]
+    z = np.zeros_like(p4)
+    big = FingertipLog(
+        log.t,
+        np.concatenate([log.tip_pos, p4], axis=1),
+        np.concatenate([log.tip_rot, R4], axis=1),
+        np.concatenate([log.tip_lin_vel, z], axis=1),
+        np.concatenate([log.tip_ang_vel, z], axis=1),
+        tuple(log.finger_names) + ("idle",),
+    )
+    return big, Scene(tuple(sc.finger_names) + ("idle",), tuple(sc.surfaces) + (sc.surfaces[0],), "rolling_twist")
+
+
+def test_a_listed_finger_that_never_touches_is_out_and_does_not_drag_the_others(sphere_run):
+    log, sc, tr = sphere_run
+    big, sc4 = _with_idle_finger(log, sc)
+    u0 = np.concatenate([tr["u"][0], tr["u"][0][:1]])
+    res = estimate_window(big, sc4, u0=u0)
+    after = log.t - log.t[0] >= 0.5
+    assert (~res.in_contact[after, 3]).mean() >= 0.95
+    assert res.in_contact[after, :3].mean() > 0.99
+    e = np.linalg.norm(res.contact_point_tip[:, :3] - tr["contact_point_tip"], axis=-1) * 1e3
+    assert np.median(e[after]) < 0.3
+    # the idle finger's reported uncertainty says it is not located: the prior's, not a contact's
+    sd = np.sqrt(np.trace(res.point_cov_tip[after, 3], axis1=-2, axis2=-1)) * 1e3
+    assert np.median(sd) > 2.0
+
+
+@pytest.mark.parametrize("speed", [0.003, 0.03])
+def test_lift_off_and_renewed_contact_are_detected_in_time(sphere_run, speed):
+    """The middle finger moves off along its normal at ``speed`` m/s for 1 s, then touches again."""
+    log, sc, tr = sphere_run
+    t = log.t
+    lifted = (t >= 3.5) & (t < 4.5)
+    lin = log.tip_lin_vel.copy()
+    lin[lifted, 2] += speed * tr["normal_world"][lifted, 2]
+    bad = FingertipLog(t, log.tip_pos, log.tip_rot, lin, log.tip_ang_vel, log.finger_names)
+    res = estimate_window(bad, sc, u0=tr["u"][0])
+    out = ~res.in_contact[:, 2]
+    flagged = np.flatnonzero(out & lifted)
+    assert flagged.size and t[flagged[0]] - 3.5 <= 0.1  # lift-off flagged within 100 ms
+    back = np.flatnonzero(~out & (t >= 4.5))
+    assert back.size and t[back[0]] - 4.5 <= 0.2  # renewed contact within 200 ms
+    settled = res.init["estimated"] & ~lifted & ((t < 3.5) | (t > 4.7))
+    assert out[settled].mean() <= 0.01  # false alarms
+
+
+def test_smoothing_keeps_a_constant_twist_and_divides_the_covariance(sphere_run):
+    log, sc, tr = sphere_run
+    m = log.m
+    lin = np.broadcast_to(np.array([0.01, -0.02, 0.005]), log.tip_lin_vel.shape).copy()
+    flat = FingertipLog(log.t, log.tip_pos, log.tip_rot, lin, lin * 0, log.finger_names, np.eye(6) * 1e-4)
+    sm = smooth_twists(flat, 4)
+    np.testing.assert_allclose(sm.tip_lin_vel, lin, atol=1e-15)
+    np.testing.assert_allclose(sm.twist_cov, np.broadcast_to(np.eye(6) * 1e-4 / 5, (m, 3, 6, 6)))
+    assert smooth_twists(flat, 1) is flat
+
+
+def test_correlation_time_of_white_and_persistent_residuals():
+    rng = np.random.default_rng(0)
+    white = rng.standard_normal((400, 6))
+    assert correlation_time(white) < 1.5
+    a = 0.8  # AR(1): integrated correlation time (1 + a) / (1 - a) = 9
+    e = np.zeros((4000, 6))
+    for j in range(1, 4000):
+        e[j] = a * e[j - 1] + rng.standard_normal(6)
+    assert 7.0 < correlation_time(e) < 11.0
