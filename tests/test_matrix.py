@@ -38,6 +38,10 @@ def test_coverage_of_a_calibrated_gaussian_is_95_percent():
     assert pm["covered"].mean() == pytest.approx(0.95, abs=0.005)
     # the squared Mahalanobis distance of a rank-2 Gaussian is chi-square(2): mean 2
     assert pm["d2"].mean() == pytest.approx(2.0, rel=0.03)
+    # a rounding-level variance along the normal (and a 1 um normal error) changes nothing
+    nrm = true / np.linalg.norm(true, axis=-1, keepdims=True)
+    noisy = point_metrics((est + 1e-6 * nrm)[:, None], (cov + 1e-18 * np.einsum("mi,mj->mij", nrm, nrm))[:, None], true[:, None], np.ones((m, 1), bool))
+    assert noisy["covered"].mean() == pytest.approx(pm["covered"].mean(), abs=1e-3)
     # a calibrated estimate is rarely confidently wrong (isotropic: P(|e| > 3 sigma) = exp(-4.5) = 1.1 %, less
     # with the 3 mm floor); the same errors with 1/4 of the claimed std are often
     over = point_metrics(est[:, None], cov[:, None] / 16, true[:, None], np.ones((m, 1), bool))
@@ -96,6 +100,8 @@ def test_detection_delays_and_false_alarms():
     assert detection_metrics(t, truth, late, settle=0.5)["regain"] == [pytest.approx(0.16)]
     judged = (t >= 0.5) & ~((t >= 1.0) & (t < 2.2))
     assert d["in_samples"] == judged.sum()
+    # out of contact 1.0-2.0 s, judged from 1.1 s: all reported out
+    assert d["out_samples"] == np.sum((t >= 1.1) & (t < 2.0)) and d["missed_out"] == 0
 
 
 def test_missed_events_and_a_never_touching_finger():
@@ -103,6 +109,7 @@ def test_missed_events_and_a_never_touching_finger():
     truth = t < 1.5
     d = detection_metrics(t, truth, np.ones_like(truth), settle=0.5)
     assert d["liftoff"] == [np.inf]  # never reported out
+    assert d["missed_out"] == d["out_samples"] == np.sum(t >= 1.6)
     never = detection_metrics(t, np.zeros_like(truth), t > 1.0, settle=0.5)
     assert never["never"] and never["out_frac"] == pytest.approx(np.mean(t[t >= 0.5] <= 1.0), abs=1e-12)
     assert never["liftoff"] == [] and never["regain"] == []
@@ -187,3 +194,4 @@ def test_a_tiny_real_cell():
     assert rec["detection"][2]["never"] and not rec["mask"][:, 2].any()
     assert np.isfinite(rec["median_mm"]) and rec["median_mm"] == pytest.approx(np.nanmedian(rec["err"]) * 1e3)
     assert np.isfinite(rec["ref_err"]["fixed point"][rec["mask"]]).all()
+    assert not rec["scene_glitch"] and rec["omega_max"] < 3.0

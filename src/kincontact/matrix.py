@@ -21,7 +21,8 @@ ramps in over the first 0.5 s), pooled over the fingers and seeds of a cell:
   point, tip facing the grasp centre);
 * coverage: the fraction of in-contact samples whose true point lies inside the reported 95 % region, i.e.
   ``e^T C^+ e <= chi2_2(0.95)`` with ``e`` = estimate - truth and ``C`` = ``result.point_cov_tip`` (rank 2 in
-  the tip's tangent plane; pseudo-inverse); a sample without a finite covariance counts as not covered;
+  the tip's tangent plane; pseudo-inverse over its two largest eigen-directions); a sample without a finite
+  covariance counts as not covered;
 * confidently wrong: ``|e| > 3 mm`` and ``|e| > 3 sigma_e`` with ``sigma_e^2 = e^T C e / |e|^2`` (the reported
   std along the error; no finite covariance counts as sigma_e = 0);
 * contact presence, from ``result.in_contact`` (or ``result.consistent`` where a result has none): for a
@@ -33,6 +34,16 @@ ramps in over the first 0.5 s), pooled over the fingers and seeds of a cell:
   ignored as contact chatter.
 
 The targets (issue 9, :func:`targets`) are printed next to each figure, with the misses and by how much.
+
+Outputs of :func:`run_matrix` (``kincontact validate --matrix``, ``bench/bench_matrix.py``) in the output
+directory: ``matrix.txt`` (the tables), ``matrix.json`` with ``cells`` (the :class:`Cell` fields), ``seeds``,
+``duration`` (s of log per run), ``settle``, ``complete`` (False while running or if interrupted),
+``summaries[split][cell]`` (split "tuning" / "held out"; the figures of :func:`summarize`: ``median_mm``,
+``p90_mm``, ``coverage``, ``confident_wrong``, ``no_estimate`` fractions, ``ref_fixed_mm``, ``ref_facing_mm``,
+``never_out``, ``liftoff_s`` / ``regain_s`` as [median, max, events] in s (null: missed or none), ``false_alarm``,
+``roll_mm``, ``omega_max``, ``misses``) and ``runs`` (per cell and seed: ``median_mm``, the scene's motion
+figures, the noise model the pipeline used, the detection events, timings); ``worst_<cell>.png``: error over
+time, the reported 2-sigma along the error, the references and the contact flags of the worst cells' worst seed.
 """
 
 from __future__ import annotations
@@ -77,11 +88,18 @@ CHI2_2_95 = 5.991464547107979
 HOLD = 0.1
 #: samples right after a truth out -> in transition left out of the false-alarm rate (s)
 REGAIN_ALLOWANCE = 0.2
+#: samples right after a truth in -> out transition left out of the missed-out rate (s)
+LIFTOFF_ALLOWANCE = 0.1
 #: truth episodes (in or out of contact) shorter than this (s) are contact chatter, not events
 MIN_EPISODE = 0.05
 #: "confidently wrong": error above this (m) and above CONF_SIGMAS reported stds along the error
 CONF_ERROR = 3e-3
 CONF_SIGMAS = 3.0
+#: a run's scene "glitched" (counted in the table, not left out) if a finger meant to touch throughout is in
+#: contact in fewer than this fraction of the samples after SETTLE, or the object turns faster than GLITCH_OMEGA
+#: rad/s (the drives stay below ~2.3): e.g. the thumb's base joint at its limit (physics._follow_trajectory)
+GLITCH_CONTACT = 0.98
+GLITCH_OMEGA = 3.0
 #: fast rolling (``drive="fast"``): the follow drive's figure eight at 0.6 / 1.2 Hz instead of 0.5 / 1.0 Hz (the
 #: rolling direction turns within every 0.8 s; |omega| up to ~2 rad/s; the measured rolling span and peak rate
 #: are in each run's record: ``roll_mm``, ``omega_max``). Extra rolling in the fingers' null space (``null_roll``)
@@ -210,7 +228,8 @@ def joint_log_for(cell: Cell, log, seed: int):
 def point_metrics(est, cov, true, mask) -> dict:
     """Per-sample point metrics: ``est, true (m, n, 3)`` (m, tip frame), ``cov (m, n, 3, 3)`` (m²), ``mask
     (m, n)`` the samples to judge. Returns ``err`` (m; NaN outside the mask or without an estimate),
-    ``d2`` (squared Mahalanobis distance with the pseudo-inverse; inf without a finite covariance),
+    ``d2`` (squared Mahalanobis distance with the rank-2 pseudo-inverse: the covariance's two largest
+    eigen-directions, the tip's tangent plane; inf without a finite covariance),
     ``sigma`` (reported std along the error, m; 0 without a finite covariance), ``covered`` and
     ``confident_wrong`` (bool, False outside the mask), ``has_estimate`` (bool)."""
     est, cov, true = np.asarray(est, float), np.asarray(cov, float), np.asarray(true, float)
@@ -220,9 +239,16 @@ def point_metrics(est, cov, true, mask) -> dict:
     err = np.where(has, np.linalg.norm(np.where(has[..., None], e, 0.0), axis=-1), np.nan)
     good_cov = has & np.all(np.isfinite(cov), axis=(-2, -1))
     C = np.where(good_cov[..., None, None], cov, 0.0)
-    Cp = np.linalg.pinv(C, rcond=1e-8, hermitian=True)
+    C = 0.5 * (C + np.swapaxes(C, -1, -2))
     ez = np.where(has[..., None], e, 0.0)
-    d2 = np.where(good_cov, np.einsum("...i,...ij,...j->...", ez, Cp, ez), np.inf)
+    # the pseudo-inverse at rank 2: the two largest eigen-directions (the tangent plane); the third (the normal,
+    # ~0) is left out, so a rounding-level normal variance cannot blow up d2
+    w, V = np.linalg.eigh(C)
+    w2, V2 = w[..., 1:], V[..., :, 1:]
+    proj = np.einsum("...ik,...i->...k", V2, ez)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(w2 > 0, proj**2 / np.where(w2 > 0, w2, 1.0), np.where(np.abs(proj) > 0, np.inf, 0.0))
+    d2 = np.where(good_cov, terms.sum(axis=-1), np.inf)
     with np.errstate(invalid="ignore", divide="ignore"):
         u = ez / np.where(err > 0, err, 1.0)[..., None]
         sigma = np.where(good_cov, np.sqrt(np.maximum(np.einsum("...i,...ij,...j->...", u, C, u), 0.0)), 0.0)
@@ -274,13 +300,16 @@ def detection_metrics(t, truth_in, reported_in, settle: float = SETTLE) -> dict:
     Returns ``never`` (True if the finger is never in contact after ``settle``), ``out_frac`` (fraction of
     samples after ``settle`` reported out; the figure for a never-touching finger), ``liftoff`` and
     ``regain`` (lists of delays, s; inf = missed), ``false_alarm`` (count) and ``in_samples`` (count of
-    judged in-contact samples) for the false-alarm rate."""
+    judged in-contact samples) for the false-alarm rate, ``missed_out`` and ``out_samples`` (truly
+    out-of-contact samples reported in, of those judged: after ``settle``, leaving out the
+    :data:`LIFTOFF_ALLOWANCE` s after each lift-off) for the rate of contacts claimed that are not there."""
     t = np.asarray(t, float)
     tr = _debounced(t, truth_in, MIN_EPISODE)
     rep = np.asarray(reported_in, bool)
     after = t >= t[0] + settle
     out = {"never": not bool(tr[after].any()), "out_frac": float(np.mean(~rep[after])) if after.any() else float("nan"), "liftoff": [], "regain": []}
     judged = after & tr
+    judged_out = after & ~tr
     for a, b, v in _episodes(tr):
         if a == 0 or t[a] < t[0] + settle:
             continue
@@ -289,8 +318,11 @@ def detection_metrics(t, truth_in, reported_in, settle: float = SETTLE) -> dict:
             judged[a:b] &= t[a:b] >= t[a] + REGAIN_ALLOWANCE
         else:
             out["liftoff"].append(_first_held(t, rep, a, b, False, HOLD))
+            judged_out[a:b] &= t[a:b] >= t[a] + LIFTOFF_ALLOWANCE
     out["false_alarm"] = int(np.sum(judged & ~rep))
     out["in_samples"] = int(np.sum(judged))
+    out["missed_out"] = int(np.sum(judged_out & rep))
+    out["out_samples"] = int(np.sum(judged_out))
     return out
 
 
@@ -377,8 +409,13 @@ def _motion_figures(truth: dict, t: np.ndarray) -> dict:
     inc = np.asarray(truth["in_contact"], bool)
     roll = rolling_distance(truth)
     slip = np.asarray(truth["slip_speed"])[inc]
-    return {"roll_mm": float(np.nanmedian(roll) * 1e3) if np.isfinite(roll).any() else float("nan"), "omega_max": float(w.max()) if len(w) else float("nan"),
-                "slip_p90": float(np.percentile(slip, 90) * 1e3) if len(slip) else float("nan"), "contact_frac": inc.mean(axis=0).tolist()}
+    held = set(truth.get("finger_gap", {}))
+    free = [i for i in range(inc.shape[1]) if i not in held]
+    lost = bool(free) and float(inc[t >= t[0] + SETTLE][:, free].mean(axis=0).min()) < GLITCH_CONTACT
+    omax = float(w.max()) if len(w) else float("nan")
+    return {"roll_mm": float(np.nanmedian(roll) * 1e3) if np.isfinite(roll).any() else float("nan"), "omega_max": omax,
+            "slip_p90": float(np.percentile(slip, 90) * 1e3) if len(slip) else float("nan"), "contact_frac": inc.mean(axis=0).tolist(),
+            "scene_glitch": bool(lost or omax > GLITCH_OMEGA)}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -434,9 +471,13 @@ def summarize(cell: Cell, runs: list[dict]) -> dict:
     fa = sum(d["false_alarm"] for d in dets)
     ns = sum(d["in_samples"] for d in dets)
     s["false_alarm"] = float(fa / ns) if ns else float("nan")
+    mo = sum(d.get("missed_out", 0) for d in dets)
+    no = sum(d.get("out_samples", 0) for d in dets)
+    s["out_seen"] = float(1.0 - mo / no) if no else None
     roll = [r["roll_mm"] for r in runs if np.isfinite(r.get("roll_mm", np.nan))]
     omega = [r["omega_max"] for r in runs if np.isfinite(r.get("omega_max", np.nan))]
     s["roll_mm"] = float(np.median(roll)) if roll else float("nan")
+    s["scene_glitches"] = int(sum(bool(r.get("scene_glitch", False)) for r in runs))
     s["omega_max"] = float(np.max(omega)) if omega else float("nan")
     s["estimator_seconds"] = float(np.sum([r.get("estimator_seconds", 0.0) for r in runs]))
     s["log_seconds"] = float(np.sum([r["t"][-1] - r["t"][0] for r in runs]))
@@ -497,8 +538,8 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
     """The matrix as a text table: one row per cell (``summaries[cell.name]``), each figure followed by ✗
     where it misses its target; then the misses with by how much."""
     head = (f"{'cell':36s} {'runs':>4s} {'median':>7s} {'p90':>6s} {'fixed':>6s} {'facing':>6s} {'cover':>6s} {'c.wrong':>7s} "
-            f"{'n/a':>5s} {'never':>6s} {'lift-off ms':>13s} {'contact ms':>13s} {'f.alarm':>7s} {'roll':>5s} {'ω max':>5s} {'s/s':>5s}")
-    unit = f"{'':36s} {'':>4s} {'mm':>7s} {'mm':>6s} {'mm':>6s} {'mm':>6s} {'%':>6s} {'%':>7s} {'%':>5s} {'%out':>6s} {'med / max':>13s} {'med / max':>13s} {'%':>7s} {'mm':>5s} {'rad/s':>5s} {'':>5s}"
+            f"{'n/a':>5s} {'never':>6s} {'lift-off ms':>13s} {'contact ms':>13s} {'f.alarm':>7s} {'out':>5s} {'roll':>5s} {'ω max':>5s} {'glitch':>6s} {'s/s':>5s}")
+    unit = f"{'':36s} {'':>4s} {'mm':>7s} {'mm':>6s} {'mm':>6s} {'mm':>6s} {'%':>6s} {'%':>7s} {'%':>5s} {'%out':>6s} {'med / max':>13s} {'med / max':>13s} {'%':>7s} {'%seen':>5s} {'mm':>5s} {'rad/s':>5s} {'runs':>6s} {'':>5s}"
     lines = [title, head, unit]
     notes = []
     for c in cells:
@@ -513,11 +554,12 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
         never = "" if s["never_out"] is None else f"{100 * s['never_out']:5.1f}" + _mark("never_out" not in t or s["never_out"] >= t["never_out"])
 
         speed = s["estimator_seconds"] / max(s["log_seconds"], 1e-9)
+        out_seen = "" if s.get("out_seen") is None else f"{100 * s['out_seen']:5.1f}"
         lines.append(
             f"{c.name:36s} {s['runs']:4d} {med:6.2f}{_mark(ok_med)} {s['p90_mm']:6.2f} {s['ref_fixed_mm']:6.2f} {s['ref_facing_mm']:6.2f} "
             f"{100 * cv:5.1f}{_mark(t['coverage'][0] <= cv <= t['coverage'][1])} {100 * cw:6.1f}{_mark(cw <= t['confident_wrong'])} "
             f"{100 * s['no_estimate']:5.1f} {never:>6s} {_delay(s, t, 'liftoff_s'):>13s} {_delay(s, t, 'regain_s'):>13s} "
-            f"{100 * fa:6.1f}{_mark(fa <= t['false_alarm'])} {s['roll_mm']:5.1f} {s['omega_max']:5.2f} {speed:5.1f}"
+            f"{100 * fa:6.1f}{_mark(fa <= t['false_alarm'])} {out_seen:>5s} {s['roll_mm']:5.1f} {s['omega_max']:5.2f} {s['scene_glitches']:6d} {speed:5.1f}"
         )
         for m in s["misses"]:
             notes.append(f"  {c.name}: {m}")
@@ -529,8 +571,11 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
             "(the run's mean true point; the tip point facing the grasp centre); cover: true point inside the reported 95 % region; "
             f"c.wrong: error > {CONF_ERROR * 1e3:g} mm and > {CONF_SIGMAS:g} reported std; n/a: in-contact samples without an estimate; "
             f"never: a never-touching finger's samples reported out; lift-off / contact: detection delays (held {HOLD * 1e3:.0f} ms); "
-            "f.alarm: in-contact samples reported out; roll: median span of the true contact over the tip per 1.5 s; ω max: the object's peak "
-            f"angular speed; s/s: estimator seconds per second of log (machine-load dependent). Contact presence from result.{'/'.join(src) or '?'}. "
+            "f.alarm: in-contact samples reported out; out: truly out-of-contact samples (any finger, after the first 0.1 s of each lift-off) "
+            "reported out (no target; a contact claimed that is not there); roll: median span of the true contact over the tip per 1.5 s; ω max: the object's peak "
+            f"angular speed; glitch: runs whose scene lost a contact it should keep (in contact < {100 * GLITCH_CONTACT:.0f} %) or spun the object "
+            f"(> {GLITCH_OMEGA:g} rad/s), counted, not left out; s/s: estimator seconds per second of log (machine-load dependent). "
+            f"Contact presence from result.{'/'.join(src) or '?'}. "
             "✗: misses its target (median: <= 1 / 2 / 3 mm at noise 0 / <= 1e-3 / 2e-3 rad and below both references; coverage 85-99 %; "
             "c.wrong <= 1 %; never >= 95 %; lift-off <= 100 ms at >= 3 mm/s; contact <= 200 ms; false alarms <= 1 %)."
         ),
@@ -638,7 +683,7 @@ def run_matrix(out_dir, cells: list[Cell] | None = None, seeds=TUNING_SEEDS + HE
             texts.append(format_table(cells, summ, f"== {split} seeds {ss} ({duration:g} s of log per run, method {method}, default settings, no noise hint){state} =="))
         text = "\n\n".join(texts)
         (out / "matrix.txt").write_text(text + "\n")
-        keys = ("cell", "seed", "median_mm", "roll_mm", "omega_max", "slip_p90", "contact_frac", "sim_seconds", "estimator_seconds", "samples", "in_contact_source", "events", "detection", "noise_model")
+        keys = ("cell", "seed", "median_mm", "roll_mm", "omega_max", "scene_glitch", "slip_p90", "contact_frac", "sim_seconds", "estimator_seconds", "samples", "in_contact_source", "events", "detection", "noise_model")
         per_run = [{k: v for k, v in r.items() if k in keys} for r in records]
         doc = {"cells": [asdict(c) for c in cells], "seeds": seeds, "duration": duration, "method": method, "settle": SETTLE, "complete": final,
                "summaries": summaries, "runs": per_run, "wall_seconds": time.perf_counter() - t0}

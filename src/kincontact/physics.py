@@ -548,7 +548,11 @@ def _follow_trajectory(m, info, duration: float, rng: np.random.Generator, settl
     its rate (m/s) at simulation time ``t``: a tip with a positive gap is held off the surface (the gap
     correction tracks it, with the rate as feed-forward, also during the settle) and its grip force fades
     out over the first 0.5 mm of gap (lift-off, renewed contact, late contact, a finger that never
-    touches)."""
+    touches).
+
+    Known limit: on some seeds the thumb's base joint (joint_12.0) runs into its limit (sphere, seeds 5 and
+    7, ~0.75 s into the log): the target is clipped, the thumb loses the object for ~0.1 s and the object
+    spins at ~5 rad/s (a null-space push away from the limit does not help: the motion needs that joint)."""
     import mujoco
 
     dk = mujoco.MjData(m)
