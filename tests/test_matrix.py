@@ -195,3 +195,17 @@ def test_a_tiny_real_cell():
     assert np.isfinite(rec["median_mm"]) and rec["median_mm"] == pytest.approx(np.nanmedian(rec["err"]) * 1e3)
     assert np.isfinite(rec["ref_err"]["fixed point"][rec["mask"]]).all()
     assert not rec["scene_glitch"] and rec["omega_max"] < 3.0
+
+
+def test_cli_matrix_bad_arguments(tmp_path, capsys):
+    """validate --matrix: unknown cells, bad seeds and --noise are one-line errors (exit 2), nothing written."""
+    from kincontact.cli import main
+
+    for extra in (["--cells", "no such cell"], ["--seeds", "1,x"], ["--seeds", "-1"], ["--noise", "0.001"]):
+        out = tmp_path / "m"
+        assert main(["validate", "--matrix", "--out", str(out), *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("kincontact: error:"), err
+        assert not out.exists()
+    assert main(["validate", "--seeds", "1", "--out", str(tmp_path / "v")]) == 2
+    assert "--matrix" in capsys.readouterr().err

@@ -322,9 +322,13 @@ def cmd_validate(args) -> int:
     if getattr(args, "matrix", False):  # the scenario matrix (kincontact.matrix)
         from .matrix import run_matrix_cli
 
+        if args.noise is not None:
+            raise InputError("--noise does not apply with --matrix (the matrix's cells set their noise levels; choose cells with --cells)")
         _refuse_dir(Path(args.out), args.overwrite)
         _print(run_matrix_cli(args.out, quick=args.quick, seeds=args.seeds, cells=args.cells, overwrite=args.overwrite))
         return 0
+    if getattr(args, "seeds", None) is not None or getattr(args, "cells", None) is not None:
+        raise InputError("--seeds and --cells apply with --matrix only")
     from .physics import run_validation
 
     return _run_dir_command(args, run_validation)
