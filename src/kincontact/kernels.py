@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import os
+from functools import lru_cache
 
 import numpy as np
 from numba import njit
@@ -31,6 +32,7 @@ __all__ = [
     "backend",
     "surface_codes",
     "contact_codes",
+    "scene_codes",
     "evaluate_kernel",
     "pinv_sym_kernel",
     "SURF_GIVEN",
@@ -93,6 +95,17 @@ def surface_codes(surfaces: list[Surface]) -> tuple[np.ndarray, np.ndarray]:
 def contact_codes(types: list[ContactType]) -> np.ndarray:
     """Contact-type codes ``(n,)`` int64 for the kernel."""
     return np.array([_CT_CODE[ContactType.parse(c)] for c in types], dtype=np.int64)
+
+
+@lru_cache(maxsize=64)
+def scene_codes(surfaces: tuple[Surface, ...], types: tuple[ContactType, ...]):
+    """``(contact codes, surface kinds, surface parameters, fingers with SURF_GIVEN, free components per finger)``
+    of a scene, computed once per scene (estimators build a problem per sample). The arrays are shared: read only."""
+    kind, par = surface_codes(list(surfaces))
+    ct = contact_codes(list(types))
+    for a in (kind, par, ct):
+        a.flags.writeable = False
+    return ct, kind, par, np.flatnonzero(kind == SURF_GIVEN), tuple(ContactType.parse(c).n_free for c in types)
 
 
 # ---- small dense helpers (fixed sizes, no allocation) -------------------------------------------------------

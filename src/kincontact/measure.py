@@ -45,7 +45,7 @@ from .scene import Scene
 from .surfaces import tangent_basis
 
 try:  # numba is a core dependency; without it (a broken install) the numpy reference is used, with a warning
-    from .kernels import SURF_GIVEN, backend, contact_codes, evaluate_kernel, pinv_sym_kernel, surface_codes
+    from .kernels import backend, evaluate_kernel, pinv_sym_kernel, scene_codes
 
     _HAVE_KERNELS, _KERNEL_IMPORT_ERROR = True, ""
 except ModuleNotFoundError as _exc:  # pragma: no cover - exercised only on installs without numba
@@ -161,10 +161,9 @@ class Problem:
         m, n = self.m, self.n
         f = np.ascontiguousarray
         mask = np.ones((m, n)) if self.mask is None else f(np.broadcast_to(self.mask, (m, n)), dtype=float)
-        kind, par = surface_codes(self.scene.surfaces)
-        arrays = (f(self.R, dtype=float), f(self.A, dtype=float), f(self.W, dtype=float), f(self.z, dtype=float), mask,
-                  contact_codes(self.scene.contact_types), kind, par)
-        return arrays, np.flatnonzero(kind == SURF_GIVEN), [ContactType.parse(c).n_free for c in self.scene.contact_types]
+        ct, kind, par, todo, n_free = scene_codes(tuple(self.scene.surfaces), tuple(self.scene.contact_types))
+        arrays = (f(self.R, dtype=float), f(self.A, dtype=float), f(self.W, dtype=float), f(self.z, dtype=float), mask, ct, kind, par)
+        return arrays, todo, n_free
 
     def weighted(self, mask=None, weight=None) -> "Problem":
         """The problem with fingers left out (``mask (m, n)`` in {0, 1}) and/or the fingers' equations weighted
