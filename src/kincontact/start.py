@@ -1,0 +1,362 @@
+"""Cold start of the tracking estimators: find the contacts at the first sample of a log without a guess.
+
+A batch identification that assumes the contacts fixed (:func:`kincontact.identify`) is the wrong model
+once they roll: under nearly pure rolling the relative rotation axis lies almost in the tangent plane
+through the contact, a contact displaced along that axis leaves a sample's inconsistency unchanged to first
+order, and the little the samples say about that direction (the axis turning) is swamped by the bias of
+the contacts' own motion: on the paper scenario the fixed-contact answer is 10 mm off even from the first
+ten noise-free samples. The information is in the sequence of axes tied together by the contact
+kinematics, so the start fits that model:
+
+* **unknowns** ``θ``: the contacts at the window's first sample (two tangent coordinates of each ray
+  direction, rad) and one object curvature at the contacts (1/m, between 0 and ``max_curvature``; no
+  prior: the data determine it, or the covariance says they do not);
+* **trajectory**: from ``θ`` the contacts are carried through the window by Montana's contact equations
+  (:func:`kincontact.contact.rolling_rates`) driven by the relative twist each sample's object-twist fit
+  gives (Adams–Bashforth 2), as the moving-horizon estimator does;
+* **cost**: the sum of the samples' whitened inconsistencies (:func:`kincontact.measure.evaluate`);
+* **starts**: the fixed-contact identification of the window and of its first quarter, the tip points
+  facing the other tips, and the best-scoring of many seeds (:func:`kincontact.identify.cold_start_seeds`),
+  each refined by Levenberg–Marquardt (forward-difference Jacobian; all starts and perturbations rolled
+  out together); the lowest cost wins.
+
+The window grows (doubling, up to ``max_growth`` times the first; longer windows fitted on every k-th
+sample) while some contact is not determined by it: a grasp that turns about one axis leaves the contacts'
+positions along that axis unseen (the paper scenario's first 7.5 s segment turns about x: over it the
+thumb's x position has a relative Gauss–Newton eigenvalue of 1e-11 even without noise; 10 s pin every
+contact). The start then uses samples past the estimators' first outputs: estimates before the window's
+end are not causal (``info["window"]`` says how many samples were used).
+
+The initial covariance is the fit's own: Gauss–Newton ``σ² (J^T J)^{-1}`` of the tangent coordinates
+(curvature marginalised), ``σ²`` the cost per degree of freedom, at least ``(min_relative_std · RMS whitened
+twist)²`` (noise-free data leave the kinematics' discretisation error, which is not white and must not make
+a direction look pinned) and, with a given twist covariance, at least 1. A direction the window does not
+determine (a point standard deviation above ``max_point_std`` of the tip size, or a standard deviation
+above the caller's ``prior_std``) gets the standard deviation ``undetermined_std`` instead, and so does a
+finger whose contact another start's fit puts elsewhere at a cost within what the noise explains (a second
+minimum). Conventions: ``docs/conventions.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+from ._linalg import EYE3, normalize
+from .contact import ContactType, rolling_rates
+from .errors import InputError
+from .identify import cold_start_seeds, identify
+from .logs import FingertipLog
+from .measure import Problem, evaluate, relative_twists, retract
+from .scene import Scene
+from .surfaces import direction_from_params, params_from_direction, tangent_basis
+
+__all__ = ["StartOptions", "cold_start", "rolling_fit"]
+
+
+@dataclass(frozen=True)
+class StartOptions:
+    """Settings of :func:`cold_start` (angles in rad of ray direction, curvature in 1/m)."""
+
+    fit_rate: float = 50.0
+    """Rate (Hz) of the samples the fit uses (every k-th sample of the log, k ≥ 1)."""
+    max_growth: int = 16
+    """The window grows (doubling) to at most this many times the requested one while a contact is undetermined."""
+    max_fit_samples: int = 200
+    """A longer window is fitted on every k-th sample so that at most this many are used."""
+    n_carry: int = 3
+    """Distinct fits of a window carried as the starts of the next, longer one."""
+    min_relative_std: float = 1e-3
+    """Floor of the residual's scale σ relative to the RMS whitened twist (the estimators' floor): noise-free
+    data leave the kinematics' own error, which is no white noise and must not make a direction look pinned."""
+    n_seeds: int = 48
+    """Seeds scored by the rolling cost (besides the identifications and the facing points)."""
+    n_refine: int = 6
+    """Starts refined by Levenberg–Marquardt."""
+    max_iter: int = 30
+    """Most Levenberg–Marquardt iterations."""
+    curvatures: tuple[float, ...] = (0.0, 25.0, 80.0)
+    """Starting values of the object curvature (1/m); each contact start is refined from each."""
+    curvature_scale: float = 40.0
+    """Typical object curvature (1/m): the scale of the curvature's finite-difference step."""
+    max_curvature: float = 500.0
+    """Upper bound of the curvature (1/m)."""
+    max_point_std: float = 0.25
+    """A direction is undetermined when the contact point's standard deviation along it exceeds this fraction of the tip size."""
+    undetermined_std: float = 1.0
+    """Standard deviation (rad) given to undetermined directions: the contact could be anywhere on the tip's side."""
+    alt_min_distance: float = 0.05
+    """Fits whose contact points differ by less than this fraction of the tip size are the same solution."""
+    fd_step: float = 1e-6
+    """Forward-difference step of the Jacobian (rad; times ``curvature_std`` for the curvature)."""
+
+
+def _rollout(pbs: list[Problem], tw: np.ndarray, t: np.ndarray, scene: Scene, s0: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Carry contacts ``s0 (K, n, 3)`` through the per-sample problems ``pbs`` (times ``t``, tip twists
+    ``tw (W, n, 6)``) with object curvatures ``kappa (K,)``. Returns the whitened residuals ``(K, W·6n)``
+    and the ray directions at every sample ``(K, W, n, 3)``."""
+    K, n = s0.shape[:2]
+    W = len(pbs)
+    res = np.empty((K, W, 6 * n))
+    S = np.empty((K, W, n, 3))
+    sliding = np.array([ct is ContactType.SLIDING for ct in scene.contact_types], dtype=float)
+    s = s0
+    prev = None
+    for k, pb in enumerate(pbs):
+        S[:, k] = s
+        ev = evaluate(pb, s, jacobian=False)
+        res[:, k] = ev.residual[:, 0].reshape(K, 6 * n)
+        if k + 1 == W:
+            break
+        dt = t[k + 1] - t[k]
+        R, p = pb.R[0], pb.r[0] + pb.centroid[0]
+        c_tip = ev.c_tip
+        cw = p + np.einsum("fij,kfj->kfi", R, c_tip)
+        w_rel, v_rel = relative_twists(ev.V[:, 0], pb.centroid[0], p, tw[k], cw)
+        w_rel = np.einsum("fji,kfj->kfi", R, w_rel)
+        v_rel = np.einsum("fji,kfj->kfi", R, v_rel) * sliding[:, None]
+        nrm = np.empty_like(c_tip)
+        S_f = np.empty(c_tip.shape + (3,))
+        for i, surf in enumerate(scene.surfaces):
+            nrm[:, i] = surf.normal(c_tip[:, i])
+            S_f[:, i] = surf.shape_operator(c_tip[:, i])
+        Pt = EYE3 - nrm[..., :, None] * nrm[..., None, :]
+        cdot, _ = rolling_rates(S_f, kappa[:, None, None, None] * Pt, nrm, v_rel, w_rel)
+        rate = cdot
+        if prev is not None:
+            b = 0.5 * dt / prev[1]
+            rate = (1.0 + b) * cdot - b * prev[0]
+        prev = (cdot, dt)
+        s = normalize(c_tip + rate * dt)
+    return res.reshape(K, -1), S
+
+
+def rolling_fit(
+    log: FingertipLog, scene: Scene, idx: np.ndarray, starts: np.ndarray, kappas: np.ndarray | None = None, options: StartOptions | None = None
+) -> dict:
+    """Fit the contacts at sample ``idx[0]`` and one object curvature to the samples ``idx`` of ``log``
+    with the contacts rolling (module docstring), from each of ``starts (S, n, 3)`` (ray directions) with
+    the curvatures ``kappas (S,)`` (1/m; default 0).
+
+    Returns a dict: ``s (n, 3)`` the best fit's ray directions at ``idx[0]``, ``kappa`` (1/m), ``cost``
+    (whitened), ``dof``, ``JtJ (2n+1, 2n+1)`` (Gauss–Newton, tangent coordinates
+    at ``s`` then curvature), ``costs (S,)`` of every start's fit, ``s_all (S, n, 3)``.
+    """
+    opt = options or StartOptions()
+    n = scene.n
+    idx = np.asarray(idx, dtype=int)
+    pb_all = Problem.from_log(log.slice(slice(int(idx[0]), int(idx[-1]) + 1)), scene)
+    loc = idx - idx[0]
+    pbs = [pb_all.subset(slice(j, j + 1)) for j in loc]
+    tw = log.twists[idx]
+    t = log.t[idx]
+    S0 = np.asarray(starts, dtype=float)
+    G = S0.shape[0]
+    D = 2 * n + 1
+    s = S0.copy()
+    kap = np.zeros(G) if kappas is None else np.clip(np.asarray(kappas, dtype=float), 0.0, opt.max_curvature)
+    ks = opt.curvature_scale
+
+    def full(s_b, kap_b):
+        return _rollout(pbs, tw, t, scene, s_b, kap_b)[0]
+
+    def jac(s_b, kap_b):
+        """Residuals and forward-difference Jacobians of a batch ``(B, n, 3)``: all perturbations rolled out together."""
+        B = s_b.shape[0]
+        h = opt.fd_step
+        dl = np.zeros((D + 1, n, 2))
+        for k in range(2 * n):
+            dl[k + 1].reshape(-1)[k] = h
+        sp = np.concatenate([retract(s_b[b][None].repeat(D + 1, 0), dl) for b in range(B)])
+        kp = np.repeat(kap_b, D + 1)
+        kp[D :: D + 1] += h * ks
+        r = full(sp, kp).reshape(B, D + 1, -1)
+        J = (r[:, 1:] - r[:, :1]) / h
+        J[:, D - 1] /= ks
+        return r[:, 0], np.swapaxes(J, 1, 2)
+
+    r, J = jac(s, kap)
+    cost = np.sum(r**2, axis=1)
+    lam = np.full(G, 1e-3)
+    active = np.ones(G, dtype=bool)
+    for _ in range(opt.max_iter):
+        if not active.any():
+            break
+        ids = np.flatnonzero(active)
+        A = np.einsum("gki,gkj->gij", J[ids], J[ids])
+        g = np.einsum("gki,gk->gi", J[ids], r[ids])
+        scale = np.maximum(np.trace(A, axis1=1, axis2=2) / D, np.finfo(float).tiny)
+        M = A + (lam[ids] * scale)[:, None, None] * np.eye(D)
+        step = -np.linalg.solve(M, g[..., None])[..., 0]
+        st = step[:, : 2 * n].reshape(-1, n, 2)
+        big = np.linalg.norm(st, axis=-1).max(axis=-1)
+        shrink = np.minimum(1.0, 0.3 / np.maximum(big, 1e-300))
+        s_try = retract(s[ids], st * shrink[:, None, None])
+        k_try = np.clip(kap[ids] + step[:, -1] * shrink, 0.0, opt.max_curvature)
+        c_try = np.sum(full(s_try, k_try) ** 2, axis=1)
+        ok = c_try < cost[ids]
+        for q, gi in enumerate(ids):
+            if ok[q]:
+                rel = (cost[gi] - c_try[q]) / max(cost[gi], 1e-300)
+                s[gi], kap[gi], cost[gi] = s_try[q], k_try[q], c_try[q]
+                lam[gi] = max(lam[gi] / 3, 1e-9)
+                if rel < 1e-10 or big[q] * shrink[q] < 1e-9:
+                    active[gi] = False
+            else:
+                lam[gi] *= 4.0
+                if lam[gi] > 1e10:
+                    active[gi] = False
+        upd = ids[ok]
+        if len(upd):
+            r[upd], J[upd] = jac(s[upd], kap[upd])
+    best = int(np.argmin(cost))
+    # residual degrees of freedom: per sample 6n components minus the contact velocities and the object twist
+    per = 6 * n - sum(ct.n_free for ct in scene.contact_types) - 6
+    dof = max(len(idx) * per - D, 1)
+    Jb = J[best]
+    return {
+        "s": s[best],
+        "kappa": float(kap[best]),
+        "cost": float(cost[best]),
+        "dof": dof,
+        "JtJ": Jb.T @ Jb,
+        "costs": cost,
+        "s_all": s,
+        "kappa_all": kap,
+    }
+
+
+def _starts(log: FingertipLog, scene: Scene, k: int, opt: StartOptions) -> list[np.ndarray]:
+    """Candidate contacts at the first sample: fixed-contact identifications and the facing points."""
+    out = []
+    for kk in sorted({k, max(k // 4, 8)}):
+        if kk > log.m or kk < 2:
+            continue
+        res = identify(log.slice(slice(0, kk)), scene)
+        out.append(res.s)
+        out.extend(direction_from_params(a.u) for a in res.report.alternatives)
+    return out
+
+
+def cold_start(log: FingertipLog, scene: Scene, window: int = 40, prior_std: float = np.deg2rad(10.0), options: StartOptions | None = None):
+    """Initial contacts at the first sample without a guess (module docstring), from the first ``window``
+    samples, the window doubling (up to ``options.max_growth`` times) while a contact is undetermined.
+
+    Returns ``(u0 (n, 2), P0 (2n, 2n), info)``: chart parameters (rad), the covariance of the tangent
+    coordinates of the ray directions at ``u0`` (rad², the fit's own, module docstring; ``prior_std`` (rad)
+    is the largest standard deviation a direction the fit determines may keep — one the fit pins less
+    counts as undetermined), and ``info`` with ``how`` (what was done), ``u``, ``kappa`` (the fitted object
+    curvature, 1/m), ``window`` (samples used: the estimates before it ends are the start, which used them),
+    ``determined (n,)``, ``cost_per_dof``.
+    """
+    opt = options or StartOptions()
+    if not isinstance(log, FingertipLog):
+        raise InputError(f"cold_start: expected a FingertipLog, got {type(log).__name__}")
+    if log.n != scene.n:
+        raise InputError(f"finger count mismatch: the log has {log.n} fingers, the scene {scene.n}")
+    window = int(window)
+    if window < 2:
+        raise InputError(f"cold_start: window must be at least 2 samples, got {window}")
+    if not (np.isfinite(prior_std) and prior_std > 0):
+        raise InputError(f"cold_start: prior_std must be a positive number, got {prior_std}")
+    n, m = scene.n, log.m
+    dt = float(np.median(np.diff(log.t[: min(m, 101)]))) if m > 1 else 1.0
+    dec0 = max(1, round(1.0 / (opt.fit_rate * dt)))
+    sizes = np.array([sf.size for sf in scene.surfaces])
+    known = log.twist_cov is not None
+    k = min(window, m)
+    limit = min(m, opt.max_growth * window)
+    # first window: many starts
+    idx = np.arange(0, k, dec0)
+    pb0 = Problem.from_log(log.slice(slice(0, k)), scene)
+    seeds = cold_start_seeds(pb0, opt.n_seeds, np.random.default_rng(0))
+    r, _ = _rollout([pb0.subset(slice(j, j + 1)) for j in idx], log.twists[idx], log.t[idx], scene, seeds, np.zeros(len(seeds)))
+    order = np.argsort(np.sum(r**2, axis=1))
+    starts = _starts(log, scene, k, opt)
+    cand = np.array(starts + [seeds[g] for g in order[: max(opt.n_refine - len(starts), 2)]])
+    kc = np.repeat(np.asarray(opt.curvatures, dtype=float), len(cand))
+    fit = rolling_fit(log, scene, idx, np.tile(cand, (len(opt.curvatures), 1, 1)), kc, opt)
+    while True:
+        s0 = fit["s"]
+        # σ²: the cost per dof, at least the model-error floor (min_relative_std of the RMS whitened twist),
+        # with a given covariance at least 1
+        e_rms2 = Problem.from_log(log.slice(slice(0, k)), scene).energy / (k * 6 * n)
+        s2 = max(fit["cost"] / fit["dof"], opt.min_relative_std**2 * e_rms2)
+        if known:
+            s2 = max(s2, 1.0)
+        P, det = _covariance(fit["JtJ"], s0, scene, s2, sizes, opt, prior_std)
+        # other fits that ended within what the noise explains and elsewhere: those fingers are not determined
+        tol = chi2.ppf(0.95, 2 * n + 1) * s2
+        pts = np.stack([sf.point(fit["s_all"][:, i]) for i, sf in enumerate(scene.surfaces)], axis=1)
+        best_pts = np.stack([sf.point(s0[i]) for i, sf in enumerate(scene.surfaces)])
+        for g in np.flatnonzero(fit["costs"] - fit["cost"] <= tol):
+            far = np.linalg.norm(pts[g] - best_pts, axis=-1) > opt.alt_min_distance * sizes
+            for i in np.flatnonzero(far & det):
+                det[i] = False
+                P[2 * i : 2 * i + 2, :] = 0.0
+                P[:, 2 * i : 2 * i + 2] = 0.0
+                P[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = np.eye(2) * opt.undetermined_std**2
+        if det.all() or k >= limit:
+            break
+        # a longer window, warm-started from the best distinct fits of this one
+        k = min(2 * k, limit)
+        dec = max(dec0, int(np.ceil(k / opt.max_fit_samples)))
+        idx = np.arange(0, k, dec)
+        keep = _distinct(fit, scene, sizes, opt)
+        fit = rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt)
+    u0 = params_from_direction(s0)
+    how = (
+        f"batch identification of rolling contacts over the first {k} samples "
+        f"(curvature {fit['kappa']:.3g} 1/m, cost/dof {s2:.3g})"
+    )
+    if not det.all():
+        how += "; not determined there: " + ", ".join(np.array(scene.finger_names)[~det])
+    return u0, P, {"how": how, "u": u0, "kappa": fit["kappa"], "window": k, "determined": det, "cost_per_dof": s2}
+
+
+def _distinct(fit: dict, scene: Scene, sizes: np.ndarray, opt: StartOptions) -> np.ndarray:
+    """Indices of the ``opt.n_carry`` best fits whose contacts differ (by ``alt_min_distance`` of the tip size)."""
+    order = np.argsort(fit["costs"])
+    pts = np.stack([sf.point(fit["s_all"][:, i]) for i, sf in enumerate(scene.surfaces)], axis=1)
+    chosen: list[int] = []
+    for g in order:
+        if all(np.any(np.linalg.norm(pts[g] - pts[c], axis=-1) > opt.alt_min_distance * sizes) for c in chosen):
+            chosen.append(int(g))
+        if len(chosen) >= opt.n_carry:
+            break
+    return np.array(chosen)
+
+
+def _covariance(JtJ: np.ndarray, s: np.ndarray, scene: Scene, s2: float, sizes: np.ndarray, opt: StartOptions, max_std: float):
+    """Covariance ``(2n, 2n)`` of the tangent coordinates (curvature marginalised) and which fingers the
+    fit determines; a direction with a standard deviation above ``max_std`` (rad) or a point standard
+    deviation above ``opt.max_point_std`` of the tip size is undetermined and gets ``opt.undetermined_std``."""
+    n = scene.n
+    lam, Q = np.linalg.eigh(0.5 * (JtJ + JtJ.T))
+    tol = 1e-12 * max(lam.max(), 1e-300)
+    C = (Q * np.where(lam > tol, s2 / np.maximum(lam, tol), 0.0)) @ Q.T
+    Cs = C[: 2 * n, : 2 * n]
+    Cs = 0.5 * (Cs + Cs.T)
+    E = _point_maps(s, scene)  # (n, 3, 2)
+    lam2, Q2 = np.linalg.eigh(Cs)
+    null = lam <= tol
+    det = np.ones(n, dtype=bool)
+    out = np.zeros_like(Cs)
+    for k in range(2 * n):
+        v = Q2[:, k].reshape(n, 2)
+        std = np.sqrt(max(lam2[k], 0.0)) * np.linalg.norm(np.einsum("fia,fa->fi", E, v), axis=-1)
+        loose = np.any(std > opt.max_point_std * sizes) or lam2[k] > max_std**2 or (null[: 2 * n].any() and lam2[k] == 0.0)
+        var = lam2[k]
+        if loose:  # the linearisation means nothing beyond the tip: the contact is somewhere on its side
+            det &= ~(np.sum(v**2, axis=-1) > 0.05)
+            var = opt.undetermined_std**2
+        out += var * np.outer(Q2[:, k], Q2[:, k])
+    return out, det
+
+
+def _point_maps(s: np.ndarray, scene: Scene) -> np.ndarray:
+    """Derivative of each contact point (tip coordinates) w.r.t. the tangent step of its ray direction, ``(n, 3, 2)``."""
+    E = tangent_basis(s)
+    return np.stack([sf.point_jacobian(s[i][None])[0] @ E[i] for i, sf in enumerate(scene.surfaces)])
