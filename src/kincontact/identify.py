@@ -474,8 +474,11 @@ def identify(
     """Identify fixed contacts from a fingertip log (paper eq. 9) and derive points, normals, twists (eq. 10).
 
     The contacts must stay fixed on the fingertips over the samples (small test motions, the paper's
-    section 3). Data from rolling contacts can be fitted by fixed contacts elsewhere, and then are answered
-    with a biased point that the report cannot flag: for rolling contacts use :func:`kincontact.observe`.
+    section 3). Data from rolling contacts are fitted by fixed contacts elsewhere; when the noise is known
+    (``twist_cov``) or can be estimated (a time series) and the bias shows above it, the result is
+    :attr:`Status.MODEL_MISFIT`, otherwise it is a biased point (at 1e-3 rad joint noise the paper
+    scenario's first 300 samples give index and middle "identifiable" 11 mm off): for rolling contacts use
+    :func:`kincontact.observe` or :func:`kincontact.estimate_window`.
 
     ``log``: fingertip poses and ``LOCAL_WORLD_ALIGNED`` twists, fingers in the scene's order (see
     :func:`kincontact.io.match_scene`); ``twist_cov`` if present weighs the samples (otherwise
