@@ -592,7 +592,7 @@ def _follow_trajectory(m, info, duration: float, rng: np.random.Generator, settl
 
     # the rotation is about a pivot on the line from the centre to the thumb's contact (``pivot`` = 0: the
     # centre, 1: the thumb's contact), which shares the tip translations between the thumb and the fingers
-    o = c0 + pivot * OBJECT_RADIUS * (X[3] - c0) / np.linalg.norm(X[3] - c0)
+    o = c0 + pivot * (X[3] - c0) * (1.0 - TIP_RADIUS / np.linalg.norm(X[3] - c0))
 
     def centre(t):
         tau = t - start
@@ -685,6 +685,7 @@ def simulate_allegro(
     null_roll: float = 0.0,
     null_freq: float = 0.7,
     finger_gap: dict | None = None,
+    pivot: float = 0.0,
     **scene_kw,
 ) -> tuple[JointLog, dict]:
     """Simulate the Allegro hand holding a moving object; return the joint log and the ground truth.
@@ -709,6 +710,8 @@ def simulate_allegro(
     derived from the noisy angles as from encoders (:func:`kincontact.io.joint_velocities`, zero-phase
     Butterworth low-pass at ``cutoff_hz`` + spline derivative), without noise they are MuJoCo's joint
     velocity sensors. Further keywords go to :func:`build_scene` (e.g. ``size``: the object's size, m).
+    ``pivot`` (follow drive): the rotation's centre on the line from the object centre (0) to the thumb's
+    contact (1).
     ``finger_gap`` (follow drive): ``{finger index: [(t, gap), ...]}``, breakpoints of a piecewise-linear
     desired gap (m) between that tip and the object over log time ``t`` (s; constant before the first and
     after the last breakpoint, so a breakpoint at ``t <= 0`` holds through the settle): ``[(0, 0.015)]`` a
@@ -762,7 +765,7 @@ def simulate_allegro(
         pose, segs = _trajectory(duration, rng, settle, segment, amplitude, shift, profile)
         seg_start = settle
     elif drive == "follow":
-        pose, ctrl_fn, motion = _follow_trajectory(m, info, duration, rng, settle, amplitude, freqs, shift, null_roll, null_freq, ramp, info.get("grip_force"), info["kp"], info["kv"], gaps=gaps)
+        pose, ctrl_fn, motion = _follow_trajectory(m, info, duration, rng, settle, amplitude, freqs, shift, null_roll, null_freq, ramp, info.get("grip_force"), info["kp"], info["kv"], pivot=pivot, gaps=gaps)
         seg_start = settle
         nseg = int(np.ceil(max(duration - settle, 1e-9) / segment))
         segs = [(motion["e1"], float(np.max(amplitude)), np.zeros(3)) for _ in range(nseg)]
