@@ -19,7 +19,13 @@ MuJoCo's URDF importer; nothing is downloaded):
   (nearly free rolling: the tips are meant to roll), elliptic cones and ``impratio = 10``.
 * **Object**: a free sphere (r = 35 mm) or box (half extents 45 x 45 x 26 mm with the follow and hand
   drives, so the tips sit on the two large faces, away from the edges; 26 x 45 x 26 mm, contacts at an
-  edge, with the object drive), 50 g.
+  edge, with the object drive), 50 g. Also (``build_scene(size=...)``, for the scenario matrix,
+  :mod:`kincontact.matrix`): spheres of other radii, boxes of other half extents, a cylinder (r = 35 mm, axis
+  along the finger row: the tips on its curved side) and an ellipsoid (48 x 36 x 30 mm); these get a grasp
+  solved so that every tip touches at rest (:func:`_solve_grasp`).
+* **Finger events** (follow drive, ``simulate_allegro(finger_gap=...)``): a desired gap per tip over time,
+  tracked by the fingers' targets with the grip force faded out: a finger that never touches, lifts off and
+  touches again, or touches late.
 * **Motion, follow drive (``drive="follow"``, the default)**: the object is moved through space by a soft 6-D
   weld (``solref = 0.01 s``) to a mocap body, and the hand follows it by rolling (:func:`_follow_trajectory`).
   After ``settle`` s (fingers closing, not logged) the motion ramps in over ``ramp`` s; the object turns by
