@@ -413,7 +413,25 @@ def file_cases(fa) -> list[Case]:
         (d / "bag" / "metadata.yaml").symlink_to("/dev/zero")
         return ["observe", str(d / "bag"), "--hand", "dlr_hand_ii", "--out", str(d / "r.npz")]
 
+    def tips(kind):
+        def build(d):
+            arrays = joint_arrays()
+            _npz(d / "q.npz", arrays)
+            p = d / "tips.toml"
+            if kind == "fifo":
+                os.mkfifo(p)
+            elif kind == "deep":
+                p.write_text('model = "dlr_hand_ii"\na = ' + "[" * 5000 + "]" * 5000 + "\n")
+            elif kind == "dev-zero":
+                p.symlink_to("/dev/zero")
+            elif kind == "invalid-utf8":
+                p.write_bytes(b'model = "\xff"\n')
+            return ["observe", str(d / "q.npz"), "--tips", str(p), "--out", str(d / "r.npz")]
+
+        return build
+
     out += [Case("file fifo scene", fifo_scene), Case("file fifo csv", fifo_joint), Case("file bag metadata -> /dev/zero", devzero_bag)]
+    out += [Case(f"file tips {k}", tips(k)) for k in ("fifo", "deep", "dev-zero", "invalid-utf8")]
     return out
 
 
