@@ -52,6 +52,7 @@ _TINY = np.finfo(float).tiny
 # one compilation per function (fixed dtypes and layouts), cached on disk; numpy's error model (no
 # ZeroDivisionError branches: a division by zero gives inf/nan as in numpy, and less code to compile)
 _jit = njit(cache=True, error_model="numpy")
+_inl = njit(cache=True, error_model="numpy", inline="always")
 
 
 _last = ("numba", "numba")  # (raw value, meaning): the variable is read at every call, parsed when it changes
@@ -109,7 +110,7 @@ def scene_codes(surfaces: tuple[Surface, ...], types: tuple[ContactType, ...]):
 
 
 # ---- small dense helpers (fixed sizes, no allocation) -------------------------------------------------------
-@_jit
+@_inl
 def _tangent_basis(s, E):
     """``surfaces.tangent_basis`` of one unit vector ``s (3,)`` into ``E (3, 2)``."""
     if abs(s[0]) > 0.8:
@@ -375,7 +376,7 @@ def _shifted_inv(H, rtol, out, work, lam, Q):
 
 # matrix products on the leading blocks of fixed-size buffers; sizes are run-time arguments so that LLVM
 # does not unroll every 6x6x6 product (which made the first compile several times slower)
-@_jit
+@_inl
 def _mm(A, B, out, r, k, c):
     """``out[:r, :c] = A[:r, :k] @ B[:k, :c]``."""
     for a in range(r):
@@ -386,7 +387,7 @@ def _mm(A, B, out, r, k, c):
             out[a, b] = acc
 
 
-@_jit
+@_inl
 def _mtm(A, B, out, r, k, c):
     """``out[:r, :c] = A[:k, :r]^T @ B[:k, :c]``."""
     for a in range(r):
@@ -397,7 +398,7 @@ def _mtm(A, B, out, r, k, c):
             out[a, b] = acc
 
 
-@_jit
+@_inl
 def _mv(A, x, out, r, k):
     """``out[:r] = A[:r, :k] @ x[:k]``."""
     for a in range(r):
@@ -407,7 +408,7 @@ def _mv(A, x, out, r, k):
         out[a] = acc
 
 
-@_jit
+@_inl
 def _mtv(A, x, out, r, k):
     """``out[:r] = A[:k, :r]^T @ x[:k]``."""
     for a in range(r):
@@ -417,7 +418,7 @@ def _mtv(A, x, out, r, k):
         out[a] = acc
 
 
-@_jit
+@_inl
 def _inv_small(M, Mi, k):
     """Inverse of a 2x2 or 3x3 ``M`` by the adjugate into ``Mi`` (as ``_linalg.inv_small``)."""
     if k == 2:
@@ -437,7 +438,7 @@ def _inv_small(M, Mi, k):
             Mi[a, b] /= det
 
 
-@_jit
+@_inl
 def _free_basis(ct, d, nrm, T, Psi):
     """``contact.free_basis`` of one finger into ``Psi (6, 3)`` (first ``k`` columns); the tangent basis into ``T``."""
     for a in range(6):
@@ -461,7 +462,7 @@ def _free_basis(ct, d, nrm, T, Psi):
             Psi[0, b], Psi[1, b], Psi[2, b] = t0, t1, t2
 
 
-@_jit
+@_inl
 def _dpsi_w(ct, d, nrm, T, w, dd, dn, h):
     """``dΨ/dδ_a @ w`` (6,) into ``h`` for the contact's derivatives ``dd, dn (3,)`` (as ``measure._dpsi_w``)."""
     for k in range(6):
@@ -486,7 +487,7 @@ def _dpsi_w(ct, d, nrm, T, w, dd, dn, h):
         h[0], h[1], h[2] = e0, e1, e2
 
 
-@_jit
+@_inl
 def _finger(Rm, Wm, Am, zi, mk, ct, k, c, nt, d, nw, T, Psi, B, M, Mi, Bp, P, PA, Hf, gf, tmp):
     """One finger of one sample: world contact ``d``, normal ``nw``, projector ``P`` (masked by ``mk``), the
     least-squares operator ``Bp`` of its whitened free basis, ``PA = P A``, ``Hf = A^T P A``, ``gf = PA^T z``;
@@ -519,7 +520,7 @@ def _finger(Rm, Wm, Am, zi, mk, ct, k, c, nt, d, nw, T, Psi, B, M, Mi, Bp, P, PA
     return acc
 
 
-@_jit
+@_inl
 def _sample_jacobian(
     Rj, Wj, ctype, dcg, dng, dj, nwj, T, wj, P, PA, Hp, H, g, Vj, ej, JtJg, Jteg, Jj, full_j, Ph, U, t, rV, h, hw, dd, dn, tmp
 ):
