@@ -52,6 +52,8 @@ _TINY = np.finfo(float).tiny
 # one compilation per function (fixed dtypes and layouts), cached on disk; numpy's error model (no
 # ZeroDivisionError branches: a division by zero gives inf/nan as in numpy, and less code to compile)
 _jit = njit(cache=True, error_model="numpy")
+# helpers called per sample and finger are inlined at numba-IR level: a compiled call with array arguments
+# costs reference counting per argument, which at m = 1000 samples was a third of the kernel's time
 _inl = njit(cache=True, error_model="numpy", inline="always")
 
 
