@@ -357,7 +357,7 @@ def correlation_time(E: np.ndarray) -> float:
     error that persists over ``k`` samples gives about ``k``, and the data's information shrinks by ``τ``."""
     E = np.asarray(E, dtype=float)
     W = E.shape[0]
-    E = E - E.mean(axis=0)
+    # not centred: a residual offset common to the window is model error too, and counts as correlation
     c0 = float(np.sum(E * E))
     if W < 3 or c0 <= 0:
         return 1.0
@@ -470,7 +470,7 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
 
         it = tqdm(ends, desc="window estimator", unit="fit", leave=False)
     theta = np.zeros(D)
-    prev = None  # (fitter, θ, J, grid start, grid end) of the last fit
+    prev = None  # (fitter, θ, J, grid start, grid end, information divisor τ) of the last fit
     for f, ge in enumerate(it):
         last_fit = f == len(ends) - 1
         t0 = time.perf_counter()
@@ -497,8 +497,7 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
         j1 = m - 1 if last_fit else grid[ends[f + 1]]
         s_e, kap_e, T_e = fitter.transport(theta, grid[ga : ge + 1])
         Jdat = J[: (ge - ga + 1) * n * 6]
-        P_th = _safe_inv(Jdat.T @ Jdat / tau + fitter.Lam)
-        P_e = T_e @ P_th @ T_e.T
+        P_e = T_e @ _safe_inv(Jdat.T @ Jdat / tau + fitter.Lam) @ T_e.T
         kap_f = (np.clip(kap_e, 0, opt.max_curvature)[fitter.kmap] if nk else np.full(n, float(opt.object_curvature)))
         idx = np.arange(j0, j1 + 1)
         cont = data.rollout(idx, s_e[None], kap_f[None])
