@@ -507,9 +507,12 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
         K_out[out] = kap_f
         Eo = tangent_basis(S_out[out])
         Ee = tangent_basis(s_e)
+        # the fit takes the contact trajectory inside the window as exact; the process noise the arrival cost
+        # assumes between windows applies inside it too: over the window's span and on to each output sample
+        q_model = opt.process_std**2 * (data.t[grid[ge]] - data.t[grid[ga]] + data.t[out] - data.t[j0])
         for i in range(n):
             Ti = np.swapaxes(Eo[:, i], -1, -2) @ Ee[i]
-            cov_out[out, i] = Ti @ P_e[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] @ np.swapaxes(Ti, -1, -2)
+            cov_out[out, i] = Ti @ P_e[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] @ np.swapaxes(Ti, -1, -2) + q_model[:, None, None] * np.eye(2)
         it_out[out] = iters
         chi_out[out] = np.sum(cont.residual[0, : len(out)] ** 2, axis=-1) / sigma2
         done[out] = True
