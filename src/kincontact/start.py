@@ -34,7 +34,8 @@ a direction look pinned) and, with a given twist covariance, at least 1. A direc
 determine (a point standard deviation above ``max_point_std`` of the tip size, or a standard deviation
 above the caller's ``prior_std``) gets the standard deviation ``undetermined_std`` instead, and so does a
 finger whose contact another start's fit puts elsewhere at a cost within what the noise explains (a second
-minimum). Conventions: ``docs/conventions.md``.
+minimum). An undetermined finger starts at the tip point facing the other tips (a grasp squeezes the
+object between them) with that large standard deviation. Conventions: ``docs/conventions.md``.
 """
 
 from __future__ import annotations
@@ -77,6 +78,10 @@ class StartOptions:
     """Starts refined by Levenberg–Marquardt."""
     max_iter: int = 30
     """Most Levenberg–Marquardt iterations."""
+    screen_iter: int = 8
+    """Iterations every start of the first window gets before the best distinct ones are refined."""
+    cost_rtol: float = 1e-3
+    """A fit stops once a step lowers the cost by less than this fraction of the σ² floor (below)."""
     curvatures: tuple[float, ...] = (0.0, 25.0, 80.0)
     """Starting values of the object curvature (1/m); each contact start is refined from each."""
     curvature_scale: float = 40.0
@@ -134,11 +139,20 @@ def _rollout(pbs: list[Problem], tw: np.ndarray, t: np.ndarray, scene: Scene, s0
 
 
 def rolling_fit(
-    log: FingertipLog, scene: Scene, idx: np.ndarray, starts: np.ndarray, kappas: np.ndarray | None = None, options: StartOptions | None = None
+    log: FingertipLog,
+    scene: Scene,
+    idx: np.ndarray,
+    starts: np.ndarray,
+    kappas: np.ndarray | None = None,
+    options: StartOptions | None = None,
+    *,
+    max_iter: int | None = None,
+    cost_tol: float = 0.0,
 ) -> dict:
     """Fit the contacts at sample ``idx[0]`` and one object curvature to the samples ``idx`` of ``log``
     with the contacts rolling (module docstring), from each of ``starts (S, n, 3)`` (ray directions) with
-    the curvatures ``kappas (S,)`` (1/m; default 0).
+    the curvatures ``kappas (S,)`` (1/m; default 0). Each start stops after ``max_iter`` iterations (default
+    ``options.max_iter``) or an accepted step that lowers the cost by less than ``cost_tol``.
 
     Returns a dict: ``s (n, 3)`` the best fit's ray directions at ``idx[0]``, ``kappa`` (1/m), ``cost``
     (whitened), ``dof``, ``JtJ (2n+1, 2n+1)`` (Gauss–Newton, tangent coordinates
@@ -181,7 +195,7 @@ def rolling_fit(
     cost = np.sum(r**2, axis=1)
     lam = np.full(G, 1e-3)
     active = np.ones(G, dtype=bool)
-    for _ in range(opt.max_iter):
+    for _ in range(opt.max_iter if max_iter is None else max_iter):
         if not active.any():
             break
         ids = np.flatnonzero(active)
@@ -202,7 +216,7 @@ def rolling_fit(
                 rel = (cost[gi] - c_try[q]) / max(cost[gi], 1e-300)
                 s[gi], kap[gi], cost[gi] = s_try[q], k_try[q], c_try[q]
                 lam[gi] = max(lam[gi] / 3, 1e-9)
-                if rel < 1e-10 or big[q] * shrink[q] < 1e-9:
+                if rel < 1e-10 or big[q] * shrink[q] < 1e-9 or rel * cost[gi] / max(1.0 - rel, 1e-300) < cost_tol:
                     active[gi] = False
             else:
                 lam[gi] *= 4.0
@@ -277,15 +291,24 @@ def cold_start(log: FingertipLog, scene: Scene, window: int = 40, prior_std: flo
     starts = _starts(log, scene, k, opt)
     cand = np.array(starts + [seeds[g] for g in order[: max(opt.n_refine - len(starts), 2)]])
     kc = np.repeat(np.asarray(opt.curvatures, dtype=float), len(cand))
-    fit = rolling_fit(log, scene, idx, np.tile(cand, (len(opt.curvatures), 1, 1)), kc, opt)
+
+    def floor2(k):
+        """σ² floor: min_relative_std of the RMS whitened twist of the first k samples (a given covariance: 1)."""
+        f = opt.min_relative_std**2 * Problem.from_log(log.slice(slice(0, k)), scene).energy / (k * 6 * n)
+        return max(f, 1.0) if known else f
+
+    # a cost change far below one noise variance changes nothing that matters
+    def stop_tol(k):
+        return opt.cost_rtol * floor2(k)
+
+    # all starts a few iterations, then the best distinct ones to convergence
+    fit = rolling_fit(log, scene, idx, np.tile(cand, (len(opt.curvatures), 1, 1)), kc, opt, max_iter=opt.screen_iter, cost_tol=stop_tol(k))
+    keep = _distinct(fit, scene, sizes, opt, 2 * opt.n_carry)
+    fit = rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt, cost_tol=stop_tol(k))
     while True:
         s0 = fit["s"]
-        # σ²: the cost per dof, at least the model-error floor (min_relative_std of the RMS whitened twist),
-        # with a given covariance at least 1
-        e_rms2 = Problem.from_log(log.slice(slice(0, k)), scene).energy / (k * 6 * n)
-        s2 = max(fit["cost"] / fit["dof"], opt.min_relative_std**2 * e_rms2)
-        if known:
-            s2 = max(s2, 1.0)
+        # σ²: the cost per dof, at least the floor
+        s2 = max(fit["cost"] / fit["dof"], floor2(k))
         P, det = _covariance(fit["JtJ"], s0, scene, s2, sizes, opt, prior_std)
         # other fits that ended within what the noise explains and elsewhere: those fingers are not determined
         tol = chi2.ppf(0.95, 2 * n + 1) * s2
@@ -304,27 +327,37 @@ def cold_start(log: FingertipLog, scene: Scene, window: int = 40, prior_std: flo
         k = min(2 * k, limit)
         dec = max(dec0, int(np.ceil(k / opt.max_fit_samples)))
         idx = np.arange(0, k, dec)
-        keep = _distinct(fit, scene, sizes, opt)
-        fit = rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt)
+        keep = _distinct(fit, scene, sizes, opt, opt.n_carry)
+        fit = rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt, cost_tol=stop_tol(k))
+    if not det.all():
+        # what the data leave open starts at the prior guess that a grasp squeezes the object between the
+        # tips: the tip point facing the other tips (the first of cold_start_seeds), with the large std
+        s0 = s0.copy()
+        facing = cold_start_seeds(Problem.from_log(log.slice(slice(0, k)), scene), 1, np.random.default_rng(0))[0]
+        for i in np.flatnonzero(~det):
+            s0[i] = facing[i]
+            P[2 * i : 2 * i + 2, :] = 0.0
+            P[:, 2 * i : 2 * i + 2] = 0.0
+            P[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = np.eye(2) * opt.undetermined_std**2
     u0 = params_from_direction(s0)
     how = (
         f"batch identification of rolling contacts over the first {k} samples "
         f"(curvature {fit['kappa']:.3g} 1/m, cost/dof {s2:.3g})"
     )
     if not det.all():
-        how += "; not determined there: " + ", ".join(np.array(scene.finger_names)[~det])
+        how += "; not determined there, started facing the other tips: " + ", ".join(np.array(scene.finger_names)[~det])
     return u0, P, {"how": how, "u": u0, "kappa": fit["kappa"], "window": k, "determined": det, "cost_per_dof": s2}
 
 
-def _distinct(fit: dict, scene: Scene, sizes: np.ndarray, opt: StartOptions) -> np.ndarray:
-    """Indices of the ``opt.n_carry`` best fits whose contacts differ (by ``alt_min_distance`` of the tip size)."""
+def _distinct(fit: dict, scene: Scene, sizes: np.ndarray, opt: StartOptions, count: int) -> np.ndarray:
+    """Indices of the ``count`` best fits whose contacts differ (by ``alt_min_distance`` of the tip size)."""
     order = np.argsort(fit["costs"])
     pts = np.stack([sf.point(fit["s_all"][:, i]) for i, sf in enumerate(scene.surfaces)], axis=1)
     chosen: list[int] = []
     for g in order:
         if all(np.any(np.linalg.norm(pts[g] - pts[c], axis=-1) > opt.alt_min_distance * sizes) for c in chosen):
             chosen.append(int(g))
-        if len(chosen) >= opt.n_carry:
+        if len(chosen) >= count:
             break
     return np.array(chosen)
 
