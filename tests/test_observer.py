@@ -104,8 +104,10 @@ def test_cold_start_from_batch_identification(sphere_run, box_run):
     res = observe(log, sc)
     assert "batch identification" in res.init["how"]
     assert np.all(np.isfinite(res.contact_point_tip))
-    # the box's first second is a rotation about one axis: some contacts are not determined there, and
-    # the observer says so and starts them at the tip point facing the other tips
+    assert np.median(_err_mm(res, tr)[log.t >= 7.5]) < 0.1  # the target after the first segment
+    # the box's first second is a rotation about one axis: the start lengthens its window until the
+    # contacts are determined (kincontact.start) and starts there
     log, sc, tr = box_run
     res = observe(log, sc)
-    assert "not determined" in res.init["how"]
+    assert res.init["window"] > 40 and res.init["determined"].all()
+    assert _err_mm(res, tr)[0].max() < 0.05
