@@ -1,8 +1,8 @@
 """kincontact: contact points, normals and object motion in multi-fingered grasps from joint angles and
 velocities alone (Haidacher & Hirzinger 2002, extended).
 
-Conventions (frames, twists (v, ω), units, surface parameters): ``docs/conventions.md`` and
-:mod:`kincontact.conventions`. Heavy parts (Pinocchio, MuJoCo, ROS 2 bags) are imported lazily.
+Conventions (frames, twists (v, ω), units, surface parameters): ``docs/conventions.md``. Heavy parts
+(Pinocchio, MuJoCo, ROS 2 bags) are imported lazily.
 """
 
 import importlib
