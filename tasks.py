@@ -1,6 +1,7 @@
 """Bootstrap and run the project's two main jobs with nothing but Python 3.11 and pip.
 
     python3 tasks.py demo     # the paper's experiment on the built-in hand -> out/demo (figures, summary)
+    python3 tasks.py lint     # ruff (style, imports) on src, tests, bench; basedpyright (basic) on src
     python3 tasks.py test     # the test suite
     python3 tasks.py bench    # the benchmarks
 
@@ -32,7 +33,7 @@ def ensure_env() -> None:
         venv.EnvBuilder(with_pip=True).create(VENV)
     print("installing kincontact with its extras into .venv", flush=True)
     subprocess.run([str(PY), "-m", "pip", "install", "-q", "--upgrade", "pip"], check=True)
-    subprocess.run([str(PY), "-m", "pip", "install", "-q", "-e", f"{ROOT}[all,test]"], check=True)
+    subprocess.run([str(PY), "-m", "pip", "install", "-q", "-e", f"{ROOT}[all,test,dev]"], check=True)
     STAMP.touch()
 
 
@@ -40,6 +41,7 @@ def main(argv: list[str]) -> int:
     job = argv[0] if argv else ""
     commands = {
         "demo": [[str(BIN / "kincontact"), "demo", "--out", "out/demo", "--overwrite"]],
+        "lint": [[str(BIN / "ruff"), "check", "src", "tests", "bench", "tasks.py"], [str(BIN / "basedpyright"), "--pythonpath", str(PY)]],
         "test": [[str(PY), "-m", "pytest"]],
         "bench": [[str(PY), "bench/bench_identify.py"], [str(PY), "bench/bench_observer.py"], [str(PY), "bench/bench_window.py"]],
     }
