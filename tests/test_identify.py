@@ -272,7 +272,7 @@ def test_model_that_does_not_fit_is_reported(case):
     """Wrong units, transposed rotations and a non-rigid object: the cost is far above what the noise
     explains, so the result says so instead of claiming contacts (the same data, right, pass)."""
     sc = scene(3, "rolling_twist", [Sphere(0.012)] * 3)
-    log, tr = synthetic_log(sc, m=50, rng=21, noise=1e-3)
+    log, _ = synthetic_log(sc, m=50, rng=21, noise=1e-3)
     ok = identify(log, sc)
     assert ok.status is not Status.MODEL_MISFIT and ok.identifiable.all() and 0.5 < ok.report.fit_ratio < 2
     bad_sc = sc
@@ -294,7 +294,7 @@ def test_misfit_without_a_noise_level_from_a_time_series():
     """No covariance given: the noise comes from the twists' high-frequency content. A smooth time series
     of fixed contacts with white noise fits; the same with a smooth non-rigid part does not."""
     sc = scene(3, "rolling_twist", [Sphere(0.012)] * 3)
-    log, tr = synthetic_log(sc, m=80, rng=5, pose_spread=0.0)
+    log, _ = synthetic_log(sc, m=80, rng=5, pose_spread=0.0)
     # a smooth series: each sample's twists scaled by a slow sine, plus white noise
     t = np.arange(log.m) * 0.01
     a = np.sin(2 * np.pi * t / 0.8)[:, None, None]
