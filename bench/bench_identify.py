@@ -18,15 +18,15 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import header, machine  # noqa: E402
+from _machine import header, machine
 
-from kincontact import _baseline  # noqa: E402
-from kincontact.identify import identify  # noqa: E402
-from kincontact.landscape import landscape  # noqa: E402
-from kincontact.measure import Problem  # noqa: E402
-from kincontact.scene import Scene  # noqa: E402
-from kincontact.surfaces import Sphere  # noqa: E402
-from kincontact.synthetic import synthetic_log  # noqa: E402
+from kincontact import _baseline
+from kincontact.identify import identify
+from kincontact.landscape import landscape
+from kincontact.measure import Problem
+from kincontact.scene import Scene
+from kincontact.surfaces import Sphere
+from kincontact.synthetic import synthetic_log
 
 
 def timed(f, reps, budget=None):

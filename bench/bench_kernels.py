@@ -23,13 +23,13 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import header, machine  # noqa: E402
+from _machine import header, machine
 
-from kincontact.kernels import ENV  # noqa: E402
-from kincontact.measure import Problem, evaluate, retract  # noqa: E402
-from kincontact.scene import Scene  # noqa: E402
-from kincontact.surfaces import Capsule, Ellipsoid, Sphere  # noqa: E402
-from kincontact.synthetic import synthetic_log  # noqa: E402
+from kincontact.kernels import ENV
+from kincontact.measure import Problem, evaluate, retract
+from kincontact.scene import Scene
+from kincontact.surfaces import Capsule, Ellipsoid, Sphere
+from kincontact.synthetic import synthetic_log
 
 MIXED = ([Ellipsoid([0.008, 0.010, 0.014]), Capsule(0.011, 0.012), Sphere(0.012)], ("rolling", "rolling_twist", "sliding"))
 

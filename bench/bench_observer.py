@@ -17,13 +17,13 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import header, machine  # noqa: E402
+from _machine import header, machine
 
-from kincontact.observer import Observer, ObserverOptions  # noqa: E402
-from kincontact.scene import Scene  # noqa: E402
-from kincontact.simulate import paper_scenario  # noqa: E402
-from kincontact.surfaces import Sphere  # noqa: E402
-from kincontact.synthetic import synthetic_log  # noqa: E402
+from kincontact.observer import Observer
+from kincontact.scene import Scene
+from kincontact.simulate import paper_scenario
+from kincontact.surfaces import Sphere
+from kincontact.synthetic import synthetic_log
 
 
 def time_cycles(log, scene, u0, options=None):

@@ -14,10 +14,10 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import header  # noqa: E402
+from _machine import header
 
-from kincontact.errors import InputError  # noqa: E402
-from kincontact.physics import run_validation  # noqa: E402
+from kincontact.errors import InputError
+from kincontact.physics import run_validation
 
 
 def main(argv=None) -> int:

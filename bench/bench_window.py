@@ -18,11 +18,11 @@ import numpy as np
 from scipy.optimize import least_squares
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import header  # noqa: E402
+from _machine import header
 
-from kincontact.measure import retract  # noqa: E402
-from kincontact.simulate import paper_scenario  # noqa: E402
-from kincontact.window import WindowOptions, _Data, _Fitter, estimate_window  # noqa: E402
+from kincontact.measure import retract
+from kincontact.simulate import paper_scenario
+from kincontact.window import WindowOptions, _Data, _Fitter, estimate_window
 
 
 def _median_time(fn, repeats: int) -> tuple[float, object]:

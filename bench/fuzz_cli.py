@@ -37,9 +37,9 @@ from typing import Callable
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import header  # noqa: E402
+from _machine import header
 
-from kincontact.cli import main  # noqa: E402
+from kincontact.cli import main
 
 M = 25  # samples in the base logs (small: the estimators run on the inputs that pass)
 DT = 0.01

@@ -336,7 +336,7 @@ def test_public_api_raises_the_package_error_class_for_bad_arguments(base):
             except KinContactError:
                 if (name, k) in KNOWN_ELSEWHERE:
                     wrong.append(f"{name}[{k}]: fixed, remove it from KNOWN_ELSEWHERE")
-            except Exception as exc:  # noqa: BLE001 - that is what is tested
+            except Exception as exc:  # that is what is tested
                 if (name, k) not in KNOWN_ELSEWHERE:
                     wrong.append(f"{name}[{k}]: {type(exc).__name__}: {exc}")
     assert not wrong, "\n".join(wrong)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import numpy as np
 
 
-
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a × b`` over the last axis (broadcasting)."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]

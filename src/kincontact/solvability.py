@@ -37,7 +37,7 @@ PAPER_CASE_TEXT = {
 }
 
 
-def paper_case(n: int, l: int) -> int:
+def paper_case(n: int, l: int) -> int:  # noqa: E741 - l is the paper's symbol (Table 1) and a keyword of this public function
     """The paper's Table 1 case (1, 2 or 3) for ``n`` fingers with ``l`` contact conditions each."""
     if n < 1 or not 0 <= l <= 6:
         raise InputError(f"paper_case: expected n >= 1 and 0 <= l <= 6, got n={n}, l={l}")
@@ -86,7 +86,7 @@ class Solvability:
     """Paper's counting next to the structural rank for a scene."""
 
     n: int
-    l: tuple[int, ...]
+    l: tuple[int, ...]  # noqa: E741 - the paper's symbol (Table 1); a public field
     paper_case: int | None
     paper_text: str
     per_sample: int

@@ -304,7 +304,7 @@ def example_robot_data_dir() -> Path:
             return d
         if (d / "robots").is_dir():
             return d / "robots"
-    except Exception:  # noqa: BLE001 - loaders absent or different; fall back to the data package
+    except Exception:  # loaders absent or different; fall back to the data package
         pass
     try:
         import importlib.metadata as md
@@ -317,7 +317,7 @@ def example_robot_data_dir() -> Path:
             s = str(f)
             if s.endswith("allegro_right_hand.urdf"):
                 return Path(dist.locate_file(f)).parents[2]
-    except Exception:  # noqa: BLE001
+    except Exception:
         pass
     import sys
 

@@ -97,7 +97,7 @@ def compile_model(src: ModelSource, package_dirs=()):
         if src.path is not None:
             return mujoco.MjModel.from_xml_path(str(src.path))
         return mujoco.MjModel.from_xml_string(src.text)
-    except Exception as exc:  # noqa: BLE001 - MuJoCo raises ValueError with the compiler's message
+    except Exception as exc:  # MuJoCo raises ValueError with the compiler's message
         raise ModelError(f"MuJoCo cannot compile {where}: {exc}") from None
 
 

@@ -153,7 +153,7 @@ class PinocchioHand(EvaluatingHand, Hand):
                 self.model = pin.buildModelFromXML(text)
                 try:
                     self.geom = pin.buildGeomFromUrdfString(self.model, text, pin.GeometryType.COLLISION, package_dirs=dirs)
-                except Exception as exc:  # noqa: BLE001 - e.g. an unreadable collision mesh: go without geometry
+                except Exception as exc:  # e.g. an unreadable collision mesh: go without geometry
                     self.geom, self._geom_error = None, " ".join(str(exc).split())
             else:
                 text, flat = mjcf_for_pinocchio(src)
@@ -165,13 +165,13 @@ class PinocchioHand(EvaluatingHand, Hand):
                     self.model = pin.buildModelFromMJCF(tmp)
                     try:
                         self.geom = pin.buildGeomFromMJCF(self.model, tmp, pin.GeometryType.COLLISION)
-                    except Exception as exc:  # noqa: BLE001
+                    except Exception as exc:
                         self.geom, self._geom_error = None, " ".join(str(exc).split())
                 finally:
                     os.unlink(tmp)
         except (ModelError, InputError):
             raise
-        except Exception as exc:  # noqa: BLE001 - pinocchio raises ValueError / RuntimeError / ...
+        except Exception as exc:  # pinocchio raises ValueError / RuntimeError / ...
             raise ModelError(f"Pinocchio cannot build a model from {where}: {exc}") from None
         m = self.model
 
