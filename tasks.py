@@ -42,7 +42,7 @@ def main(argv: list[str]) -> int:
     commands = {
         "demo": [[str(BIN / "kincontact"), "demo", "--out", "out/demo", "--overwrite"]],
         "lint": [[str(BIN / "ruff"), "check", "src", "tests", "bench", "tasks.py"], [str(BIN / "basedpyright"), "--pythonpath", str(PY)]],
-        "test": [[str(PY), "-m", "pytest"]],
+        "test": [[str(PY), "-m", "pytest", "-n", "2"]],
         "bench": [[str(PY), "bench/bench_identify.py"], [str(PY), "bench/bench_observer.py"], [str(PY), "bench/bench_window.py"]],
     }
     if job not in commands:
