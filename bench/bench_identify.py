@@ -79,9 +79,20 @@ def main(argv=None):
             err = np.linalg.norm(pts - tr["contact_point_tip"], axis=-1).max() * 1e6
             speed = best_ls / t
             print(f"{m:>5} {name:<34} {t * 1e3:>9.2f} ms {err:>11.3f} {cost:>12.5e} {speed:>8.1f}x")
-            rows.append({"m": m, "solver": name, "seconds": t, "max_point_error_m": err * 1e-6, "cost": cost, "speedup_vs_best_least_squares": speed})
+            rows.append(
+                {
+                    "m": m,
+                    "solver": name,
+                    "seconds": t,
+                    "max_point_error_m": err * 1e-6,
+                    "cost": cost,
+                    "speedup_vs_best_least_squares": speed,
+                }
+            )
         if m == 1000:
-            print(f"{m:>5} {'least_squares dense':<34} {'skipped':>12}  (15006 unknowns: one finite-difference Jacobian alone takes 15006 residual evaluations)")
+            print(
+                f"{m:>5} {'least_squares dense':<34} {'skipped':>12}  (15006 unknowns: one finite-difference Jacobian alone takes 15006 residual evaluations)"
+            )
     print("\nspeed-up: time of the fastest least_squares variant in this run divided by the solver's time")
     if args.json:
         Path(args.json).write_text(json.dumps({"machine": machine(), "landscape_us_per_point": us_pt, "rows": rows}, indent=2))

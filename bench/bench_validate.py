@@ -3,7 +3,8 @@
 Runs :func:`kincontact.physics.run_validation` (both objects, noise-free and with 1e-3 rad encoder noise by
 default), prints the table with the machine noted and writes the PNG plots and ``summary.txt`` to the output
 directory (default ``out/validate``; refuses a non-empty one unless ``--overwrite``).
-Usage: python bench/bench_validate.py [--out DIR] [--overwrite] [--quick] [--noise 0,1e-3] [--objects sphere,box] [--drive follow|object|hand] [--seed N]
+Usage: python bench/bench_validate.py [--out DIR] [--overwrite] [--quick] [--noise 0,1e-3] [--objects sphere,box]
+    [--drive follow|object|hand] [--seed N]
 """
 
 from __future__ import annotations
@@ -28,14 +29,29 @@ def main(argv=None) -> int:
     ap.add_argument("--noise", default="0,1e-3", help="comma-separated encoder noise levels, rad (default 0,1e-3)")
     ap.add_argument("--objects", default="sphere,box")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--drive", choices=("follow", "object", "hand"), default="follow", help="scene motion: object moved by a soft weld with the hand rolling along (follow, default), dragged with fixed servo targets (object), or rolled by the fingers (hand)")
+    ap.add_argument(
+        "--drive",
+        choices=("follow", "object", "hand"),
+        default="follow",
+        help="scene motion: object moved by a soft weld with the hand rolling along (follow, "
+             "default), dragged with fixed servo targets (object), or rolled by the fingers (hand)",
+    )
     args = ap.parse_args(argv)
     noise = tuple(float(x) for x in args.noise.split(","))
     objects = tuple(x.strip() for x in args.objects.split(",") if x.strip())
     title = header("kincontact MuJoCo validation (Allegro hand, joints only -> fingertip contacts)")
     t0 = time.perf_counter()
     try:
-        text = run_validation(args.out, noise=noise, overwrite=args.overwrite, quick=args.quick, objects=objects, seed=args.seed, header=title, sim_kw=dict(drive=args.drive))
+        text = run_validation(
+            args.out,
+            noise=noise,
+            overwrite=args.overwrite,
+            quick=args.quick,
+            objects=objects,
+            seed=args.seed,
+            header=title,
+            sim_kw=dict(drive=args.drive),
+        )
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -269,8 +269,18 @@ def csv_cases(ja) -> list[Case]:
         ("csv-nan-cell", good.replace(rows[3].split(",")[1], "nan", 1).encode(), True),
         ("csv-invalid-utf8", good.encode() + b"\xff\xfe\n", True),
         ("csv-nul", good.encode().replace(b",", b"\x00", 3), True),
-        ("csv-degrees", (head + "\n" + "\n".join(",".join(repr(float(x)) for x in [t, *np.degrees(q)]) for t, q in zip(ja["t"], ja["q"])) + "\n").encode(), True),
-        ("csv-ms", (head + "\n" + "\n".join(",".join(repr(float(x)) for x in [t * 1e3, *q]) for t, q in zip(ja["t"], ja["q"])) + "\n").encode(), True),
+        (
+            "csv-degrees",
+            (
+                head + "\n" + "\n".join(",".join(repr(float(x)) for x in [t, *np.degrees(q)]) for t, q in zip(ja["t"], ja["q"])) + "\n"
+            ).encode(),
+            True,
+        ),
+        (
+            "csv-ms",
+            (head + "\n" + "\n".join(",".join(repr(float(x)) for x in [t * 1e3, *q]) for t, q in zip(ja["t"], ja["q"])) + "\n").encode(),
+            True,
+        ),
         ("csv-duplicate-column", good.replace(ja["joint_names"][1], ja["joint_names"][0], 1).encode(), True),
         ("csv-huge-field", (head + "\n" + "1" * 200_000 + "\n").encode(), True),
         ("csv-semicolons", good.replace(",", ";").encode(), True),
@@ -306,10 +316,26 @@ def toml_cases(fa) -> list[Case]:
         ("toml-radius-array", SCENE.replace("0.012", "[0.012]", 1), True),
         ("toml-type-unknown", SCENE.replace('"sphere"', '"cube"', 1), True),
         ("toml-type-number", SCENE.replace('"sphere"', "5", 1), True),
-        ("toml-capsule", SCENE.replace('{ type = "sphere", radius = 0.012 }', '{ type = "capsule", radius = 0.012, half_length = 0.01 }'), False),
-        ("toml-capsule-halflength-string", SCENE.replace('{ type = "sphere", radius = 0.012 }', '{ type = "capsule", radius = 0.012, half_length = "x" }', 1), True),
-        ("toml-ellipsoid-2-axes", SCENE.replace('{ type = "sphere", radius = 0.012 }', '{ type = "ellipsoid", semi_axes = [0.01, 0.02] }', 1), True),
-        ("toml-ellipsoid-nested", SCENE.replace('{ type = "sphere", radius = 0.012 }', '{ type = "ellipsoid", semi_axes = [[0.01], 0.02, 0.03] }', 1), True),
+        (
+            "toml-capsule",
+            SCENE.replace('{ type = "sphere", radius = 0.012 }', '{ type = "capsule", radius = 0.012, half_length = 0.01 }'),
+            False,
+        ),
+        (
+            "toml-capsule-halflength-string",
+            SCENE.replace('{ type = "sphere", radius = 0.012 }', '{ type = "capsule", radius = 0.012, half_length = "x" }', 1),
+            True,
+        ),
+        (
+            "toml-ellipsoid-2-axes",
+            SCENE.replace('{ type = "sphere", radius = 0.012 }', '{ type = "ellipsoid", semi_axes = [0.01, 0.02] }', 1),
+            True,
+        ),
+        (
+            "toml-ellipsoid-nested",
+            SCENE.replace('{ type = "sphere", radius = 0.012 }', '{ type = "ellipsoid", semi_axes = [[0.01], 0.02, 0.03] }', 1),
+            True,
+        ),
         ("toml-contact-unknown", SCENE.replace("rolling_twist", "welded"), True),
         ("toml-contact-number", SCENE.replace('"rolling_twist"', "3"), True),
         ("toml-one-finger", SCENE.split("[[finger]]")[0] + "[[finger]]" + SCENE.split("[[finger]]")[1], True),
@@ -473,7 +499,12 @@ def argument_cases(fa, ja) -> list[Case]:
     out.append(Case("arg --method bogus", jl(["--method", "bogus"])))
     out.append(Case("arg --topic for npz", jl(["--topic", "/js"])))
     out.append(Case("arg --hand unknown", lambda d: ["observe", "x.npz", "--hand", "nohand", "--out", str(d / "r.npz")]))
-    out.append(Case("arg --model missing", lambda d: ["observe", "x.npz", "--model", str(d / "nope.urdf"), "--tips", str(d / "t.toml"), "--out", str(d / "r.npz")]))
+    out.append(
+        Case(
+            "arg --model missing",
+            lambda d: ["observe", "x.npz", "--model", str(d / "nope.urdf"), "--tips", str(d / "t.toml"), "--out", str(d / "r.npz")],
+        )
+    )
     out.append(Case("arg no command", lambda d: []))
     out.append(Case("arg unknown command", lambda d: ["frobnicate"]))
     out.append(Case("arg unknown option", ft(["--frobnicate"])))
@@ -487,7 +518,10 @@ def argument_cases(fa, ja) -> list[Case]:
         ("empty", lambda p: p.write_bytes(b"")),
         ("random", lambda p: p.write_bytes(np.random.default_rng(1).bytes(999))),
         ("a log, not a result", lambda p: _npz(p, fa)),
-        ("result with NaN", lambda p: _npz(p, {"t": fa["t"], "finger_names": fa["finger_names"], "contact_point_tip": np.full((M, 3, 3), np.nan)})),
+        (
+            "result with NaN",
+            lambda p: _npz(p, {"t": fa["t"], "finger_names": fa["finger_names"], "contact_point_tip": np.full((M, 3, 3), np.nan)}),
+        ),
         ("result with strings", lambda p: _npz(p, {"t": fa["t"].astype(str), "finger_names": fa["finger_names"]})),
         ("fifo", lambda p: os.mkfifo(p)),
     ]:
@@ -508,7 +542,17 @@ def _degrees_flag(ja):
         arrays = dict(ja)
         arrays["q"] = np.degrees(arrays["q"]) * 0 + arrays["q"]  # radians, but ask to skip the checks
         _npz(d / "q.npz", arrays)
-        return ["observe", str(d / "q.npz"), "--hand", "dlr_hand_ii", "--out", str(d / "r.npz"), "--method", "observer", "--no-plausibility-check"]
+        return [
+            "observe",
+            str(d / "q.npz"),
+            "--hand",
+            "dlr_hand_ii",
+            "--out",
+            str(d / "r.npz"),
+            "--method",
+            "observer",
+            "--no-plausibility-check",
+        ]
 
     return build
 
@@ -640,7 +684,10 @@ def main_fuzz(argv=None) -> int:
                     except OSError:
                         pass
     print(f"\n{len(all_cases)} inputs in {time.time() - t0:.0f} s: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
-    print(f"tracebacks {counts['traceback']}, hangs {counts['hang']}, overwritten {counts['overwritten']}, accepted slips {counts['accepted']}")
+    print(
+        f"tracebacks {counts['traceback']}, hangs {counts['hang']}, overwritten "
+        f"{counts['overwritten']}, accepted slips {counts['accepted']}"
+    )
     return 1 if counts["traceback"] or counts["hang"] or counts["overwritten"] else 0
 
 

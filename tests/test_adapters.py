@@ -223,7 +223,12 @@ def test_builtin_dlr_hand_ii_all_backends_agree():
         pytest.skip("kincontact.chain.dlr_hand_ii not available yet")
     h = chain.dlr_hand_ii()
     tips = list(h.finger_names)
-    hands = [PinocchioHand(h.to_urdf(), tips), MujocoHand(h.to_urdf(), tips), MujocoHand(h.to_mjcf(), tips), PinocchioHand(h.to_mjcf(), tips)]
+    hands = [
+        PinocchioHand(h.to_urdf(), tips),
+        MujocoHand(h.to_urdf(), tips),
+        MujocoHand(h.to_mjcf(), tips),
+        PinocchioHand(h.to_mjcf(), tips),
+    ]
     hands += [load_hand("dlr_hand_ii", backend="pinocchio"), load_hand("dlr_hand_ii", backend="mujoco")]
     q = np.random.default_rng(11).uniform(-0.3, 1.0, (15, h.nq))
     qd = np.random.default_rng(12).normal(size=q.shape)

@@ -77,7 +77,9 @@ def files(tmp_path):
     arrays, u_true = pivot_log()
     np.savez(tmp_path / "log.npz", **arrays)
     (tmp_path / "scene.toml").write_text(SCENE_TOML)
-    return types.SimpleNamespace(dir=tmp_path, log=str(tmp_path / "log.npz"), scene=str(tmp_path / "scene.toml"), u_true=u_true, arrays=arrays)
+    return types.SimpleNamespace(
+        dir=tmp_path, log=str(tmp_path / "log.npz"), scene=str(tmp_path / "scene.toml"), u_true=u_true, arrays=arrays
+    )
 
 
 class Result:
@@ -165,7 +167,17 @@ def test_bad_inputs_one_line(capsys, files):
 def test_subprocess_error_is_one_line(tmp_path):
     env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.run(
-        [sys.executable, "-c", "from kincontact.cli import main; raise SystemExit(main())", "identify", "missing.npz", "--scene", "s.toml", "--out", "r.npz"],
+        [
+            sys.executable,
+            "-c",
+            "from kincontact.cli import main; raise SystemExit(main())",
+            "identify",
+            "missing.npz",
+            "--scene",
+            "s.toml",
+            "--out",
+            "r.npz",
+        ],
         cwd=tmp_path,
         env=env,
         capture_output=True,
@@ -281,7 +293,21 @@ def test_landscape_plumbing(capsys, files, monkeypatch):
 
     fake_module(monkeypatch, "landscape", run_landscape=run_landscape)
     out = files.dir / "p.png"
-    code, stdout, _ = run(capsys, "landscape", files.log, "--scene", files.scene, "--out", out, "--span", "30", "--resolution", "21", "--center", "0,90,0,90,0,90")
+    code, stdout, _ = run(
+        capsys,
+        "landscape",
+        files.log,
+        "--scene",
+        files.scene,
+        "--out",
+        out,
+        "--span",
+        "30",
+        "--resolution",
+        "21",
+        "--center",
+        "0,90,0,90,0,90",
+    )
     assert code == 0 and stdout.strip() == "landscape written"
     assert seen["out"] == out and seen["resolution"] == 21 and seen["overwrite"] is False
     assert seen["span"] == pytest.approx(np.radians(30))
@@ -380,7 +406,22 @@ def test_observe_joint_log_with_hand(capsys, tmp_path, fake_hand_observer, fmt):
         assert list(z["finger_names"]) == ["thumb", "index"]
     # --fingers restricts; velocities measured in the log are used as they are
     io.save_joint_log(tmp_path / "withqd.npz", full)
-    code, _, err = run(capsys, "observe", tmp_path / "withqd.npz", "--model", "hand.urdf", "--tips", "tips.toml", "--out", out, "--overwrite", "--fingers", "index,thumb", "--velocity-noise", "0.01")
+    code, _, err = run(
+        capsys,
+        "observe",
+        tmp_path / "withqd.npz",
+        "--model",
+        "hand.urdf",
+        "--tips",
+        "tips.toml",
+        "--out",
+        out,
+        "--overwrite",
+        "--fingers",
+        "index,thumb",
+        "--velocity-noise",
+        "0.01",
+    )
     assert code == 0, err
     assert seen["hand_args"] == (None, "hand.urdf", "tips.toml")
     assert seen["log"].finger_names == ("index", "thumb")

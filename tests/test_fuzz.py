@@ -115,7 +115,23 @@ def test_landscape_out_needs_an_image_suffix_and_never_writes_another_file(capsy
 
 def test_landscape_writes_the_named_image_format(capsys, files):
     out = files / "p.svg"
-    assert main(["landscape", str(files / "log.npz"), "--scene", str(files / "scene.toml"), "--out", str(out), "--resolution", "3", "--center", "0,60,90,60,180,60"]) == 0
+    assert (
+        main(
+            [
+                "landscape",
+                str(files / "log.npz"),
+                "--scene",
+                str(files / "scene.toml"),
+                "--out",
+                str(out),
+                "--resolution",
+                "3",
+                "--center",
+                "0,60,90,60,180,60",
+            ]
+        )
+        == 0
+    )
     assert out.read_bytes().lstrip().startswith(b"<?xml") and not (files / "p.svg.png").exists()
 
 
@@ -191,10 +207,17 @@ def test_oversized_files_are_refused(capsys, files, base, monkeypatch):
 
 
 def test_landscape_resolution_is_bounded(capsys, files):
-    msg = error_line(capsys, "landscape", files / "log.npz", "--scene", files / "scene.toml", "--out", files / "p.png", "--resolution", "5000")
+    msg = error_line(
+        capsys, "landscape", files / "log.npz", "--scene", files / "scene.toml", "--out", files / "p.png", "--resolution", "5000"
+    )
     assert f"2 to {cli.MAX_RESOLUTION}" in msg
     with pytest.raises(InputError, match="resolution"):
-        kc.landscape(*kc.synthetic_log(kc.Scene.uniform([kc.Sphere(0.01)] * 2), m=3)[:1], kc.Scene.uniform([kc.Sphere(0.01)] * 2), np.zeros((2, 2)), resolution=5000)
+        kc.landscape(
+            *kc.synthetic_log(kc.Scene.uniform([kc.Sphere(0.01)] * 2), m=3)[:1],
+            kc.Scene.uniform([kc.Sphere(0.01)] * 2),
+            np.zeros((2, 2)),
+            resolution=5000,
+        )
 
 
 def test_identify_sample_count_is_bounded(capsys, files, monkeypatch):
@@ -263,7 +286,9 @@ def test_no_plausibility_check_goes_on(capsys, tmp_path, monkeypatch):
     import kincontact.pipeline as pipeline
 
     monkeypatch.setattr(pipeline, "estimate_fingertip_log", fake_estimate)
-    msg = error_line(capsys, "observe", path, "--hand", "dlr_hand_ii", "--out", tmp_path / "r.npz", "--no-plausibility-check", "--joint-noise", "0.001")
+    msg = error_line(
+        capsys, "observe", path, "--hand", "dlr_hand_ii", "--out", tmp_path / "r.npz", "--no-plausibility-check", "--joint-noise", "0.001"
+    )
     assert msg == "stop here" and seen["m"] == 30
 
 
@@ -291,19 +316,50 @@ def _api_calls(log, sc):
         "adjoint": [lambda: kc.adjoint("a", 1), lambda: kc.adjoint(np.eye(3), np.zeros(2))],
         "contact_jacobian": [lambda: kc.contact_jacobian(1, 2)],
         "free_basis": [lambda: kc.free_basis("x", np.zeros(3), np.zeros(3)), lambda: kc.free_basis("rolling", 1, 2)],
-        "rolling_rates": [lambda: kc.rolling_rates(1, 2, 3, 4, 5), lambda: kc.rolling_rates(np.eye(3), "a", np.ones(3), np.ones(3), np.ones(3))],
+        "rolling_rates": [
+            lambda: kc.rolling_rates(1, 2, 3, 4, 5),
+            lambda: kc.rolling_rates(np.eye(3), "a", np.ones(3), np.ones(3), np.ones(3)),
+        ],
         "Hand": [lambda: kc.load_hand("dlr_hand_ii").tip_poses(np.zeros(2))],
         "identify": [lambda: kc.identify(log, None), lambda: kc.identify(None, sc), lambda: kc.identify(log, sc, u0="x")],
-        "IdentifyOptions": [lambda: kc.IdentifyOptions(max_iter=0), lambda: kc.IdentifyOptions(step_tol="a"), lambda: kc.IdentifyOptions(seed=1.5)],
-        "landscape": [lambda: kc.landscape(log, sc, None), lambda: kc.landscape(log, sc, np.zeros((3, 2)), resolution=1.5), lambda: kc.landscape(log, sc, np.zeros((3, 2)), x_params=5)],
-        "FingertipLog": [lambda: kc.FingertipLog(1, 2, 3, 4, 5), lambda: log.select(["nope"]), lambda: log.select([None]), lambda: log.select(5), lambda: log.slice(5)],
+        "IdentifyOptions": [
+            lambda: kc.IdentifyOptions(max_iter=0),
+            lambda: kc.IdentifyOptions(step_tol="a"),
+            lambda: kc.IdentifyOptions(seed=1.5),
+        ],
+        "landscape": [
+            lambda: kc.landscape(log, sc, None),
+            lambda: kc.landscape(log, sc, np.zeros((3, 2)), resolution=1.5),
+            lambda: kc.landscape(log, sc, np.zeros((3, 2)), x_params=5),
+        ],
+        "FingertipLog": [
+            lambda: kc.FingertipLog(1, 2, 3, 4, 5),
+            lambda: log.select(["nope"]),
+            lambda: log.select([None]),
+            lambda: log.select(5),
+            lambda: log.slice(5),
+        ],
         "JointLog": [lambda: kc.JointLog(1, 2, 3), lambda: kc.JointLog(np.arange(3.0), ["a"], np.zeros((3, 1)), "x")],
         "Observer": [lambda: kc.Observer(None), lambda: kc.Observer(sc, options=3)],
-        "ObserverOptions": [lambda: kc.ObserverOptions(prior_std=0), lambda: kc.ObserverOptions(false_alarm=2.0), lambda: kc.ObserverOptions(estimate_curvature="yes")],
+        "ObserverOptions": [
+            lambda: kc.ObserverOptions(prior_std=0),
+            lambda: kc.ObserverOptions(false_alarm=2.0),
+            lambda: kc.ObserverOptions(estimate_curvature="yes"),
+        ],
         "observe": [lambda: kc.observe(log, None), lambda: kc.observe(None, sc)],
         "estimate_window": [lambda: kc.estimate_window(log, None), lambda: kc.estimate_window(log, sc, options="a")],
-        "WindowOptions": [lambda: kc.WindowOptions(window="abc"), lambda: kc.WindowOptions(stride=0), lambda: kc.WindowOptions(robust_scale=-1.0)],
-        "Scene": [lambda: kc.Scene.uniform(5), lambda: kc.Scene(1, 2, 3), lambda: kc.Scene.uniform([kc.Sphere(0.01)] * 2, "x"), lambda: sc.scaled("a"), lambda: sc.select([9])],
+        "WindowOptions": [
+            lambda: kc.WindowOptions(window="abc"),
+            lambda: kc.WindowOptions(stride=0),
+            lambda: kc.WindowOptions(robust_scale=-1.0),
+        ],
+        "Scene": [
+            lambda: kc.Scene.uniform(5),
+            lambda: kc.Scene(1, 2, 3),
+            lambda: kc.Scene.uniform([kc.Sphere(0.01)] * 2, "x"),
+            lambda: sc.scaled("a"),
+            lambda: sc.select([9]),
+        ],
         "solvability": [lambda: kc.solvability(None, sc)],
         "Sphere": [lambda: kc.Sphere("a"), lambda: kc.Sphere(None), lambda: kc.Sphere(-1)],
         "Ellipsoid": [lambda: kc.Ellipsoid(1), lambda: kc.Ellipsoid([1, 2, "x"])],
@@ -325,7 +381,11 @@ def test_public_api_raises_the_package_error_class_for_bad_arguments(base):
     sc = kc.Scene.uniform([kc.Sphere(0.012)] * 3, names=NAMES)
     log = kc.FingertipLog(*(base[0][k] for k in ("t", "tip_pos", "tip_rot", "tip_lin_vel", "tip_ang_vel")), NAMES)
     calls = _api_calls(log, sc)
-    public = {n for n in kc.__all__ if callable(getattr(kc, n)) and not (inspect.isclass(getattr(kc, n)) and issubclass(getattr(kc, n), Exception))}
+    public = {
+        n
+        for n in kc.__all__
+        if callable(getattr(kc, n)) and not (inspect.isclass(getattr(kc, n)) and issubclass(getattr(kc, n), Exception))
+    }
     assert public - set(calls) - {"Estimate", "ObserverResult", "IdentificationResult", "Status", "Landscape", "Surface"} == set()
     wrong = []
     for name, fns in calls.items():
@@ -413,7 +473,9 @@ def test_fuzz_subprocess_one_line_and_no_traceback(tmp_path, base):
         ["identify", "log.npz", "--scene", "scene.toml", "--out", "r.npz"],
         ["observe", "log.npz", "--hand", "dlr_hand_ii", "--out", "r.npz", "--joint-noise", "1e300"],
     ):
-        proc = subprocess.run([sys.executable, "-m", "kincontact", *argv], capture_output=True, text=True, cwd=tmp_path, env=env, timeout=120)
+        proc = subprocess.run(
+            [sys.executable, "-m", "kincontact", *argv], capture_output=True, text=True, cwd=tmp_path, env=env, timeout=120
+        )
         assert proc.returncode == 2, proc.stderr
         assert len(proc.stderr.splitlines()) == 1 and proc.stderr.startswith("kincontact: error: "), proc.stderr
         assert not (tmp_path / "r.npz").exists()

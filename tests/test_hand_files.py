@@ -205,7 +205,11 @@ def test_urdf_relative_meshes_load_from_any_directory(elsewhere):
     assert p.geom is not None and any("BVH" in type(g.geometry).__name__ for g in p.geom.geometryObjects)  # the OBJ was read
     m = load_hand(tips=TIPS["mimic_hand"], backend="mujoco")  # compiled from a string: meshes found anyway
     assert m.model.nmesh >= 1
-    assert p.joint_names == m.joint_names == ("index_proximal_joint", "middle_proximal_joint", "thumb_proximal_yaw_joint", "thumb_proximal_pitch_joint")
+    assert (
+        p.joint_names
+        == m.joint_names
+        == ("index_proximal_joint", "middle_proximal_joint", "thumb_proximal_yaw_joint", "thumb_proximal_pitch_joint")
+    )
     # the thumb tip has only a mesh: its sphere is given by the tips file, 1 mm along z
     assert isinstance(p.surfaces[2], Sphere) and np.allclose(p.tip_offsets[2][1], [0, 0, 0.001])
 
@@ -260,14 +264,19 @@ def test_tips_file_errors(tmp_path):
         f.write_text(f'model = "hand.urdf"\n[[finger]]\nframe = "index_tip"\n{extra}[[finger]]\nframe = "middle_tip"\n')
         with pytest.raises(InputError, match=msg):
             load_hand(tips=f)
-    f.write_text('model = "hand.urdf"\n[[finger]]\nframe = "index_tip"\naliases = ["a"]\n[[finger]]\nframe = "middle_tip"\naliases = ["a"]\n')
+    f.write_text(
+        'model = "hand.urdf"\n[[finger]]\nframe = "index_tip"\naliases = ["a"]\n[[finger]]\nframe = "middle_tip"\naliases = ["a"]\n'
+    )
     with pytest.raises(InputError, match="names two fingers"):
         load_hand(tips=f)
 
 
 def test_model_option_wins_over_the_tips_files_model(tmp_path):
     tips = tmp_path / "tips.toml"
-    tips.write_text('model = "not_here.urdf"\n[[finger]]\nframe = "index_tip"\n[[finger]]\nframe = "thumb_tip"\nsurface = { type = "sphere", radius = 0.008 }\n')
+    tips.write_text(
+        'model = "not_here.urdf"\n[[finger]]\nframe = "index_tip"\n'
+        '[[finger]]\nframe = "thumb_tip"\nsurface = { type = "sphere", radius = 0.008 }\n'
+    )
     h = load_hand(model=HANDS / "mimic_hand/mimic_hand.urdf", tips=tips)  # the file's model is not even looked up
     assert h.finger_names == ("index_tip", "thumb_tip")
     with pytest.raises(ModelError, match="not_here.urdf.*not found"):
@@ -277,7 +286,11 @@ def test_model_option_wins_over_the_tips_files_model(tmp_path):
 
 
 def test_finger_aliases_of_known_and_file_hands():
-    assert resolve_fingers(load_hand("allegro_right"), ["thumb", "index", "link_7.0_tip"]) == ["link_15.0_tip", "link_3.0_tip", "link_7.0_tip"]
+    assert resolve_fingers(load_hand("allegro_right"), ["thumb", "index", "link_7.0_tip"]) == [
+        "link_15.0_tip",
+        "link_3.0_tip",
+        "link_7.0_tip",
+    ]
     assert resolve_fingers(load_hand("dlr_hand_ii"), ["middle", "thumb"]) == ["middle_tip", "thumb_tip"]
     assert resolve_fingers(load_hand("dlr_hand_ii", backend="mujoco"), ["index"]) == ["index_tip"]
     with pytest.raises(InputError, match="--fingers: 'pinky'.*aliases: index = link_3.0_tip"):

@@ -95,7 +95,9 @@ def test_fingertip_round_trip(tmp_path, cov_shape):
         A = np.random.default_rng(3).normal(size=cov_shape)
         a["twist_cov"] = A @ np.swapaxes(A, -1, -2)
     log = io.load_fingertip_log(save_npz(tmp_path / "in.npz", **a))
-    log = FingertipLog(log.t, log.tip_pos, log.tip_rot, log.tip_lin_vel, log.tip_ang_vel, log.finger_names, log.twist_cov, {"u": np.zeros((7, 3, 2))})
+    log = FingertipLog(
+        log.t, log.tip_pos, log.tip_rot, log.tip_lin_vel, log.tip_ang_vel, log.finger_names, log.twist_cov, {"u": np.zeros((7, 3, 2))}
+    )
     io.save_fingertip_log(tmp_path / "out.npz", log)
     back = io.load_fingertip_log(tmp_path / "out.npz")
     for k in ("t", "tip_pos", "tip_rot", "tip_lin_vel", "tip_ang_vel"):

@@ -61,12 +61,22 @@ def synthetic_result(hand, t, q, consistent=None, seed=0):
         cov[:, i] = 1e-6 * (e[..., :1] @ np.swapaxes(e[..., :1], -1, -2) + 0.3 * e[..., 1:] @ np.swapaxes(e[..., 1:], -1, -2))
     cons = np.ones((m, n), bool) if consistent is None else consistent
     return {
-        "finger_names": np.array(hand.finger_names), "t": t, "s": s, "u": u,
-        "contact_point_tip": cpt, "contact_point_world": np.einsum("mnij,mnj->mni", R, cpt) + p,
-        "normal_world": np.einsum("mnij,mnj->mni", R, nt), "point_cov_tip": cov,
-        "object_lin_vel": 0.01 * np.stack([np.sin(t), np.cos(t), 0 * t], -1), "object_ang_vel": 0.3 * np.stack([0 * t, np.sin(t), np.cos(t)], -1),
-        "consistent": cons, "inconsistency": rng.uniform(0, 2, (m, n)), "iterations": np.ones(m, int),
-        "curvature": np.full((m, n), 1 / 0.035), "chi2": np.ones(m), "cycle_time": np.full(m, 1e-4),
+        "finger_names": np.array(hand.finger_names),
+        "t": t,
+        "s": s,
+        "u": u,
+        "contact_point_tip": cpt,
+        "contact_point_world": np.einsum("mnij,mnj->mni", R, cpt) + p,
+        "normal_world": np.einsum("mnij,mnj->mni", R, nt),
+        "point_cov_tip": cov,
+        "object_lin_vel": 0.01 * np.stack([np.sin(t), np.cos(t), 0 * t], -1),
+        "object_ang_vel": 0.3 * np.stack([0 * t, np.sin(t), np.cos(t)], -1),
+        "consistent": cons,
+        "inconsistency": rng.uniform(0, 2, (m, n)),
+        "iterations": np.ones(m, int),
+        "curvature": np.full((m, n), 1 / 0.035),
+        "chi2": np.ones(m),
+        "cycle_time": np.full(m, 1e-4),
     }
 
 

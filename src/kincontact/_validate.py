@@ -141,7 +141,10 @@ def as_array(x, name: str, shape: Sequence[int | None] | None = None, *, finite:
             bad = np.argwhere(~np.isfinite(a))
             raise InputError(f"{name}: contains {len(bad)} non-finite value(s), first at index {tuple(int(i) for i in bad[0])}")
         if a.size and float(np.max(np.abs(a))) > MAX_MAGNITUDE:
-            raise InputError(f"{name}: |value| up to {float(np.max(np.abs(a))):.3g} exceeds {MAX_MAGNITUDE:g} (SI units); such values overflow the estimators")
+            raise InputError(
+                f"{name}: |value| up to {float(np.max(np.abs(a))):.3g} exceeds "
+                f"{MAX_MAGNITUDE:g} (SI units); such values overflow the estimators"
+            )
     return a
 
 

@@ -130,12 +130,16 @@ def run_demo(out_dir="out/demo", noise: float = 1e-3, overwrite: bool = False, q
         names = [n.replace("_tip", "") for n in sc.finger_names]
         variants = [("kincontact (object curvature estimated)", ObserverOptions())]
         if nz == 0:
-            variants.append(("paper's model (object locally a plane)", ObserverOptions(estimate_curvature=False, rolling_rate_uncertainty=0.3)))
+            variants.append(
+                ("paper's model (object locally a plane)", ObserverOptions(estimate_curvature=False, rolling_rate_uncertainty=0.3))
+            )
         for vlabel, opts in variants:
             res = observe(log, sc, u0=u0, options=opts, progress=progress)
             ev = evaluate_run(res, tr, log.t, t_from)
             texts.append(_table(f"== {label}, {vlabel}", names, ev, t_from))
-            js["runs"][f"{label} / {vlabel}"] = {k: (v.tolist() if isinstance(v, np.ndarray) and v.ndim == 1 else v) for k, v in ev.items() if k not in ("du", "point_error")}
+            js["runs"][f"{label} / {vlabel}"] = {
+                k: (v.tolist() if isinstance(v, np.ndarray) and v.ndim == 1 else v) for k, v in ev.items() if k not in ("du", "point_error")
+            }
             if vlabel.startswith("kincontact"):
                 suffix = "" if nz == 0 else "_noise"
                 series = {}
@@ -161,7 +165,12 @@ def run_demo(out_dir="out/demo", noise: float = 1e-3, overwrite: bool = False, q
             t0 = time.perf_counter()
             lss = _landscapes(sim, resolution=61 if quick else 121)
             dt = time.perf_counter() - t0
-            plot_landscape(lss, out / "fig7_landscape.png", titles=["(a) rotation about x (rolling)", "(b) rotation about z (rolling)", "(c) about the thumb-fingers line (twist)"], overwrite=overwrite)
+            plot_landscape(
+                lss,
+                out / "fig7_landscape.png",
+                titles=["(a) rotation about x (rolling)", "(b) rotation about z (rolling)", "(c) about the thumb-fingers line (twist)"],
+                overwrite=overwrite,
+            )
             npts = sum(ls.L.size for ls in lss)
             texts.append(f"fig. 7 landscapes: {npts} points in {dt:.2f} s including three one-sample simulations")
     text = "\n\n".join(texts) + f"\n\nfigures in {out}"

@@ -174,7 +174,10 @@ def load_hand(name: str | None = None, model=None, tips=None, backend: str | Non
         if tips is None:
             tips = DATA_DIR / _FILE_HANDS[key]
     if tips is None:
-        raise InputError("a model file (--model, model=) needs a tips file (--tips, tips=: a TOML file naming the fingertip frames, or a list of frame names)")
+        raise InputError(
+            "a model file (--model, model=) needs a tips file (--tips, tips=: "
+            "a TOML file naming the fingertip frames, or a list of frame names)"
+        )
     spec = read_tips(tips, resolve_model=model is None)
     model = model if model is not None else spec["model"]
     if model is None:

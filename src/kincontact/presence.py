@@ -51,7 +51,9 @@ class Presence:
         degrees of freedom (0: not testable at this sample); ``sigma2``: the residual variance used;
         ``energy (n,)``: each finger's whitened twist energy.
         """
-        self._buf.append((float(t), np.asarray(stat, dtype=float), np.asarray(dof, dtype=int), float(sigma2), np.asarray(energy, dtype=float)))
+        self._buf.append(
+            (float(t), np.asarray(stat, dtype=float), np.asarray(dof, dtype=int), float(sigma2), np.asarray(energy, dtype=float))
+        )
         while self._buf[0][0] <= t - self.span:
             self._buf.popleft()
         S = np.zeros(self.n)

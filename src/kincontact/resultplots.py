@@ -178,7 +178,9 @@ def plot_result(result: dict, out_dir: str | Path, overwrite: bool = False, dpi:
                    extent=(t[0] - dt / 2, t[-1] + dt / 2, n - 0.5, -0.5))
     axes[0].set_yticks(range(n), names, fontsize=8)
     axes[0].set_title("finger state" + ("" if "in_contact" in result else " (no in_contact in the result: from consistent)"))
-    axes[0].legend(handles=[Patch(color=c, label=s) for c, s in zip(STATE_COLORS, STATE_NAMES, strict=True)], fontsize=7, ncol=3, loc="upper right")
+    axes[0].legend(
+        handles=[Patch(color=c, label=s) for c, s in zip(STATE_COLORS, STATE_NAMES, strict=True)], fontsize=7, ncol=3, loc="upper right"
+    )
     if "inconsistency" in result:
         for i in range(n):
             axes[1].semilogy(t, np.maximum(result["inconsistency"][:, i], 1e-6), lw=1, label=names[i])
