@@ -52,7 +52,7 @@ _PUBLIC = {
     "load_hand": "models",
 }
 
-__all__ = ["__version__", *_PUBLIC]
+__all__ = ["__version__", *_PUBLIC]  # pyright: ignore[reportUnsupportedDunderAll]  # names loaded by __getattr__
 
 
 def __getattr__(name: str):

@@ -7,6 +7,8 @@ velocities (``k_i`` per finger). Residual: the whitened stacked eq. 6, the same 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
@@ -59,7 +61,7 @@ def solve(pb: Problem, u0, use_sparsity: bool = True, **kw):
     n, m = pb.n, pb.m
     per = 6 + sum(ct.n_free for ct in pb.scene.contact_types)
     x0 = np.concatenate([np.asarray(u0, float).reshape(-1), np.zeros(m * per)])
-    opts = dict(method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    opts: dict[str, Any] = dict(method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
     opts.update(kw)
     if use_sparsity:
         opts["jac_sparsity"] = sparsity(pb)

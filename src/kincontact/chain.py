@@ -257,7 +257,7 @@ class ChainHand(Hand):
         dup = sorted({n for n in all_names if all_names.count(n) > 1})
         if dup:
             raise ModelError(f"ChainHand: joint names must be unique, repeated: {dup}")
-        tips = [f.tip_name for f in fingers]
+        tips = [str(f.tip_name) for f in fingers]  # Finger sets tip_name when it is None
         if len(set(tips)) != len(tips) or len({f.name for f in fingers}) != len(fingers):
             raise ModelError(f"ChainHand: finger and tip names must be unique, got {[f.name for f in fingers]} / {tips}")
         clash = set(tips) & set(all_names)
@@ -504,7 +504,10 @@ class ChainHand(Hand):
                 ind = "    " + "  " * depth
                 L.append(f'{ind}<body name="{j.name}_link" pos="{_vec(j.origin_pos)}" quat="{quat(j.origin_rot)}">')
                 L.append(f'{ind}  <inertial pos="0 0 0" mass="0.01" diaginertia="1e-6 1e-6 1e-6"/>')
-                L.append(f'{ind}  <joint name="{j.name}" type="hinge" pos="0 0 0" axis="{_vec(j.axis)}" range="{_fmt(j.lower)} {_fmt(j.upper)}"/>')
+                L.append(
+                    f'{ind}  <joint name="{j.name}" type="hinge" pos="0 0 0" '
+                    f'axis="{_vec(j.axis)}" range="{_fmt(j.lower)} {_fmt(j.upper)}"/>'
+                )
                 nxt = f.joints[k + 1].origin_pos if k + 1 < len(f.joints) else f.tip_pos
                 if np.linalg.norm(nxt) > 1e-9:
                     L.append(f'{ind}  <geom type="capsule" fromto="0 0 0 {_vec(nxt)}" size="0.006" contype="0" conaffinity="0" group="1"/>')
@@ -602,8 +605,8 @@ def dlr_hand_ii(tip_radius: float = DLR_TIP_RADIUS) -> ChainHand:
         joints = (
             Joint(f"{name}_abd", ex, lower=-0.75, upper=0.75),
             Joint(f"{name}_flex1", ey, lower=-0.3, upper=2.0),
-            Joint(f"{name}_flex2", ey, origin_pos=[0, 0, l1], lower=0.0, upper=1.9),
-            Joint(f"{name}_flex3", ey, origin_pos=[0, 0, l2], lower=0.0, upper=1.9),
+            Joint(f"{name}_flex2", ey, origin_pos=np.array([0.0, 0.0, l1]), lower=0.0, upper=1.9),
+            Joint(f"{name}_flex3", ey, origin_pos=np.array([0.0, 0.0, l2]), lower=0.0, upper=1.9),
         )
         return Finger(
             name,

@@ -120,7 +120,9 @@ def _load_hand(args):
     if args.tips is not None and args.hand is not None:
         raise InputError("--tips goes with --model, or alone when the tips file names the model (not with --hand)")
     if args.hand is None and args.model is None and args.tips is None:
-        raise InputError("give --hand NAME (--hand list: the known hands), --model FILE --tips TIPS.toml, or --tips TIPS.toml naming its model")
+        raise InputError(
+            "give --hand NAME (--hand list: the known hands), --model FILE --tips TIPS.toml, or --tips TIPS.toml naming its model"
+        )
     from .models import load_hand
 
     kw = {"backend": args.backend} if args.backend is not None else {}
@@ -230,7 +232,9 @@ def cmd_observe(args) -> int:
 
     if args.scene is not None:
         if not isinstance(log, FingertipLog):
-            raise InputError(f"{args.log}: --scene needs a fingertip-level log (an .npz with tip_pos); for joint logs use --hand or --model")
+            raise InputError(
+                f"{args.log}: --scene needs a fingertip-level log (an .npz with tip_pos); for joint logs use --hand or --model"
+            )
         if args.joint_noise is not None or args.velocity_noise is not None or args.cutoff is not None:
             raise InputError("--joint-noise, --velocity-noise and --cutoff apply to joint-level logs (with --hand / --model)")
         scene = load_scene(args.scene)
@@ -250,7 +254,7 @@ def cmd_observe(args) -> int:
             if args.joint_noise is not None or args.velocity_noise is not None or args.cutoff is not None:
                 raise InputError("--joint-noise, --velocity-noise and --cutoff apply to joint-level logs")
             flog = log
-        scene = Scene(tuple(hand.finger_names), tuple(hand.surfaces), "rolling_twist")
+        scene = Scene(tuple(hand.finger_names), tuple(hand.surfaces), "rolling_twist")  # pyright: ignore[reportArgumentType]  # one type for all
     if names is not None:
         scene = _select(scene, names, "scene")
         flog = _select(flog, names, "log")
@@ -387,7 +391,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--scene", metavar="SCENE.toml", help="scene file (fingertip-level logs)")
     g.add_argument("--hand", metavar="NAME", nargs="?", action=_HandAction, help="a known hand (--hand list: the known hands)")
     g.add_argument("--model", metavar="FILE", help="a hand model file (URDF/MJCF), with --tips")
-    s.add_argument("--tips", metavar="TIPS.toml", help="fingertip frames and surfaces for --model (alone if it names the model; --model wins over its 'model')")
+    s.add_argument(
+        "--tips",
+        metavar="TIPS.toml",
+        help="fingertip frames and surfaces for --model (alone if it names the model; --model wins over its 'model')",
+    )
     s.add_argument("--backend", choices=BACKEND_CHOICES, help=backend_help)
     out_opts(s)
     s.add_argument("--fingers", metavar="a,b,c", help="use only these fingers")
@@ -400,18 +408,30 @@ def build_parser() -> argparse.ArgumentParser:
         "--method",
         choices=("window", "observer"),
         default="window",
-        help="window: moving-horizon estimator (default; the accurate one on real, soft contacts); observer: the streaming observer of the paper's section 4 (one sample per cycle)",
+        help="window: moving-horizon estimator (default; the accurate one on real, soft contacts); "
+             "observer: the streaming observer of the paper's section 4 (one sample per cycle)",
     )
     s.set_defaults(func=cmd_observe)
 
     s = sub.add_parser("view", help="write a 3-D view of a result (one HTML file, opens offline in a browser)")
     s.add_argument("result", metavar="RESULT.npz", help="result of kincontact observe")
     g = s.add_mutually_exclusive_group()
-    g.add_argument("--hand", metavar="NAME", nargs="?", action=_HandAction, help="the known hand the result came from (--hand list: the known hands)")
+    g.add_argument(
+        "--hand", metavar="NAME", nargs="?", action=_HandAction, help="the known hand the result came from (--hand list: the known hands)"
+    )
     g.add_argument("--model", metavar="FILE", help="the hand model file (URDF/MJCF) the result came from, with --tips")
-    s.add_argument("--tips", metavar="TIPS.toml", help="fingertip frames and surfaces for --model (alone if it names the model; --model wins over its 'model')")
+    s.add_argument(
+        "--tips",
+        metavar="TIPS.toml",
+        help="fingertip frames and surfaces for --model (alone if it names the model; --model wins over its 'model')",
+    )
     s.add_argument("--backend", choices=BACKEND_CHOICES, help=backend_help)
-    s.add_argument("--log", metavar="LOG", help="the log the result came from (joint or fingertip log): tip poses and finger chains; without it the tips are placed from the contacts")
+    s.add_argument(
+        "--log",
+        metavar="LOG",
+        help="the log the result came from (joint or fingertip log): tip poses "
+             "and finger chains; without it the tips are placed from the contacts",
+    )
     s.add_argument("--topic", metavar="T", help="JointState topic of a bag --log (if it has several)")
     out_opts(s, "VIEW.html")
     s.set_defaults(func=cmd_view)
@@ -432,7 +452,9 @@ def build_parser() -> argparse.ArgumentParser:
         s.add_argument("--quick", action="store_true", help="a short run (for smoke tests)")
         s.add_argument("--noise", type=float, metavar="RAD", help="joint-angle noise std in rad")
         if name == "validate":
-            s.add_argument("--matrix", action="store_true", help="run the scenario matrix (kincontact.matrix; about an hour, --quick: minutes)")
+            s.add_argument(
+                "--matrix", action="store_true", help="run the scenario matrix (kincontact.matrix; about an hour, --quick: minutes)"
+            )
             s.add_argument("--seeds", metavar="S,...", help="with --matrix: seeds (default 0-9; 0-4 tuning, 5-9 held out)")
             s.add_argument("--cells", metavar="NAME,...", help="with --matrix: cell names (default: all)")
         s.set_defaults(func=func)

@@ -85,7 +85,9 @@ class Hand(ABC):
         qd = self._check_q(qd, "qd")
         return np.einsum("...fij,...j->...fi", self.tip_jacobians(q), qd)
 
-    def fingertip_log(self, log: JointLog, joint_cov: np.ndarray | None = None, q_cov: np.ndarray | None = None) -> FingertipLog:
+    def fingertip_log(
+        self, log: JointLog, joint_cov: np.ndarray | float | None = None, q_cov: np.ndarray | float | None = None
+    ) -> FingertipLog:
         """The fingertip-level log of a joint log (joints matched by name; ``log.qd`` required).
 
         ``joint_cov``: covariance of the joint *velocities* ``(nq, nq)``, variances ``(nq,)`` or one variance;

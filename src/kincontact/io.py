@@ -35,7 +35,7 @@ import tomllib
 import zipfile
 from dataclasses import replace
 from pathlib import Path
-from typing import Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -151,7 +151,15 @@ def check_input_file(path, max_bytes: int = MAX_LOG_BYTES, *, directory: bool = 
             raise InputError(f"{path}: {_size_text(total)} exceeds the limit of {_size_text(max_bytes)} for one input; split it")
         return st
     if not stat.S_ISREG(mode):
-        kind = "a FIFO" if stat.S_ISFIFO(mode) else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode) else "not a regular file"
+        kind = (
+            "a FIFO"
+            if stat.S_ISFIFO(mode)
+            else "a device"
+            if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+            else "a socket"
+            if stat.S_ISSOCK(mode)
+            else "not a regular file"
+        )
         raise InputError(f"{path}: is {kind}, not a regular file; refusing to read it")
     if st.st_size > max_bytes:
         raise InputError(f"{path}: {_size_text(st.st_size)} exceeds the limit of {_size_text(max_bytes)} for one input; split it")
@@ -197,7 +205,9 @@ def read_npz(path) -> dict[str, np.ndarray]:
     except Exception as exc:
         raise InputError(f"{path}: not a readable .npz file ({type(exc).__name__}: {exc})") from None
     if total > MAX_LOG_BYTES:
-        raise InputError(f"{path}: its arrays take {_size_text(total)} uncompressed, above the limit of {_size_text(MAX_LOG_BYTES)}; split the log")
+        raise InputError(
+            f"{path}: its arrays take {_size_text(total)} uncompressed, above the limit of {_size_text(MAX_LOG_BYTES)}; split the log"
+        )
     try:
         with np.load(path, allow_pickle=False) as z:
             if not hasattr(z, "files"):
@@ -343,7 +353,10 @@ def check_tip_sizes(names, surfaces, where: str) -> None:
     for name, surf in zip(names, surfaces):
         if surf.size > MAX_TIP_SIZE:
             hint = " (looks like millimetres)" if surf.size * 1e-3 <= MAX_TIP_SIZE else ""
-            implausible(f"{where}: finger {name!r}: a {type(surf).__name__.lower()} of size {surf.size:g} m is larger than a fingertip ({MAX_TIP_SIZE:g} m){hint}")
+            implausible(
+                f"{where}: finger {name!r}: a {type(surf).__name__.lower()} of size "
+                f"{surf.size:g} m is larger than a fingertip ({MAX_TIP_SIZE:g} m){hint}"
+            )
 
 
 # --------------------------------------------------------------------------------------------
@@ -367,7 +380,9 @@ def save_arrays(path, arrays: Mapping[str, object], overwrite: bool = False) -> 
             raise InputError(f"{path}: invalid array name {k!r}")
         a = np.asarray(v)
         if a.dtype.kind == "O":
-            raise InputError(f"{path}: array {k!r} has no numeric or string dtype (got {type(v).__name__}); cannot be saved without pickling")
+            raise InputError(
+                f"{path}: array {k!r} has no numeric or string dtype (got {type(v).__name__}); cannot be saved without pickling"
+            )
         out[k] = a
     return _atomic_write(path, overwrite, lambda f: np.savez_compressed(f, **out))
 
@@ -461,7 +476,9 @@ def _load_joint_csv(path: Path) -> JointLog:
             lines = [(i + 1, row) for i, row in enumerate(csv.reader(f))]
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise InputError(f"{path}: cannot read as CSV ({exc})") from None
-    lines = [(i, [c.strip() for c in row]) for i, row in lines if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#")]
+    lines = [
+        (i, [c.strip() for c in row]) for i, row in lines if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#")
+    ]
     if not lines:
         raise InputError(f"{path}: empty CSV file (expected a header row 't,<joint>,...')")
     hline, header = lines[0]
@@ -480,7 +497,9 @@ def _load_joint_csv(path: Path) -> JointLog:
             raise InputError(f"{path}: velocity column {c!r} has no position column {c[: -len(VEL_SUFFIX)]!r}")
     if vel and len(vel) != len(joints):
         lack = [j for j in joints if j + VEL_SUFFIX not in vel]
-        raise InputError(f"{path}: velocity columns must be given for all joints or none; missing {', '.join(x + VEL_SUFFIX for x in lack)}")
+        raise InputError(
+            f"{path}: velocity columns must be given for all joints or none; missing {', '.join(x + VEL_SUFFIX for x in lack)}"
+        )
     if not joints:
         raise InputError(f"{path}: line {hline}: no joint columns after 't'")
     rows = lines[1:]
@@ -536,7 +555,7 @@ def _load_joint_bag(path: Path, topic: str | None) -> JointLog:
                 raise InputError(f"{where}: no {_JOINT_STATE} topic {topic!r} (JointState topics: {', '.join(js) or 'none'})")
             conns = [c for c in reader.connections if c.topic == topic and c.msgtype == _JOINT_STATE]
             for k, (conn, recv_ns, raw) in enumerate(reader.messages(connections=conns)):
-                msg = reader.deserialize(raw, conn.msgtype)
+                msg: Any = reader.deserialize(raw, conn.msgtype)  # a sensor_msgs/JointState
                 names = [str(x) for x in msg.name]
                 pos = np.asarray(msg.position, dtype=float).reshape(-1)
                 vel = np.asarray(msg.velocity, dtype=float).reshape(-1)
@@ -681,7 +700,7 @@ def _write_joint_state_messages(path: Path, messages, topic: str, storage: str) 
     try:
         writer = Writer(path, version=9, storage_plugin=plugin)
     except TypeError:  # rosbags < 0.10 has no version argument
-        writer = Writer(path)
+        writer = Writer(path)  # pyright: ignore[reportCallIssue]  # the signature of rosbags < 0.10
         if storage != "sqlite3":
             raise MissingDependencyError("writing .mcap bags needs rosbags >= 0.10") from None
     empty = np.zeros(0)
@@ -700,7 +719,9 @@ def _write_joint_state_messages(path: Path, messages, topic: str, storage: str) 
             writer.write(conn, max(stamp, 0), ts.serialize_cdr(msg, _JOINT_STATE))
 
 
-def write_joint_state_bag(path, log: JointLog, topic: str = "/joint_states", *, storage: str | None = None, overwrite: bool = False) -> Path:
+def write_joint_state_bag(
+    path, log: JointLog, topic: str = "/joint_states", *, storage: str | None = None, overwrite: bool = False
+) -> Path:
     """Write ``log`` as a ROS 2 bag of ``sensor_msgs/msg/JointState`` messages (one per sample).
 
     ``path`` is the bag directory (``storage`` ``"sqlite3"``, the default, or ``"mcap"``), or a file
@@ -748,14 +769,14 @@ def _uniform_grid(t: np.ndarray) -> np.ndarray:
     return np.linspace(t[0], t[-1], max(N, 2))
 
 
-def _butter(cutoff_hz: float, fs: float, order: int, span: float):
+def _butter(cutoff_hz: float, fs: float, order: int, span: float) -> tuple[np.ndarray, np.ndarray]:
     from scipy.signal import butter
 
     if cutoff_hz * span < 1.0:  # below that the filter's response is longer than the log (and singular)
         raise InputError(f"cutoff_hz: {cutoff_hz:g} Hz is below 1 / (the log's duration {span:g} s); a low-pass this slow leaves no motion")
     if cutoff_hz >= 0.5 * fs:
         raise InputError(f"cutoff_hz: {cutoff_hz:g} Hz must be below the Nyquist frequency {0.5 * fs:g} Hz of the median sample spacing")
-    return butter(order, cutoff_hz, btype="low", fs=fs)
+    return butter(order, cutoff_hz, btype="low", fs=fs)  # pyright: ignore[reportReturnType]  # output="ba": (b, a)
 
 
 def joint_velocities(t, q, cutoff_hz: float | None = None, *, order: int = 2) -> np.ndarray:
@@ -865,7 +886,9 @@ def load_scene(path) -> Scene:
         sd = fd["surface"]
         if isinstance(sd, dict):
             for key, val in sd.items():
-                if key != "type" and (isinstance(val, (bool, str)) or (isinstance(val, list) and any(isinstance(v, (bool, str)) for v in val))):
+                if key != "type" and (
+                    isinstance(val, (bool, str)) or (isinstance(val, list) and any(isinstance(v, (bool, str)) for v in val))
+                ):
                     raise InputError(f"{where}: surface {key}: expected a number (m), got {val!r}")
         surfaces.append(surface_from_dict(sd, where))
         cts.append(ContactType.parse(fd.get("contact", default_ct), where))

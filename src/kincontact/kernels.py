@@ -85,12 +85,11 @@ def surface_codes(surfaces: list[Surface]) -> tuple[np.ndarray, np.ndarray]:
     kind = np.zeros(len(surfaces), dtype=np.int64)
     par = np.zeros((len(surfaces), 3))
     for i, sf in enumerate(surfaces):
-        t = type(sf)
-        if t is Sphere:
+        if type(sf) is Sphere:
             kind[i], par[i, 0] = SURF_SPHERE, sf.radius
-        elif t is Ellipsoid:
+        elif type(sf) is Ellipsoid:
             kind[i], par[i] = SURF_ELLIPSOID, sf.semi_axes
-        elif t is Capsule:
+        elif type(sf) is Capsule:
             kind[i], par[i, 0], par[i, 1] = SURF_CAPSULE, sf.radius, sf.half_length
     return kind, par
 

@@ -333,7 +333,8 @@ def _evaluate_compiled(problem: Problem, s, need_j: bool, full_jacobian: bool, e
     arrays, todo, n_free = problem.kernel_arrays
     geo = _given_geometry(problem, s, todo, need_j)
     cost, e, V, w, d, nw, c_tip, dc_tip, rank, Hf, gf, cf, JtJ, Jte, J = evaluate_kernel(
-        *arrays, s, *geo, need_j, full_jacobian, exact_rank, RANK_RTOL, SHIFT_RTOL
+        # the checker miscounts the star-expanded scene arrays (Problem.kernel_arrays)
+        *arrays, s, *geo, need_j, full_jacobian, exact_rank, RANK_RTOL, SHIFT_RTOL  # pyright: ignore[reportCallIssue]
     )
     ws = [w[:, :, i, :k] for i, k in enumerate(n_free)]
     out = Evaluation(cost, e, V, ws, d, nw, c_tip, dc_tip if need_j else None, rank if exact_rank else None, Hf, gf, cf)

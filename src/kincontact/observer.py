@@ -29,8 +29,8 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from scipy.stats import chi2
 
-from ._validate import as_array, check_options, check_rotations
 from ._linalg import EYE2, EYE3, cross
+from ._validate import as_array, check_options, check_rotations
 from .contact import ContactType, relative_curvature_pinv
 from .errors import InputError
 from .logs import FingertipLog
@@ -86,7 +86,19 @@ class ObserverOptions:
     """Time span (s) over which the contact-presence test pools each finger's evidence (:mod:`kincontact.presence`)."""
 
     def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
-        check_options(self, nonnegative=("process_std", "rolling_rate_uncertainty", "curvature_process_std", "min_relative_std", "iter_step_tol", "min_inconsistency"), real=("object_curvature",), probability=("false_alarm",))
+        check_options(
+            self,
+            nonnegative=(
+                "process_std",
+                "rolling_rate_uncertainty",
+                "curvature_process_std",
+                "min_relative_std",
+                "iter_step_tol",
+                "min_inconsistency",
+            ),
+            real=("object_curvature",),
+            probability=("false_alarm",),
+        )
 
 
 @dataclass(frozen=True)
@@ -294,7 +306,8 @@ class Observer:
     def _consistency(self, ev, sigma2, energy_f):
         """Flag fingers out of contact or inconsistent in this sample (:func:`kincontact.presence.classify_fingers`)."""
         k = np.array([ct.n_free for ct in self.scene.contact_types])
-        return classify_fingers(self._t, ev.Hf[0, 0], ev.gf[0, 0], ev.cf[0, 0], self._presence, k, sigma2, energy_f, self._chi, self.options.min_inconsistency)
+        return classify_fingers(self._t, ev.Hf[0, 0], ev.gf[0, 0], ev.cf[0, 0],  # pyright: ignore[reportArgumentType]  # _t: set by update()
+                                self._presence, k, sigma2, energy_f, self._chi, self.options.min_inconsistency)
 
     def _kappa_f(self) -> np.ndarray:
         """The object curvature used at each finger's contact (1/m), ``(n,)``."""
@@ -496,6 +509,8 @@ def observe(
     estimates, times = [], []
     for j in it:
         t0 = time.perf_counter()
-        estimates.append(obs.update(log.t[j], log.tip_rot[j], log.tip_pos[j], V[j], None if log.twist_cov is None else log.twist_cov[j], check=False))
+        estimates.append(
+            obs.update(log.t[j], log.tip_rot[j], log.tip_pos[j], V[j], None if log.twist_cov is None else log.twist_cov[j], check=False)
+        )
         times.append(time.perf_counter() - t0)
     return ObserverResult.from_estimates(scene.finger_names, estimates, np.array(times), init)

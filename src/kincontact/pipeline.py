@@ -102,7 +102,7 @@ def estimate_joint_log(
     what was estimated).
     """
     flog, noise = joint_fingertip_log(hand, log, options)
-    scene = Scene(tuple(hand.finger_names), tuple(hand.surfaces), "rolling_twist")
+    scene = Scene(tuple(hand.finger_names), tuple(hand.surfaces), "rolling_twist")  # pyright: ignore[reportArgumentType]  # one type for all
     if fingers is not None:
         scene = scene.select(fingers)
         flog = flog.select(fingers)

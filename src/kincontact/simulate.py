@@ -263,7 +263,7 @@ class SegmentedSinusoidalMotion:
 # ---------------------------------------------------------------------------------------------------
 def _kin(hand: Hand, q):
     if hasattr(hand, "kinematics"):
-        return hand.kinematics(q)
+        return getattr(hand, "kinematics")(q)
     R, p = hand.tip_poses(q)
     return R, p, hand.tip_jacobians(q)
 
@@ -450,7 +450,9 @@ def solve_grasp(
         free_pose=not fix_object, tol=tol, max_iter=max_iter
     )
     if err > max(tol, 1e-11):
-        raise SimulationError(f"solve_grasp: contact equations not met (residual {err:.2e} m after {max_iter} iterations); try another guess")
+        raise SimulationError(
+            f"solve_grasp: contact equations not met (residual {err:.2e} m after {max_iter} iterations); try another guess"
+        )
     if isinstance(hand, ChainHand) and not hand.within_limits(q):
         bad = [nm for nm, v, lo, hi in zip(hand.all_joint_names, hand.full_q(q), hand.all_lower, hand.all_upper) if not lo <= v <= hi]
         raise SimulationError(f"solve_grasp: the solution puts joint(s) {bad} beyond their limits; try another guess")
@@ -701,10 +703,16 @@ def simulate_grasp(
                     obj.check_patch(co, patch, f"t = {tn:.4f} s")
                 except ContactLeftFaceError as exc:
                     raise ContactLeftFaceError(f"{exc} (finger contacts {list(hand.finger_names)})") from None
-                if limited and not hand.within_limits(q):
+                if limited and isinstance(hand, ChainHand) and not hand.within_limits(q):
                     qa = hand.full_q(q)
-                    bad = [f"{nm} = {v:.3f} rad not in [{lo:g}, {hi:g}]" for nm, v, lo, hi in zip(hand.all_joint_names, qa, hand.all_lower, hand.all_upper) if not lo <= v <= hi]
-                    raise SimulationError(f"t = {tn:.4f} s: joint limit reached: {'; '.join(bad)}; use a smaller object motion or another grasp")
+                    bad = [
+                        f"{nm} = {v:.3f} rad not in [{lo:g}, {hi:g}]"
+                        for nm, v, lo, hi in zip(hand.all_joint_names, qa, hand.all_lower, hand.all_upper)
+                        if not lo <= v <= hi
+                    ]
+                    raise SimulationError(
+                        f"t = {tn:.4f} s: joint limit reached: {'; '.join(bad)}; use a smaller object motion or another grasp"
+                    )
             record(times[k])
             bar.update(1)
     finally:
@@ -836,7 +844,7 @@ def box_grasp(hand: ChainHand | None = None, margin: float = 0.01) -> tuple[Chai
     q = hand.inverse_kinematics(target, sphere.q)
     R, p, _ = _kin(hand, q)
     n_face = np.stack([-Rb[:, 1], Rb[:, 2], -Rb[:, 0]])  # outward face normals (world): -y', +z', -x'
-    r = np.array([sf.radius for sf in hand.surfaces])
+    r = np.array([sf.radius for sf in hand.surfaces if isinstance(sf, Sphere)])  # all are (checked above)
     b = (p - r[:, None] * n_face) @ Rb  # contact points in box axes (about the world origin)
     lo = np.array([b[2, 0], b[0, 1], min(b[0, 2], b[2, 2]) - margin])
     hi = np.array([max(b[0, 0], b[1, 0]) + margin, max(b[1, 1], b[2, 1]) + margin, b[1, 2]])

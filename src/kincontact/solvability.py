@@ -106,4 +106,4 @@ def solvability(scene: Scene) -> Solvability:
     ls = tuple(ct.n_constraints for ct in scene.contact_types)
     case = paper_case(scene.n, ls[0]) if len(set(ls)) == 1 else None
     per, total = structural_constraints(scene)
-    return Solvability(scene.n, ls, case, PAPER_CASE_TEXT.get(case, ""), per, total, 2 * scene.n)
+    return Solvability(scene.n, ls, case, "" if case is None else PAPER_CASE_TEXT.get(case, ""), per, total, 2 * scene.n)

@@ -182,7 +182,9 @@ def finger_chains(hand: Hand, q: np.ndarray) -> list[np.ndarray]:
     return chains
 
 
-def tip_poses_from_log(hand: Hand, log: JointLog | FingertipLog, t: np.ndarray, fingers: Sequence[str]) -> tuple[np.ndarray, np.ndarray, list[np.ndarray] | None]:
+def tip_poses_from_log(
+    hand: Hand, log: JointLog | FingertipLog, t: np.ndarray, fingers: Sequence[str]
+) -> tuple[np.ndarray, np.ndarray, list[np.ndarray] | None]:
     """Tip poses of ``fingers`` at times ``t (m,)`` s from the log a result came from, and finger chains.
 
     ``log``: a :class:`~kincontact.logs.JointLog` (angles interpolated linearly at ``t``, poses and chains
@@ -196,7 +198,9 @@ def tip_poses_from_log(hand: Hand, log: JointLog | FingertipLog, t: np.ndarray, 
     tl = np.asarray(log.t, dtype=float)
     span = max(float(tl[-1] - tl[0]), 1e-9)
     if t[0] < tl[0] - 1e-6 * span or t[-1] > tl[-1] + 1e-6 * span:
-        raise InputError(f"--log: the log covers {tl[0]:.3f}..{tl[-1]:.3f} s, the result {t[0]:.3f}..{t[-1]:.3f} s; give the log the result came from")
+        raise InputError(
+            f"--log: the log covers {tl[0]:.3f}..{tl[-1]:.3f} s, the result {t[0]:.3f}..{t[-1]:.3f} s; give the log the result came from"
+        )
     fingers = list(fingers)
     if isinstance(log, FingertipLog):
         missing = [f for f in fingers if f not in log.finger_names]
@@ -258,11 +262,17 @@ def view_data(result: dict, hand: Hand, log: JointLog | FingertipLog | None = No
     names = [str(x) for x in result["finger_names"]]
     missing = [f for f in names if f not in hand.finger_names]
     if missing:
-        raise InputError(f"finger(s) {missing} of the result are not fingers of the hand ({', '.join(hand.finger_names)}); give the hand the result came from")
+        raise InputError(
+            f"finger(s) {missing} of the result are not fingers of the hand "
+            f"({', '.join(hand.finger_names)}); give the hand the result came from"
+        )
     surfaces = [hand.surfaces[hand.finger_names.index(f)] for f in names]
     m, n = result["contact_point_world"].shape[:2]
     keep = np.unique(np.linspace(0, m - 1, min(m, opt.max_frames)).round().astype(int))
-    sub = {k: (v[keep] if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == m and k != "finger_names" else v) for k, v in result.items()}
+    sub = {
+        k: (v[keep] if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == m and k != "finger_names" else v)
+        for k, v in result.items()
+    }
     t = np.asarray(sub["t"], dtype=float)
     if log is not None:
         R, p, chains = tip_poses_from_log(hand, log, t, names)
@@ -285,7 +295,7 @@ def view_data(result: dict, hand: Hand, log: JointLog | FingertipLog | None = No
     # the object twist at the centroid of the contacts in touch (linear part moved there from the world origin)
     touching = state > 0
     cnt = np.maximum(touching.sum(axis=1), 1)
-    centroid = np.where(touching.any(axis=1)[:, None], np.einsum("mn,mni->mi", touching, cw) / cnt[:, None], cw.mean(axis=1))
+    centroid = np.where(touching.any(axis=1, keepdims=True), np.einsum("mn,mni->mi", touching, cw) / cnt[:, None], cw.mean(axis=1))
     twist = None
     if "object_lin_vel" in sub and "object_ang_vel" in sub:
         w = sub["object_ang_vel"]

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
-from ._validate import check_options
 from ._linalg import EYE3, cross, normalize
+from ._validate import check_options
 from .contact import ContactType, rolling_rates
 from .errors import InputError
 from .logs import FingertipLog
@@ -118,7 +118,20 @@ class WindowOptions:
     with its relative twist, as for any finger left out) and reported with the prior's uncertainty."""
 
     def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
-        check_options(self, nonnegative=("process_std", "curvature_process_std", "min_relative_std", "step_tol", "min_inconsistency", "robust_span", "presence_span"), real=("object_curvature",), probability=("false_alarm",))
+        check_options(
+            self,
+            nonnegative=(
+                "process_std",
+                "curvature_process_std",
+                "min_relative_std",
+                "step_tol",
+                "min_inconsistency",
+                "robust_span",
+                "presence_span",
+            ),
+            real=("object_curvature",),
+            probability=("false_alarm",),
+        )
 
 
 # ---- the per-sample path: one step of the rollout ---------------------------------------------------------
@@ -128,8 +141,8 @@ def _step(sc: Scene, pb: Problem, tw: np.ndarray, s: np.ndarray, kappa: np.ndarr
     Returns ``(evaluation, s_next, cdot)``. ``kappa (K, n)`` object curvature at each contact; ``tw (n, 6)``
     the sample's ``LOCAL_WORLD_ALIGNED`` tip twists; ``pb`` the sample's problem (its mask and weights: how
     the fingers take part in the object twist; every contact moves with its relative twist to that object
-    twist, so a finger left out while it slips keeps rolling). With ``prev = (cdot_prev, dt_prev)`` the step is the two-step Adams–Bashforth rule (second
-    order: the fits use decimated samples), else an Euler step.
+    twist, so a finger left out while it slips keeps rolling). With ``prev = (cdot_prev, dt_prev)`` the step is
+    the two-step Adams–Bashforth rule (second order: the fits use decimated samples), else an Euler step.
     """
     ev = evaluate(pb, s, jacobian=False)
     if dt <= 0:
@@ -195,7 +208,7 @@ class _Data:
             if not mk.all() or not np.all(wk == 1.0):
                 pb = pb.weighted(mask=mk[None], weight=wk[None])
             dt = self.t[idx[k + 1]] - self.t[j] if k + 1 < W else 0.0
-            ev, s, cdot = _step(self.sc, pb, self.tw[j], s, kappa, dt, self.sliding, prev)
+            ev, s, cdot = _step(self.sc, pb, self.tw[j], s, kappa, dt, self.sliding, prev)  # pyright: ignore[reportArgumentType]  # dt: a float
             prev = (cdot, dt)
             res[:, k] = ev.residual[:, 0].reshape(K, n * 6)
             V[:, k] = ev.V[:, 0]
@@ -304,7 +317,7 @@ class _Fitter:
 
 
 def _take(ro: _Rollout, k: int) -> _Rollout:
-    return _Rollout(ro.residual[k : k + 1], ro.s[k : k + 1], ro.V[k : k + 1], None)
+    return _Rollout(ro.residual[k : k + 1], ro.s[k : k + 1], ro.V[k : k + 1], None)  # pyright: ignore[reportArgumentType]  # no evs kept
 
 
 def _subset_cost(Hf, gf, cf, keep) -> float:
@@ -376,7 +389,9 @@ def _safe_inv(H: np.ndarray) -> np.ndarray:
     return (Q / lam) @ Q.T
 
 
-def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOptions | None = None, *, s0=None, progress: bool = False) -> ObserverResult:
+def estimate_window(
+    log: FingertipLog, scene: Scene, u0=None, options: WindowOptions | None = None, *, s0=None, progress: bool = False
+) -> ObserverResult:
     """Track the contacts over a fingertip log with the moving-horizon estimator (module docstring).
 
     ``u0 (n, 2)`` chart parameters (rad) or ``s0 (n, 3)`` ray directions: the initial guess (e.g.
@@ -490,7 +505,7 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
         if robust:  # re-weight the window's samples at the fitted contacts (the fit's own rollout at θ)
             win = grid[ga : ge + 1]
             E = ro.residual[0] / np.sqrt(data.weight[win, :1])  # full weight
-            data.weight[win] = _window_weights(E, half_span, opt.robust_scale)[:, None]
+            data.weight[win] = _window_weights(E, half_span, opt.robust_scale)[:, None]  # pyright: ignore[reportArgumentType]  # set when robust
         # causal estimates from this fit's state at grid[ge] up to the next fit (full rate), with the
         # consistency test at these predicted contacts (it sets the masks the next fit uses)
         j0 = grid[ge]
@@ -522,7 +537,8 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
             bad = np.zeros(n, dtype=bool)
             if check:
                 energy = np.sum(data.one[j].z[0] ** 2, axis=-1)
-                bad, stat = classify_fingers(data.t[j], Hf, gf, cf, presence, n_free, sigma2, energy, chi_tab, opt.min_inconsistency)
+                bad, stat = classify_fingers(data.t[j], Hf, gf, cf, presence, n_free, sigma2, energy, chi_tab,  # pyright: ignore[reportArgumentType]  # a stamp
+                                             opt.min_inconsistency)
                 inc = presence.in_contact
                 data.mask[j] = (~bad).astype(float)
                 inc_out[j] = inc
@@ -533,7 +549,7 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
             if (learn_sigma or robust) and dim > 0:  # the consistent fingers' cost at the prediction
                 cost = _subset_cost(Hf, gf, cf, keep)
                 if robust:
-                    data.weight[j] = _robust_weight(cost / (dim * robust_scale2(j)), opt.robust_scale)
+                    data.weight[j] = _robust_weight(cost / (dim * robust_scale2(j)), opt.robust_scale)  # pyright: ignore[reportArgumentType]  # set when robust
                     typical.append(cost / dim)
                 if learn_sigma:
                     est = cost / dim
@@ -573,7 +589,14 @@ def estimate_window(log: FingertipLog, scene: Scene, u0=None, options: WindowOpt
         curvature=K_out,
         chi2=chi_out,
         cycle_time=times,
-        init={**init, "estimator": "moving horizon", "window_samples": Wg, "decimation": dec, "estimated": done, "robust_weight": data.weight.copy()},
+        init={
+            **init,
+            "estimator": "moving horizon",
+            "window_samples": Wg,
+            "decimation": dec,
+            "estimated": done,
+            "robust_weight": data.weight.copy(),
+        },
     )
 
 
@@ -581,7 +604,7 @@ def _advance_prior(prev, gs: int, grid: np.ndarray, opt: WindowOptions, nk: int)
     """Arrival prior at grid position ``gs`` from the last fit: the prior there plus the information of the
     samples that leave the window, carried forward by the kinematics, with process noise."""
     fitter, theta, J, ga, ge, tau = prev
-    n, D = fitter.n, fitter.D
+    n = fitter.n
     rows = (gs - ga) * n * 6
     Jd = J[:rows]
     P = _safe_inv(Jd.T @ Jd / tau + fitter.Lam)

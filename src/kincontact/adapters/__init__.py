@@ -49,12 +49,16 @@ import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence, overload
 
 import numpy as np
 
 from ..errors import InputError, MissingDependencyError, ModelError
 from ..surfaces import Capsule, Ellipsoid, Sphere, Surface, surface_from_dict
+
+if TYPE_CHECKING:  # the backends are imported lazily (__getattr__ below); type checkers see them here
+    from .mujoco_hand import MujocoHand
+    from .pinocchio_hand import PinocchioHand
 
 __all__ = [
     "Coupling",
@@ -297,7 +301,7 @@ def example_robot_data_dir() -> Path:
     files (the PyPI wheel installs them under ``cmeel.prefix/share/example-robot-data``).
     """
     try:
-        import example_robot_data as erd  # the optional loaders package
+        import example_robot_data as erd  # pyright: ignore[reportMissingImports]  # optional loaders; the wheel has only models
 
         d = Path(erd.getModelPath("allegro_hand_description/urdf/allegro_right_hand.urdf"))
         if (d / "allegro_hand_description").is_dir():
@@ -310,13 +314,13 @@ def example_robot_data_dir() -> Path:
         import importlib.metadata as md
 
         dist = md.distribution("example-robot-data")
-        cand = Path(dist.locate_file("cmeel.prefix/share/example-robot-data/robots"))
+        cand = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
         if cand.is_dir():
             return cand
         for f in dist.files or ():
             s = str(f)
             if s.endswith("allegro_right_hand.urdf"):
-                return Path(dist.locate_file(f)).parents[2]
+                return Path(str(dist.locate_file(f))).parents[2]
     except Exception:
         pass
     import sys
@@ -550,7 +554,7 @@ def urdf_joints(root: ET.Element) -> tuple[list[str], list[str], list[Coupling]]
         mim = j.find("mimic")
         if mim is not None:
             couplings.append(
-                Coupling(j.get("name"), mim.get("joint"), _float_attr(mim, "multiplier", 1.0), _float_attr(mim, "offset", 0.0))
+                Coupling(str(j.get("name")), mim.get("joint"), _float_attr(mim, "multiplier", 1.0), _float_attr(mim, "offset", 0.0))
             )
     return scalar, floating, couplings
 
@@ -617,7 +621,9 @@ def mjcf_joints(root: ET.Element) -> tuple[list[str], list[Coupling]]:
             coef = c.get("polycoef", "0 1 0 0 0").split()
             if c.tag == "joint":
                 j1, j2 = c.get("joint1"), c.get("joint2")
-                out = tendon_equality([(j1, 1.0)], [(j2, 1.0)] if j2 else None, coef, ref, f"MJCF equality joint {j1!r}")
+                # MJCF requires joint1 (MuJoCo refuses an equality without it); the name is passed on as read
+                out = tendon_equality([(j1, 1.0)], [(j2, 1.0)] if j2 else None, coef, ref,  # pyright: ignore[reportArgumentType]
+                                      f"MJCF equality joint {j1!r}")
             else:
                 n1, n2 = c.get("tendon1"), c.get("tendon2")
                 if n1 not in tendons or (n2 is not None and n2 not in tendons):
@@ -744,6 +750,7 @@ class EvaluatingHand:
 
     joint_map: "JointMap"
     finger_aliases: dict[str, str] = {}
+    _eval: Callable[..., Any]  # the backend's ``_eval(q, jac)``
 
     def tip_poses(self, q):
         R, p, _ = self._eval(q, False)
@@ -769,9 +776,13 @@ class EvaluatingHand:
                 "(rad or m); the coupling is used and the logged values of these joints are ignored",
                 stacklevel=2,
             )
-        return super().fingertip_log(log, joint_cov=joint_cov, q_cov=q_cov)
+        return super().fingertip_log(log, joint_cov=joint_cov, q_cov=q_cov)  # pyright: ignore[reportAttributeAccessIssue]  # a mixin: next in the MRO is a Hand
 
 
+@overload
+def apply_base(R_base, p_base, R, p, J: None = None) -> tuple[np.ndarray, np.ndarray]: ...
+@overload
+def apply_base(R_base, p_base, R, p, J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
 def apply_base(R_base, p_base, R, p, J=None):
     """Premultiply poses (and Jacobians) by the base pose."""
     R2 = R_base @ R

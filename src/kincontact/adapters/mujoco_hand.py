@@ -247,7 +247,9 @@ class MujocoHand(EvaluatingHand, Hand):
             p = np.array(m.geom_pos[g])
             cands.append((0 if collides else 1, float(np.linalg.norm(p)), kind, dims, quat_wxyz_to_matrix(m.geom_quat[g]), p))
         if not cands:
-            raise ModelError(f"{where}: body of tip {name!r} has no sphere, capsule or ellipsoid geom; give its surface (tips file or surfaces=)")
+            raise ModelError(
+                f"{where}: body of tip {name!r} has no sphere, capsule or ellipsoid geom; give its surface (tips file or surfaces=)"
+            )
         cands.sort(key=lambda c: (c[0], c[1]))
         _, _, kind, dims, R, p = cands[0]
         return kind, dims, R, p
@@ -266,7 +268,7 @@ class MujocoHand(EvaluatingHand, Hand):
         n, m, d = self.n, self.model, self.data
         R = np.empty((len(qf), n, 3, 3))
         p = np.empty((len(qf), n, 3))
-        J = np.empty((len(qf), n, 6, self.nq)) if jac else None
+        J = np.empty((len(qf) if jac else 0, n, 6, self.nq))  # filled only when jac
         jacp = np.zeros((3, m.nv))
         jacr = np.zeros((3, m.nv))
         for k, qa in enumerate(qf):

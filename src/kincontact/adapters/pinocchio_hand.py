@@ -186,7 +186,10 @@ class PinocchioHand(EvaluatingHand, Hand):
             elif jm.nv == 6 and jm.nq == 7:
                 self._frozen.append(name)
             else:
-                raise ModelError(f"{where}: joint {name!r} ({jm.shortname()}) is not supported (only revolute, continuous, prismatic and a floating base)")
+                raise ModelError(
+                    f"{where}: joint {name!r} ({jm.shortname()}) is not supported "
+                    "(only revolute, continuous, prismatic and a floating base)"
+                )
         missing = [n for n in order if n not in self._scalar]
         if src.fmt == "mjcf" and missing:
             raise ModelError(
@@ -219,7 +222,9 @@ class PinocchioHand(EvaluatingHand, Hand):
                 raise InputError(f"tip {s.name!r}: surface must be a kincontact Surface, got {surf!r}")
             if np.abs(R_off - np.eye(3)).max() > 1e-12 or np.abs(p_off).max() > 1e-12:
                 f = m.frames[fid]
-                new = pin.Frame(f"{s.frame}#kincontact_tip", f.parentJoint, fid, f.placement * pin.SE3(R_off, p_off), pin.FrameType.OP_FRAME)
+                new = pin.Frame(
+                    f"{s.frame}#kincontact_tip", f.parentJoint, fid, f.placement * pin.SE3(R_off, p_off), pin.FrameType.OP_FRAME
+                )
                 fid = m.addFrame(new, False)
             frame_ids.append(fid)
             surfs.append(surf)
@@ -250,7 +255,8 @@ class PinocchioHand(EvaluatingHand, Hand):
         mj_scalar = [mm.joint(j).name for j in range(mm.njnt) if int(mm.jnt_type[j]) in (2, 3)]  # slide, hinge
         if sorted(self._scalar) != sorted(mj_scalar):
             raise ModelError(
-                f"{where}: Pinocchio's MJCF importer did not import the same joints as MuJoCo; use the MuJoCo backend (--backend mujoco, backend='mujoco')"
+                f"{where}: Pinocchio's MJCF importer did not import the same joints as "
+                "MuJoCo; use the MuJoCo backend (--backend mujoco, backend='mujoco')"
             )
         md.qpos[:] = mm.qpos0
         for j in range(mm.njnt):
@@ -275,7 +281,8 @@ class PinocchioHand(EvaluatingHand, Hand):
         f = m.frames[fid]
         if self.geom is None:
             raise ModelError(
-                f"{where}: the collision geometry could not be read ({self._geom_error}); give the surface of tip {frame_name!r} in the tips file"
+                f"{where}: the collision geometry could not be read ({self._geom_error}); "
+                f"give the surface of tip {frame_name!r} in the tips file"
             )
         cands = []
         for go in self.geom.geometryObjects:
@@ -285,11 +292,18 @@ class PinocchioHand(EvaluatingHand, Hand):
             if kind is None:
                 continue
             rel = f.placement.inverse() * go.placement
-            direct = go.parentFrame == fid or (0 <= go.parentFrame < m.nframes and m.frames[go.parentFrame].parentFrame == fid and np.allclose(m.frames[go.parentFrame].placement.homogeneous, f.placement.homogeneous))
-            cands.append((0 if direct else 1, float(np.linalg.norm(rel.translation)), kind, dims, np.array(rel.rotation), np.array(rel.translation)))
+            direct = go.parentFrame == fid or (
+                0 <= go.parentFrame < m.nframes
+                and m.frames[go.parentFrame].parentFrame == fid
+                and np.allclose(m.frames[go.parentFrame].placement.homogeneous, f.placement.homogeneous)
+            )
+            cands.append(
+                (0 if direct else 1, float(np.linalg.norm(rel.translation)), kind, dims, np.array(rel.rotation), np.array(rel.translation))
+            )
         if not cands:
             raise ModelError(
-                f"{where}: frame {frame_name!r} has no sphere, capsule or ellipsoid collision geometry; give its surface (tips file or surfaces=)"
+                f"{where}: frame {frame_name!r} has no sphere, capsule or ellipsoid "
+                "collision geometry; give its surface (tips file or surfaces=)"
             )
         cands.sort(key=lambda c: (c[0], c[1]))
         _, _, kind, dims, R, p = cands[0]
@@ -316,7 +330,7 @@ class PinocchioHand(EvaluatingHand, Hand):
         n = self.n
         R = np.empty((len(qf), n, 3, 3))
         p = np.empty((len(qf), n, 3))
-        J = np.empty((len(qf), n, 6, self.nq)) if jac else None
+        J = np.empty((len(qf) if jac else 0, n, 6, self.nq))  # filled only when jac
         cols = [iv for (_iq, iv, _nq) in self._idx]
         m, d = self.model, self.data
         for k, qa in enumerate(qf):
