@@ -91,7 +91,8 @@ def main(argv=None):
             )
         if m == 1000:
             print(
-                f"{m:>5} {'least_squares dense':<34} {'skipped':>12}  (15006 unknowns: one finite-difference Jacobian alone takes 15006 residual evaluations)"
+                f"{m:>5} {'least_squares dense':<34} {'skipped':>12}  (15006 unknowns: "
+                "one finite-difference Jacobian alone takes 15006 residual evaluations)"
             )
     print("\nspeed-up: time of the fastest least_squares variant in this run divided by the solver's time")
     if args.json:
