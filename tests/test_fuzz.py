@@ -372,8 +372,7 @@ def _api_calls(log, sc):
 
 #: bad calls that still raise another error class, in code other engineers own (issue 9, item 6)
 KNOWN_ELSEWHERE = {
-    ("identify", 0), ("identify", 2), ("observe", 0), ("observe", 1), ("estimate_window", 0), ("estimate_window", 1),
-    ("Observer", 0), ("solvability", 0), ("synthetic_log", 0), ("synthetic_log", 1), ("synthetic_log", 2),
+    ("identify", 0), ("identify", 2), ("solvability", 0), ("synthetic_log", 0), ("synthetic_log", 1), ("synthetic_log", 2),
 }  # fmt: skip
 
 

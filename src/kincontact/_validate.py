@@ -235,7 +235,7 @@ def check_log_and_scene(log, scene, where: str) -> None:
     if not isinstance(log, FingertipLog) or not isinstance(scene, Scene):
         raise InputError(f"{where}: expected a FingertipLog and a Scene, got {type(log).__name__} and {type(scene).__name__}")
     if log.n != scene.n:
-        raise InputError(f"{where}: the log has {log.n} fingers, the scene {scene.n}")
+        raise InputError(f"{where}: finger count mismatch: the log has {log.n} fingers, the scene {scene.n}")
 
 
 def check_instance(value, cls: type, name: str):

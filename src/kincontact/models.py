@@ -19,7 +19,6 @@ when the tips file names the model. The tips file (TOML) is documented in ``docs
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 from .errors import InputError, KinContactError, ModelError
@@ -83,15 +82,15 @@ def read_tips(tips, resolve_model: bool = True) -> dict:
 
     base = None
     if isinstance(tips, (str, Path)):
+        from .io import read_toml
+
         path = Path(tips)
-        if not path.is_file():
+        if not path.exists():
             raise InputError(f"tips file (--tips, tips=) {str(path)!r} does not exist")
-        try:
-            data = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"tips file {str(path)!r}: not valid TOML ({exc})") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise InputError(f"tips file {str(path)!r} cannot be read: {exc}") from None
+        try:  # the checked reader: regular files of bounded size only, any parse failure as one line
+            data = read_toml(path)
+        except InputError as exc:
+            raise InputError(f"tips file (--tips, tips=): {exc}") from None
         base = path.parent
         where = f"tips file {str(path)!r}"
     elif isinstance(tips, dict):

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from ._linalg import EYE2, EYE3, cross
-from ._validate import as_array, check_options, check_rotations
+from ._validate import as_array, check_instance, check_log_and_scene, check_options, check_rotations
 from .contact import ContactType, relative_curvature_pinv
 from .errors import InputError
 from .logs import FingertipLog
@@ -139,8 +139,8 @@ class Observer:
     """
 
     def __init__(self, scene: Scene, u0=None, *, s0=None, options: ObserverOptions | None = None, P0=None):
-        self.scene = scene
-        self.options = opt = options or ObserverOptions()
+        self.scene = scene = check_instance(scene, Scene, "Observer: scene")
+        self.options = opt = ObserverOptions() if options is None else check_instance(options, ObserverOptions, "Observer: options")
         n = scene.n
         if s0 is None:
             if u0 is None:
@@ -491,9 +491,8 @@ def observe(
 
     The streaming :meth:`Observer.update` called on the same samples gives the same numbers.
     """
-    options = options or ObserverOptions()
-    if log.n != scene.n:
-        raise InputError(f"finger count mismatch: the log has {log.n} fingers, the scene {scene.n}")
+    check_log_and_scene(log, scene, "observe")
+    options = ObserverOptions() if options is None else check_instance(options, ObserverOptions, "observe: options")
     P0 = None
     if u0 is None:
         u0, P0, init = cold_start(log, scene, options.init_window, options.prior_std)

@@ -47,14 +47,12 @@ def load_result(path: str | Path) -> dict[str, np.ndarray]:
     layout names that is present must match them. Raises :class:`~kincontact.errors.InputError` for a
     missing file, a file that is not a result, or inconsistent shapes.
     """
+    from .io import read_npz
+
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise InputError(f"{p}: no such file (expected a RESULT.npz of kincontact observe)")
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            a = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{p}: not a readable .npz file ({' '.join(str(exc).split())})") from None
+    a = read_npz(p)  # the checked reader: regular files of bounded size, any failure as one line
     missing = [k for k in REQUIRED if k not in a]
     if missing:
         raise InputError(f"{p}: not a result file, missing {', '.join(missing)} (has {', '.join(sorted(a)) or 'nothing'})")

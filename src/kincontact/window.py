@@ -38,7 +38,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from ._linalg import EYE3, cross, normalize
-from ._validate import check_options
+from ._validate import check_instance, check_log_and_scene, check_options
 from .contact import ContactType, rolling_rates
 from .errors import InputError
 from .logs import FingertipLog
@@ -404,9 +404,8 @@ def estimate_window(
     over the fingers; 1 = full weight). ``cycle_time`` holds the wall-clock time per sample (each fit's time spread over the samples
     since the previous one).
     """
-    opt = options or WindowOptions()
-    if log.n != scene.n:
-        raise InputError(f"finger count mismatch: the log has {log.n} fingers, the scene {scene.n}")
+    check_log_and_scene(log, scene, "estimate_window")
+    opt = WindowOptions() if options is None else check_instance(options, WindowOptions, "estimate_window: options")
     n, m = scene.n, log.m
     init = {"how": "the given initial guess"}
     P0 = np.eye(2 * n) * opt.prior_std**2
