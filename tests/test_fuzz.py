@@ -347,6 +347,9 @@ def _api_calls(log, sc):
             lambda: kc.ObserverOptions(estimate_curvature="yes"),
         ],
         "observe": [lambda: kc.observe(log, None), lambda: kc.observe(None, sc)],
+        "estimate_joint_log": [lambda: kc.estimate_joint_log(None, None), lambda: kc.estimate_joint_log(kc.load_hand("dlr_hand_ii"), log)],
+        "PipelineOptions": [lambda: kc.PipelineOptions(joint_noise=-1.0), lambda: kc.PipelineOptions(cutoff="a")],
+        "estimate_joint_noise": [lambda: kc.estimate_joint_noise(1, 2, 3, derived=False)],
         "estimate_window": [lambda: kc.estimate_window(log, None), lambda: kc.estimate_window(log, sc, options="a")],
         "WindowOptions": [
             lambda: kc.WindowOptions(window="abc"),
@@ -385,7 +388,7 @@ def test_public_api_raises_the_package_error_class_for_bad_arguments(base):
         for n in kc.__all__
         if callable(getattr(kc, n)) and not (inspect.isclass(getattr(kc, n)) and issubclass(getattr(kc, n), Exception))
     }
-    assert public - set(calls) - {"Estimate", "ObserverResult", "IdentificationResult", "Status", "Landscape", "Surface"} == set()
+    assert public - set(calls) - {"Estimate", "ObserverResult", "IdentificationResult", "Status", "Landscape", "Surface", "JointNoise"} == set()
     wrong = []
     for name, fns in calls.items():
         for k, fn in enumerate(fns):

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ._validate import check_instance, check_options
 from .errors import InputError
 from .hands import Hand
 from .logs import FingertipLog, JointLog
@@ -39,6 +40,9 @@ class PipelineOptions:
     cutoff: float | None = None
     """Low-pass cutoff (Hz) for velocities derived from the angles; None: central differences."""
 
+    def __post_init__(self):
+        check_options(self)
+
 
 def joint_fingertip_log(hand: Hand, log: JointLog, options: PipelineOptions | None = None) -> tuple[FingertipLog, JointNoise]:
     """The fingertip log of a joint log with its twist covariance, and the noise model used.
@@ -49,7 +53,9 @@ def joint_fingertip_log(hand: Hand, log: JointLog, options: PipelineOptions | No
     """
     from .io import joint_velocities
 
-    opt = options or PipelineOptions()
+    check_instance(hand, Hand, "hand")
+    check_instance(log, JointLog, "joint log")
+    opt = PipelineOptions() if options is None else check_instance(options, PipelineOptions, "options")
     for name in ("joint_noise", "velocity_noise", "cutoff"):
         v = getattr(opt, name)
         if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v) and 0 < v < 1e3):
