@@ -388,7 +388,10 @@ def test_public_api_raises_the_package_error_class_for_bad_arguments(base):
         for n in kc.__all__
         if callable(getattr(kc, n)) and not (inspect.isclass(getattr(kc, n)) and issubclass(getattr(kc, n), Exception))
     }
-    assert public - set(calls) - {"Estimate", "ObserverResult", "IdentificationResult", "Status", "Landscape", "Surface", "JointNoise"} == set()
+    assert (
+        public - set(calls) - {"Estimate", "ObserverResult", "IdentificationResult", "Status", "Landscape", "Surface", "JointNoise"}
+        == set()
+    )
     wrong = []
     for name, fns in calls.items():
         for k, fn in enumerate(fns):
