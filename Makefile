@@ -1,10 +1,13 @@
 # Convenience wrappers around tasks.py (which needs only Python 3.11 and pip).
 PY ?= python3
 
-.PHONY: demo test bench clean
+.PHONY: demo lint test bench clean
 
 demo:
 	$(PY) tasks.py demo
+
+lint:
+	$(PY) tasks.py lint
 
 test:
 	$(PY) tasks.py test
