@@ -503,7 +503,7 @@ def observe(
     if progress:
         from tqdm import tqdm
 
-        it = tqdm(it, desc="observer", unit="sample", leave=False)
+        it = tqdm(it, desc="observer", unit="sample", leave=False, disable=None)  # none when stderr is not a terminal
     V = log.twists
     estimates, times = [], []
     for j in it:

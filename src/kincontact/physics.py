@@ -803,7 +803,8 @@ def simulate_allegro(
         try:
             from tqdm import tqdm
 
-            it = tqdm(it, desc=f"MuJoCo Allegro + {object}", unit="step", mininterval=0.5)
+            # disable=None: no bar when stderr is not a terminal
+            it = tqdm(it, desc=f"MuJoCo Allegro + {object}", unit="step", mininterval=0.5, disable=None)
         except ImportError:
             pass
     for k in it:

@@ -673,7 +673,8 @@ def simulate_grasp(
     from tqdm.auto import tqdm
 
     record(0.0)
-    bar = tqdm(total=m - 1, desc="simulate_grasp", unit="sample", disable=not progress, leave=False)
+    # disable=None: no bar when stderr is not a terminal
+    bar = tqdm(total=m - 1, desc="simulate_grasp", unit="sample", disable=None if progress else True, leave=False)
     try:
         for k in range(1, m):
             for j in range(substeps):

@@ -482,7 +482,7 @@ def estimate_window(
     if progress:
         from tqdm import tqdm
 
-        it = tqdm(ends, desc="window estimator", unit="fit", leave=False)
+        it = tqdm(ends, desc="window estimator", unit="fit", leave=False, disable=None)  # none when stderr is not a terminal
     theta = np.zeros(D)
     prev = None  # (fitter, θ, J, grid start, grid end, information divisor τ) of the last fit
     for f, ge in enumerate(it):
