@@ -53,7 +53,7 @@ except ModuleNotFoundError as _exc:  # pragma: no cover - exercised only on inst
         raise
     _HAVE_KERNELS, _KERNEL_IMPORT_ERROR = False, str(_exc)
 
-__all__ = ["Problem", "Evaluation", "evaluate", "retract", "whitening", "relative_twists", "RANK_RTOL", "COV_FLOOR"]
+__all__ = ["Problem", "Evaluation", "evaluate", "retract", "whitening", "relative_twists", "pinv_sym", "RANK_RTOL", "COV_FLOOR"]
 
 #: eigenvalues of the object-twist normal matrix below this fraction of the largest are treated as null
 RANK_RTOL = 1e-11
@@ -239,6 +239,10 @@ def _pinv_sym(H: np.ndarray, rtol: float = RANK_RTOL) -> tuple[np.ndarray, np.nd
         Hp, rank = pinv_sym_kernel(np.ascontiguousarray(H.reshape((-1, k, k))), float(rtol))
         return Hp.reshape(H.shape), rank.reshape(lead)
     return _pinv_sym_numpy(H, rtol)
+
+
+pinv_sym = _pinv_sym
+"""Public name of :func:`_pinv_sym` (the consistency tests of :mod:`kincontact.presence` use it)."""
 
 
 def _pinv_sym_numpy(H: np.ndarray, rtol: float) -> tuple[np.ndarray, np.ndarray]:

@@ -22,7 +22,9 @@ from collections import deque
 import numpy as np
 from scipy.stats import chi2
 
-__all__ = ["Presence", "join_statistics", "leave_one_out", "classify_fingers", "pinv_sym"]
+from .measure import pinv_sym
+
+__all__ = ["Presence", "join_statistics", "leave_one_out", "classify_fingers"]
 
 
 class Presence:
@@ -68,16 +70,6 @@ class Presence:
         out = np.array([K[i] > 0 and S[i] > self._threshold(int(K[i])) and A[i] > self.rho * Eg[i] for i in range(self.n)])
         self.in_contact = ~out
         return self.in_contact.copy()
-
-
-def pinv_sym(H: np.ndarray, rtol: float = 1e-11) -> tuple[np.ndarray, np.ndarray]:
-    """Pseudo-inverse of symmetric PSD matrices ``(..., k, k)`` and their numerical ranks (eigenvalues at
-    most ``rtol`` times the largest are dropped)."""
-    lam, Q = np.linalg.eigh(0.5 * (H + np.swapaxes(H, -1, -2)))
-    tol = rtol * np.maximum(lam[..., -1:], np.finfo(float).tiny)
-    keep = lam > tol
-    inv = np.where(keep, 1.0 / np.where(keep, lam, 1.0), 0.0)
-    return np.einsum("...ik,...k,...jk->...ij", Q, inv, Q), keep.sum(axis=-1)
 
 
 def _cost_rank(H: np.ndarray, g: np.ndarray, c: float, rtol: float = 1e-11) -> tuple[float, int]:

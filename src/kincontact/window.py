@@ -42,9 +42,9 @@ from ._validate import check_instance, check_log_and_scene, check_options
 from .contact import ContactType, rolling_rates
 from .errors import InputError
 from .logs import FingertipLog
-from .measure import Problem, evaluate, relative_twists, retract
+from .measure import Problem, evaluate, pinv_sym, relative_twists, retract
 from .observer import ObserverResult
-from .presence import Presence, classify_fingers, pinv_sym
+from .presence import Presence, classify_fingers
 from .scene import Scene
 from .start import cold_start
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
