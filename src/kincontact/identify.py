@@ -41,7 +41,6 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
-
 from scipy.stats import chi2
 
 from ._validate import check_options
@@ -135,7 +134,12 @@ class IdentifyOptions:
     probability (module docstring)."""
 
     def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
-        check_options(self, nonnegative=("step_tol", "cost_tol", "grad_tol", "zero_cost_rtol", "null_rtol", "alt_cost_rtol", "alt_min_distance"), probability=("misfit_false_alarm", "motion_false_alarm"), from_zero=("seed", "n_refine"))
+        check_options(
+            self,
+            nonnegative=("step_tol", "cost_tol", "grad_tol", "zero_cost_rtol", "null_rtol", "alt_cost_rtol", "alt_min_distance"),
+            probability=("misfit_false_alarm", "motion_false_alarm"),
+            from_zero=("seed", "n_refine"),
+        )
 
 
 @dataclass(frozen=True)
@@ -254,7 +258,8 @@ class IdentificationResult:
             f"cost: {self.cost:.3e} ({self.report.fit_ratio:.3g} × the noise's, noise {self.report.noise_source})   "
             f"samples: {self.contact_point_world.shape[0]}   "
             f"constraints/sample: {self.report.constraints_per_sample}   rank: {self.report.total_rank}/{2 * len(self.finger_names)}",
-            f"{'finger':>16} {'lon[deg]':>9} {'colat[deg]':>10} {'x_tip[mm]':>9} {'y_tip[mm]':>9} {'z_tip[mm]':>9} {'std[mm]':>8} identifiable",
+            f"{'finger':>16} {'lon[deg]':>9} {'colat[deg]':>10} {'x_tip[mm]':>9} "
+            f"{'y_tip[mm]':>9} {'z_tip[mm]':>9} {'std[mm]':>8} identifiable",
         ]
         for i, name in enumerate(self.finger_names):
             p = self.contact_point_tip[i] * 1e3
@@ -313,11 +318,15 @@ def levenberg_marquardt(problem: Problem, s0: np.ndarray, options: IdentifyOptio
         st = st * shrink[:, None, None]
         s_try = retract(s[idx], st)
         sub = evaluate(problem, s_try)
-        pred = -(np.einsum("gi,gi->g", st.reshape(len(idx), -1), Jte[idx]) * 2 + np.einsum("gi,gij,gj->g", st.reshape(len(idx), -1), A, st.reshape(len(idx), -1)))
+        pred = -(
+            np.einsum("gi,gi->g", st.reshape(len(idx), -1), Jte[idx]) * 2
+            + np.einsum("gi,gij,gj->g", st.reshape(len(idx), -1), A, st.reshape(len(idx), -1))
+        )
         gain = (cost[idx] - sub.cost) / np.maximum(pred, 1e-300)
         # accept a decrease, or (at round-off level of the cost) a step that shrinks the gradient
         flat = sub.cost <= cost[idx] * (1 + 64 * np.finfo(float).eps)
-        ok = (sub.cost < cost[idx]) | (flat & (np.linalg.norm(sub.Jte, axis=1) < 0.5 * np.linalg.norm(Jte[idx], axis=1)))
+        # sub.Jte: evaluated with the Jacobian
+        ok = (sub.cost < cost[idx]) | (flat & (np.linalg.norm(sub.Jte, axis=1) < 0.5 * np.linalg.norm(Jte[idx], axis=1)))  # pyright: ignore[reportArgumentType, reportCallIssue]
         iters[idx] += 1
         for k, g in enumerate(idx):
             if ok[k]:

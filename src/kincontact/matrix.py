@@ -3,7 +3,8 @@
 Each *cell* (:class:`Cell`) is a family of runs: one MuJoCo scene (:func:`kincontact.physics.simulate_allegro`:
 object, drive, log rate, which fingers touch when) simulated per seed, and one way of logging it (joint-angle
 noise, velocities). The matrix varies each factor around a base case (Allegro, sphere r = 35 mm, the follow
-drive turning the object about a point halfway to the thumb's contact (:data:`PIVOT`), 200 Hz, no noise, qd = central differences of q, all four tips touching) and adds hard combinations
+drive turning the object about a point halfway to the thumb's contact (:data:`PIVOT`), 200 Hz, no noise, qd = central differences of q, all
+four tips touching) and adds hard combinations
 (:func:`default_cells`). Seeds 0-4 are for choosing settings, seeds 5-9 are held out (:data:`TUNING_SEEDS`,
 :data:`HELD_OUT_SEEDS`); the table reports them apart.
 
@@ -53,6 +54,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -153,7 +155,11 @@ def default_cells() -> list[Cell]:
     c += [Cell(f"noise {nz:g}", noise=nz) for nz in (1e-4, 5e-4, 1e-3, 2e-3)]
     c += [Cell("noise 1e-3 + qd absent", noise=1e-3, qd="none")]
     c += [Cell("sphere r25", size=(0.025,)), Cell("sphere r45", size=(0.045,))]
-    c += [Cell("box faces", object="box"), Cell("box edge", object="box", size=EDGE_BOX), Cell("box edge + noise 1e-3", object="box", size=EDGE_BOX, noise=1e-3)]
+    c += [
+        Cell("box faces", object="box"),
+        Cell("box edge", object="box", size=EDGE_BOX),
+        Cell("box edge + noise 1e-3", object="box", size=EDGE_BOX, noise=1e-3),
+    ]
     c += [Cell("cylinder", object="cylinder"), Cell("ellipsoid", object="ellipsoid")]
     c += [Cell("fast rolling", drive="fast"), Cell("fast + noise 1e-3 + qd absent", drive="fast", noise=1e-3, qd="none")]
     c += [Cell("40 Hz", rate=40.0), Cell("40 Hz + noise 1e-3", rate=40.0, noise=1e-3)]
@@ -162,13 +168,21 @@ def default_cells() -> list[Cell]:
     c += [Cell("lift-off 3-30 mm/s", fingers="liftoff"), Cell("lift-off + noise 1e-3", fingers="liftoff", noise=1e-3)]
     c += [Cell("lift-off 1 mm/s", fingers="liftoff", lift_speed=1e-3)]
     c += [Cell("late touch", fingers="late")]
-    c += [Cell("fast + never touches", drive="fast", fingers="never"), Cell("fast + never + noise 1e-3 + qd absent", drive="fast", fingers="never", noise=1e-3, qd="none")]
+    c += [
+        Cell("fast + never touches", drive="fast", fingers="never"),
+        Cell("fast + never + noise 1e-3 + qd absent", drive="fast", fingers="never", noise=1e-3, qd="none"),
+    ]
     return c
 
 
 def quick_cells() -> list[Cell]:
     """A few cells for iterating (``--quick``)."""
-    return [Cell("base"), Cell("noise 1e-3 + qd absent", noise=1e-3, qd="none"), Cell("never touches", fingers="never"), Cell("lift-off 3-30 mm/s", fingers="liftoff")]
+    return [
+        Cell("base"),
+        Cell("noise 1e-3 + qd absent", noise=1e-3, qd="none"),
+        Cell("never touches", fingers="never"),
+        Cell("lift-off 3-30 mm/s", fingers="liftoff"),
+    ]
 
 
 def finger_events(cell: Cell, seed: int) -> tuple[dict, dict]:
@@ -184,7 +198,13 @@ def finger_events(cell: Cell, seed: int) -> tuple[dict, dict]:
         t1 = float(rng.uniform(1.0, 1.5))
         up = min(0.4, 0.008 / v)  # lift for at most 0.4 s or 8 mm, hold 0.3 s, return: back by t1 + 1.1 s
         h = v * up
-        return {2: [(t1, 0.0), (t1 + up, h), (t1 + up + 0.3, h), (t1 + 2 * up + 0.3, 0.0)]}, {"finger": 2, "kind": "liftoff", "speed": v, "height": h, "t": t1}
+        return {2: [(t1, 0.0), (t1 + up, h), (t1 + up + 0.3, h), (t1 + 2 * up + 0.3, 0.0)]}, {
+            "finger": 2,
+            "kind": "liftoff",
+            "speed": v,
+            "height": h,
+            "t": t1,
+        }
     if cell.fingers == "late":
         t1 = float(rng.uniform(1.0, 1.8))
         return {0: [(t1, 0.010), (t1 + 1.0, 0.0)]}, {"finger": 0, "kind": "late", "t": t1}
@@ -198,14 +218,16 @@ def simulate_cell(cell: Cell, seed: int, duration: float = 5.0):
 
     if cell.hand != "allegro":
         raise InputError(f"hand: only 'allegro' is simulated, got {cell.hand!r}")
-    kw = dict(FAST_DRIVE) if cell.drive == "fast" else {}
+    kw: dict[str, Any] = dict(FAST_DRIVE) if cell.drive == "fast" else {}
     kw["pivot"] = PIVOT
     if cell.drive not in ("follow", "fast"):
         raise InputError(f"drive: expected follow or fast, got {cell.drive!r}")
     if cell.size is not None:
         kw["size"] = cell.size
     gaps, events = finger_events(cell, seed)
-    log, truth = simulate_allegro(cell.object, duration=duration + 1.0, seed=seed, progress=False, rate=cell.rate, finger_gap=gaps or None, **kw)
+    log, truth = simulate_allegro(
+        cell.object, duration=duration + 1.0, seed=seed, progress=False, rate=cell.rate, finger_gap=gaps or None, **kw
+    )
     truth["events"] = events
     return log, truth
 
@@ -313,7 +335,12 @@ def detection_metrics(t, truth_in, reported_in, settle: float = SETTLE) -> dict:
     tr = _debounced(t, truth_in, MIN_EPISODE)
     rep = np.asarray(reported_in, bool)
     after = t >= t[0] + settle
-    out = {"never": not bool(tr[after].any()), "out_frac": float(np.mean(~rep[after])) if after.any() else float("nan"), "liftoff": [], "regain": []}
+    out = {
+        "never": not bool(tr[after].any()),
+        "out_frac": float(np.mean(~rep[after])) if after.any() else float("nan"),
+        "liftoff": [],
+        "regain": [],
+    }
     judged = after & tr
     judged_out = after & ~tr
     for a, b, v in _episodes(tr):
@@ -543,9 +570,15 @@ def _mark(ok: bool) -> str:
 def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
     """The matrix as a text table: one row per cell (``summaries[cell.name]``), each figure followed by ✗
     where it misses its target; then the misses with by how much."""
-    head = (f"{'cell':36s} {'runs':>4s} {'median':>7s} {'p90':>6s} {'fixed':>6s} {'facing':>6s} {'cover':>6s} {'c.wrong':>7s} "
-            f"{'n/a':>5s} {'never':>6s} {'lift-off ms':>13s} {'contact ms':>13s} {'f.alarm':>7s} {'out':>5s} {'roll':>5s} {'ω max':>5s} {'glitch':>6s} {'s/s':>5s}")
-    unit = f"{'':36s} {'':>4s} {'mm':>7s} {'mm':>6s} {'mm':>6s} {'mm':>6s} {'%':>6s} {'%':>7s} {'%':>5s} {'%out':>6s} {'med / max':>13s} {'med / max':>13s} {'%':>7s} {'%seen':>5s} {'mm':>5s} {'rad/s':>5s} {'runs':>6s} {'':>5s}"
+    head = (
+        f"{'cell':36s} {'runs':>4s} {'median':>7s} {'p90':>6s} {'fixed':>6s} {'facing':>6s} {'cover':>6s} {'c.wrong':>7s} "
+        f"{'n/a':>5s} {'never':>6s} {'lift-off ms':>13s} {'contact ms':>13s} "
+        f"{'f.alarm':>7s} {'out':>5s} {'roll':>5s} {'ω max':>5s} {'glitch':>6s} {'s/s':>5s}"
+    )
+    unit = (
+        f"{'':36s} {'':>4s} {'mm':>7s} {'mm':>6s} {'mm':>6s} {'mm':>6s} {'%':>6s} {'%':>7s} {'%':>5s} {'%out':>6s} "
+        f"{'med / max':>13s} {'med / max':>13s} {'%':>7s} {'%seen':>5s} {'mm':>5s} {'rad/s':>5s} {'runs':>6s} {'':>5s}"
+    )
     lines = [title, head, unit]
     notes = []
     for c in cells:
@@ -557,7 +590,11 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
         med = s["median_mm"]
         ok_med = np.isfinite(med) and med <= t["median_mm"] and med < s["ref_fixed_mm"] and med < s["ref_facing_mm"]
         cv, cw, fa = s["coverage"], s["confident_wrong"], s["false_alarm"]
-        never = "" if s["never_out"] is None else f"{100 * s['never_out']:5.1f}" + _mark("never_out" not in t or s["never_out"] >= t["never_out"])
+        never = (
+            ""
+            if s["never_out"] is None
+            else f"{100 * s['never_out']:5.1f}" + _mark("never_out" not in t or s["never_out"] >= t["never_out"])
+        )
 
         speed = s["estimator_seconds"] / max(s["log_seconds"], 1e-9)
         out_seen = "" if s.get("out_seen") is None else f"{100 * s['out_seen']:5.1f}"
@@ -565,7 +602,8 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
             f"{c.name:36s} {s['runs']:4d} {med:6.2f}{_mark(ok_med)} {s['p90_mm']:6.2f} {s['ref_fixed_mm']:6.2f} {s['ref_facing_mm']:6.2f} "
             f"{100 * cv:5.1f}{_mark(t['coverage'][0] <= cv <= t['coverage'][1])} {100 * cw:6.1f}{_mark(cw <= t['confident_wrong'])} "
             f"{100 * s['no_estimate']:5.1f} {never:>6s} {_delay(s, t, 'liftoff_s'):>13s} {_delay(s, t, 'regain_s'):>13s} "
-            f"{100 * fa:6.1f}{_mark(fa <= t['false_alarm'])} {out_seen:>5s} {s['roll_mm']:5.1f} {s['omega_max']:5.2f} {s['scene_glitches']:6d} {speed:5.1f}"
+            f"{100 * fa:6.1f}{_mark(fa <= t['false_alarm'])} {out_seen:>5s} "
+            f"{s['roll_mm']:5.1f} {s['omega_max']:5.2f} {s['scene_glitches']:6d} {speed:5.1f}"
         )
         for m in s["misses"]:
             notes.append(f"  {c.name}: {m}")
@@ -577,9 +615,12 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
             "(the run's mean true point; the tip point facing the grasp centre); cover: true point inside the reported 95 % region; "
             f"c.wrong: error > {CONF_ERROR * 1e3:g} mm and > {CONF_SIGMAS:g} reported std; n/a: in-contact samples without an estimate; "
             f"never: a never-touching finger's samples reported out; lift-off / contact: detection delays (held {HOLD * 1e3:.0f} ms); "
-            "f.alarm: in-contact samples reported out; out: truly out-of-contact samples (any finger, after the first 0.1 s of each lift-off) "
-            "reported out (no target; a contact claimed that is not there); roll: median span of the true contact over the tip per 1.5 s; ω max: the object's peak "
-            f"angular speed; glitch: runs whose scene lost a contact it should keep (in contact < {100 * GLITCH_CONTACT:.0f} %) or spun the object "
+            "f.alarm: in-contact samples reported out; out: truly out-of-contact "
+            "samples (any finger, after the first 0.1 s of each lift-off) "
+            "reported out (no target; a contact claimed that is not there); roll: median "
+            "span of the true contact over the tip per 1.5 s; ω max: the object's peak "
+            "angular speed; glitch: runs whose scene lost a contact it should "
+            f"keep (in contact < {100 * GLITCH_CONTACT:.0f} %) or spun the object "
             f"(> {GLITCH_OMEGA:g} rad/s), counted, not left out; s/s: estimator seconds per second of log (machine-load dependent). "
             f"Contact presence from result.{'/'.join(src) or '?'}. "
             "✗: misses its target (median: <= 1 / 2 / 3 mm at noise 0 / <= 1e-3 / 2e-3 rad and below both references; coverage 85-99 %; "
@@ -631,7 +672,11 @@ def _plot_worst(cell: Cell, runs: list[dict], out: Path) -> Path:
 def _badness(s: dict) -> float:
     """How badly a cell misses (for choosing which to plot): median over its target, plus the confidently
     wrong fraction."""
-    return float(np.nan_to_num(s.get("median_mm", np.nan), nan=1e3)) + 100 * float(np.nan_to_num(s.get("confident_wrong", 0.0))) + 10 * len(s.get("misses", []))
+    return (
+        float(np.nan_to_num(s.get("median_mm", np.nan), nan=1e3))
+        + 100 * float(np.nan_to_num(s.get("confident_wrong", 0.0)))
+        + 10 * len(s.get("misses", []))
+    )
 
 
 def _jsonable(x):
@@ -686,13 +731,44 @@ def run_matrix(out_dir, cells: list[Cell] | None = None, seeds=TUNING_SEEDS + HE
             summ = {c.name: summarize(c, [r for r in records if r["cell"] == c.name and r["seed"] in ss]) for c in cells}
             summaries[split] = summ
             state = "" if final else f" [partial: {len(records)} of {sum(len(g) for g, _ in tasks)} runs, seeds with runs {done}]"
-            texts.append(format_table(cells, summ, f"== {split} seeds {ss} ({duration:g} s of log per run, method {method}, default settings, no noise hint){state} =="))
+            texts.append(
+                format_table(
+                    cells,
+                    summ,
+                    f"== {split} seeds {ss} ({duration:g} s of log per run, method {method}, default settings, no noise hint){state} ==",
+                )
+            )
         text = "\n\n".join(texts)
         (out / "matrix.txt").write_text(text + "\n")
-        keys = ("cell", "seed", "median_mm", "roll_mm", "omega_max", "scene_glitch", "slip_p90", "contact_frac", "sim_seconds", "estimator_seconds", "samples", "in_contact_source", "events", "detection", "noise_model")
+        keys = (
+            "cell",
+            "seed",
+            "median_mm",
+            "roll_mm",
+            "omega_max",
+            "scene_glitch",
+            "slip_p90",
+            "contact_frac",
+            "sim_seconds",
+            "estimator_seconds",
+            "samples",
+            "in_contact_source",
+            "events",
+            "detection",
+            "noise_model",
+        )
         per_run = [{k: v for k, v in r.items() if k in keys} for r in records]
-        doc = {"cells": [asdict(c) for c in cells], "seeds": seeds, "duration": duration, "method": method, "settle": SETTLE, "complete": final,
-               "summaries": summaries, "runs": per_run, "wall_seconds": time.perf_counter() - t0}
+        doc = {
+            "cells": [asdict(c) for c in cells],
+            "seeds": seeds,
+            "duration": duration,
+            "method": method,
+            "settle": SETTLE,
+            "complete": final,
+            "summaries": summaries,
+            "runs": per_run,
+            "wall_seconds": time.perf_counter() - t0,
+        }
         (out / "matrix.json").write_text(json.dumps(_jsonable(doc), indent=1) + "\n")
         return text
 

@@ -85,6 +85,7 @@ from __future__ import annotations
 import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -122,17 +123,29 @@ ALLEGRO_GRASP = np.array(
 )
 ALLEGRO_OBJECT_POS = np.array([0.1321, 0.0002, 0.0015])
 #: scene options of the follow drive (``simulate_allegro(drive="follow")``)
-FOLLOW_DRIVE_SCENE = dict(weld_timeconst=0.01, weld_torquescale=1.0, grip_force=(3.0, 3.0, 3.0, 9.0), kp=3.0, kv=0.1, friction=3.0, torsion=0.005, rolling=1e-5, box_half=(0.045, 0.045, 0.026))
+FOLLOW_DRIVE_SCENE = dict(
+    weld_timeconst=0.01,
+    weld_torquescale=1.0,
+    grip_force=(3.0, 3.0, 3.0, 9.0),
+    kp=3.0,
+    kv=0.1,
+    friction=3.0,
+    torsion=0.005,
+    rolling=1e-5,
+    box_half=(0.045, 0.045, 0.026),
+)
 #: motion defaults of the follow drive per object: rotation amplitudes (rad) about e1 / e2 of the figure eight, and
 #: translation amplitudes (m) along e1, e2 and the grasp axis (the box rolls more per radian: smaller angles)
-FOLLOW_DRIVE_MOTION = dict(
+FOLLOW_DRIVE_MOTION: dict[str, dict[str, Any]] = dict(
     sphere=dict(amplitude=(0.15, 0.35), shift=(0.002, 0.003, 0.0015)),
     box=dict(amplitude=(0.12, 0.28), shift=(0.002, 0.003, 0.0015)),
     cylinder=dict(amplitude=(0.15, 0.35), shift=(0.002, 0.003, 0.0015)),
     ellipsoid=dict(amplitude=(0.15, 0.35), shift=(0.002, 0.003, 0.0015)),
 )
 #: scene options of the hand-driven motion (``simulate_allegro(drive="hand")``)
-HAND_DRIVE_SCENE = dict(weld_timeconst=0.02, weld_torquescale=0.0, grip_force=(3.0, 3.0, 3.0, 9.0), kp=3.0, kv=0.1, friction=3.0, box_half=(0.045, 0.045, 0.026))
+HAND_DRIVE_SCENE = dict(
+    weld_timeconst=0.02, weld_torquescale=0.0, grip_force=(3.0, 3.0, 3.0, 9.0), kp=3.0, kv=0.1, friction=3.0, box_half=(0.045, 0.045, 0.026)
+)
 
 
 def _allegro_path() -> Path:
@@ -141,7 +154,27 @@ def _allegro_path() -> Path:
     return example_robot_data_dir() / "allegro_hand_description/urdf/allegro_right_hand.urdf"
 
 
-def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squeeze: float = 0.25, timestep: float = 0.001, noslip: int = 0, friction: float = 1.5, weld_timeconst: float = 0.005, mass: float = 0.05, gravcomp: bool = True, grip_force=None, torsion: float = 0.005, rolling: float = 1e-5, condim: int = 6, impratio: float = 10.0, contact_solref: float = 0.004, weld_torquescale: float = 1.0, box_half=(0.026, 0.045, 0.026), size=None):
+def build_scene(
+    object: str = "sphere",
+    kp: float = 0.6,
+    kv: float = 0.03,
+    squeeze: float = 0.25,
+    timestep: float = 0.001,
+    noslip: int = 0,
+    friction: float = 1.5,
+    weld_timeconst: float = 0.005,
+    mass: float = 0.05,
+    gravcomp: bool = True,
+    grip_force=None,
+    torsion: float = 0.005,
+    rolling: float = 1e-5,
+    condim: int = 6,
+    impratio: float = 10.0,
+    contact_solref: float = 0.004,
+    weld_torquescale: float = 1.0,
+    box_half=(0.026, 0.045, 0.026),
+    size=None,
+):
     """The MJCF text of the scene and a dict of facts (object geometry, grasp, servo targets).
 
     ``grip_force`` (N): if given, the servo targets push each tip along its contact normal with this force
@@ -154,7 +187,8 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     :data:`OBJECT_RADIUS`), the box's half extents (default ``box_half``), the cylinder's (radius, half
     length) or the ellipsoid's semi-axes (defaults :data:`DEFAULT_SIZE`); an object other than the legacy
     sphere / box (``size`` given, or a cylinder / ellipsoid) gets a grasp solved to touch it at rest
-    (``info["grasp"]``, :func:`_solve_grasp`) instead of :data:`ALLEGRO_GRASP`. :func:`simulate_allegro` overrides the defaults with :data:`FOLLOW_DRIVE_SCENE`
+    (``info["grasp"]``, :func:`_solve_grasp`) instead of :data:`ALLEGRO_GRASP`. :func:`simulate_allegro` overrides the defaults with
+    :data:`FOLLOW_DRIVE_SCENE`
     (``drive="follow"``, its default) or :data:`HAND_DRIVE_SCENE` (``drive="hand"``)."""
     from .adapters import read_model, require
     from .adapters.mujoco_hand import urdf_for_mujoco
@@ -176,14 +210,22 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     if comp is None:
         comp = ET.SubElement(root, "compiler")
     comp.set("balanceinertia", "true")
-    ET.SubElement(root, "option", timestep=f"{timestep}", cone="elliptic", impratio=f"{impratio}", integrator="implicitfast", noslip_iterations=f"{int(noslip)}")
+    ET.SubElement(
+        root,
+        "option",
+        timestep=f"{timestep}",
+        cone="elliptic",
+        impratio=f"{impratio}",
+        integrator="implicitfast",
+        noslip_iterations=f"{int(noslip)}",
+    )
     for j in root.iter("joint"):
         for k in ("damping", "frictionloss", "actuatorfrcrange"):
             j.attrib.pop(k, None)
         j.set("damping", "0.02")
         j.set("armature", "0.001")
     if gravcomp:
-        for body in root.find("worldbody").iter("body"):
+        for body in root.find("worldbody").iter("body"):  # pyright: ignore[reportOptionalMemberAccess]  # the model has one
             body.set("gravcomp", "1")
     tip_geoms = []
     for body in root.iter("body"):
@@ -199,11 +241,19 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
             else:
                 g.set("contype", "0")
                 g.set("conaffinity", "0")
-    wb = root.find("worldbody")
+    wb: Any = root.find("worldbody")  # the model has one
     c = ALLEGRO_OBJECT_POS
     obj = ET.SubElement(wb, "body", name="object", pos=" ".join(map(str, c)))
     ET.SubElement(obj, "freejoint", name="object_free")
-    geom_kw = dict(name="object_geom", contype="1", conaffinity="2", condim=f"{condim}", friction=f"{friction} {torsion} {rolling}", mass=f"{mass}", rgba="0.8 0.3 0.2 0.6")
+    geom_kw: dict[str, Any] = dict(
+        name="object_geom",
+        contype="1",
+        conaffinity="2",
+        condim=f"{condim}",
+        friction=f"{friction} {torsion} {rolling}",
+        mass=f"{mass}",
+        rgba="0.8 0.3 0.2 0.6",
+    )
     if object == "sphere":
         ET.SubElement(obj, "geom", type="sphere", size=f"{size[0]}", **geom_kw)
         half = np.full(3, size[0])
@@ -213,14 +263,18 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
         ET.SubElement(obj, "geom", type="box", size=" ".join(map(str, half)), **geom_kw)
     elif object == "cylinder":  # MuJoCo's cylinder axis is the geom's z: turned onto the body's y
         half = np.array([size[0], size[1], size[0]])
-        ET.SubElement(obj, "geom", type="cylinder", size=f"{size[0]} {size[1]}", quat="0.7071067811865476 -0.7071067811865476 0 0", **geom_kw)
+        ET.SubElement(
+            obj, "geom", type="cylinder", size=f"{size[0]} {size[1]}", quat="0.7071067811865476 -0.7071067811865476 0 0", **geom_kw
+        )
     else:
         half = np.asarray(size, float)
         ET.SubElement(obj, "geom", type="ellipsoid", size=" ".join(map(str, half)), **geom_kw)
     tgt = ET.SubElement(wb, "body", name="target", mocap="true", pos=" ".join(map(str, c)))
     ET.SubElement(tgt, "site", name="target_site", size="0.004")
     eq = ET.SubElement(root, "equality")
-    ET.SubElement(eq, "weld", body1="object", body2="target", solref=f"{weld_timeconst} 1", solimp="0.9 0.95 0.001", torquescale=f"{weld_torquescale}")
+    ET.SubElement(
+        eq, "weld", body1="object", body2="target", solref=f"{weld_timeconst} 1", solimp="0.9 0.95 0.001", torquescale=f"{weld_torquescale}"
+    )
     for g in root.iter("geom"):
         if g.get("contype") != "0":
             g.set("solref", f"{contact_solref} 1")
@@ -237,7 +291,18 @@ def build_scene(object: str = "sphere", kp: float = 0.6, kv: float = 0.03, squee
     target = ALLEGRO_GRASP.copy()
     flex = [i for i in range(16) if i not in (0, 4, 8, 12)]
     target[flex] += squeeze
-    info = dict(object=object, half_extents=half, shape=(object, size), object_pos=c.copy(), joints=joints, tip_geoms=tip_geoms, ctrl=target, kp=kp, kv=kv, grasp=ALLEGRO_GRASP.copy())
+    info: dict[str, Any] = dict(
+        object=object,
+        half_extents=half,
+        shape=(object, size),
+        object_pos=c.copy(),
+        joints=joints,
+        tip_geoms=tip_geoms,
+        ctrl=target,
+        kp=kp,
+        kv=kv,
+        grasp=ALLEGRO_GRASP.copy(),
+    )
     xml = ET.tostring(root, encoding="unicode")
     if not legacy:
         info["grasp"] = _solve_grasp(mujoco.MjModel.from_xml_string(xml), info)
@@ -390,10 +455,25 @@ def _restore_precision(m) -> None:
 def _quat_mul(a, b):
     w1, x1, y1, z1 = a
     w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2, w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+    return np.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )
 
 
-def _trajectory(duration: float, rng: np.random.Generator, settle: float, segment: float = 1.5, amplitude: float = 0.7, shift: float = 0.004, profile: str = "return"):
+def _trajectory(
+    duration: float,
+    rng: np.random.Generator,
+    settle: float,
+    segment: float = 1.5,
+    amplitude: float = 0.7,
+    shift: float = 0.004,
+    profile: str = "return",
+):
     """Mocap pose over time: segments of smooth rotations (rotation vector) about changing axes.
 
     ``profile = "return"``: each segment rotates out and back (``sin²`` profile), so the grasp stays near
@@ -445,7 +525,20 @@ def _rotvec(v) -> np.ndarray:
     return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
 
 
-def _hand_trajectory(m, info, duration: float, rng: np.random.Generator, settle: float, segment: float = 1.5, angle: float = 0.25, ramp: float = 0.5, counter: float = 1.0, rot_weight: float = 0.01, grip=None, kp: float = 1.0):
+def _hand_trajectory(
+    m,
+    info,
+    duration: float,
+    rng: np.random.Generator,
+    settle: float,
+    segment: float = 1.5,
+    angle: float = 0.25,
+    ramp: float = 0.5,
+    counter: float = 1.0,
+    rot_weight: float = 0.01,
+    grip=None,
+    kp: float = 1.0,
+):
     """Servo targets over time for the hand-driven motion: the fingers roll the object between the tips.
 
     Each segment picks a rotation axis ``w`` (about the grasp's tangent directions, as :func:`_trajectory`)
@@ -531,7 +624,26 @@ def _hand_trajectory(m, info, duration: float, rng: np.random.Generator, settle:
     return ctrl, segs
 
 
-def _follow_trajectory(m, info, duration: float, rng: np.random.Generator, settle: float, amplitude=0.5, freqs=(0.5, 1.0), shift: float = 0.003, null_roll: float = 0.3, null_freq: float = 0.7, ramp: float = 0.5, grip=None, kp: float = 1.0, kv: float = 0.0, gap_gain: float = 20.0, posture: float = 0.0, pivot: float = 0.0, gaps=None):
+def _follow_trajectory(
+    m,
+    info,
+    duration: float,
+    rng: np.random.Generator,
+    settle: float,
+    amplitude=0.5,
+    freqs=(0.5, 1.0),
+    shift: float = 0.003,
+    null_roll: float = 0.3,
+    null_freq: float = 0.7,
+    ramp: float = 0.5,
+    grip=None,
+    kp: float = 1.0,
+    kv: float = 0.0,
+    gap_gain: float = 20.0,
+    posture: float = 0.0,
+    pivot: float = 0.0,
+    gaps=None,
+):
     """Mocap pose and servo targets over time for the follow drive.
 
     The object (held by the soft 6-D weld to the mocap) turns by the rotation vector
@@ -547,7 +659,8 @@ def _follow_trajectory(m, info, duration: float, rng: np.random.Generator, settl
     space of ``J_i`` (a rotation of the tip about an axis through the contact point: extra pure rolling),
     ``null_roll`` rad of tip rotation at ``null_freq`` Hz (phase per finger), and a pull of gain
     ``posture`` towards :data:`ALLEGRO_GRASP` in the same null space. Integrated every step (kinematic
-    copy, joint limits clipped; the gap to the surface corrected at ``gap_gain`` 1/s); targets ``q_d + (kv / kp) qd_d + tau_grip(q_d) / kp`` (damping feed-forward and
+    copy, joint limits clipped; the gap to the surface corrected at ``gap_gain`` 1/s); targets ``q_d + (kv / kp) qd_d + tau_grip(q_d) / kp``
+    (damping feed-forward and
     the grip torque along the moved object's normals, :func:`_grip_torque`).
 
     ``gaps``: optional ``t -> (gap (n,), rate (n,))``, a desired gap (m) between each tip and the object and
@@ -666,7 +779,11 @@ def _follow_trajectory(m, info, duration: float, rng: np.random.Generator, settl
         return q + (kv / kp) * qd + tau / kp
 
     ctrl.state = state  # the desired joint angles q_d (inspection)
-    return pose, ctrl, dict(e1=e1, e2=e2, freqs=(f1, f2), phases=ph, amplitude=amplitude, shift=shift, null_roll=null_roll, null_freq=null_freq)
+    return (
+        pose,
+        ctrl,
+        dict(e1=e1, e2=e2, freqs=(f1, f2), phases=ph, amplitude=amplitude, shift=shift, null_roll=null_roll, null_freq=null_freq),
+    )
 
 
 def simulate_allegro(
@@ -730,7 +847,8 @@ def simulate_allegro(
     ``normal_tip (m, n, 3)``, ``penetration (m, n)`` (m), ``slip_velocity (m, n, 3)`` (tangential
     velocity of the object relative to the tip at the contact, world, m/s), ``slip_speed (m, n)``,
     ``object_pos (m, 3)``, ``object_rot (m, 3, 3)``, ``tip_pos``/``tip_rot`` (MuJoCo's), ``q_true``,
-    ``qd_true``, ``segment_index (m,)``, ``gap_target (m, n)`` (the desired gaps of ``finger_gap``, m); and facts: ``finger_names``, ``object``, ``half_extents``, ...
+    ``qd_true``, ``segment_index (m,)``, ``gap_target (m, n)`` (the desired gaps of ``finger_gap``, m); and facts: ``finger_names``,
+    ``object``, ``half_extents``, ...
     Missing contacts are NaN.
     """
     from .adapters import require
@@ -753,7 +871,7 @@ def simulate_allegro(
             raise InputError("finger_gap: only with drive='follow'")
         bps = {int(i): np.asarray(v, float).reshape(-1, 2) for i, v in finger_gap.items()}
 
-        def gaps(t):
+        def _gaps(t):
             want, rate = np.zeros(len(TIP_LINKS)), np.zeros(len(TIP_LINKS))
             for i, bp in bps.items():
                 tl = t - settle
@@ -762,6 +880,8 @@ def simulate_allegro(
                 if 0 < k < len(bp):
                     rate[i] = (bp[k, 1] - bp[k - 1, 1]) / max(bp[k, 0] - bp[k - 1, 0], 1e-9)
             return want, rate
+
+        gaps = _gaps
     m = mujoco.MjModel.from_xml_string(xml)
     _restore_precision(m)
     d = mujoco.MjData(m)
@@ -771,12 +891,31 @@ def simulate_allegro(
         pose, segs = _trajectory(duration, rng, settle, segment, amplitude, shift, profile)
         seg_start = settle
     elif drive == "follow":
-        pose, ctrl_fn, motion = _follow_trajectory(m, info, duration, rng, settle, amplitude, freqs, shift, null_roll, null_freq, ramp, info.get("grip_force"), info["kp"], info["kv"], pivot=pivot, gaps=gaps)
+        pose, ctrl_fn, motion = _follow_trajectory(
+            m,
+            info,
+            duration,
+            rng,
+            settle,
+            amplitude,
+            freqs,
+            shift,
+            null_roll,
+            null_freq,
+            ramp,
+            info.get("grip_force"),
+            info["kp"],
+            info["kv"],
+            pivot=pivot,
+            gaps=gaps,
+        )
         seg_start = settle
         nseg = int(np.ceil(max(duration - settle, 1e-9) / segment))
         segs = [(motion["e1"], float(np.max(amplitude)), np.zeros(3)) for _ in range(nseg)]
     else:
-        ctrl_fn, segs = _hand_trajectory(m, info, duration, rng, settle, segment, roll_angle, ramp, counter, rot_weight, info.get("grip_force"), info["kp"])
+        ctrl_fn, segs = _hand_trajectory(
+            m, info, duration, rng, settle, segment, roll_angle, ramp, counter, rot_weight, info.get("grip_force"), info["kp"]
+        )
         seg_start = settle + ramp
 
         def pose(t):
@@ -900,7 +1039,7 @@ def simulate_allegro(
         size=info["shape"][1],
         finger_gap={int(k): [tuple(map(float, b)) for b in v] for k, v in (finger_gap or {}).items()},
         tip_radius=TIP_RADIUS,
-        segments=[(a.tolist(), float(g), s.tolist()) for a, g, s in segs],
+        segments=[(a.tolist(), float(g), s.tolist()) for a, g, s in segs],  # pyright: ignore[reportAttributeAccessIssue]  # arrays
         timestep=dt,
         rate=1.0 / (every * dt),
         encoder_noise=float(encoder_noise),
@@ -944,7 +1083,9 @@ def references(truth, surfaces, tip_rot, tip_pos):
     c = truth["object_pos"]
     R, P = tip_rot, tip_pos
     m, n = inc.shape
-    out = {k: (np.full((m, n, 3), np.nan), np.full((m, n, 3), np.nan)) for k in ("fixed point", "facing object centre", "facing grasp centre")}
+    out = {
+        k: (np.full((m, n, 3), np.nan), np.full((m, n, 3), np.nan)) for k in ("fixed point", "facing object centre", "facing grasp centre")
+    }
     g = P.mean(axis=1)
     for i, s in enumerate(surfaces):
         mean = np.nanmean(pt[inc[:, i], i], axis=0) if inc[:, i].any() else np.array([0, 0, 1.0])
@@ -993,7 +1134,16 @@ def window_options():
     return WindowOptions()
 
 
-def validate(object: str = "sphere", noise: float = 0.0, duration: float = 8.0, seed: int = 0, options=None, sim_kw=None, window_opt=None, progress: bool = False) -> dict:
+def validate(
+    object: str = "sphere",
+    noise: float = 0.0,
+    duration: float = 8.0,
+    seed: int = 0,
+    options=None,
+    sim_kw=None,
+    window_opt=None,
+    progress: bool = False,
+) -> dict:
     """Simulate, run the estimators on the joint log only, and compare with MuJoCo's contacts.
 
     The estimators see the joint log only: fingertip log through the MuJoCo kinematic adapter with a
@@ -1021,7 +1171,7 @@ def validate(object: str = "sphere", noise: float = 0.0, duration: float = 8.0, 
     if noise > 0:
         vel_std = float(np.hypot(vel_std, velocity_noise_std(log.t, noise, truth["cutoff_hz"])))
     flog = hand.fingertip_log(log, joint_cov=vel_std**2, q_cov=noise**2 if noise > 0 else None)
-    scene = Scene(hand.finger_names, hand.surfaces, "rolling_twist")
+    scene = Scene(hand.finger_names, hand.surfaces, "rolling_twist")  # pyright: ignore[reportArgumentType]  # one type for all
     import time
 
     from .window import estimate_window
@@ -1066,7 +1216,9 @@ def validate(object: str = "sphere", noise: float = 0.0, duration: float = 8.0, 
         refs={k: (med(v[0]), med(v[1])) for k, v in errs.items() if k not in ("estimator", "observer")},
         contact_frac=inc.mean(axis=0),
         slip_mm_s=med(np.where(inc, truth["slip_speed"], np.nan)) * 1e3,
-        slip_p90_mm_s=np.array([np.nanpercentile(truth["slip_speed"][inc[:, i], i], 90) * 1e3 if inc[:, i].any() else np.nan for i in range(inc.shape[1])]),
+        slip_p90_mm_s=np.array(
+            [np.nanpercentile(truth["slip_speed"][inc[:, i], i], 90) * 1e3 if inc[:, i].any() else np.nan for i in range(inc.shape[1])]
+        ),
         pen_mm=med(np.where(inc, truth["penetration"], np.nan)) * 1e3,
         pen_max_mm=float(np.nanmax(truth["penetration"]) * 1e3),
         roll_mm=np.nanmedian(roll, axis=0) * 1e3,
@@ -1088,7 +1240,11 @@ def format_table(rows) -> str:
         f"{'object':6s} {'noise':>6s} {'finger':13s} {'cont%':>5s} {'roll/seg':>8s} {'slip':>5s} {'slip90':>6s} {'pen':>5s} "
         f"{'estimator':>13s} {'observer':>13s} {'fixed pt':>13s} {'facing ctr*':>13s} {'facing grasp':>13s} {'f.cons':>6s}"
     )
-    unit = f"{'':6s} {'rad':>6s} {'':13s} {'':>5s} {'mm':>8s} {'mm/s':>5s} {'mm/s':>6s} {'mm':>5s} " + " ".join(f"{'mm / deg':>13s}" for _ in cols) + f" {'':>6s}"
+    unit = (
+        f"{'':6s} {'rad':>6s} {'':13s} {'':>5s} {'mm':>8s} {'mm/s':>5s} {'mm/s':>6s} {'mm':>5s} "
+        + " ".join(f"{'mm / deg':>13s}" for _ in cols)
+        + f" {'':>6s}"
+    )
     lines = [head, unit]
     for r in rows:
         vals = {"estimator": (r["err_point_mm"], r["err_normal_deg"]), "observer": r["observer"], **r["refs"]}
@@ -1096,12 +1252,14 @@ def format_table(rows) -> str:
             cells = [f"{vals[k][0][i]:5.2f} / {vals[k][1][i]:5.1f}" for k in cols]
             fc = r["false_consistent"][i]
             lines.append(
-                f"{r['object']:6s} {r['noise']:6.0e} {f:13s} {100 * r['contact_frac'][i]:5.1f} {r['roll_mm'][i]:8.2f} {r['slip_mm_s'][i]:5.2f} "
+                f"{r['object']:6s} {r['noise']:6.0e} {f:13s} {100 * r['contact_frac'][i]:5.1f} "
+                f"{r['roll_mm'][i]:8.2f} {r['slip_mm_s'][i]:5.2f} "
                 f"{r['slip_p90_mm_s'][i]:6.2f} {r['pen_mm'][i]:5.3f} " + " ".join(f"{c:>13s}" for c in cells) + f" {fc:6.2f}"
             )
         med = {k: float(np.nanmedian(vals[k][0])) for k in cols}
         lines.append(
-            f"{'':6s} {'':6s} {'all fingers':13s} median point error: estimator {med['estimator']:.2f} mm, observer {med['observer']:.2f} mm, "
+            f"{'':6s} {'':6s} {'all fingers':13s} median point error: estimator "
+            f"{med['estimator']:.2f} mm, observer {med['observer']:.2f} mm, "
             f"fixed point {med['fixed point']:.2f} mm, facing object centre* {med['facing object centre']:.2f} mm, facing grasp centre "
             f"{med['facing grasp centre']:.2f} mm; estimated curvature {np.median(r['curvature']):.1f} 1/m; max penetration "
             f"{r['pen_max_mm']:.3f} mm; run time estimator {r['estimator_seconds']:.1f} s, observer {r['observer_seconds']:.1f} s "
@@ -1164,7 +1322,17 @@ def _plots(r, out: Path) -> None:
     plt.close(fig)
 
 
-def run_validation(out_dir, noise=(0.0, 1e-3), overwrite: bool = False, quick: bool = False, objects=("sphere", "box"), seed: int = 0, header: str = "", sim_kw=None, progress: bool = True) -> str:
+def run_validation(
+    out_dir,
+    noise=(0.0, 1e-3),
+    overwrite: bool = False,
+    quick: bool = False,
+    objects=("sphere", "box"),
+    seed: int = 0,
+    header: str = "",
+    sim_kw=None,
+    progress: bool = True,
+) -> str:
     """:func:`validate` for each object and noise level; writes ``errors_<object>_<clean|noisy>.png``,
     ``truth_<...>.png`` and ``summary.txt`` into ``out_dir`` (refuses a non-empty one unless ``overwrite``)
     and returns the summary table. ``quick`` simulates 3 s instead of 8 s; ``sim_kw`` goes to
@@ -1177,7 +1345,8 @@ def run_validation(out_dir, noise=(0.0, 1e-3), overwrite: bool = False, quick: b
     rows = []
     for obj in objects:
         for nz in noises:
-            r = validate(obj, float(nz), duration=3.0 if quick else 8.0, seed=seed, sim_kw=sim_kw, progress=progress)
+            r = validate(obj, float(nz), duration=  # pyright: ignore[reportArgumentType]  # nz: a number
+                         3.0 if quick else 8.0, seed=seed, sim_kw=sim_kw, progress=progress)
             _plots(r, out)
             rows.append(r)
     opt, wopt = observer_options(), window_options()
@@ -1187,7 +1356,7 @@ def run_validation(out_dir, noise=(0.0, 1e-3), overwrite: bool = False, quick: b
     )
     lines.append(
         f"estimator: moving horizon {wopt.window:g} s at {wopt.fit_rate:g} Hz, a fit every {wopt.stride} fit samples, "
-        f"curvature {'estimated (shared)' if wopt.estimate_curvature and wopt.shared_curvature else 'estimated' if wopt.estimate_curvature else wopt.object_curvature}, robust weights {'c = ' + format(wopt.robust_scale, 'g') if wopt.robust_scale is not None else 'off'}; "
+        f"curvature {'estimated (shared)' if wopt.estimate_curvature and wopt.shared_curvature else 'estimated' if wopt.estimate_curvature else wopt.object_curvature}, robust weights {'c = ' + format(wopt.robust_scale, 'g') if wopt.robust_scale is not None else 'off'}; "  # noqa: E501 - f-string fields cannot be split before Python 3.12
         f"observer: estimate_curvature={opt.estimate_curvature}, object_curvature={opt.object_curvature}"
     )
     lines.append(f"scene: drive={(sim_kw or {}).get('drive', 'follow')}")
