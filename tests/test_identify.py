@@ -52,7 +52,9 @@ def test_gradient_and_jacobian_against_finite_differences(ct):
     for k in range(6):
         dl = np.zeros((1, 3, 2))
         dl.reshape(-1)[k] = h
-        fd = (evaluate(pb0, retract(s0, dl), jacobian=False).residual[0] - evaluate(pb0, retract(s0, -dl), jacobian=False).residual[0]) / (2 * h)
+        fd = (
+            evaluate(pb0, retract(s0, dl), jacobian=False).residual[0] - evaluate(pb0, retract(s0, -dl), jacobian=False).residual[0]
+        ) / (2 * h)
         np.testing.assert_allclose(J[..., k], fd, atol=1e-6 * np.abs(J).max(), err_msg=f"column {k}")
 
 
@@ -279,7 +281,9 @@ def test_model_that_does_not_fit_is_reported(case):
     if case == "radius_in_metres":
         bad_sc = scene(3, "rolling_twist", [Sphere(12.0)] * 3)
     elif case == "transposed_rotations":
-        log = FingertipLog(log.t, log.tip_pos, np.swapaxes(log.tip_rot, -1, -2), log.tip_lin_vel, log.tip_ang_vel, log.finger_names, log.twist_cov)
+        log = FingertipLog(
+            log.t, log.tip_pos, np.swapaxes(log.tip_rot, -1, -2), log.tip_lin_vel, log.tip_ang_vel, log.finger_names, log.twist_cov
+        )
     else:  # every tip's velocity disturbed independently, 20 times the noise: no rigid object explains it
         g = np.random.default_rng(0)
         lv = log.tip_lin_vel + g.normal(scale=0.02 * sc.L, size=log.tip_lin_vel.shape)

@@ -40,7 +40,9 @@ def test_coverage_of_a_calibrated_gaussian_is_95_percent():
     assert pm["d2"].mean() == pytest.approx(2.0, rel=0.03)
     # a rounding-level variance along the normal (and a 1 um normal error) changes nothing
     nrm = true / np.linalg.norm(true, axis=-1, keepdims=True)
-    noisy = point_metrics((est + 1e-6 * nrm)[:, None], (cov + 1e-18 * np.einsum("mi,mj->mij", nrm, nrm))[:, None], true[:, None], np.ones((m, 1), bool))
+    noisy = point_metrics(
+        (est + 1e-6 * nrm)[:, None], (cov + 1e-18 * np.einsum("mi,mj->mij", nrm, nrm))[:, None], true[:, None], np.ones((m, 1), bool)
+    )
     assert noisy["covered"].mean() == pytest.approx(pm["covered"].mean(), abs=1e-3)
     # a calibrated estimate is rarely confidently wrong (isotropic: P(|e| > 3 sigma) = exp(-4.5) = 1.1 %, less
     # with the 3 mm floor); the same errors with 1/4 of the claimed std are often
@@ -126,16 +128,33 @@ def _record(cell, seed, err_mm, sigma_mm, t, truth_in, rep_in):
     pm = point_metrics(est, cov, true, mask)
     det = [detection_metrics(t, truth_in[:, i], rep_in[:, i]) for i in range(n)]
     ref = {"fixed point": np.where(mask, 3e-3, np.nan), "facing grasp centre": np.where(mask, 5e-3, np.nan)}
-    return {"cell": cell.name, "seed": seed, "in_contact_source": "in_contact", "median_mm": float(np.nanmedian(pm["err"]) * 1e3), "detection": det,
-                "t": t, "err": pm["err"], "sigma": pm["sigma"], "covered": pm["covered"], "confident_wrong": pm["confident_wrong"], "has_estimate": pm["has_estimate"],
-                "mask": mask, "truth_in": truth_in, "reported_in": rep_in, "ref_err": ref, "finger_names": ["a", "b"]}
+    return {
+        "cell": cell.name,
+        "seed": seed,
+        "in_contact_source": "in_contact",
+        "median_mm": float(np.nanmedian(pm["err"]) * 1e3),
+        "detection": det,
+        "t": t,
+        "err": pm["err"],
+        "sigma": pm["sigma"],
+        "covered": pm["covered"],
+        "confident_wrong": pm["confident_wrong"],
+        "has_estimate": pm["has_estimate"],
+        "mask": mask,
+        "truth_in": truth_in,
+        "reported_in": rep_in,
+        "ref_err": ref,
+        "finger_names": ["a", "b"],
+    }
 
 
 def test_summary_targets_and_table():
     t = _t(T=3.0)
     m = len(t)
     cell = Cell("lift", fingers="liftoff", noise=1e-3)
-    assert targets(cell)["median_mm"] == 2.0 and targets(Cell("x"))["median_mm"] == 1.0 and targets(Cell("y", noise=2e-3))["median_mm"] == 3.0
+    assert (
+        targets(cell)["median_mm"] == 2.0 and targets(Cell("x"))["median_mm"] == 1.0 and targets(Cell("y", noise=2e-3))["median_mm"] == 3.0
+    )
     truth = np.ones((m, 2), bool)
     truth[(t >= 1.0) & (t < 2.0), 1] = False
     rep = truth.copy()

@@ -98,7 +98,9 @@ class StartOptions:
     """Forward-difference step of the Jacobian (rad; times ``curvature_std`` for the curvature)."""
 
 
-def _rollout(pbs: list[Problem], tw: np.ndarray, t: np.ndarray, scene: Scene, s0: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _rollout(
+    pbs: list[Problem], tw: np.ndarray, t: np.ndarray, scene: Scene, s0: np.ndarray, kappa: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Carry contacts ``s0 (K, n, 3)`` through the per-sample problems ``pbs`` (times ``t``, tip twists
     ``tw (W, n, 6)``) with object curvatures ``kappa (K,)``. Returns the whitened residuals ``(K, W·6n)``
     and the ray directions at every sample ``(K, W, n, 3)``."""
