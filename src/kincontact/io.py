@@ -79,6 +79,7 @@ __all__ = [
     "check_input_file",
     "check_tip_sizes",
     "read_npz",
+    "atomic_write",
     "read_toml",
     "plausibility_checks",
     "MAX_LOG_BYTES",
@@ -303,8 +304,10 @@ def _refuse_existing(path: Path, overwrite: bool) -> None:
         raise InputError(f"{path}: is a directory, refusing to replace it")
 
 
-def _atomic_write(path: Path, overwrite: bool, write) -> Path:
-    """Create parent directories, call ``write(fileobj)`` on a temporary file, rename it to ``path``."""
+def atomic_write(path: Path, overwrite: bool, write) -> Path:
+    """Create parent directories, call ``write(fileobj)`` on a temporary file in the target folder, rename it
+    to ``path`` (an error leaves neither a partial file nor a changed old one); refuses an existing ``path``
+    unless ``overwrite``."""
     path = Path(path)
     _refuse_existing(path, overwrite)
     if path.is_dir():
@@ -384,7 +387,7 @@ def save_arrays(path, arrays: Mapping[str, object], overwrite: bool = False) -> 
                 f"{path}: array {k!r} has no numeric or string dtype (got {type(v).__name__}); cannot be saved without pickling"
             )
         out[k] = a
-    return _atomic_write(path, overwrite, lambda f: np.savez_compressed(f, **out))
+    return atomic_write(path, overwrite, lambda f: np.savez_compressed(f, **out))
 
 
 # --------------------------------------------------------------------------------------------
@@ -680,7 +683,7 @@ def save_joint_log(path, log: JointLog, overwrite: bool = False) -> Path:
                 w.writerow([repr(float(x)) for x in row])
             f.write(s.getvalue().encode("utf-8"))
 
-        return _atomic_write(path, overwrite, write)
+        return atomic_write(path, overwrite, write)
     arrays = {"t": log.t, "joint_names": np.array(log.joint_names, dtype=str), "q": log.q, "qd": log.qd, **_truth_arrays(log.truth)}
     return save_arrays(path, arrays, overwrite)
 
@@ -927,7 +930,7 @@ def save_scene(path, scene: Scene, overwrite: bool = False) -> Path:
             lines.append(f"contact = {_toml_value(ct.value)}")
         lines.append("surface = { " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in d.items()) + " }")
     text = "\n".join(lines) + "\n"
-    return _atomic_write(Path(path), overwrite, lambda f: f.write(text.encode("utf-8")))
+    return atomic_write(Path(path), overwrite, lambda f: f.write(text.encode("utf-8")))
 
 
 def match_scene(log: FingertipLog, scene: Scene) -> FingertipLog:

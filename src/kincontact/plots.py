@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Sequence
 
@@ -33,18 +31,11 @@ def check_writable(path, overwrite: bool, suffixes: tuple[str, ...] | None = Non
 
 
 def _save(fig, p: Path, dpi: int = 110) -> None:
-    """Write ``fig`` to ``p`` through a temporary file in the same folder (an error leaves no partial file)."""
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, dpi=dpi, format=p.suffix[1:].lower())
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    """Write ``fig`` to ``p`` through a temporary file in the same folder (an error leaves no partial file);
+    ``p`` was checked by :func:`check_writable`."""
+    from .io import atomic_write
+
+    atomic_write(p, True, lambda f: fig.savefig(f, dpi=dpi, format=p.suffix[1:].lower()))
 
 
 def _plt():
