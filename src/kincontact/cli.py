@@ -243,11 +243,7 @@ def cmd_observe(args) -> int:
         hand = _load_hand(args)
         names = _hand_fingers(hand, names)
         if isinstance(log, JointLog):
-            if log.qd is None and args.velocity_noise is not None:
-                raise InputError(f"{args.log}: the log has no velocities; give the joint-angle noise with --joint-noise")
-            if log.qd is not None and args.cutoff is not None:
-                raise InputError(f"{args.log}: the log carries measured velocities; --cutoff applies to derived velocities only")
-            # the noise not given is estimated from the log (kincontact.noise), as the validation does
+            # the pipeline checks the hints against the log and estimates the noise not given (kincontact.noise)
             hints = PipelineOptions(joint_noise=args.joint_noise, velocity_noise=args.velocity_noise, cutoff=args.cutoff)
             flog, noise_model = joint_fingertip_log(hand, log, hints)
         else:

@@ -24,7 +24,7 @@ from scipy.stats import chi2
 
 from .measure import pinv_sym
 
-__all__ = ["Presence", "join_statistics", "leave_one_out", "classify_fingers"]
+__all__ = ["Presence", "join_statistics", "leave_one_out", "classify_fingers", "subset_cost"]
 
 
 class Presence:
@@ -72,12 +72,13 @@ class Presence:
         return self.in_contact.copy()
 
 
-def _cost_rank(H: np.ndarray, g: np.ndarray, c: float, rtol: float = 1e-11) -> tuple[float, int]:
-    """``c − gᵀ H⁺ g`` and the numerical rank of symmetric PSD ``H (6, 6)``."""
-    lam, Q = np.linalg.eigh(0.5 * (H + H.T))
-    keep = lam > rtol * max(float(lam[-1]), 1e-300)
-    y = Q.T @ g
-    return float(c - np.sum(y[keep] ** 2 / lam[keep])), int(keep.sum())
+def subset_cost(Hf: np.ndarray, gf: np.ndarray, cf: np.ndarray, keep: np.ndarray) -> tuple[float, int]:
+    """One sample's inconsistency over the fingers ``keep`` (object twist re-fitted), from the per-finger
+    parts ``Hf (n, 6, 6)``, ``gf (n, 6)``, ``cf (n,)`` of :class:`kincontact.measure.Evaluation`, and the
+    rank of that object-twist normal matrix."""
+    H, g = Hf[keep].sum(0), gf[keep].sum(0)
+    Hp, rank = pinv_sym(H)
+    return float(cf[keep].sum() - g @ Hp @ g), int(rank)
 
 
 def join_statistics(Hf: np.ndarray, gf: np.ndarray, cf: np.ndarray, members: np.ndarray, n_free: np.ndarray, sigma2: float):
@@ -95,8 +96,10 @@ def join_statistics(Hf: np.ndarray, gf: np.ndarray, cf: np.ndarray, members: np.
         base[i] = False
         if base.sum() < 2:
             continue
-        c0, r0 = _cost_rank(Hf[base].sum(0), gf[base].sum(0), float(cf[base].sum()))
-        c1, r1 = _cost_rank(Hf[base].sum(0) + Hf[i], gf[base].sum(0) + gf[i], float(cf[base].sum() + cf[i]))
+        c0, r0 = subset_cost(Hf, gf, cf, base)
+        with_i = base.copy()
+        with_i[i] = True
+        c1, r1 = subset_cost(Hf, gf, cf, with_i)
         k = 6 - int(n_free[i]) - (r1 - r0)
         if k > 0:
             stat[i] = max(c1 - c0, 0.0) / sigma2

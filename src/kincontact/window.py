@@ -42,9 +42,9 @@ from ._validate import check_instance, check_log_and_scene, check_options
 from .contact import ContactType, rolling_rates
 from .errors import InputError
 from .logs import FingertipLog
-from .measure import Problem, evaluate, pinv_sym, relative_twists, retract
+from .measure import Problem, evaluate, relative_twists, retract
 from .observer import ObserverResult
-from .presence import Presence, classify_fingers
+from .presence import Presence, classify_fingers, subset_cost
 from .scene import Scene
 from .start import cold_start
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
@@ -320,13 +320,6 @@ def _take(ro: _Rollout, k: int) -> _Rollout:
     return _Rollout(ro.residual[k : k + 1], ro.s[k : k + 1], ro.V[k : k + 1], None)  # pyright: ignore[reportArgumentType]  # no evs kept
 
 
-def _subset_cost(Hf, gf, cf, keep) -> float:
-    """Inconsistency of one sample over the fingers ``keep`` (object twist re-fitted), from per-finger parts."""
-    H, g = Hf[keep].sum(0), gf[keep].sum(0)
-    Hp, _ = pinv_sym(H)
-    return float(max(cf[keep].sum() - g @ Hp @ g, 0.0))
-
-
 def _robust_weight(u, c: float):
     """Robust weight of samples whose inconsistency is ``u`` times the typical one: Geman–McClure
     ``(1 + 1/c²)² / (1 + u/c²)²``, capped at 1 (samples up to the typical inconsistency keep full weight)."""
@@ -546,7 +539,7 @@ def estimate_window(
             keep = ~bad
             dim = 6 * int(keep.sum()) - int(n_free[keep].sum()) - 6
             if (learn_sigma or robust) and dim > 0:  # the consistent fingers' cost at the prediction
-                cost = _subset_cost(Hf, gf, cf, keep)
+                cost = max(subset_cost(Hf, gf, cf, keep)[0], 0.0)
                 if robust:
                     data.weight[j] = _robust_weight(cost / (dim * robust_scale2(j)), opt.robust_scale)  # pyright: ignore[reportArgumentType]  # set when robust
                     typical.append(cost / dim)
