@@ -1,0 +1,157 @@
+"""The Levenberg–Marquardt solver (kincontact.solver): convergence, statuses, the never-worse rule, both forms."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kincontact.errors import InputError
+from kincontact.solver import LMOptions, Prior, Status, minimize
+
+
+def rosenbrock(x):
+    r = np.array([10.0 * (x[1] - x[0] ** 2), 1.0 - x[0]])
+    J = np.array([[-20.0 * x[0], 10.0], [-1.0, 0.0]])
+    return r, J
+
+
+def as_normal(fun):
+    def normal(x):
+        r, J = fun(x)
+        return 0.5 * r @ r, J.T @ r, J.T @ J
+
+    return normal
+
+
+def test_rosenbrock_converges_to_the_minimum():
+    res = minimize(rosenbrock, [-1.2, 1.0], options=LMOptions(max_iter=200))
+    assert res.status.converged, res.status
+    np.testing.assert_allclose(res.x, [1.0, 1.0], atol=1e-8)
+    assert res.cost < 1e-20
+    assert res.iterations == len(res.log) and res.evaluations == res.iterations + 1
+
+
+def test_never_accepts_a_worse_step():
+    # bold first steps (little damping) on Rosenbrock: trials that increase the cost are tried and rejected;
+    # the current point's cost never increases, and a trial is accepted only if its cost is not above it
+    rejected = 0
+    for x0 in ([-1.2, 1.0], [3.0, -2.0], [-4.0, 9.0]):
+        trials = []
+
+        def fun(x):
+            r, J = rosenbrock(x)
+            trials.append(0.5 * r @ r)
+            return r, J
+
+        res = minimize(fun, x0, options=LMOptions(max_iter=200, damping_init=1e-9))
+        assert res.status.converged
+        costs = res.costs
+        assert np.all(np.diff(costs) <= 0.0)
+        for it, f_trial in zip(res.log, trials[1:]):
+            assert it.accepted == (f_trial < it.cost)
+        rejected += sum(not it.accepted for it in res.log)
+    assert rejected > 0
+
+
+def test_wrong_gradient_never_moves_uphill():
+    # derivatives that point uphill: every trial is worse, so the solver must stay at x0
+    def fun(x):
+        r, J = rosenbrock(x)
+        return r, -J
+
+    x0 = np.array([-1.2, 1.0])
+    res = minimize(fun, x0)
+    assert res.status in (Status.NO_IMPROVEMENT, Status.DAMPING_OVERFLOW)
+    np.testing.assert_array_equal(res.x, x0)
+    assert not any(it.accepted for it in res.log)
+
+
+def test_normal_form_equals_residual_form():
+    a = minimize(rosenbrock, [-1.2, 1.0])
+    b = minimize(as_normal(rosenbrock), [-1.2, 1.0], form="normal")
+    assert a.status is b.status and a.iterations == b.iterations
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(a.costs, b.costs, rtol=1e-12, atol=1e-300)
+
+
+def test_sphere_manifold():
+    # the unit vector that best fits noisy directions: minimise Σ |x - a_j|² over |x| = 1 (answer: mean / |mean|)
+    rng = np.random.default_rng(1)
+    a = rng.normal([0.3, -0.5, 0.8], 0.2, size=(20, 3))
+
+    def basis(x):
+        ref = np.array([1.0, 0, 0]) if abs(x[0]) < 0.8 else np.array([0, 1.0, 0])
+        e1 = np.cross(x, ref)
+        e1 /= np.linalg.norm(e1)
+        return np.stack([e1, np.cross(x, e1)], axis=1)
+
+    def fun(x):
+        r = (x[None] - a).ravel()
+        J = np.tile(basis(x), (len(a), 1))
+        return r, J
+
+    def retract(x, d):
+        y = x + basis(x) @ d
+        return y / np.linalg.norm(y)
+
+    res = minimize(fun, np.array([0.0, 0.0, -1.0 + 1e-3]) / np.linalg.norm([0, 0, -1 + 1e-3]), retract=retract, block=2,
+                   options=LMOptions(max_step=0.5))
+    target = a.mean(axis=0) / np.linalg.norm(a.mean(axis=0))
+    assert res.status.converged
+    np.testing.assert_allclose(res.x, target, atol=1e-9)
+    assert abs(np.linalg.norm(res.x) - 1) < 1e-14
+    assert max(it.step_norm for it in res.log) <= 0.5 + 1e-15
+
+
+def test_max_iter_status():
+    res = minimize(rosenbrock, [-1.2, 1.0], options=LMOptions(max_iter=3))
+    assert res.status is Status.MAX_ITER and res.iterations == 3 and not res.status.converged
+
+
+def test_non_finite_start():
+    res = minimize(lambda x: (np.array([np.nan, 1.0]), np.eye(2)), [0.0, 0.0])
+    assert res.status is Status.NON_FINITE and res.iterations == 0
+
+
+def test_non_finite_trial_is_rejected():
+    # the cost is finite only for x < 0.5: a step into the non-finite region is rejected, not taken
+    def fun(x):
+        r = np.array([x[0] - 2.0]) if x[0] < 0.5 else np.array([np.inf])
+        return r, np.array([[1.0]])
+
+    res = minimize(fun, [0.0])
+    assert np.all(np.isfinite(res.x)) and res.x[0] < 0.5
+    assert not res.log[0].accepted and np.isnan(res.log[0].gain)
+
+
+def test_flat_problem():
+    res = minimize(lambda x: (np.ones(3), np.zeros((3, 2))), [0.3, 0.4])
+    assert res.status is Status.GRAD_TOL and res.iterations == 0
+    np.testing.assert_array_equal(res.x, [0.3, 0.4])
+
+
+def test_exact_fit_and_linear_problem():
+    A = np.array([[2.0, 1.0], [0.0, 3.0], [1.0, -1.0]])
+    b = A @ np.array([0.7, -0.2])
+    res = minimize(lambda x: (A @ x - b, A), [5.0, 5.0])
+    assert res.status is Status.ZERO_COST
+    np.testing.assert_allclose(res.x, [0.7, -0.2], atol=1e-12)
+
+
+def test_prior_pulls_to_the_posterior_mean():
+    # linear Gaussian: the minimiser of ½|Ax-b|² + ½|x-μ|²_P is (AᵀA + P)^-1 (Aᵀb + Pμ)
+    A = np.array([[1.0, 0.0], [1.0, 1.0]])
+    b = np.array([1.0, 2.0])
+    P, mu = np.diag([4.0, 0.5]), np.array([0.0, 3.0])
+    res = minimize(lambda x: (A @ x - b, A), [0.0, 0.0], prior=Prior(mu, P))
+    np.testing.assert_allclose(res.x, np.linalg.solve(A.T @ A + P, A.T @ b + P @ mu), atol=1e-10)
+    np.testing.assert_allclose(res.hessian, A.T @ A + P)
+
+
+def test_bad_arguments():
+    with pytest.raises(InputError):
+        minimize(rosenbrock, [0.0, 0.0], form="dense")  # pyright: ignore[reportArgumentType]
+    with pytest.raises(InputError):
+        minimize(rosenbrock, [0.0, 0.0], block=3)
+    with pytest.raises(InputError):
+        LMOptions(max_iter=0)
