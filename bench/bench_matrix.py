@@ -22,7 +22,7 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 def main(argv=None) -> int:
     from kincontact.errors import KinContactError
-    from kincontact.matrix import HELD_OUT_SEEDS, TUNING_SEEDS, run_matrix, select_cells
+    from kincontact.sim.matrix import HELD_OUT_SEEDS, TUNING_SEEDS, run_matrix, select_cells
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True, help="output directory")
@@ -30,7 +30,7 @@ def main(argv=None) -> int:
     p.add_argument("--quick", action="store_true", help="4 cells, seeds 0 and 5, 3.5 s of log per run")
     p.add_argument("--held-out", action="store_true", help="seeds 5-9 only")
     p.add_argument("--seeds", help="comma-separated seeds (default 0-9)")
-    p.add_argument("--cells", help="comma-separated cell names (default: all; see kincontact.matrix.default_cells)")
+    p.add_argument("--cells", help="comma-separated cell names (default: all; see kincontact.sim.matrix.default_cells)")
     p.add_argument("--duration", type=float, help="seconds of log per run (default 5, --quick 3.5)")
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     p.add_argument("--method", default="window", choices=("window", "observer"))

@@ -21,7 +21,7 @@ from _machine import header, machine
 
 from kincontact.observer import Observer
 from kincontact.scene import Scene
-from kincontact.simulate import paper_scenario
+from kincontact.sim.simulate import paper_scenario
 from kincontact.surfaces import Sphere
 from kincontact.synthetic import synthetic_log
 

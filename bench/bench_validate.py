@@ -1,10 +1,10 @@
 """Validation benchmark: the Allegro hand in MuJoCo holds a rolling sphere and box; the estimators see joints only.
 
-Runs :func:`kincontact.physics.run_validation` (both objects, noise-free and with 1e-3 rad encoder noise by
+Runs :func:`kincontact.sim.reports.run_validation` (both objects, noise-free and with 1e-3 rad encoder noise by
 default), prints the table with the machine noted and writes the PNG plots and ``summary.txt`` to the output
 directory (default ``out/validate``; refuses a non-empty one unless ``--overwrite``).
 Usage: python bench/bench_validate.py [--out DIR] [--overwrite] [--quick] [--noise 0,1e-3] [--objects sphere,box]
-    [--drive follow|object|hand] [--seed N]
+    [--drive follow|hand] [--seed N]
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import header
 
 from kincontact.errors import InputError
-from kincontact.physics import run_validation
+from kincontact.sim.reports import run_validation
 
 
 def main(argv=None) -> int:
@@ -31,10 +31,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument(
         "--drive",
-        choices=("follow", "object", "hand"),
+        choices=("follow", "hand"),
         default="follow",
-        help="scene motion: object moved by a soft weld with the hand rolling along (follow, "
-             "default), dragged with fixed servo targets (object), or rolled by the fingers (hand)",
+        help="scene motion: object moved by a soft weld with the hand rolling along (follow, default) or rolled by the fingers (hand)",
     )
     args = ap.parse_args(argv)
     noise = tuple(float(x) for x in args.noise.split(","))

@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import header
 
 from kincontact.measure import retract
-from kincontact.simulate import paper_scenario
+from kincontact.sim.simulate import paper_scenario
 from kincontact.window import WindowOptions, _Data, _Fitter, estimate_window
 
 

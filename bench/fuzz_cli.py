@@ -4,7 +4,7 @@ Every input is a small, valid base case (a fingertip log with a scene, a joint l
 DLR-like hand) with one thing broken: an array dropped, of the wrong shape, dtype or scale, non-finite,
 in the wrong units; a file that is empty, random bytes, a FIFO, a device, too large, nested too deeply;
 an argument out of range; an output that already exists. Each is run in-process through
-``kincontact.cli.main`` with a time limit and classified:
+``kincontact.app.cli.main`` with a time limit and classified:
 
 - ``error``: exit status 2 with exactly one line ``kincontact: error: ...`` on stderr (what bad input must give);
 - ``ok``: exit status 0 (the input was acceptable after all, e.g. a harmless scale);
@@ -39,7 +39,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import header
 
-from kincontact.cli import main
+from kincontact.app.cli import main
 
 M = 25  # samples in the base logs (small: the estimators run on the inputs that pass)
 DT = 0.01

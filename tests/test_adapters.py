@@ -6,17 +6,17 @@ import pytest
 pin = pytest.importorskip("pinocchio")
 mujoco = pytest.importorskip("mujoco")
 
-from kincontact.adapters import (  # noqa: E402
+from kincontact.errors import InputError, MissingDependencyError, ModelError  # noqa: E402
+from kincontact.hands.adapters import (  # noqa: E402
     Coupling,
     example_robot_data_dir,
     quat_wxyz_to_matrix,
     quat_xyzw_to_matrix,
     require,
 )
-from kincontact.adapters.mujoco_hand import MujocoHand  # noqa: E402
-from kincontact.adapters.pinocchio_hand import PinocchioHand  # noqa: E402
-from kincontact.errors import InputError, MissingDependencyError, ModelError  # noqa: E402
-from kincontact.models import available_hands, load_hand  # noqa: E402
+from kincontact.hands.adapters.mujoco_hand import MujocoHand  # noqa: E402
+from kincontact.hands.adapters.pinocchio_hand import PinocchioHand  # noqa: E402
+from kincontact.hands.models import available_hands, load_hand  # noqa: E402
 from kincontact.surfaces import Capsule, Ellipsoid, Sphere  # noqa: E402
 
 ALLEGRO_TIPS = ["link_3.0_tip", "link_7.0_tip", "link_11.0_tip", "link_15.0_tip"]
@@ -218,9 +218,9 @@ def test_floating_base_is_frozen():
 
 # ---- built-in hand ---------------------------------------------------------------------------------
 def test_builtin_dlr_hand_ii_all_backends_agree():
-    chain = pytest.importorskip("kincontact.chain")
+    chain = pytest.importorskip("kincontact.hands.chain")
     if not hasattr(chain, "dlr_hand_ii"):
-        pytest.skip("kincontact.chain.dlr_hand_ii not available yet")
+        pytest.skip("kincontact.hands.chain.dlr_hand_ii not available yet")
     h = chain.dlr_hand_ii()
     tips = list(h.finger_names)
     hands = [

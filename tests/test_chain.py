@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from kincontact.chain import (
+from kincontact.errors import InputError, ModelError
+from kincontact.hands.chain import (
     ChainHand,
     Coupling,
     Finger,
@@ -14,7 +15,6 @@ from kincontact.chain import (
     matrix_to_rpy,
     rpy_to_matrix,
 )
-from kincontact.errors import InputError, ModelError
 from kincontact.surfaces import Sphere
 
 

@@ -1,6 +1,6 @@
-"""kincontact.cli: exit codes, one-line errors, overwrite refusal, and the plumbing of every command.
+"""kincontact.app.cli: exit codes, one-line errors, overwrite refusal, and the plumbing of every command.
 
-The computational modules (identify, observer, landscape, models, demo, physics) are replaced by small
+The computational modules (identify, observer, landscape, hands.models, app.demo, sim.reports) are replaced by small
 fakes for the plumbing tests; the end-to-end tests with the real ``identify`` / ``observe`` are skipped
 while those functions do not exist yet.
 """
@@ -19,8 +19,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from kincontact import io
-from kincontact.cli import main
-from kincontact.hands import Hand
+from kincontact.app.cli import main
+from kincontact.hands.base import Hand
 from kincontact.logs import JointLog
 from kincontact.surfaces import Sphere
 
@@ -170,7 +170,7 @@ def test_subprocess_error_is_one_line(tmp_path):
         [
             sys.executable,
             "-c",
-            "from kincontact.cli import main; raise SystemExit(main())",
+            "from kincontact.app.cli import main; raise SystemExit(main())",
             "identify",
             "missing.npz",
             "--scene",
@@ -194,7 +194,7 @@ def test_help_and_input_errors_do_not_load_the_estimators(tmp_path):
     and matplotlib are imported (what makes them take seconds); checked in a fresh interpreter."""
     code = (
         "import sys, contextlib, io\n"
-        "from kincontact.cli import main\n"
+        "from kincontact.app.cli import main\n"
         "with contextlib.redirect_stdout(io.StringIO()):\n"
         "    assert main(['--help']) == 0\n"
         "with contextlib.redirect_stderr(io.StringIO()):\n"
@@ -202,7 +202,7 @@ def test_help_and_input_errors_do_not_load_the_estimators(tmp_path):
         "    assert main(['identify', 'missing.npz', '--scene', 's.toml', '--out', 'r.npz']) == 2\n"
         "    assert main(['landscape', 'missing.npz', '--scene', 's.toml', '--out', 'p.png']) == 2\n"
         "heavy = [m for m in ('scipy.stats', 'scipy.optimize', 'matplotlib', 'pinocchio', 'mujoco', 'kincontact.observer', "
-        "'kincontact.window', 'kincontact.identify', 'kincontact.models') if m in sys.modules]\n"
+        "'kincontact.window', 'kincontact.identify', 'kincontact.hands.models') if m in sys.modules]\n"
         "print(heavy)\n"
     )
     env = {**os.environ, "PYTHONPATH": SRC}
@@ -234,7 +234,7 @@ def test_refuses_to_overwrite_file(capsys, files, command):
     assert out.read_bytes() == b"precious"
 
 
-@pytest.mark.parametrize("command, module, func", [("demo", "demo", "run_demo"), ("validate", "physics", "run_validation")])
+@pytest.mark.parametrize("command, module, func", [("demo", "app.demo", "run_demo"), ("validate", "sim.reports", "run_validation")])
 def test_dir_commands(capsys, tmp_path, monkeypatch, command, module, func):
     calls = []
 
@@ -361,7 +361,7 @@ def fake_hand_observer(monkeypatch):
     def estimate_window(log, scene, u0=None, progress=False):
         return observe(log, scene, u0, progress, method="window")
 
-    fake_module(monkeypatch, "models", load_hand=load_hand)
+    fake_module(monkeypatch, "hands.models", load_hand=load_hand)
     fake_module(monkeypatch, "observer", observe=observe)
     fake_module(monkeypatch, "window", estimate_window=estimate_window)
     return seen

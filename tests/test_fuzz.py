@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 
 import kincontact as kc
-from kincontact import cli, io
-from kincontact.cli import main
+from kincontact import io, signals
+from kincontact.app import cli
+from kincontact.app.cli import main
 from kincontact.errors import InputError, KinContactError
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
@@ -145,7 +146,7 @@ def test_cutoff_too_low_for_the_log(capsys, tmp_path):
     t = np.arange(50) * 0.01
     np.savez(tmp_path / "q.npz", t=t, joint_names=np.array(["a"]), q=np.sin(t)[:, None])
     with pytest.raises(InputError, match="duration"):
-        io.joint_velocities(t, np.sin(t), cutoff_hz=1e-320)
+        signals.joint_velocities(t, np.sin(t), cutoff_hz=1e-320)
 
 
 def test_time_stamps_1e300_times_too_close(capsys, files, base):
@@ -197,9 +198,9 @@ def test_oversized_files_are_refused(capsys, files, base, monkeypatch):
     with open(files / "big.npz", "wb") as f:  # sparse: costs no disk
         f.truncate(io.MAX_LOG_BYTES + 1)
     assert "exceeds the limit" in error_line(capsys, *identify_args(files, log="big.npz"))
-    monkeypatch.setattr(io, "MAX_LOG_BYTES", 30_000)  # an .npz that is small on disk but large unpacked
+    monkeypatch.setattr(io.npz, "MAX_LOG_BYTES", 30_000)  # an .npz that is small on disk but large unpacked (the limit read_npz uses)
     np.savez_compressed(files / "log.npz", **base[0], true_pad=np.zeros(100_000))
-    assert (files / "log.npz").stat().st_size < io.MAX_LOG_BYTES
+    assert (files / "log.npz").stat().st_size < io.npz.MAX_LOG_BYTES
     assert "uncompressed" in error_line(capsys, *identify_args(files))
     (files / "scene.toml").write_text("# " + "x" * io.MAX_TOML_BYTES + "\n" + SCENE)
     np.savez(files / "log.npz", **base[0])

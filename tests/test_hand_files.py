@@ -14,14 +14,14 @@ import pytest
 pytest.importorskip("pinocchio")
 mujoco = pytest.importorskip("mujoco")
 
-from kincontact.adapters import quat_wxyz_to_matrix  # noqa: E402
-from kincontact.adapters.mujoco_hand import MujocoHand  # noqa: E402
-from kincontact.adapters.pinocchio_hand import PinocchioHand  # noqa: E402
-from kincontact.chain import ChainHand, dlr_hand_ii  # noqa: E402
-from kincontact.cli import main  # noqa: E402
+from kincontact.app.cli import main  # noqa: E402
 from kincontact.errors import InputError, ModelError  # noqa: E402
+from kincontact.hands.adapters import quat_wxyz_to_matrix  # noqa: E402
+from kincontact.hands.adapters.mujoco_hand import MujocoHand  # noqa: E402
+from kincontact.hands.adapters.pinocchio_hand import PinocchioHand  # noqa: E402
+from kincontact.hands.chain import ChainHand, dlr_hand_ii  # noqa: E402
+from kincontact.hands.models import load_hand, read_tips, resolve_fingers  # noqa: E402
 from kincontact.logs import JointLog  # noqa: E402
-from kincontact.models import load_hand, read_tips, resolve_fingers  # noqa: E402
 from kincontact.surfaces import Capsule, Ellipsoid, Sphere  # noqa: E402
 
 HANDS = Path(__file__).parent / "data" / "hands"
@@ -332,8 +332,8 @@ def test_cli_hand_option_errors(capsys, tmp_path):
 def grasp_logs(tmp_path_factory):
     """Short simulated grasps with ground truth (built-in hand, sphere object): sphere tips, capsule tips."""
     from kincontact.io import save_joint_log
-    from kincontact.objects import SphereObject
-    from kincontact.simulate import paper_motion, paper_scenario, simulate_grasp, solve_grasp
+    from kincontact.sim.objects import SphereObject
+    from kincontact.sim.simulate import paper_motion, paper_scenario, simulate_grasp, solve_grasp
 
     d = tmp_path_factory.mktemp("grasps")
     sim = paper_scenario(noise=1e-4, t_end=2.0, substeps=2, progress=False)

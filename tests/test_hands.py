@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from kincontact.chain import dlr_hand_ii
 from kincontact.errors import InputError
+from kincontact.hands.chain import dlr_hand_ii
 from kincontact.logs import JointLog
 
 

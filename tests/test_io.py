@@ -1,4 +1,4 @@
-"""kincontact.io: round trips of every format, one clear InputError per bad input, joint velocities."""
+"""kincontact.io: round trips of every format, one clear InputError per bad input; kincontact.signals: joint velocities."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from kincontact import io
+from kincontact import io, signals
 from kincontact.contact import ContactType
 from kincontact.errors import InputError
 from kincontact.logs import FingertipLog, JointLog
@@ -328,7 +328,7 @@ def test_bag_shuffled_joints(tmp_path, subsets):
     rng = np.random.default_rng(5)
     msgs = list(_messages(log, rng, subsets))
     rng.shuffle(msgs)  # recorded out of order: header.stamp, not record order, is the time
-    io._write_joint_state_messages(tmp_path / "bag", msgs, "/js", "sqlite3")
+    io.bags.write_joint_state_messages(tmp_path / "bag", msgs, "/js", "sqlite3")
     back = io.load_joint_log(tmp_path / "bag")
     assert_joint_logs_equal(log, back, atol=1e-12)
 
@@ -343,7 +343,7 @@ def test_bag_alternating_subsets_interpolated(tmp_path):
             msgs.append((ns, ["a"], [2.0 * ti], None))
         else:
             msgs.append((ns, ["b"], [-ti], None))
-    io._write_joint_state_messages(tmp_path / "bag", msgs, "/js", "mcap")
+    io.bags.write_joint_state_messages(tmp_path / "bag", msgs, "/js", "mcap")
     back = io.load_joint_log(tmp_path / "bag")
     assert back.joint_names == ("a", "b") and back.qd is None
     np.testing.assert_allclose(back.t, t[1:-1], atol=1e-12)  # the span both joints cover
@@ -356,12 +356,12 @@ def test_bag_errors(tmp_path):
     ns = np.round(log.t * 1e9).astype(np.int64)
     # joints never seen with a finite value
     msgs = [(ns[i], ["a", "b"], [1.0, np.nan], None) for i in range(5)]
-    io._write_joint_state_messages(tmp_path / "nan", msgs, "/js", "sqlite3")
+    io.bags.write_joint_state_messages(tmp_path / "nan", msgs, "/js", "sqlite3")
     with pytest.raises(InputError) as ei:
         io.load_joint_log(tmp_path / "nan")
     one_line(ei, "nan", "joint(s) b", "never")
     # name/position mismatch
-    io._write_joint_state_messages(tmp_path / "mis", [(ns[0], ["a", "b"], [1.0], None)], "/js", "sqlite3")
+    io.bags.write_joint_state_messages(tmp_path / "mis", [(ns[0], ["a", "b"], [1.0], None)], "/js", "sqlite3")
     with pytest.raises(InputError) as ei:
         io.load_joint_log(tmp_path / "mis")
     one_line(ei, "mis", "2 names but 1 positions")
@@ -411,13 +411,13 @@ def test_joint_velocities_jittered_unfiltered():
     t = _jittered()
     w = 2 * np.pi * 1.3
     q = np.c_[np.sin(w * t), 0.3 * t**2]
-    qd = io.joint_velocities(t, q)
+    qd = signals.joint_velocities(t, q)
     np.testing.assert_allclose(qd[:, 0], w * np.cos(w * t), atol=2e-4 * w)
     np.testing.assert_allclose(qd[:, 1], 0.6 * t, atol=1e-10)  # exact for quadratics, also at the ends
     # a naive derivative on the nominal (un-jittered) spacing would be far off
     naive = np.gradient(q[:, 0], 1e-3)
     assert np.max(np.abs(naive - w * np.cos(w * t))) > 100 * np.max(np.abs(qd[:, 0] - w * np.cos(w * t)))
-    assert io.joint_velocities(t, q[:, 0]).shape == t.shape
+    assert signals.joint_velocities(t, q[:, 0]).shape == t.shape
 
 
 def test_joint_velocities_filtered():
@@ -427,21 +427,22 @@ def test_joint_velocities_filtered():
     sigma = 1e-4
     q = np.sin(w * t) + rng.normal(scale=sigma, size=t.shape)
     truth = w * np.cos(w * t)
-    raw = io.joint_velocities(t, q)
-    filt = io.joint_velocities(t, q, cutoff_hz=15.0)
+    raw = signals.joint_velocities(t, q)
+    filt = signals.joint_velocities(t, q, cutoff_hz=15.0)
     inner = slice(100, -100)
     err_raw = np.std(raw[inner] - truth[inner])
     err_filt = np.std(filt[inner] - truth[inner])
     assert err_filt < err_raw / 10
     assert err_filt < 2e-2 * w  # and no delay: a 1 ms lag alone would give ~w^2 * 1e-3 / sqrt(2) = 0.047
     # without noise the filtered derivative is accurate, including near the ends (odd padding)
-    clean = io.joint_velocities(t, np.sin(w * t), cutoff_hz=15.0)
+    clean = signals.joint_velocities(t, np.sin(w * t), cutoff_hz=15.0)
     np.testing.assert_allclose(clean[inner], truth[inner], atol=2e-3 * w)
     # predicted noise std of the unfiltered derivative (regular spacing)
     tr = np.arange(20000) * 1e-3
     noise = rng.normal(scale=sigma, size=tr.shape)
-    assert np.std(io.joint_velocities(tr, noise)) == pytest.approx(io.velocity_noise_std(tr, sigma), rel=0.05)
-    assert np.std(io.joint_velocities(tr, noise, 15.0)[500:-500]) == pytest.approx(io.velocity_noise_std(tr, sigma, 15.0), rel=0.1)
+    assert np.std(signals.joint_velocities(tr, noise)) == pytest.approx(signals.velocity_noise_std(tr, sigma), rel=0.05)
+    filtered = signals.joint_velocities(tr, noise, 15.0)[500:-500]
+    assert np.std(filtered) == pytest.approx(signals.velocity_noise_std(tr, sigma, 15.0), rel=0.1)
 
 
 @pytest.mark.parametrize(
@@ -457,7 +458,7 @@ def test_joint_velocities_filtered():
 )
 def test_joint_velocities_bad(t, q, cutoff, needles):
     with pytest.raises(InputError) as ei:
-        io.joint_velocities(t, q, cutoff)
+        signals.joint_velocities(t, q, cutoff)
     one_line(ei, *needles)
 
 

@@ -4,7 +4,7 @@ detection events, and one tiny real cell through the user's path."""
 import numpy as np
 import pytest
 
-from kincontact.matrix import (
+from kincontact.sim.matrix import (
     CHI2_2_95,
     Cell,
     detection_metrics,
@@ -205,7 +205,7 @@ def test_a_tiny_real_cell():
     """A short MuJoCo run (40 Hz, 1 s of log, the ring finger held off) through the user's path: the record's
     figures agree with the per-sample arrays, and the never-touching finger is never in contact."""
     pytest.importorskip("mujoco")
-    from kincontact.matrix import run_cell_group
+    from kincontact.sim.matrix import run_cell_group
 
     (rec,) = run_cell_group([Cell("tiny", rate=40.0, fingers="never")], seed=0, duration=1.0)
     assert rec["samples"] == rec["t"].size and rec["err"].shape == (rec["t"].size, 4)
@@ -218,7 +218,7 @@ def test_a_tiny_real_cell():
 
 def test_cli_matrix_bad_arguments(tmp_path, capsys):
     """validate --matrix: unknown cells, bad seeds and --noise are one-line errors (exit 2), nothing written."""
-    from kincontact.cli import main
+    from kincontact.app.cli import main
 
     for extra in (["--cells", "no such cell"], ["--seeds", "1,x"], ["--seeds", "-1"], ["--noise", "0.001"]):
         out = tmp_path / "m"

@@ -78,9 +78,9 @@ def test_noise_free_logs_are_floored_and_bad_shapes_refused():
 
 def test_pipeline_gives_the_fingertip_log_the_estimated_covariance():
     """The covariance the pipeline attaches equals the one built from the same noise given as a hint."""
-    from kincontact.models import load_hand
+    from kincontact.hands.models import load_hand
     from kincontact.pipeline import PipelineOptions, joint_fingertip_log
-    from kincontact.simulate import paper_scenario
+    from kincontact.sim.simulate import paper_scenario
 
     sim = paper_scenario(noise=1e-3, t_end=2.0, progress=False)
     jl = sim.joint_log

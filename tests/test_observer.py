@@ -6,7 +6,7 @@ import pytest
 from kincontact.errors import InputError
 from kincontact.logs import FingertipLog
 from kincontact.observer import Observer, ObserverOptions, observe
-from kincontact.simulate import box_scenario, paper_scenario
+from kincontact.sim.simulate import box_scenario, paper_scenario
 
 
 @pytest.fixture(scope="module")
@@ -111,3 +111,104 @@ def test_cold_start_from_batch_identification(sphere_run, box_run):
     res = observe(log, sc)
     assert res.init["window"] > 40 and res.init["determined"].all()
     assert _err_mm(res, tr)[0].max() < 0.05
+
+
+# ---- the compiled cycle (kincontact.observer_kernels) against the numpy reference -----------------------
+_FIELDS = ("s", "u", "contact_point_tip", "contact_point_world", "normal_world", "point_cov_tip", "object_lin_vel",
+           "object_ang_vel", "curvature", "chi2", "sigma2")
+
+
+def _run(monkeypatch, backend, sc, log, u0, opt, use_cov, lift=None):
+    monkeypatch.setenv("KINCONTACT_KERNELS", backend)
+    ob = Observer(sc, u0, options=opt)
+    assert ob.is_compiled == (backend == "numba")
+    out = []
+    for j in range(log.m):
+        V = log.twists[j].copy()
+        if lift is not None and lift[0] <= j < lift[1]:
+            V[0, :3] += 0.02  # finger 0 moves off its contact: inconsistent, left out (the masked path)
+        out.append(ob.update(log.t[j], log.tip_rot[j], log.tip_pos[j], V, log.twist_cov[j] if use_cov else None))
+    return out
+
+
+@pytest.mark.parametrize(
+    "contact, surfaces, use_cov, opt, lift",
+    [
+        ("rolling_twist", "mixed", True, ObserverOptions(), (12, 22)),
+        ("rolling", "mixed", False, ObserverOptions(), None),
+        ("sliding", "mixed", True, ObserverOptions(shared_curvature=True), None),
+        ("rolling_twist", "four", False, ObserverOptions(estimate_curvature=False, object_curvature=20.0), (10, 18)),
+    ],
+)
+def test_compiled_cycle_equals_the_numpy_reference(monkeypatch, contact, surfaces, use_cov, opt, lift):
+    from kincontact.measure import Problem
+    from kincontact.scene import Scene
+    from kincontact.surfaces import Capsule, Ellipsoid, Sphere
+    from kincontact.synthetic import synthetic_log
+
+    surf = [Sphere(0.01), Ellipsoid([0.012, 0.009, 0.015]), Capsule(0.008, 0.01)]
+    if surfaces == "four":
+        surf = [*surf, Sphere(0.014)]
+    sc = Scene.uniform(surf, contact)
+    log, tr = synthetic_log(sc, m=30, rng=len(surf) + len(contact), noise=0.01)
+    u0 = tr["u"] + np.deg2rad(3.0)
+    a = _run(monkeypatch, "numba", sc, log, u0, opt, use_cov, lift)
+    b = _run(monkeypatch, "numpy", sc, log, u0, opt, use_cov, lift)
+    if lift is not None:
+        assert not all(e.consistent.all() for e in b)  # the masked path was taken
+    for ea, eb in zip(a, b):
+        for k in _FIELDS:
+            x, y = np.asarray(getattr(ea, k)), np.asarray(getattr(eb, k))
+            np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-9 * max(np.abs(y).max(), 1e-300), err_msg=k)
+        for k in ("consistent", "in_contact", "iterations", "status"):
+            assert np.array_equal(getattr(ea, k), getattr(eb, k)), k
+    # the consistency statistic is a difference of two costs of the size of the data energy (in σ² units): it
+    # agrees to 1e-9 of that energy (the reference's own two formulas differ at ~1e-14 of it)
+    for j, (ea, eb) in enumerate(zip(a, b)):
+        pb = Problem.from_arrays(log.tip_rot[j : j + 1], log.tip_pos[j : j + 1], log.twists[j : j + 1], sc,
+                                 log.twist_cov[j : j + 1] if use_cov else None)
+        np.testing.assert_allclose(ea.inconsistency, eb.inconsistency, rtol=1e-9, atol=1e-9 * pb.energy / eb.sigma2 + 1e-300)
+
+
+def test_compiled_consistency_test_equals_presence(monkeypatch):
+    """The compiled leave-one-out and joining statistics (subset costs by pivoted elimination) against
+    kincontact.presence (eigen-decomposition pseudo-inverses), with structural rank loss (two fingers)."""
+    from scipy.stats import chi2 as chi2_dist
+
+    from kincontact.measure import Problem, evaluate
+    from kincontact.observer_kernels import subset_costs_kernel
+    from kincontact.presence import join_statistics, leave_one_out
+    from kincontact.scene import Scene
+    from kincontact.surfaces import Capsule, Ellipsoid, Sphere
+    from kincontact.synthetic import synthetic_log
+
+    monkeypatch.setenv("KINCONTACT_KERNELS", "numpy")
+    chi_tab = chi2_dist.ppf(1 - 1e-4, np.maximum(np.arange(64), 1))
+    rng = np.random.default_rng(3)
+    checked = 0
+    for contact in ("rolling_twist", "rolling", "sliding"):
+        sc = Scene.uniform([Sphere(0.01), Ellipsoid([0.012, 0.009, 0.015]), Capsule(0.008, 0.01), Sphere(0.013)], contact)
+        log, tr = synthetic_log(sc, m=12, rng=rng, noise=0.01)
+        pb = Problem.from_log(log, sc)
+        s = tr["s"].copy()
+        s[1] += 0.1  # a wrong contact on finger 1: large statistics too
+        s /= np.linalg.norm(s, axis=-1, keepdims=True)
+        ev = evaluate(pb, s[None])
+        nf = np.array([ct.n_free for ct in sc.contact_types])
+        for j in range(log.m):
+            members = rng.random(4) < 0.8
+            members[:2] = True
+            Hf, gf, cf = ev.Hf[0, j], ev.gf[0, j], ev.cf[0, j]  # pyright: ignore[reportOptionalSubscript]
+            energy = np.sum(pb.z[j] ** 2, axis=-1)
+            bad, stat, a, dof = subset_costs_kernel(Hf, gf, cf, members, nf, 1.0, energy, chi_tab, 0.05, 1e-11)
+            ii = np.flatnonzero(members)
+            b_ref, s_ref = leave_one_out(Hf[ii], gf[ii], cf[ii], 1.0, energy[ii], nf[ii], chi_tab[1:], 0.05)
+            assert np.array_equal(bad[ii], b_ref)
+            tol = 1e-9 * cf.sum()
+            np.testing.assert_allclose(stat[ii], s_ref, rtol=1e-9, atol=tol)
+            good = members & ~bad
+            a_ref, dof_ref = join_statistics(Hf, gf, cf, good, nf, 1.0)
+            assert np.array_equal(dof, dof_ref)
+            np.testing.assert_allclose(a, a_ref, rtol=1e-9, atol=tol)
+            checked += int(b_ref.any()) + int((dof_ref > 0).any())
+    assert checked > 10

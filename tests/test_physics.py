@@ -6,7 +6,11 @@ import pytest
 mujoco = pytest.importorskip("mujoco")
 
 from kincontact.logs import JointLog  # noqa: E402
-from kincontact.physics import TIP_RADIUS, rolling_distance, run_validation, simulate_allegro, validate  # noqa: E402
+from kincontact.sim.metrics import rolling_distance  # noqa: E402
+from kincontact.sim.mujoco_scene import TIP_RADIUS  # noqa: E402
+from kincontact.sim.mujoco_sim import simulate_allegro  # noqa: E402
+from kincontact.sim.reports import run_validation  # noqa: E402
+from kincontact.sim.validation import validate  # noqa: E402
 
 
 @pytest.fixture(scope="module", params=["sphere", "box"])
@@ -48,7 +52,7 @@ def test_truth_mapping(sim):
     pw = np.einsum("mfij,mfj->mfi", R, truth["contact_point_tip"]) + P
     assert np.allclose(pw[inc], truth["contact_point_world"][inc], atol=1e-12)
     # the logged joint angles reproduce MuJoCo's tip poses through the kinematic adapter
-    from kincontact.models import load_hand
+    from kincontact.hands.models import load_hand
 
     hand = load_hand("allegro_right", backend="mujoco")
     Rh, Ph = hand.tip_poses(log.q[::20])
@@ -109,7 +113,7 @@ def test_hand_drive_rolls_without_slip():
 
 def test_ellipsoid_closest_point_against_brute_force():
     """surface_gap on an ellipsoid: the closest point is the minimum distance over the surface (dense sampling)."""
-    from kincontact.physics import surface_gap
+    from kincontact.sim.mujoco_scene import surface_gap
 
     a = np.array([0.048, 0.036, 0.030])
     u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 721), np.linspace(0, np.pi, 361))

@@ -10,7 +10,7 @@ from kincontact.logs import FingertipLog
 from kincontact.measure import Problem, evaluate
 from kincontact.presence import Presence, join_statistics
 from kincontact.scene import Scene
-from kincontact.simulate import paper_scenario
+from kincontact.sim.simulate import paper_scenario
 from kincontact.surfaces import Sphere
 from kincontact.synthetic import synthetic_log
 from kincontact.window import correlation_time, estimate_window, smooth_twists

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from kincontact import io
-from kincontact.cli import main
+from kincontact.app.cli import main
 from kincontact.logs import JointLog
-from kincontact.simulate import paper_scenario
+from kincontact.sim.simulate import paper_scenario
 
 pytest.importorskip("rosbags")
 
@@ -45,7 +45,7 @@ def test_bag_csv_and_npz_give_the_same_estimates(tmp_path, capsys, joint_log, me
 
 
 def test_observe_runs_on_the_shipped_allegro_model(tmp_path, capsys):
-    from kincontact.models import load_hand
+    from kincontact.hands.models import load_hand
 
     hand = load_hand("allegro_right")
     m = 40

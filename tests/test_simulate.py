@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from kincontact.chain import dlr_hand_ii
 from kincontact.contact import rolling_rates
 from kincontact.errors import InputError
-from kincontact.objects import BoxObject, ContactLeftFaceError, EllipsoidObject, SphereObject
-from kincontact.simulate import (
+from kincontact.hands.chain import dlr_hand_ii
+from kincontact.sim.objects import BoxObject, ContactLeftFaceError, EllipsoidObject, SphereObject
+from kincontact.sim.simulate import (
     PAPER_U,
     SegmentedSinusoidalMotion,
     SensorModel,
@@ -229,7 +229,7 @@ def test_bad_input():
         simulate_grasp(hand, obj, g.q, pose, mot, 0.1, 0.01, contact="glue")
     with pytest.raises(InputError, match="not a rotation"):
         simulate_grasp(hand, obj, g.q, (np.ones((3, 3)), g.p_world_obj), mot, 0.1, 0.01)
-    with pytest.raises(InputError, match="kincontact.objects"):
+    with pytest.raises(InputError, match="kincontact.sim.objects"):
         simulate_grasp(hand, "ball", g.q, pose, mot, 0.1, 0.01)
     with pytest.raises(InputError, match="velocity"):
         SensorModel(velocity="psychic")
@@ -242,7 +242,7 @@ def test_bad_input():
 
 
 def test_drift_correction_restores_contact():
-    from kincontact.simulate import _Geometry, _project_contacts
+    from kincontact.sim.simulate import _Geometry, _project_contacts
 
     obj = EllipsoidObject([0.04, 0.035, 0.03])
     hand, g = _grasp(obj)

@@ -5,7 +5,7 @@ import pytest
 
 from kincontact.errors import InputError
 from kincontact.identify import Status, identify
-from kincontact.simulate import paper_scenario
+from kincontact.sim.simulate import paper_scenario
 from kincontact.start import StartOptions, cold_start, rolling_fit
 
 

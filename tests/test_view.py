@@ -13,14 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kincontact.chain import ChainHand, dlr_hand_ii
-from kincontact.cli import main
-from kincontact.errors import InputError
-from kincontact.io import save_arrays
-from kincontact.logs import FingertipLog, JointLog
-from kincontact.resultplots import PLOT_FILES, STATE_COLORS, finger_states, load_result
-from kincontact.surfaces import Ellipsoid, direction_from_params
-from kincontact.view import (
+from kincontact.app.cli import main
+from kincontact.app.resultplots import PLOT_FILES, STATE_COLORS, finger_states, load_result
+from kincontact.app.view import (
     ViewOptions,
     ellipse_axes,
     finger_chains,
@@ -29,6 +24,11 @@ from kincontact.view import (
     view_data,
     write_view,
 )
+from kincontact.errors import InputError
+from kincontact.hands.chain import ChainHand, dlr_hand_ii
+from kincontact.io import save_arrays
+from kincontact.logs import FingertipLog, JointLog
+from kincontact.surfaces import Ellipsoid, direction_from_params
 
 
 # ------------------------------------------------------------------------------------------------
@@ -165,7 +165,7 @@ def test_finger_chains_follow_the_joints():
 def test_finger_chains_agree_across_backends():
     pytest.importorskip("pinocchio")
     pytest.importorskip("mujoco")
-    from kincontact.models import load_hand
+    from kincontact.hands.models import load_hand
 
     hp, hm = load_hand("allegro_right", backend="pinocchio"), load_hand("allegro_right", backend="mujoco")
     _, q = joint_motion(hp, m=4)

@@ -6,7 +6,7 @@ import pytest
 
 from kincontact.errors import InputError
 from kincontact.logs import FingertipLog
-from kincontact.simulate import box_scenario, paper_scenario
+from kincontact.sim.simulate import box_scenario, paper_scenario
 from kincontact.window import WindowOptions, _Data, estimate_window
 
 

@@ -25,7 +25,7 @@ _PUBLIC = {
     "ModelError": "errors",
     "MissingDependencyError": "errors",
     "IdentificationError": "errors",
-    "Hand": "hands",
+    "Hand": "hands.base",
     "identify": "identify",
     "IdentifyOptions": "identify",
     "IdentificationResult": "identify",
@@ -53,7 +53,7 @@ _PUBLIC = {
     "Capsule": "surfaces",
     "ImplicitSurface": "surfaces",
     "synthetic_log": "synthetic",
-    "load_hand": "models",
+    "load_hand": "hands.models",
 }
 
 __all__ = ["__version__", *_PUBLIC]  # pyright: ignore[reportUnsupportedDunderAll]  # names loaded by __getattr__

@@ -148,6 +148,20 @@ def as_array(x, name: str, shape: Sequence[int | None] | None = None, *, finite:
     return a
 
 
+def check_time(t, name: str = "t") -> np.ndarray:
+    """``t`` as a float array ``(m,)`` of time stamps (s): at least one sample, strictly increasing."""
+    t = as_array(t, name, (None,))
+    if t.shape[0] == 0:
+        raise InputError(f"{name}: the log has no samples (m = 0)")
+    d = np.diff(t)
+    if np.any(d <= 0):
+        i = int(np.argmax(d <= 0))
+        raise InputError(
+            f"{name}: time stamps must be strictly increasing, but {name}[{i + 1}] = {float(t[i + 1])!r} <= {name}[{i}] = {float(t[i])!r}"
+        )
+    return t
+
+
 def check_rotations(R: np.ndarray, name: str, tol: float = ROT_TOL) -> None:
     """Raise if any (..., 3, 3) matrix is not a proper rotation to ``tol``."""
     err = np.abs(np.einsum("...ji,...jk->...ik", R, R) - np.eye(3)).max(axis=(-2, -1))

@@ -108,7 +108,7 @@ def landscape(
 
 def run_landscape(log: FingertipLog, scene: Scene, out_png, center=None, span=np.deg2rad(30.0), resolution=121, overwrite=False) -> str:
     """Compute the landscape (centred on ``center`` or on the identified contacts) and write a PNG."""
-    from .plots import plot_landscape
+    from .app.plots import plot_landscape
 
     if center is None:
         from .identify import identify

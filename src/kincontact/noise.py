@@ -9,7 +9,7 @@ sampling still leaks in, so at low rates the estimate errs high: the estimators'
 (:mod:`kincontact.window`, :mod:`kincontact.observer`) only ever inflates the covariance built from it.
 
 Joint velocities the tool derives from the angles by central differences have the noise
-``σ_q / (√2 Δt)`` (:func:`kincontact.io.velocity_noise_std`); measured velocities that are in fact central
+``σ_q / (√2 Δt)`` (:func:`kincontact.signals.velocity_noise_std`); measured velocities that are in fact central
 differences of the logged angles (a common driver habit) are recognised as such and treated alike;
 other measured velocities get their own estimate. Units: rad, rad/s (m, m/s for prismatic joints).
 """
@@ -97,7 +97,7 @@ def estimate_joint_noise(
     derivative with ``cutoff`` Hz); ``joint_noise`` / ``velocity_noise``: hints (rad, rad/s) that replace
     the estimates. Estimates are floored at :data:`Q_STD_FLOOR` and :data:`QD_REL_FLOOR` × RMS velocity.
     """
-    from .io import velocity_noise_std
+    from .signals import velocity_noise_std
 
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)

@@ -2,7 +2,7 @@
 
 Joint log (angles, optional velocities) → velocities derived where missing → measurement noise (the
 user's hint, or estimated from the data: :mod:`kincontact.noise`) → fingertip log with twist covariances
-(:meth:`kincontact.hands.Hand.fingertip_log`) → estimator (:func:`kincontact.estimate_window` or
+(:meth:`kincontact.hands.base.Hand.fingertip_log`) → estimator (:func:`kincontact.estimate_window` or
 :func:`kincontact.observe`). The validation and the command line both call :func:`estimate_joint_log`, so
 what is validated is what a user runs.
 """
@@ -16,7 +16,7 @@ import numpy as np
 
 from ._validate import check_instance, check_options
 from .errors import InputError
-from .hands import Hand
+from .hands.base import Hand
 from .logs import FingertipLog, JointLog
 from .noise import JointNoise, estimate_joint_noise
 from .scene import Scene
@@ -47,11 +47,11 @@ class PipelineOptions:
 def joint_fingertip_log(hand: Hand, log: JointLog, options: PipelineOptions | None = None) -> tuple[FingertipLog, JointNoise]:
     """The fingertip log of a joint log with its twist covariance, and the noise model used.
 
-    Velocities missing from the log are derived (:func:`kincontact.io.joint_velocities`). The joint-angle and
+    Velocities missing from the log are derived (:func:`kincontact.signals.joint_velocities`). The joint-angle and
     velocity noise are the hints of ``options`` where given, else estimated from the log
     (:func:`kincontact.noise.estimate_joint_noise`); both are propagated into ``twist_cov``.
     """
-    from .io import joint_velocities
+    from .signals import joint_velocities
 
     check_instance(hand, Hand, "hand")
     check_instance(log, JointLog, "joint log")

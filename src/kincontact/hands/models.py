@@ -9,7 +9,7 @@ Known hands (``load_hand(name)``; ``kincontact observe --hand list`` prints them
   sphere of radius 12 mm read from the collision geometry. Needs ``kincontact[pinocchio]`` (or
   ``[mujoco]`` with ``backend="mujoco"``); the model files are found in the installed package, nothing
   is downloaded.
-* ``"dlr_hand_ii"``: the built-in serial-chain description (:func:`kincontact.chain.dlr_hand_ii`), no
+* ``"dlr_hand_ii"``: the built-in serial-chain description (:func:`kincontact.hands.chain.dlr_hand_ii`), no
   optional dependency; with ``backend="pinocchio"`` / ``"mujoco"`` it is rebuilt from its own URDF / MJCF.
 
 Any other URDF / MJCF: ``load_hand(model="hand.xml", tips="hand_tips.toml")``, or ``load_hand(tips=...)``
@@ -21,8 +21,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .errors import InputError, KinContactError, ModelError
-from .hands import Hand
+from ..errors import InputError, KinContactError, ModelError
+from .base import Hand
 
 __all__ = ["load_hand", "available_hands", "describe_hands", "read_tips", "resolve_fingers", "BACKENDS", "DATA_DIR"]
 
@@ -82,7 +82,7 @@ def read_tips(tips, resolve_model: bool = True) -> dict:
 
     base = None
     if isinstance(tips, (str, Path)):
-        from .io import read_toml
+        from ..io.files import read_toml
 
         path = Path(tips)
         if not path.exists():
@@ -140,7 +140,7 @@ def _auto_backend(model) -> str:
 
 
 def load_hand(name: str | None = None, model=None, tips=None, backend: str | None = None, **kwargs) -> Hand:
-    """A :class:`~kincontact.hands.Hand` by name (see :func:`available_hands`) or from a model file.
+    """A :class:`~kincontact.hands.base.Hand` by name (see :func:`available_hands`) or from a model file.
 
     ``backend`` (``--backend``): ``"auto"`` / ``None`` (default: MJCF → MuJoCo, URDF → Pinocchio, the
     built-in ``"dlr_hand_ii"`` → its chain), ``"pinocchio"`` or ``"mujoco"``. ``model`` (``--model``): a
@@ -217,7 +217,7 @@ def _builtin(key: str, backend, tips, **kwargs) -> Hand:
     try:
         from . import chain
     except ImportError as exc:
-        raise ModelError(f"hand {key!r}: the built-in hands (kincontact.chain) are not available: {exc}") from None
+        raise ModelError(f"hand {key!r}: the built-in hands (kincontact.hands.chain) are not available: {exc}") from None
     hand = getattr(chain, key)()
     if backend in (None, "builtin", "chain"):
         if tips is not None:

@@ -12,17 +12,17 @@
 #   joint vector has one angle per scalar joint; it is written into q as θ or (cos θ, sin θ), and the
 #   Jacobian columns are picked at each joint's ``idx_v``.
 # * Mimic joints: models are built with ``mimic=False`` (every mimic joint is an ordinary joint in
-#   Pinocchio); the coupling is applied by the adapter's affine joint map (see kincontact.adapters).
+#   Pinocchio); the coupling is applied by the adapter's affine joint map (see kincontact.hands.adapters).
 # * Floating base: a URDF "floating" joint is frozen at the neutral configuration (identity, i.e. the
 #   joint's origin); an MJCF <freejoint> is removed before import, which freezes the body at its pose in
 #   the file (MuJoCo's qpos0, as the MuJoCo adapter does). ``base_pose`` is applied on top.
 # * MJCF import (pinocchio.buildModelFromMJCF, 3.x / 4.x) reads neither <include> nor the position /
 #   orientation that default classes give geoms and sites, and drops the pose of top-level bodies. The
-#   adapter therefore imports a prepared copy (kincontact.adapters.flatten_mjcf: includes inlined,
+#   adapter therefore imports a prepared copy (kincontact.hands.adapters.flatten_mjcf: includes inlined,
 #   default classes written out; then free joints removed, the top-level bodies wrapped in one body at
 #   the origin, mesh geoms and the sections kinematics does not need dropped) and, when MuJoCo is
 #   installed, checks every body placement against MuJoCo's compiler.
-# * URDF mesh paths: made absolute (kincontact.adapters.urdf_mesh_paths) before the geometry is read.
+# * URDF mesh paths: made absolute (kincontact.hands.adapters.urdf_mesh_paths) before the geometry is read.
 # * Geometry: GeometryObject.placement is relative to its parent JOINT frame; Frame.placement too. The
 #   tip geometry in tip coordinates is ``frame.placement^-1 * geom.placement``. coal shapes: Sphere
 #   (radius), Capsule (radius, halfLength; axis z), Ellipsoid (radii).
@@ -38,9 +38,9 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import InputError, ModelError
-from ..hands import Hand
-from ..surfaces import Surface
+from ...errors import InputError, ModelError
+from ...surfaces import Surface
+from ..base import Hand
 from . import (
     Coupling,
     EvaluatingHand,
@@ -109,16 +109,16 @@ def _shape_of(geometry):
 
 
 class PinocchioHand(EvaluatingHand, Hand):
-    """A :class:`~kincontact.hands.Hand` computed by Pinocchio from a URDF or MJCF model.
+    """A :class:`~kincontact.hands.base.Hand` computed by Pinocchio from a URDF or MJCF model.
 
     Parameters
     ----------
     model : path of a ``.urdf`` / MJCF ``.xml`` file, or its XML text (told apart by the root element).
     tips : fingertip frame names (Pinocchio frame names, e.g. URDF link names), or
-        :class:`~kincontact.adapters.TipSpec` / dicts ``{name, frame, surface}``; the finger order.
+        :class:`~kincontact.hands.adapters.TipSpec` / dicts ``{name, frame, surface}``; the finger order.
     surfaces : optional per-finger :class:`~kincontact.surfaces.Surface` (or ``None`` = read from the
         tip link's collision geometry); overrides surfaces given in ``tips``.
-    couplings : extra :class:`~kincontact.adapters.Coupling` s on top of the model's mimic / equality ones.
+    couplings : extra :class:`~kincontact.hands.adapters.Coupling` s on top of the model's mimic / equality ones.
     joint_order : optional order of the independent joints (default: model file order).
     base_pose : optional ``(R, p)`` or 4x4 pose of the model's world in kincontact's world.
     package_dirs : extra directories for ``package://`` URIs.

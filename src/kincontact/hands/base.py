@@ -12,10 +12,10 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from ._validate import JOINT_LIMIT_MARGIN, as_array, implausible
-from .errors import InputError
-from .logs import FingertipLog, JointLog
-from .surfaces import Surface
+from .._validate import JOINT_LIMIT_MARGIN, as_array, implausible
+from ..errors import InputError
+from ..logs import FingertipLog, JointLog
+from ..surfaces import Surface
 
 __all__ = ["Hand"]
 
@@ -102,7 +102,7 @@ class Hand(ABC):
                 raise InputError(f"joint log: joint {name!r} of the hand is missing (log has {list(log.joint_names)})")
             idx.append(log.joint_names.index(name))
         if log.qd is None:
-            raise InputError("joint log: no joint velocities (qd); derive them first (kincontact.io.joint_velocities)")
+            raise InputError("joint log: no joint velocities (qd); derive them first (kincontact.signals.joint_velocities)")
         q = log.q[:, idx]
         self._check_limits(q)
         qd = log.qd[:, idx]

@@ -6,7 +6,7 @@
 #   Stacked as [jacp; jacr] evaluated at the tip origin this is the LOCAL_WORLD_ALIGNED (v, ω) Jacobian
 #   kincontact uses. They need ``mj_kinematics`` and ``mj_comPos`` (cdof) to have run.
 # * Quaternions: MuJoCo stores (w, x, y, z) (body_quat, site_quat, geom_quat, a free joint's qpos[3:7]);
-#   converted with kincontact.adapters.quat_wxyz_to_matrix. World poses come from xmat / site_xmat
+#   converted with kincontact.hands.adapters.quat_wxyz_to_matrix. World poses come from xmat / site_xmat
 #   (row-major 3 x 3 in a 9-vector).
 # * qpos vs qvel: a joint's configuration starts at ``jnt_qposadr`` and its velocity at ``jnt_dofadr``; they
 #   differ as soon as a free or ball joint precedes it. Hinge / slide joints use one of each; a free
@@ -25,7 +25,7 @@
 #   absolute first (package:// URIs resolved, relative paths taken relative to the URDF's folder).
 # * MJCF: compiled from its path, so <include>, meshdir and default classes are MuJoCo's own business.
 # * Tendon couplings: <equality><tendon tendon1= [tendon2=]> on fixed tendons (sums of joint angles, as
-#   the Shadow hand's J1/J2 pairs) are applied like joint equalities (kincontact.adapters.tendon_equality);
+#   the Shadow hand's J1/J2 pairs) are applied like joint equalities (kincontact.hands.adapters.tendon_equality);
 #   the reference lengths are ``tendon_length0`` (at qpos0).
 # * Floating base: a free joint is frozen at qpos0 (the body's pose in the file); ``base_pose`` on top.
 #   Its 7 qpos / 6 dofs are not joints of the hand (a joint log does not measure them).
@@ -38,9 +38,9 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import InputError, ModelError
-from ..hands import Hand
-from ..surfaces import Surface
+from ...errors import InputError, ModelError
+from ...surfaces import Surface
+from ..base import Hand
 from . import (
     Coupling,
     EvaluatingHand,
@@ -143,9 +143,9 @@ _SHAPES = {"mjGEOM_SPHERE": "sphere", "mjGEOM_CAPSULE": "capsule", "mjGEOM_ELLIP
 
 
 class MujocoHand(EvaluatingHand, Hand):
-    """A :class:`~kincontact.hands.Hand` computed by MuJoCo from an MJCF or URDF model.
+    """A :class:`~kincontact.hands.base.Hand` computed by MuJoCo from an MJCF or URDF model.
 
-    Same parameters as :class:`~kincontact.adapters.PinocchioHand`; ``tips`` name MuJoCo sites or bodies
+    Same parameters as :class:`~kincontact.hands.adapters.PinocchioHand`; ``tips`` name MuJoCo sites or bodies
     (a site is looked up first). ``model`` may also be a compiled ``mujoco.MjModel``.
     """
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import chi2
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["run_demo", "evaluate_run", "PAPER"]
 
@@ -74,8 +74,8 @@ def _table(title, names, ev, t_from) -> str:
 def _landscapes(sim, span=np.deg2rad(30.0), resolution=121):
     """Fig. 7: the landscape for one sample of object rotation at the initial grasp: about x and z (the
     contacts roll), and about the line from the thumb's contact to the fingers' (the contacts twist)."""
-    from .landscape import landscape
-    from .simulate import simulate_grasp
+    from ..landscape import landscape
+    from ..sim.simulate import simulate_grasp
 
     g = sim.initial
     c = g.p_world_obj
@@ -103,9 +103,9 @@ def _landscapes(sim, span=np.deg2rad(30.0), resolution=121):
 def run_demo(out_dir="out/demo", noise: float = 1e-3, overwrite: bool = False, quick: bool = False, progress: bool = True) -> str:
     """Run the paper's scenario noise-free and with joint noise ``noise`` (rad; 0 to skip); write figures and
     a summary into ``out_dir``; return the summary text. ``quick``: an 8 s run for smoke tests."""
-    from .observer import ObserverOptions, observe
+    from ..observer import ObserverOptions, observe
+    from ..sim.simulate import paper_scenario
     from .plots import check_writable, plot_landscape, plot_series
-    from .simulate import paper_scenario
 
     out = Path(out_dir)
     if noise < 0 or not np.isfinite(noise):

@@ -7,7 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["plot_landscape", "plot_series", "check_writable", "IMAGE_SUFFIXES"]
 
@@ -33,7 +33,7 @@ def check_writable(path, overwrite: bool, suffixes: tuple[str, ...] | None = Non
 def _save(fig, p: Path, dpi: int = 110) -> None:
     """Write ``fig`` to ``p`` through a temporary file in the same folder (an error leaves no partial file);
     ``p`` was checked by :func:`check_writable`."""
-    from .io import atomic_write
+    from ..io.files import atomic_write
 
     atomic_write(p, True, lambda f: fig.savefig(f, dpi=dpi, format=p.suffix[1:].lower()))
 

@@ -4,7 +4,7 @@ The page (:func:`write_view`) draws, for every sample on a time slider: the fing
 the world, the fingers as lines between their joint axes and the palm between the finger bases, the
 contact points with their 95 % uncertainty ellipses (from ``point_cov_tip``) and their paths, the
 contact normals, the contact polygon and the object twist (arrows at the polygon's centroid), each
-finger coloured by its state (:func:`kincontact.resultplots.finger_states`: grey not in contact, green
+finger coloured by its state (:func:`kincontact.app.resultplots.finger_states`: grey not in contact, green
 consistent, orange inconsistent). It needs no library and no network: the renderer is about 170 lines of
 plain JavaScript on a 2-D canvas (no WebGL), embedded with the data, so the file opens offline in any
 browser and in headless browsers without a GPU.
@@ -27,13 +27,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import InputError
-from .hands import Hand
+from ..errors import InputError
+from ..hands.base import Hand
 from .resultplots import STATE_COLORS, STATE_NAMES, finger_states, load_result
 
 if TYPE_CHECKING:
-    from .logs import FingertipLog, JointLog
-    from .surfaces import Surface
+    from ..logs import FingertipLog, JointLog
+    from ..surfaces import Surface
 
 __all__ = [
     "ViewOptions",
@@ -192,7 +192,7 @@ def tip_poses_from_log(
     poses; no chains). Returns ``R (m, n, 3, 3)``, ``p (m, n, 3)`` (m) and the chains (or None).
     Raises :class:`~kincontact.errors.InputError` if the log does not cover ``t`` or lacks a finger / joint.
     """
-    from .logs import FingertipLog, JointLog
+    from ..logs import FingertipLog, JointLog
 
     t = np.asarray(t, dtype=float)
     tl = np.asarray(log.t, dtype=float)
@@ -230,7 +230,7 @@ def tip_poses_from_log(
 
 def _surface_mesh(surface: Surface, rings: int) -> tuple[np.ndarray, list[list[int]]]:
     """Vertices ``(k, 3)`` (tip coordinates, m) and quads of a surface over a (colatitude, longitude) grid."""
-    from .surfaces import direction_from_params
+    from ..surfaces import direction_from_params
 
     rings = max(int(rings), 3)
     col = np.linspace(0, np.pi, rings + 1)
@@ -253,7 +253,7 @@ def _r(x, digits: int = 6) -> list:
 def view_data(result: dict, hand: Hand, log: JointLog | FingertipLog | None = None, options: ViewOptions | None = None) -> dict:
     """The JSON-ready content of the view: everything :func:`write_view` draws, world coordinates (m).
 
-    ``result``: from :func:`kincontact.resultplots.load_result`; its fingers must be fingers of ``hand``
+    ``result``: from :func:`kincontact.app.resultplots.load_result`; its fingers must be fingers of ``hand``
     (whose surfaces are drawn); ``log``: optional source log (:func:`tip_poses_from_log`).
     """
     opt = options or ViewOptions()
@@ -568,7 +568,7 @@ def render_view(
     result = result_path if isinstance(result_path, dict) else load_result(result_path)
     name = "result" if isinstance(result_path, dict) else Path(result_path).name
     if isinstance(log, (str, Path)):
-        from .io import load_log
+        from ..io.log_files import load_log
 
         log = load_log(log)
     opt = options or ViewOptions()

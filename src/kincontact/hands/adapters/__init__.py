@@ -1,8 +1,8 @@
-"""Adapters: :class:`~kincontact.hands.Hand` implementations backed by Pinocchio and MuJoCo.
+"""Adapters: :class:`~kincontact.hands.base.Hand` implementations backed by Pinocchio and MuJoCo.
 
-* :class:`PinocchioHand` (``kincontact.adapters.pinocchio_hand``; needs ``kincontact[pinocchio]``)
+* :class:`PinocchioHand` (``kincontact.hands.adapters.pinocchio_hand``; needs ``kincontact[pinocchio]``)
   reads a URDF (or an MJCF through ``pinocchio.buildModelFromMJCF``).
-* :class:`MujocoHand` (``kincontact.adapters.mujoco_hand``; needs ``kincontact[mujoco]``) reads an
+* :class:`MujocoHand` (``kincontact.hands.adapters.mujoco_hand``; needs ``kincontact[mujoco]``) reads an
   MJCF or a URDF (MuJoCo's own URDF importer).
 
 Both take the same arguments and give the same fingertip poses and twists on the same model (to
@@ -53,8 +53,8 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence, overload
 
 import numpy as np
 
-from ..errors import InputError, MissingDependencyError, ModelError
-from ..surfaces import Capsule, Ellipsoid, Sphere, Surface, surface_from_dict
+from ...errors import InputError, MissingDependencyError, ModelError
+from ...surfaces import Capsule, Ellipsoid, Sphere, Surface, surface_from_dict
 
 if TYPE_CHECKING:  # the backends are imported lazily (__getattr__ below); type checkers see them here
     from .mujoco_hand import MujocoHand
@@ -83,7 +83,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name):  # lazy: importing kincontact.adapters never imports a backend
+def __getattr__(name):  # lazy: importing kincontact.hands.adapters never imports a backend
     if name == "PinocchioHand":
         from .pinocchio_hand import PinocchioHand
 
@@ -764,7 +764,7 @@ class EvaluatingHand:
         return self._eval(q, True)
 
     def fingertip_log(self, log, joint_cov=None, q_cov=None):
-        """As :meth:`kincontact.hands.Hand.fingertip_log`; in addition, coupled joints (URDF mimic, MJCF
+        """As :meth:`kincontact.hands.base.Hand.fingertip_log`; in addition, coupled joints (URDF mimic, MJCF
         joint / tendon equalities) that the log measures are compared with their coupling, and a
         ``UserWarning`` gives the size of any violation (the coupling is used, the logged values of the
         coupled joints are not)."""
@@ -794,7 +794,7 @@ def apply_base(R_base, p_base, R, p, J=None):
 
 
 def check_base_pose(base_pose):
-    from .._validate import as_array, check_rotations
+    from ..._validate import as_array, check_rotations
 
     if base_pose is None:
         return np.eye(3), np.zeros(3)

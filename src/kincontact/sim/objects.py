@@ -20,10 +20,10 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from ._linalg import normalize as _normalize
-from ._validate import as_array, positive
-from .errors import InputError, KinContactError
-from .surfaces import Ellipsoid, Sphere
+from .._linalg import normalize as _normalize
+from .._validate import as_array, positive
+from ..errors import InputError, KinContactError
+from ..surfaces import Ellipsoid, Sphere
 
 __all__ = ["GraspObject", "SphereObject", "EllipsoidObject", "BoxObject", "ContactLeftFaceError"]
 
@@ -242,6 +242,6 @@ def check_object(obj) -> GraspObject:
     """Return ``obj`` if it is a :class:`GraspObject`, else raise :class:`InputError`."""
     if not isinstance(obj, GraspObject):
         raise InputError(
-            f"object: expected a kincontact.objects object (SphereObject, EllipsoidObject, BoxObject), got {type(obj).__name__}"
+            f"object: expected a kincontact.sim.objects object (SphereObject, EllipsoidObject, BoxObject), got {type(obj).__name__}"
         )
     return obj

@@ -1,6 +1,6 @@
 """Serial-chain hands described as data (revolute joints, couplings, fingertip surfaces).
 
-A :class:`ChainHand` is a :class:`~kincontact.hands.Hand` whose fingers are serial chains of revolute
+A :class:`ChainHand` is a :class:`~kincontact.hands.base.Hand` whose fingers are serial chains of revolute
 joints hanging from fixed base poses in the hand (= world) frame. Some joints may be *coupled*: they are
 driven from an independent joint as ``q_coupled = ratio * q_master + offset`` and are not part of
 :attr:`ChainHand.joint_names` (a joint log measures only the independent joints).
@@ -28,11 +28,11 @@ from typing import Sequence
 
 import numpy as np
 
-from ._validate import as_array, check_rotations
-from .contact import skew
-from .errors import InputError, ModelError
-from .hands import Hand
-from .surfaces import Sphere, Surface
+from .._validate import as_array, check_rotations
+from ..contact import skew
+from ..errors import InputError, ModelError
+from ..surfaces import Sphere, Surface
+from .base import Hand
 
 __all__ = [
     "Joint",
@@ -537,7 +537,7 @@ class ChainHand(Hand):
 
 
 def _urdf_geometry(surface: Surface) -> str:
-    from .surfaces import Ellipsoid
+    from ..surfaces import Ellipsoid
 
     if isinstance(surface, Sphere):
         return f'<sphere radius="{_fmt(surface.radius)}"/>'
@@ -547,7 +547,7 @@ def _urdf_geometry(surface: Surface) -> str:
 
 
 def _mjcf_geometry(surface: Surface) -> str:
-    from .surfaces import Capsule, Ellipsoid
+    from ..surfaces import Capsule, Ellipsoid
 
     if isinstance(surface, Sphere):
         return f'<geom type="sphere" size="{_fmt(surface.radius)}" pos="0 0 0"/>'

@@ -1,7 +1,7 @@
 """Time-series figures of a ``RESULT.npz`` (``kincontact plot``): :func:`load_result`, :func:`plot_result`.
 
 :func:`load_result` reads and checks the arrays of a result file (the layout of ``docs/formats.md``,
-``RESULT.npz``); it is shared with :mod:`kincontact.view`. :func:`plot_result` writes one PNG per
+``RESULT.npz``); it is shared with :mod:`kincontact.app.view`. :func:`plot_result` writes one PNG per
 quantity into a directory (names in :data:`PLOT_FILES`): the contact point on each tip (tip frame, mm,
 with its 95 % band), the chart parameters (deg), the standard deviation of the contact point (mm), the
 state of each finger over time (in contact / consistent, inconsistency, robust weight), the object
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["load_result", "finger_states", "plot_result", "PLOT_FILES", "STATE_NAMES"]
 
@@ -47,7 +47,7 @@ def load_result(path: str | Path) -> dict[str, np.ndarray]:
     layout names that is present must match them. Raises :class:`~kincontact.errors.InputError` for a
     missing file, a file that is not a result, or inconsistent shapes.
     """
-    from .io import read_npz
+    from ..io.npz import read_npz
 
     p = Path(path)
     if not p.exists():

@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ._validate import MAX_JOINT_VELOCITY, plausibility_checks
-from .errors import InputError, KinContactError
+from .._validate import MAX_JOINT_VELOCITY, plausibility_checks
+from ..errors import InputError, KinContactError
 
 __all__ = ["main", "build_parser"]
 
@@ -116,14 +116,14 @@ def _select(obj, names, what: str):
 
 
 def _load_hand(args):
-    """The hand of ``--hand`` / ``--model`` / ``--tips`` / ``--backend`` (:func:`kincontact.models.load_hand`)."""
+    """The hand of ``--hand`` / ``--model`` / ``--tips`` / ``--backend`` (:func:`kincontact.hands.models.load_hand`)."""
     if args.tips is not None and args.hand is not None:
         raise InputError("--tips goes with --model, or alone when the tips file names the model (not with --hand)")
     if args.hand is None and args.model is None and args.tips is None:
         raise InputError(
             "give --hand NAME (--hand list: the known hands), --model FILE --tips TIPS.toml, or --tips TIPS.toml naming its model"
         )
-    from .models import load_hand
+    from ..hands.models import load_hand
 
     kw = {"backend": args.backend} if args.backend is not None else {}
     return load_hand(name=args.hand, model=args.model, tips=args.tips, **kw)
@@ -133,7 +133,7 @@ def _hand_fingers(hand, names):
     """``--fingers`` names → the hand's finger names (aliases such as ``thumb`` resolved by the models module)."""
     if names is None or not getattr(hand, "finger_aliases", None):
         return names
-    from .models import resolve_fingers
+    from ..hands.models import resolve_fingers
 
     return resolve_fingers(hand, names)
 
@@ -143,7 +143,7 @@ class _HandAction(argparse.Action):
 
     def __call__(self, parser, namespace, values, option_string=None):
         if values is None or values == "list":
-            from .models import describe_hands
+            from ..hands.models import describe_hands
 
             print(describe_hands())
             parser.exit(0)
@@ -152,7 +152,8 @@ class _HandAction(argparse.Action):
 
 def _fingertip_scene(args):
     """The (fingertip log, scene) pair for identify/landscape (fingertip-level log + scene file)."""
-    from .io import load_fingertip_log, load_scene, match_scene
+    from ..io.npz import load_fingertip_log
+    from ..io.scenes import load_scene, match_scene
 
     log = load_fingertip_log(args.log)
     scene = load_scene(args.scene)
@@ -172,14 +173,14 @@ def _print(text) -> None:
 # commands
 # --------------------------------------------------------------------------------------------
 def cmd_identify(args) -> int:
-    from .io import save_arrays
+    from ..io.npz import save_arrays
 
     out = Path(args.out)
     _refuse_file(out, args.overwrite)
     log, scene = _fingertip_scene(args)
     _batch_size(log, "identify")
     u0 = _degrees_list(args.u0, "--u0", scene.n)
-    from .identify import identify  # heavy (scipy): once the inputs are checked
+    from ..identify import identify  # heavy (scipy): once the inputs are checked
 
     res = identify(log, scene, u0=u0)
     save_arrays(out, res.to_arrays(), overwrite=args.overwrite)
@@ -205,17 +206,19 @@ def cmd_landscape(args) -> int:
     kw["center"] = _degrees_list(args.center, "--center", scene.n)
     if kw["center"] is None:
         _batch_size(log, "landscape without --center (it identifies the centre first)")
-    from .landscape import run_landscape  # heavy (scipy): once the inputs are checked
+    from ..landscape import run_landscape  # heavy (scipy): once the inputs are checked
 
     _print(run_landscape(log, scene, out, overwrite=args.overwrite, **kw))
     return 0
 
 
 def cmd_observe(args) -> int:
-    from .io import load_log, load_scene, match_scene, save_arrays
-    from .logs import FingertipLog, JointLog
-    from .pipeline import PipelineOptions, estimate_fingertip_log, joint_fingertip_log
-    from .scene import Scene
+    from ..io.log_files import load_log
+    from ..io.npz import save_arrays
+    from ..io.scenes import load_scene, match_scene
+    from ..logs import FingertipLog, JointLog
+    from ..pipeline import PipelineOptions, estimate_fingertip_log, joint_fingertip_log
+    from ..scene import Scene
 
     out = Path(args.out)
     _refuse_file(out, args.overwrite)
@@ -277,7 +280,7 @@ def cmd_view(args) -> int:
     result = load_result(args.result)  # cheap checks first, the hand (backend imports) last
     log = None
     if args.log is not None:
-        from .io import load_log
+        from ..io.log_files import load_log
 
         log = load_log(args.log, topic=args.topic)
     hand = _load_hand(args)
@@ -319,8 +322,8 @@ def cmd_demo(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    if getattr(args, "matrix", False):  # the scenario matrix (kincontact.matrix)
-        from .matrix import run_matrix_cli
+    if getattr(args, "matrix", False):  # the scenario matrix (kincontact.sim.matrix)
+        from ..sim.matrix import run_matrix_cli
 
         if args.noise is not None:
             raise InputError("--noise does not apply with --matrix (the matrix's cells set their noise levels; choose cells with --cells)")
@@ -329,7 +332,7 @@ def cmd_validate(args) -> int:
         return 0
     if getattr(args, "seeds", None) is not None or getattr(args, "cells", None) is not None:
         raise InputError("--seeds and --cells apply with --matrix only")
-    from .physics import run_validation
+    from ..sim.reports import run_validation
 
     return _run_dir_command(args, run_validation)
 
@@ -449,7 +452,7 @@ def build_parser() -> argparse.ArgumentParser:
         s.add_argument("--noise", type=float, metavar="RAD", help="joint-angle noise std in rad")
         if name == "validate":
             s.add_argument(
-                "--matrix", action="store_true", help="run the scenario matrix (kincontact.matrix; about an hour, --quick: minutes)"
+                "--matrix", action="store_true", help="run the scenario matrix (kincontact.sim.matrix; about an hour, --quick: minutes)"
             )
             s.add_argument("--seeds", metavar="S,...", help="with --matrix: seeds (default 0-9; 0-4 tuning, 5-9 held out)")
             s.add_argument("--cells", metavar="NAME,...", help="with --matrix: cell names (default: all)")

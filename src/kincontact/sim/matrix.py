@@ -1,6 +1,6 @@
 """The scenario matrix: the estimator as a user runs it, judged on MuJoCo logs it was not tuned on.
 
-Each *cell* (:class:`Cell`) is a family of runs: one MuJoCo scene (:func:`kincontact.physics.simulate_allegro`:
+Each *cell* (:class:`Cell`) is a family of runs: one MuJoCo scene (:func:`kincontact.sim.mujoco_sim.simulate_allegro`:
 object, drive, log rate, which fingers touch when) simulated per seed, and one way of logging it (joint-angle
 noise, velocities). The matrix varies each factor around a base case (Allegro, sphere r = 35 mm, the follow
 drive turning the object about a point halfway to the thumb's contact (:data:`PIVOT`), 200 Hz, no noise, qd = central differences of q, all
@@ -18,7 +18,7 @@ Metrics (:func:`run_metrics`, :func:`summarize`), over the samples after :data:`
 ramps in over the first 0.5 s), pooled over the fingers and seeds of a cell:
 
 * contact-point error (mm, tip frame, over truly in-contact samples with a finite estimate): median, 90th
-  percentile; the same for the velocity-free references of :func:`kincontact.physics.references` (fixed mean
+  percentile; the same for the velocity-free references of :func:`kincontact.sim.metrics.references` (fixed mean
   point, tip facing the grasp centre);
 * coverage: the fraction of in-contact samples whose true point lies inside the reported 95 % region, i.e.
   ``e^T C^+ e <= chi2_2(0.95)`` with ``e`` = estimate - truth and ``C`` = ``result.point_cov_tip`` (rank 2 in
@@ -58,7 +58,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = [
     "HELD_OUT_SEEDS",
@@ -99,7 +99,7 @@ CONF_ERROR = 3e-3
 CONF_SIGMAS = 3.0
 #: a run's scene "glitched" (counted in the table, not left out) if a finger meant to touch throughout is in
 #: contact in fewer than this fraction of the samples after SETTLE, or the object turns faster than GLITCH_OMEGA
-#: rad/s (the drives stay below ~2.3): e.g. the thumb's base joint at its limit (physics._follow_trajectory)
+#: rad/s (the drives stay below ~2.3): e.g. the thumb's base joint at its limit (sim.drives.follow_trajectory)
 GLITCH_CONTACT = 0.98
 GLITCH_OMEGA = 3.0
 #: the drives turn the object about a point halfway from its centre to the thumb's contact
@@ -124,9 +124,9 @@ class Cell:
     name: str
     """Short unique name (the table's row label)."""
     object: str = "sphere"
-    """Object kind: sphere, box, cylinder, ellipsoid (:data:`kincontact.physics.OBJECTS`)."""
+    """Object kind: sphere, box, cylinder, ellipsoid (:data:`kincontact.sim.mujoco_scene.OBJECTS`)."""
     size: tuple | None = None
-    """Object size (m), see :func:`kincontact.physics.build_scene`; None: the default of the kind."""
+    """Object size (m), see :func:`kincontact.sim.mujoco_scene.build_scene`; None: the default of the kind."""
     drive: str = "follow"
     """"follow" (the validation's drive) or "fast" (:data:`FAST_DRIVE`)."""
     rate: float = 200.0
@@ -187,7 +187,7 @@ def quick_cells() -> list[Cell]:
 
 def finger_events(cell: Cell, seed: int) -> tuple[dict, dict]:
     """The gap schedule of the cell's scene for ``seed`` (``finger_gap`` of
-    :func:`kincontact.physics.simulate_allegro`, log time) and a description of the events."""
+    :func:`kincontact.sim.mujoco_sim.simulate_allegro`, log time) and a description of the events."""
     rng = np.random.default_rng([seed, 7])
     if cell.fingers == "all":
         return {}, {}
@@ -214,7 +214,7 @@ def finger_events(cell: Cell, seed: int) -> tuple[dict, dict]:
 def simulate_cell(cell: Cell, seed: int, duration: float = 5.0):
     """The MuJoCo joint log (noise-free) and truth of the cell's scene for ``seed``; ``duration`` s of log
     (after a 1 s settle that is not logged)."""
-    from .physics import simulate_allegro
+    from .mujoco_sim import simulate_allegro
 
     if cell.hand != "allegro":
         raise InputError(f"hand: only 'allegro' is simulated, got {cell.hand!r}")
@@ -235,7 +235,7 @@ def simulate_cell(cell: Cell, seed: int, duration: float = 5.0):
 def joint_log_for(cell: Cell, log, seed: int):
     """The joint log the estimator sees: ``q`` + noise (``cell.noise`` rad, stream ``[seed, 11]``), velocities
     per ``cell.qd``; no truth attached."""
-    from .logs import JointLog
+    from ..logs import JointLog
 
     q = log.q
     if cell.noise > 0:
@@ -370,7 +370,7 @@ def run_metrics(cell: Cell, seed: int, res, truth: dict, tip_rot, tip_pos, surfa
     """Metrics of one run (one cell, one seed): the result ``res`` against the simulation's ``truth``;
     ``tip_rot, tip_pos`` the tip poses of the logged (noisy) angles and ``surfaces`` the tip surfaces (for
     the references). ``keep``: also keep the per-sample arrays (for pooling and plots)."""
-    from .physics import references
+    from .metrics import references
 
     t = np.asarray(truth["t_log"], float)
     names = list(truth["finger_names"])
@@ -404,8 +404,8 @@ def run_cell_group(cells: list[Cell], seed: int, duration: float = 5.0, method: 
     """Simulate the scene shared by ``cells`` (equal :meth:`Cell.sim_key`) once for ``seed`` and run the
     estimator on each cell's joint log (:func:`kincontact.pipeline.estimate_joint_log`, defaults, every
     listed tip). Returns one :func:`run_metrics` record per cell (with ``sim_seconds``, ``estimator_seconds``)."""
-    from .models import load_hand
-    from .pipeline import estimate_joint_log
+    from ..hands.models import load_hand
+    from ..pipeline import estimate_joint_log
 
     keys = {c.sim_key() for c in cells}
     if len(keys) != 1:
@@ -434,7 +434,7 @@ def _motion_figures(truth: dict, t: np.ndarray) -> dict:
     """How the scene moved: ``roll_mm`` (median over fingers and 1.5 s segments of the true contact's span
     over the tip), ``omega_max`` (the object's peak angular speed, rad/s, after :data:`SETTLE`), ``slip_p90``
     (90th percentile tangential slip speed, mm/s) and ``contact_frac`` per finger."""
-    from .physics import rolling_distance
+    from .metrics import rolling_distance
 
     R = np.asarray(truth["object_rot"])
     W = np.einsum("mij,mkj->mik", np.gradient(R, t, axis=0), R)

@@ -32,16 +32,16 @@ from typing import Callable
 
 import numpy as np
 
-from ._linalg import normalize as _normalize
-from ._validate import as_array, check_rotations
-from .chain import ChainHand, dlr_hand_ii
-from .contact import ContactType, rolling_rates, skew
-from .errors import InputError, KinContactError
-from .hands import Hand
-from .logs import FingertipLog, JointLog
+from .._linalg import normalize as _normalize
+from .._validate import as_array, check_rotations
+from ..contact import ContactType, rolling_rates, skew
+from ..errors import InputError, KinContactError
+from ..hands.base import Hand
+from ..hands.chain import ChainHand, dlr_hand_ii
+from ..logs import FingertipLog, JointLog
+from ..scene import Scene
+from ..surfaces import Sphere, direction_from_params, params_from_direction, tangent_basis
 from .objects import BoxObject, ContactLeftFaceError, GraspObject, SphereObject, check_object
-from .scene import Scene
-from .surfaces import Sphere, direction_from_params, params_from_direction, tangent_basis
 
 __all__ = [
     "SimulationError",
@@ -565,9 +565,9 @@ def simulate_grasp(
 
     Parameters
     ----------
-    hand : a :class:`~kincontact.hands.Hand` (e.g. :func:`kincontact.chain.dlr_hand_ii`); only its tip
+    hand : a :class:`~kincontact.hands.base.Hand` (e.g. :func:`kincontact.hands.chain.dlr_hand_ii`); only its tip
         poses, tip Jacobians and tip surfaces are used.
-    obj : the object (:mod:`kincontact.objects`).
+    obj : the object (:mod:`kincontact.sim.objects`).
     q0 : ``(nq,)`` initial joint angles; with ``object_pose0 = (R_world_obj, p_world_obj)`` every tip must
         touch the object (gap below 1e-8 m; build such a pair with :func:`solve_grasp`). Small residual
         gaps are removed by adjusting ``q0``.
@@ -582,13 +582,13 @@ def simulate_grasp(
     contacts0 : optional ``(n, 3)`` seed ray directions of the initial tip contacts (default: the tip
         point facing the object's origin).
     singular_tol : a finger's contact-point Jacobian with singular-value ratio below this raises.
-    check_limits : raise :class:`SimulationError` when a joint of a :class:`~kincontact.chain.ChainHand`
+    check_limits : raise :class:`SimulationError` when a joint of a :class:`~kincontact.hands.chain.ChainHand`
         leaves its limits.
     progress : show a tqdm progress bar.
 
     Returns a :class:`SimulationResult`. Raises :class:`~kincontact.errors.InputError` for malformed
     input, :class:`SimulationError` (singularity, joint limits, infeasible contact type) and
-    :class:`~kincontact.objects.ContactLeftFaceError` (a box contact reaching an edge).
+    :class:`~kincontact.sim.objects.ContactLeftFaceError` (a box contact reaching an edge).
     """
     if not isinstance(hand, Hand):
         raise InputError(f"hand: expected a kincontact Hand, got {type(hand).__name__}")
@@ -638,7 +638,7 @@ def simulate_grasp(
         worst = int(np.argmax(np.abs(gap0)))
         raise InputError(
             f"q0/object_pose0: finger {hand.finger_names[worst]!r} does not touch the object (gap {gap0[worst] * 1e3:.4g} mm, "
-            f"contact residual {err:.2e}); build a consistent initial grasp with kincontact.simulate.solve_grasp"
+            f"contact residual {err:.2e}); build a consistent initial grasp with kincontact.sim.simulate.solve_grasp"
         )
     q, Ro, po, s, co, err = _project_contacts(hand, obj, q, Ro, po, s, co, patch, free_q=True)
     obj.check_patch(co, patch, "initial contact")
@@ -801,7 +801,7 @@ def paper_scenario(
 ) -> SimulationResult:
     """The paper's experiment (section 5) with the built-in DLR-Hand-II-like hand.
 
-    The hand (:func:`kincontact.chain.dlr_hand_ii`) holds a sphere of ``object_radius`` (m) with
+    The hand (:func:`kincontact.hands.chain.dlr_hand_ii`) holds a sphere of ``object_radius`` (m) with
     rolling-with-twist contacts initially at ``u = [0, 60°, 0, 30°, 0, 30°]`` (thumb, index, middle;
     :data:`PAPER_U`). The initial joint angles and object pose solve the contact equations
     (:func:`solve_grasp`, seeded with the object centre at ``(0, 0, 0.05)`` m; the solution has it at

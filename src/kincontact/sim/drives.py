@@ -1,0 +1,355 @@
+"""How the validation's scene (:mod:`kincontact.sim.mujoco_scene`) moves: the servo targets (and mocap pose)
+over time of the two drives of :func:`kincontact.sim.mujoco_sim.simulate_allegro`.
+
+* **Follow drive** (``drive="follow"``, the default, :data:`FOLLOW_DRIVE_SCENE`, :func:`follow_trajectory`):
+  the object is moved through space by a soft 6-D weld (``solref = 0.01 s``) to a mocap body, and the hand
+  follows it by rolling. After ``settle`` s (fingers closing, not logged) the motion ramps in over ``ramp``
+  s; the object turns by the rotation vector ``theta(t) = A1 sin(2 pi f t + a) e1 + A2 sin(4 pi f t + 2 a) e2``
+  (a figure eight in the grasp's tangent plane, ``e1`` ~ about world y, ``e2`` ~ about world x; ``f`` =
+  0.5 Hz ± 5 %, random phase; ``A1, A2`` = 0.15, 0.35 rad for the sphere, 0.12, 0.28 rad for the box,
+  :data:`FOLLOW_DRIVE_MOTION`) about its centre, which also moves by 2-3 mm (sinusoids at 0.29-0.53 Hz
+  along ``e1``, ``e2`` and the grasp axis). A figure eight encloses two lobes of opposite sense, so the
+  fingers' configuration does not drift cycle after cycle (rolling is non-holonomic: an ellipse walks the
+  thumb into its joint limits), and any 1 s window rolls the contacts about clearly different axes. The
+  servo targets follow a joint trajectory integrated every step that rolls each tip on the moving object
+  without slip: ``J_i qd_i = v_c + omega x (p_i - c)`` at the contact point ``p_i`` (damped pseudo-inverse
+  of the 3x4 translational Jacobian, plus a correction keeping the tip on the object's surface), with the
+  grip offset recomputed at the target along the moved object's normals and a damping feed-forward
+  ``(kv / kp) qd``. Measured (8 s, seed 0, all four tips, sphere / box): contact 100 % of the samples;
+  rolling span per 1.5 s segment 5.4-6.8 / 5.3-7.5 mm (median per tip; the smallest segment 4.1 mm);
+  slip median 0.08-0.12 / 0.10-0.41 mm/s, 90th percentile <= 0.23 / 0.82 mm/s, max 0.3 / 1.5 mm/s;
+  penetration 0.05-0.17 mm (median per tip; max 0.17 mm); in every 1 s window the rolling directions
+  over each tip span >= 31 degrees (median 43-73); the object centre moves within 3-6 mm. About 6 s wall
+  time per 8 s run. Seeds 1-3: the same within ~1 mm and ~1 mm/s (box slip p90 up to 1.3 mm/s).
+  **Finger events** (``simulate_allegro(finger_gap=...)``): a desired gap per tip over time, tracked by the
+  fingers' targets with the grip force faded out: a finger that never touches, lifts off and touches
+  again, or touches late.
+* **Hand drive** (``drive="hand"``, :data:`HAND_DRIVE_SCENE`, :func:`hand_trajectory`): the object is held
+  in place by a weld to a fixed mocap body on its *position only* (``weld_torquescale = 0``, ``solref =
+  0.02 s``: against drift and gravity), and is free to turn. The hand rolls it: after ``settle`` s
+  (fingers closing, not logged) and ``ramp`` s still, each 1.5 s segment turns a rotation ``theta(t) =
+  roll_angle sin²(pi s)`` (out and back, smooth at both ends; 0.2 rad ± 20 %) about an axis in the grasp's
+  tangent plane that changes between segments; the servo targets track, by one damped Gauss-Newton step
+  per time step, the tip poses that carry each tip centre with the object rotated by ``theta`` while the
+  tip turns by ``-counter theta`` (the fingers have 4 joints for a 6-D tip pose: orientation weighted by
+  ``rot_weight``), plus the grip offset recomputed at the target pose along the rotated object's normals.
+  The contacts roll over the tips by about 2-4 mm per segment, in a direction that changes between
+  segments, with slip below ~1 mm/s (sphere) and short bursts up to ~8 mm/s (box): the rolling is small,
+  and on it the observer stays near its initial guess (worse than the fixed-point reference, which is
+  only ~1 mm off when the contacts roll this little).
+
+(A third drive, the object dragged along segments of rotations by a stiff weld, was removed: the fingers
+could not follow it — slip bursts of 20-86 mm/s and lost contacts — and nothing used it.)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .mujoco_scene import ALLEGRO_GRASP, TIP_RADIUS, grip_torque, surface_gap
+
+__all__ = [
+    "FOLLOW_DRIVE_MOTION",
+    "FOLLOW_DRIVE_SCENE",
+    "HAND_DRIVE_SCENE",
+    "follow_trajectory",
+    "hand_trajectory",
+]
+
+#: scene options of the follow drive (``simulate_allegro(drive="follow")``)
+FOLLOW_DRIVE_SCENE = dict(
+    weld_timeconst=0.01,
+    weld_torquescale=1.0,
+    grip_force=(3.0, 3.0, 3.0, 9.0),
+    kp=3.0,
+    kv=0.1,
+    friction=3.0,
+    torsion=0.005,
+    rolling=1e-5,
+    box_half=(0.045, 0.045, 0.026),
+)
+#: motion defaults of the follow drive per object: rotation amplitudes (rad) about e1 / e2 of the figure eight, and
+#: translation amplitudes (m) along e1, e2 and the grasp axis (the box rolls more per radian: smaller angles)
+FOLLOW_DRIVE_MOTION: dict[str, dict[str, Any]] = dict(
+    sphere=dict(amplitude=(0.15, 0.35), shift=(0.002, 0.003, 0.0015)),
+    box=dict(amplitude=(0.12, 0.28), shift=(0.002, 0.003, 0.0015)),
+    cylinder=dict(amplitude=(0.15, 0.35), shift=(0.002, 0.003, 0.0015)),
+    ellipsoid=dict(amplitude=(0.15, 0.35), shift=(0.002, 0.003, 0.0015)),
+)
+#: scene options of the hand-driven motion (``simulate_allegro(drive="hand")``)
+HAND_DRIVE_SCENE = dict(
+    weld_timeconst=0.02, weld_torquescale=0.0, grip_force=(3.0, 3.0, 3.0, 9.0), kp=3.0, kv=0.1, friction=3.0, box_half=(0.045, 0.045, 0.026)
+)
+
+
+def _rotvec(v) -> np.ndarray:
+    """Rotation matrix of the rotation vector ``v`` (Rodrigues)."""
+    a = float(np.linalg.norm(v))
+    if a < 1e-12:
+        return np.eye(3)
+    k = np.asarray(v, float) / a
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+
+
+def hand_trajectory(
+    m,
+    info,
+    duration: float,
+    rng: np.random.Generator,
+    settle: float,
+    segment: float = 1.5,
+    angle: float = 0.25,
+    ramp: float = 0.5,
+    counter: float = 1.0,
+    rot_weight: float = 0.01,
+    grip=None,
+    kp: float = 1.0,
+):
+    """Servo targets over time for the hand-driven motion: the fingers roll the object between the tips.
+
+    Each segment picks a rotation axis ``w`` (about the grasp's tangent directions, as :func:`_trajectory`)
+    and an angle (``angle`` rad ± 20 %, sign alternating), ``theta(t) = angle sin²(pi s)`` (out and back).
+    At every step the target joint angles ``q_d(t)`` track, by one damped Gauss-Newton step from the
+    previous ones (MuJoCo kinematics), the tip poses that carry each contact point ``p_i`` with the
+    object's surface rotated by ``theta w`` about its centre (rigidly consistent: the tips do not fight
+    each other) while the tips turn by ``-counter theta w`` (so the contact rolls over each tip by both
+    rotations; orientation weighted by ``rot_weight`` m/rad, the fingers have 4 joints for 6 pose
+    coordinates). The servo targets are ``q_d + tau_grip(q_d) / kp`` with the grip torque
+    (:func:`grip_torque`, ``grip`` N per tip) along the normals of the *rotated* object at ``q_d``, so the
+    grasp force follows the motion instead of fading. The first ``ramp`` s after ``settle`` are still."""
+    import mujoco
+
+    dk = mujoco.MjData(m)
+    jq = np.array([m.jnt_qposadr[m.joint(n).id] for n in info["joints"]])
+    jv = np.array([m.jnt_dofadr[m.joint(n).id] for n in info["joints"]])
+    dk.qpos[jq] = ALLEGRO_GRASP
+    mujoco.mj_kinematics(m, dk)
+    c = info["object_pos"]
+    tips = [m.geom(g).id for g in info["tip_geoms"]]
+    bodies = [m.geom_bodyid[g] for g in tips]
+    p0, off, R0 = [], [], []
+    for g, b in zip(tips, bodies):
+        x = dk.geom_xpos[g].copy()
+        Rb = dk.xmat[b].reshape(3, 3).copy()
+        p0.append(x)
+        off.append(Rb.T @ (x - dk.xpos[b]))  # the tip sphere's centre in the tip body frame
+        R0.append(Rb)
+    axes = [np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]), np.array([0.7071, 0.7071, 0.0]), np.array([0.7071, -0.7071, 0.0])]
+    nseg = int(np.ceil(max(duration - settle - ramp, 1e-9) / segment))
+    segs = []
+    for k in range(nseg):
+        ax = axes[k % len(axes)] + 0.15 * rng.normal(size=3)
+        ax /= np.linalg.norm(ax)
+        a = angle * (0.8 + 0.4 * rng.random()) * (1.0 if k % 2 == 0 else -1.0)
+        segs.append((ax, float(a), np.zeros(3)))
+    base = np.asarray(info["ctrl"], float)
+    state = dict(q=ALLEGRO_GRASP.copy())
+    lo, hi = m.jnt_range[[m.joint(n).id for n in info["joints"]]].T
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+
+    def theta(t):
+        tau = t - settle - ramp
+        k = int(tau // segment) if tau > 0 else -1
+        if k < 0 or k >= nseg:
+            return np.zeros(3)
+        s = (tau - k * segment) / segment
+        return segs[k][1] * np.sin(np.pi * s) ** 2 * segs[k][0]
+
+    def ctrl(t):
+        th = theta(t)
+        if not np.any(th):
+            state["q"] = ALLEGRO_GRASP.copy()
+            return base
+        Ro = _rotvec(th)
+        Rt = _rotvec(-counter * th)
+        q = state["q"]
+        dk.qpos[jq] = q
+        mujoco.mj_kinematics(m, dk)
+        mujoco.mj_comPos(m, dk)
+        dq = np.zeros(16)
+        for i, b in enumerate(bodies):
+            Rb = dk.xmat[b].reshape(3, 3)
+            p = dk.xpos[b] + Rb @ off[i]
+            ep = c + Ro @ (p0[i] - c) - p
+            E = (Rt @ R0[i]) @ Rb.T
+            er = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+            mujoco.mj_jac(m, dk, jp, jr, p, b)
+            idx = np.arange(4 * i, 4 * i + 4)
+            J = np.vstack([jp[:, jv[idx]], rot_weight * jr[:, jv[idx]]])
+            e = np.r_[ep, rot_weight * er]
+            dq[idx] = np.linalg.solve(J.T @ J + 1e-5 * np.eye(4), J.T @ e)
+        q = np.clip(q + np.clip(dq, -0.01, 0.01), lo, hi)
+        state["q"] = q
+        if grip is None:
+            return base + (q - ALLEGRO_GRASP)
+        dk.qpos[jq] = q
+        mujoco.mj_kinematics(m, dk)
+        mujoco.mj_comPos(m, dk)
+        return q + grip_torque(m, dk, tips, info["shape"], c, Ro, grip)[jv] / kp
+
+    return ctrl, segs
+
+
+def follow_trajectory(
+    m,
+    info,
+    duration: float,
+    rng: np.random.Generator,
+    settle: float,
+    amplitude=0.5,
+    freqs=(0.5, 1.0),
+    shift: float = 0.003,
+    null_roll: float = 0.3,
+    null_freq: float = 0.7,
+    ramp: float = 0.5,
+    grip=None,
+    kp: float = 1.0,
+    kv: float = 0.0,
+    gap_gain: float = 20.0,
+    posture: float = 0.0,
+    pivot: float = 0.0,
+    gaps=None,
+):
+    """Mocap pose and servo targets over time for the follow drive.
+
+    The object (held by the soft 6-D weld to the mocap) turns by the rotation vector
+    ``theta(t) = env(t) (A1 sin(2 pi f1 (t + t0)) e1 + A2 sin(2 pi f2 (t + t0)) e2)`` (``amplitude = (A1, A2)``;
+    a Lissajous path in the grasp's tangent plane ``e1, e2``, perpendicular to the grasp axis from the three
+    fingers to the thumb; ``f2 = 2 f1``: a figure eight, whose lobes of opposite sense keep the
+    non-holonomic drift of the fingers from accumulating) about a pivot (``pivot``: 0 the centre, 1 the
+    thumb's contact), while the centre also moves by ``shift`` m along ``e1, e2`` and the grasp axis
+    (sinusoids at 0.37, 0.53, 0.29 Hz); ``env`` ramps in over ``ramp`` s; ``t0`` and a ±5 % frequency
+    scale are random. The servo targets follow a joint trajectory that rolls each tip on the moving object
+    without slip: ``J_i(q) qd_i = v_c + omega x (p_i - c) + gap correction`` (``J_i``: translational
+    Jacobian of tip ``i`` at its contact point ``p_i``, damped pseudo-inverse) plus a motion in the null
+    space of ``J_i`` (a rotation of the tip about an axis through the contact point: extra pure rolling),
+    ``null_roll`` rad of tip rotation at ``null_freq`` Hz (phase per finger), and a pull of gain
+    ``posture`` towards :data:`ALLEGRO_GRASP` in the same null space. Integrated every step (kinematic
+    copy, joint limits clipped; the gap to the surface corrected at ``gap_gain`` 1/s); targets ``q_d + (kv / kp) qd_d + tau_grip(q_d) / kp``
+    (damping feed-forward and
+    the grip torque along the moved object's normals, :func:`grip_torque`).
+
+    ``gaps``: optional ``t -> (gap (n,), rate (n,))``, a desired gap (m) between each tip and the object and
+    its rate (m/s) at simulation time ``t``: a tip with a positive gap is held off the surface (the gap
+    correction tracks it, with the rate as feed-forward, also during the settle) and its grip force fades
+    out over the first 0.5 mm of gap (lift-off, renewed contact, late contact, a finger that never
+    touches).
+
+    Known limit: on some seeds the thumb's base joint (joint_12.0) runs into its limit (sphere, seeds 5 and
+    7, ~0.75 s into the log): the target is clipped, the thumb loses the object for ~0.1 s and the object
+    spins at ~5 rad/s (a null-space push away from the limit does not help: the motion needs that joint)."""
+    import mujoco
+
+    dk = mujoco.MjData(m)
+    jq = np.array([m.jnt_qposadr[m.joint(n).id] for n in info["joints"]])
+    jv = np.array([m.jnt_dofadr[m.joint(n).id] for n in info["joints"]])
+    grasp = np.asarray(info["grasp"], float)
+    dk.qpos[jq] = grasp
+    mujoco.mj_kinematics(m, dk)
+    c0 = np.asarray(info["object_pos"], float)
+    shape = info["shape"]
+    tips = [m.geom(g).id for g in info["tip_geoms"]]
+    bodies = [m.geom_bodyid[g] for g in tips]
+    X = np.array([dk.geom_xpos[g] for g in tips])
+    ax = X[3] - X[:3].mean(axis=0)
+    ax /= np.linalg.norm(ax)
+    e1 = np.cross(ax, [1.0, 0.0, 0.0]) if abs(ax[0]) < 0.9 else np.cross(ax, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(ax, e1)
+    amp = np.broadcast_to(np.asarray(amplitude, float), (2,))
+    sh = np.broadcast_to(np.asarray(shift, float), (3,))  # translation amplitudes along e1, e2 and the grasp axis
+    fscale = 0.95 + 0.1 * rng.random()
+    f1, f2 = freqs[0] * fscale, freqs[1] * fscale
+    t0 = rng.uniform(0, 1.0 / min(f1, f2))  # a common time offset: keeps the shape (f2 = 2 f1: a figure eight)
+    ph = 2 * np.pi * np.array([f1, f2]) * t0
+    fs = (0.37, 0.53, 0.29)
+    phs = rng.uniform(0, 2 * np.pi, size=3)
+    nph = rng.uniform(0, 2 * np.pi) + np.arange(4) * np.pi / 2
+    start = settle
+
+    def env(t):
+        s = np.clip((t - start) / ramp, 0.0, 1.0) if ramp > 0 else float(t >= start)
+        return s * s * (3 - 2 * s)
+
+    def rotvec(t):
+        tau = t - start
+        return env(t) * (amp[0] * np.sin(2 * np.pi * f1 * tau + ph[0]) * e1 + amp[1] * np.sin(2 * np.pi * f2 * tau + ph[1]) * e2)
+
+    # the rotation is about a pivot on the line from the centre to the thumb's contact (``pivot`` = 0: the
+    # centre, 1: the thumb's contact), which shares the tip translations between the thumb and the fingers
+    o = c0 + pivot * (X[3] - c0) * (1.0 - TIP_RADIUS / np.linalg.norm(X[3] - c0))
+
+    def centre(t):
+        tau = t - start
+        s = np.array([np.sin(2 * np.pi * f * tau + p) for f, p in zip(fs, phs)])
+        return c0 + (np.eye(3) - _rotvec(rotvec(t))) @ (o - c0) + env(t) * np.column_stack([e1, e2, ax]) @ (sh * s)
+
+    def beta(t):
+        return env(t) * null_roll * np.sin(2 * np.pi * null_freq * (t - start) + nph)
+
+    def pose(t):
+        v = rotvec(t)
+        a = np.linalg.norm(v)
+        q = np.array([1.0, 0, 0, 0]) if a < 1e-12 else np.r_[np.cos(a / 2), np.sin(a / 2) * v / a]
+        return centre(t), q
+
+    lo, hi = m.jnt_range[[m.joint(n).id for n in info["joints"]]].T
+    state = dict(q=grasp.copy())
+    zs = [np.ones(4) for _ in tips]
+    held = np.zeros(len(tips), bool)  # fingers with a gap schedule: tracked from the start
+    if gaps is not None:
+        ts = np.linspace(0.0, duration, 200)
+        held = np.array([gaps(tt)[0] for tt in ts]).max(axis=0) > 0
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    dt = m.opt.timestep
+    h = 1e-4
+
+    def ctrl(t):
+        q = state["q"]
+        dk.qpos[jq] = q
+        mujoco.mj_kinematics(m, dk)
+        mujoco.mj_comPos(m, dk)
+        c, Ro = centre(t), _rotvec(rotvec(t))
+        vc = (centre(t + h) - centre(t - h)) / (2 * h)
+        E = _rotvec(rotvec(t + h)) @ _rotvec(rotvec(t - h)).T
+        w = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]]) / (2 * h)
+        db = (beta(t + h) - beta(t - h)) / (2 * h)
+        qd = np.zeros(16)
+        want, rate = gaps(t) if gaps is not None else (np.zeros(len(tips)), np.zeros(len(tips)))
+        for i, (g, b) in enumerate(zip(tips, bodies)):
+            if t < start and not held[i]:
+                continue
+            x = dk.geom_xpos[g]
+            nrm, gap = surface_gap(shape, c, Ro, x)
+            p = x + TIP_RADIUS * nrm
+            mujoco.mj_jac(m, dk, jp, jr, p, b)
+            idx = jv[4 * i : 4 * i + 4]
+            J, Jr = jp[:, idx], jr[:, idx]
+            u = vc + np.cross(w, p - c) + gap_gain * (gap - want[i]) * nrm - rate[i] * nrm
+            dqi = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), u)
+            z = np.linalg.svd(J)[2][-1]
+            z = z / max(np.linalg.norm(Jr @ z), 1e-9)  # unit tip angular speed
+            if z @ zs[i] < 0:  # continuous sign
+                z = -z
+            zs[i] = z
+            g = posture * (grasp[4 * i : 4 * i + 4] - q[4 * i : 4 * i + 4]) / (hi - lo)[4 * i : 4 * i + 4] ** 2
+            dqi = dqi + db[i] * z + z * (z @ g) / (z @ z)
+            qd[4 * i : 4 * i + 4] = dqi
+        q = np.clip(q + qd * dt, lo, hi)
+        state["q"] = q
+        dk.qpos[jq] = q
+        mujoco.mj_kinematics(m, dk)
+        mujoco.mj_comPos(m, dk)
+        scale = np.clip(1.0 - want / 0.5e-3, 0.0, 1.0)
+        tau = grip_torque(m, dk, tips, shape, c, Ro, grip, scale)[jv] if grip is not None else 0.0
+        return q + (kv / kp) * qd + tau / kp
+
+    ctrl.state = state  # the desired joint angles q_d (inspection)
+    return (
+        pose,
+        ctrl,
+        dict(e1=e1, e2=e2, freqs=(f1, f2), phases=ph, amplitude=amplitude, shift=shift, null_roll=null_roll, null_freq=null_freq),
+    )
