@@ -708,3 +708,12 @@ def evaluate_kernel(
                     JtJg[r, c] = avg
                     JtJg[c, r] = avg
     return cost, e, V, w, d, nw, c_tip, dc_tip, rank, Hf, gf, cf, JtJ, Jte, J
+
+
+# building blocks for other compiled modules (kincontact.observer_kernels): public names of the per-sample
+# helpers above, so that a kernel elsewhere inlines the same code instead of a copy
+surface_kernel = _surface
+finger_kernel = _finger
+sample_jacobian_kernel = _sample_jacobian
+shifted_inv_kernel = _shifted_inv
+tangent_basis_kernel = _tangent_basis

@@ -24,23 +24,37 @@ runs it over a log and returns the same numbers as arrays.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.stats import chi2
 
 from ._linalg import EYE2, EYE3, cross
 from ._validate import as_array, check_instance, check_log_and_scene, check_options, check_rotations
-from .contact import ContactType, relative_curvature_pinv
+from .contact import CURVATURE_RCOND, ContactType, relative_curvature_pinv
 from .errors import InputError
 from .logs import FingertipLog
-from .measure import Problem, evaluate, relative_twists, retract, whitening
+from .measure import COV_FLOOR, RANK_RTOL, SHIFT_RTOL, Problem, evaluate, relative_twists, retract, whitening
 from .presence import Presence, classify_fingers, leave_one_out
+from .result import InitInfo, ObserverResult
 from .scene import Scene
+from .solver import LMOptions, Prior, Status, minimize
 from .start import cold_start
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
-__all__ = ["ObserverOptions", "Estimate", "Observer", "ObserverResult", "observe", "leave_one_out", "cold_start"]
+__all__ = ["ObserverOptions", "Estimate", "Observer", "ObserverResult", "InitInfo", "observe", "leave_one_out", "cold_start", "compiled"]
+
+
+def compiled() -> bool:
+    """Whether new observers run the compiled cycle (:mod:`kincontact.observer_kernels`): numba importable and
+    ``KINCONTACT_KERNELS`` not ``numpy``. Read when an :class:`Observer` is made."""
+    try:
+        from .kernels import backend
+    except ModuleNotFoundError as exc:  # pragma: no cover - only on installs without numba
+        if exc.name in ("numba", "llvmlite"):
+            return False
+        raise
+    return backend() == "numba"
 
 
 @dataclass(frozen=True)
@@ -71,9 +85,9 @@ class ObserverOptions:
     min_relative_std: float = 1e-3
     """Lower bound of an estimated σ relative to the RMS of the whitened twists."""
     max_iter: int = 3
-    """Most Levenberg–Marquardt iterations per cycle (the paper: settles at one)."""
+    """Most Levenberg–Marquardt iterations per cycle (:func:`kincontact.solver.minimize`; the paper: settles at one)."""
     iter_step_tol: float = 1e-4
-    """A cycle's iterations stop after a step below this (rad): in steady state one iteration."""
+    """A cycle's iterations stop after an accepted step below this (rad per contact): in steady state one iteration."""
     false_alarm: float = 1e-4
     """False-alarm probability of the per-finger consistency test."""
     min_inconsistency: float = 0.05
@@ -109,7 +123,7 @@ class Estimate:
     ``contact_point_world (n, 3)`` m, ``normal_world (n, 3)``, ``point_cov_tip (n, 3, 3)`` m²,
     ``object_lin_vel (3,)`` m/s and ``object_ang_vel (3,)`` rad/s (``WORLD``), ``consistent (n,)``,
     ``inconsistency (n,)`` (leave-one-out cost increase in units of σ²), ``curvature (n,)`` (1/m, the
-    object curvature used at each contact), ``iterations``.
+    object curvature used at each contact), ``iterations`` (of the Levenberg–Marquardt correction).
     """
 
     t: float
@@ -129,6 +143,10 @@ class Estimate:
     """Measurement cost at the estimate in units of σ² (expected ≈ the residual dimension when consistent)."""
     in_contact: np.ndarray | None = None
     """``(n,)`` the fingers judged to touch the object (pooled presence test, :mod:`kincontact.presence`)."""
+    status: Status = Status.MAX_ITER
+    """Why the cycle's Levenberg–Marquardt correction stopped (:class:`kincontact.solver.Status`)."""
+    sigma2: float = 1.0
+    """The residual scale σ² of this cycle (whitened units; 1 with a given twist covariance)."""
 
 
 class Observer:
@@ -136,6 +154,10 @@ class Observer:
 
     ``u0 (n, 2)``: initial chart parameters (rad) or ``s0 (n, 3)``: initial ray directions; ``P0``:
     optional initial covariance ``(2n, 2n)`` of the tangent coordinates.
+
+    The cycle runs compiled (:mod:`kincontact.observer_kernels`, one call per sample) when :func:`compiled`
+    holds at construction and the scene's surfaces are built-in closed forms (sphere, ellipsoid, capsule);
+    otherwise the numpy reference below, which gives the same numbers to round-off.
     """
 
     def __init__(self, scene: Scene, u0=None, *, s0=None, options: ObserverOptions | None = None, P0=None):
@@ -148,7 +170,7 @@ class Observer:
             u0 = as_array(u0, "u0", (n, 2))
             s0 = direction_from_params(u0)
         s0 = as_array(s0, "s0", (n, 3))
-        self.s = s0 / np.linalg.norm(s0, axis=-1, keepdims=True)
+        self.s = np.ascontiguousarray(s0 / np.linalg.norm(s0, axis=-1, keepdims=True))
         # curvature states: one per contact, one shared by all, or none (fixed); _kmap: finger -> state
         self._kmap = np.zeros(n, dtype=int) if opt.shared_curvature else np.arange(n)
         self._nk = (1 if opt.shared_curvature else n) if opt.estimate_curvature else 0
@@ -159,12 +181,21 @@ class Observer:
         if self._nk:
             self.P[2 * n :, 2 * n :] = np.eye(self._nk) * opt.curvature_std**2
         self._t = None
+        self._lm_options = LMOptions(max_iter=opt.max_iter, step_tol=opt.iter_step_tol)
+        self._kernel = self._compiled_state() if compiled() else None
+        if self._kernel is not None:
+            return
         self._rel = None  # (w_rel (n,3) world, v_rel (n,3) world, R (n,3,3)) of the last cycle
         self._in_contact = np.ones(n, dtype=bool)
         self._sigma2 = None
         self._W0 = whitening(scene, 1, n, None)
         self._chi = [chi2.ppf(1 - opt.false_alarm, k) for k in range(1, 7 * n)]
         self._presence = Presence(n, opt.presence_span, opt.false_alarm, opt.min_inconsistency)
+
+    @property
+    def is_compiled(self) -> bool:
+        """Whether this observer runs the compiled cycle."""
+        return self._kernel is not None
 
     # ---- the cycle ---------------------------------------------------------------------------
     def update(self, t: float, R: np.ndarray, p: np.ndarray, twists: np.ndarray, twist_cov=None, *, check: bool = True) -> Estimate:
@@ -179,9 +210,11 @@ class Observer:
             twists = as_array(twists, "twists", (n, 6))
             if twist_cov is not None:
                 twist_cov = as_array(twist_cov, "twist_cov", (n, 6, 6))
+        if self._t is not None and not t > self._t:
+            raise InputError(f"observer: time must increase (got {t} after {self._t})")
+        if self._kernel is not None:
+            return self._update_compiled(float(t), R, p, twists, twist_cov)
         if self._t is not None:
-            if not t > self._t:
-                raise InputError(f"observer: time must increase (got {t} after {self._t})")
             self._predict(t - self._t)
         self._t = float(t)
         W = self._W0 if twist_cov is None else whitening(sc, 1, n, twist_cov[None])
@@ -197,7 +230,7 @@ class Observer:
             mask = (~bad).astype(float)[None]
             pb = pb.weighted(mask=mask)
             ev0 = None
-        s, Pdd, ev, iters, T, d, Lam = self._lm(pb, sigma2, *prior, ev0=ev0)
+        s, Pdd, ev, iters, T, d, Lam, status = self._lm(pb, sigma2, *prior, ev0=ev0)
         self._posterior(s, Pdd, T, d, Lam)
         self._in_contact = ~bad
         if twist_cov is None and opt.measurement_std is None:
@@ -229,55 +262,145 @@ class Observer:
             iterations=iters,
             chi2=float(ev.cost[0] / sigma2),
             in_contact=self._presence.in_contact.copy(),
+            status=status,
+            sigma2=float(sigma2),
         )
+
+    # ---- the compiled cycle --------------------------------------------------------------------
+    def _compiled_state(self):
+        """The fixed arrays of the compiled cycle (:func:`kincontact.observer_kernels.cycle_kernel`), or None when
+        the scene has a surface the kernel does not evaluate or too many fingers."""
+        from . import observer_kernels as ok
+        from .kernels import SURF_GIVEN, scene_codes
+
+        sc, opt = self.scene, self.options
+        n = sc.n
+        ct, kind, par, todo, n_free = scene_codes(tuple(sc.surfaces), tuple(sc.contact_types))
+        if todo.size or n > ok.MAX_FINGERS or np.any(kind == SURF_GIVEN):
+            return None
+        codes = np.ascontiguousarray(np.stack([ct, kind, np.asarray(n_free), self._kmap]).astype(np.int64))
+        geom = np.ascontiguousarray(np.c_[par, [sf.size for sf in sc.surfaces]], dtype=float)
+        lm = self._lm_options
+        cfg = np.zeros(ok.CFG_SIZE)
+        cfg[ok.C_L] = sc.L
+        cfg[ok.C_PROCESS] = opt.process_std
+        cfg[ok.C_RATE_UNC] = opt.rolling_rate_uncertainty
+        cfg[ok.C_KAPPA_PROCESS] = opt.curvature_process_std
+        cfg[ok.C_KAPPA_MAX] = opt.max_curvature
+        cfg[ok.C_MEAS_STD] = np.nan if opt.measurement_std is None else opt.measurement_std
+        cfg[ok.C_MIN_REL_STD] = opt.min_relative_std
+        cfg[ok.C_STEP_TOL] = lm.step_tol
+        cfg[ok.C_MIN_INC] = opt.min_inconsistency
+        cfg[ok.C_NOISE_MEMORY] = opt.noise_memory
+        cfg[ok.C_SPAN] = opt.presence_span
+        cfg[ok.C_CURV_RCOND] = CURVATURE_RCOND
+        cfg[ok.C_RANK_RTOL] = RANK_RTOL
+        cfg[ok.C_SHIFT_RTOL] = SHIFT_RTOL
+        cfg[ok.C_COV_FLOOR] = COV_FLOOR
+        cfg[ok.C_MAX_ITER] = lm.max_iter
+        cfg[ok.C_NK] = self._nk
+        cfg[ok.C_COST_TOL] = lm.cost_tol
+        cfg[ok.C_GRAD_TOL] = lm.grad_tol
+        cfg[ok.C_ZERO_RTOL] = lm.zero_cost_rtol
+        cfg[ok.C_DAMPING_INIT] = lm.damping_init
+        cfg[ok.C_MAX_DAMPING] = lm.max_damping
+        cfg[ok.C_MAX_STEP] = np.nan if lm.max_step is None else lm.max_step
+        st = {
+            "codes": codes,
+            "geom": geom,
+            "cfg": cfg,
+            "rel": np.zeros((n, 15)),
+            "flt": np.array([np.nan, np.nan, 0.0, 0.0]),
+            "incon": np.ones(n),
+            "pin": np.ones(n),
+            "ring_i": np.zeros(2, dtype=np.int64),
+            "nocov": np.zeros((n, 6, 6)),
+            "status": [Status(v) for v in ok.STATUS_ORDER],
+            "layout": [],
+        }
+        o = 0
+        for name, k, shape in ok.OUT_LAYOUT:
+            st["layout"].append((name, o, o + n * k, (n, *shape)))
+            o += n * k
+        self._ring(st, 64)
+        return st
+
+    def _ring(self, st: dict, cap: int) -> None:
+        """(Re)allocate the presence ring buffer with room for ``cap`` samples, keeping its contents in order."""
+        n = self.scene.n
+        rt, rf, rd = np.zeros((cap, 2)), np.zeros((cap, n, 2)), np.zeros((cap, n), dtype=np.int64)
+        if "ring_t" in st:
+            head, count = (int(v) for v in st["ring_i"])
+            old = st["ring_t"].shape[0]
+            idx = (head + np.arange(count)) % old
+            rt[:count], rf[:count], rd[:count] = st["ring_t"][idx], st["ring_f"][idx], st["ring_dof"][idx]
+            st["ring_i"][:] = (0, count)
+        st["ring_t"], st["ring_f"], st["ring_dof"] = rt, rf, rd
+        # thresholds chi2_{1-α}(max(k, 1)) for every pooled dof the buffer can reach (≤ 6 per sample)
+        st["chi"] = chi2.ppf(1 - self.options.false_alarm, np.maximum(np.arange(6 * cap + 7), 1))
+
+    def _update_compiled(self, t: float, R, p, twists, twist_cov) -> Estimate:
+        st = self._kernel
+        assert st is not None
+        if st["ring_i"][1] >= st["ring_t"].shape[0]:
+            self._ring(st, 2 * st["ring_t"].shape[0])
+        f = np.ascontiguousarray
+        has_cov = twist_cov is not None
+        out = self._cycle(t, f(R, dtype=float), f(p, dtype=float), f(twists, dtype=float),
+                          f(twist_cov, dtype=float) if has_cov else st["nocov"], has_cov, st["codes"], st["geom"], st["cfg"],
+                          st["chi"], self.s, self.P, self.kappa, st["rel"], st["flt"], st["incon"], st["pin"], st["ring_t"],
+                          st["ring_f"], st["ring_dof"], st["ring_i"])
+        if out[0]:
+            raise InputError("twist_cov: covariance matrices must be symmetric positive semidefinite")
+        self._t = t
+        # the Estimate's arrays are views into the kernel's one fresh output array (cheaper than one array each)
+        vals, flags = out[4], out[5]
+        e = object.__new__(Estimate)
+        d = e.__dict__
+        for name, a, b, shape in st["layout"]:
+            d[name] = vals[a:b].reshape(shape)
+        n = self.scene.n
+        d.update(t=t, object_lin_vel=vals[-6:-3], object_ang_vel=vals[-3:], consistent=flags[:n], in_contact=flags[n:],
+                 iterations=out[1], chi2=out[3], status=st["status"][out[2]], sigma2=out[6])
+        return e
+
+    @staticmethod
+    def _cycle(*args):
+        from .observer_kernels import cycle_kernel
+
+        Observer._cycle = staticmethod(cycle_kernel)  # pyright: ignore[reportAttributeAccessIssue]  # bound once: later cycles call the kernel directly
+        return cycle_kernel(*args)
 
     # ---- pieces ------------------------------------------------------------------------------
     def _lm(self, pb: Problem, sigma2: float, s_pred: np.ndarray, P_pred: np.ndarray, ev0=None):
-        """Levenberg–Marquardt on χ over the tangent coordinates.
+        """Levenberg–Marquardt (:func:`kincontact.solver.minimize`) on ``½χ = cost/(2σ²) + ½|d|²_Λ`` over the tangent
+        coordinates, ``d`` the tangent coordinates about the prediction, ``Λ`` the prior information.
 
-        Returns ``(s, P_δδ posterior, evaluation, iterations, T, d, Λ)``: ``T = E_predᵀ E(s)`` (block diagonal),
-        ``d`` the posterior's tangent coordinates about the prediction and ``Λ`` the prior information.
-
-        Each iteration takes a Gauss–Newton step from the last Jacobian and evaluates the trial point
-        (without Jacobian when it is the last); a step that increases χ is retried with damping.
+        Returns ``(s, P_δδ posterior, evaluation at s, iterations, T, d, Λ, status)``: ``P_δδ`` the inverse of the
+        final Gauss–Newton Hessian, ``T = E_predᵀ E(s)`` (block diagonal).
         """
         n = self.scene.n
         E_pred = tangent_basis(s_pred)
+        Et = np.swapaxes(E_pred, -1, -2)
         Lam = np.linalg.inv(P_pred)
-        s = s_pred
-        ev = evaluate(pb, s[None]) if ev0 is None else ev0
-        jac_ev = ev
-        chi = ev.cost[0] / sigma2
-        d = np.zeros(2 * n)
-        T = np.eye(2 * n)
-        lam = 0.0
-        iters = 0
-        tries = 0
-        while iters < self.options.max_iter and tries < self.options.max_iter + 3:
-            tries += 1
-            H = jac_ev.JtJ[0] / sigma2 + T.T @ Lam @ T
-            g = jac_ev.Jte[0] / sigma2 + T.T @ (Lam @ d)
-            step = -np.linalg.solve(H + lam * np.diag(np.diag(H)), g)
-            if np.abs(step).max() < 1e-12:
-                break
-            s_try = retract(s[None], step.reshape(1, n, 2))[0]
-            ev_try = evaluate(pb, s_try[None], jacobian=False)
-            d_try = np.sum(E_pred * (s_try - s_pred)[..., None], axis=1).reshape(-1)
-            chi_try = ev_try.cost[0] / sigma2 + d_try @ Lam @ d_try
-            if chi_try <= chi + d @ Lam @ d or lam > 1e6:
-                iters += 1
-                s, ev, chi, d = s_try, ev_try, ev_try.cost[0] / sigma2, d_try
-                T = _blockdiag(np.swapaxes(E_pred, -1, -2) @ tangent_basis(s))
-                lam = 0.0
-                if np.abs(step).max() < self.options.iter_step_tol or iters >= self.options.max_iter:
-                    break
-                jac_ev = ev = evaluate(pb, s[None])
-            else:
-                lam = max(10 * lam, 1e-3)
-        # posterior covariance from the latest Jacobian (at the final point, or one step before it)
-        H = jac_ev.JtJ[0] / sigma2 + T.T @ Lam @ T
-        P = np.linalg.inv(H)
-        return s, 0.5 * (P + P.T), ev, iters, T, d, Lam
+        seen: list = []  # (point, evaluation) of every call: the result's evaluation is looked up by identity
+
+        def local(s):
+            return np.sum(E_pred * (s - s_pred)[..., None], axis=1).reshape(-1), _blockdiag(Et @ tangent_basis(s))
+
+        def fun(s):
+            ev = ev0 if (ev0 is not None and not seen) else evaluate(pb, s[None])
+            seen.append((s, ev))
+            return 0.5 * ev.cost[0] / sigma2, ev.Jte[0] / sigma2, ev.JtJ[0] / sigma2
+
+        res = minimize(fun, s_pred, form="normal", retract=lambda s, dl: retract(s[None], dl.reshape(1, n, 2))[0],
+                       prior=Prior(s_pred, Lam, local), options=self._lm_options, block=2)
+        ev = next(e for x, e in seen if x is res.x)
+        d, T = local(res.x)
+        if res.status is Status.NON_FINITE:  # nothing learnt from this sample
+            return res.x, P_pred, ev, res.iterations, T, d, Lam, res.status
+        P = np.linalg.inv(res.hessian)
+        return res.x, 0.5 * (P + P.T), ev, res.iterations, T, d, Lam, res.status
 
     def _posterior(self, s, Pdd, T, d, Lam):
         """Set the state from the δ-posterior and update the curvatures through their correlation with δ.
@@ -392,88 +515,6 @@ def _blockdiag(blocks: np.ndarray) -> np.ndarray:
     return out
 
 
-@dataclass(frozen=True)
-class ObserverResult:
-    """Per-sample observer output over a log (sample first, then finger); see :class:`Estimate`.
-
-    ``cycle_time (m,)`` holds the wall-clock seconds of each cycle.
-    """
-
-    finger_names: tuple[str, ...]
-    t: np.ndarray
-    s: np.ndarray
-    u: np.ndarray
-    contact_point_tip: np.ndarray
-    contact_point_world: np.ndarray
-    normal_world: np.ndarray
-    point_cov_tip: np.ndarray
-    object_lin_vel: np.ndarray
-    object_ang_vel: np.ndarray
-    consistent: np.ndarray
-    in_contact: np.ndarray
-    inconsistency: np.ndarray
-    iterations: np.ndarray
-    curvature: np.ndarray
-    chi2: np.ndarray
-    cycle_time: np.ndarray
-    init: dict = field(default_factory=dict)
-
-    @classmethod
-    def from_estimates(cls, finger_names, estimates, cycle_time, init=None) -> "ObserverResult":
-        """Stack a sequence of :class:`Estimate` (one per sample) into a result."""
-        names = [f.name for f in fields(cls) if f.name not in ("finger_names", "cycle_time", "init")]
-        arrays = {k: np.array([getattr(e, k) for e in estimates]) for k in names}
-        return cls(tuple(finger_names), cycle_time=np.asarray(cycle_time), init=init or {}, **arrays)
-
-    def to_arrays(self) -> dict:
-        """The ``RESULT.npz`` layout of ``kincontact observe`` (``docs/formats.md``)."""
-        return {
-            "finger_names": np.array(self.finger_names),
-            "t": self.t,
-            "s": self.s,
-            "u": self.u,
-            "contact_point_tip": self.contact_point_tip,
-            "contact_point_world": self.contact_point_world,
-            "normal_world": self.normal_world,
-            "point_cov_tip": self.point_cov_tip,
-            "object_lin_vel": self.object_lin_vel,
-            "object_ang_vel": self.object_ang_vel,
-            "consistent": self.consistent,
-            "in_contact": self.in_contact,
-            "inconsistency": self.inconsistency,
-            "iterations": self.iterations,
-            "curvature": self.curvature,
-            "chi2": self.chi2,
-            "cycle_time": self.cycle_time,
-            **({"robust_weight": self.init["robust_weight"]} if "robust_weight" in self.init else {}),
-        }
-
-    def summary(self) -> str:
-        """A readable summary: the method, per finger the share of samples in contact and consistent, the
-        final contact (chart parameters) and its standard deviation, and how the run was initialised."""
-        m = len(self.t)
-        method = self.init.get("estimator", "observer")
-        lines = [
-            f"{method}: {m} samples over {self.t[-1] - self.t[0]:.3f} s, median time per sample {np.median(self.cycle_time) * 1e6:.0f} µs",
-            f"{'finger':>16} {'in contact':>10} {'consistent':>10} {'final lon[deg]':>14} {'final colat[deg]':>16} {'std[mm]':>8}",
-        ]
-        for i, name in enumerate(self.finger_names):
-            std = np.sqrt(max(np.trace(self.point_cov_tip[-1, i]), 0)) * 1e3
-            lines.append(
-                f"{name:>16} {100 * self.in_contact[:, i].mean():9.1f}% {100 * self.consistent[:, i].mean():9.1f}% "
-                f"{np.rad2deg(self.u[-1, i, 0]):14.2f} {np.rad2deg(self.u[-1, i, 1]):16.2f} {std:8.3f}"
-            )
-        if self.init:
-            lines.append(f"initialised by {self.init.get('how', '?')}")
-        noise = self.init.get("noise")
-        if noise:
-            lines.append(
-                f"noise: joint angles {noise['q_std_median']:.2g} rad ({noise['q_source']}), "
-                f"joint velocities {noise['qd_std_median']:.2g} rad/s ({noise['qd_source']}); median over joints"
-            )
-        return "\n".join(lines)
-
-
 def observe(
     log: FingertipLog,
     scene: Scene,
@@ -497,7 +538,7 @@ def observe(
     if u0 is None:
         u0, P0, init = cold_start(log, scene, options.init_window, options.prior_std)
     else:
-        init = {"how": "the given u0", "u": np.asarray(u0, dtype=float)}
+        init = InitInfo(how="the given u0", u=np.asarray(u0, dtype=float))
     obs = Observer(scene, u0, options=options, P0=P0)
     it = range(log.m)
     if progress:
@@ -512,4 +553,4 @@ def observe(
             obs.update(log.t[j], log.tip_rot[j], log.tip_pos[j], V[j], None if log.twist_cov is None else log.twist_cov[j], check=False)
         )
         times.append(time.perf_counter() - t0)
-    return ObserverResult.from_estimates(scene.finger_names, estimates, np.array(times), init)
+    return ObserverResult.from_estimates(scene.finger_names, estimates, np.array(times), InitInfo.from_dict(init))

@@ -1,0 +1,325 @@
+"""Live contact tracking from joint angles: one joint sample in, one contact estimate out.
+
+:class:`Tracker` is the streaming form of :func:`kincontact.estimate_joint_log` with ``method="observer"``:
+per joint sample it computes the fingertip poses and Jacobians (the hand's kinematics), the tip twists
+``J q̇`` and their covariance (joint-velocity noise through ``J``, joint-angle noise through ``∂(J q̇)/∂q``
+and the tip-position error, as :meth:`kincontact.hands.base.Hand.fingertip_log`), the observer cycle
+(:class:`kincontact.observer.Observer`, compiled) and the contact-presence test. On the same joint log, with
+the same noise model and start, it gives the batch call's numbers (``tests/test_tracker.py``).
+
+Velocities. Given ``qd`` is used as it is. Without it the velocity of a sample is the batch pipeline's
+derivative (:func:`kincontact.signals.joint_velocities` without a cutoff: three-point differences exact for
+quadratics), which needs the *next* sample: the tracker then runs one sample behind -- ``update`` at
+``t_j`` returns the estimate at ``t_{j-1}`` (``est.t`` says which) -- and :meth:`Tracker.finish` gives the
+last sample's estimate (one-sided difference) at the end of a stream.
+
+Noise. The batch pipeline estimates the joint noise from the whole log (:mod:`kincontact.noise`); a stream
+has no whole log. The tracker takes the noise when it is given (``noise=`` a :class:`~kincontact.noise.JointNoise`,
+e.g. the batch call's, or ``joint_noise`` / ``velocity_noise`` in the options), and otherwise estimates it
+online with the same robust estimator: over the first ``options.warmup`` samples before the first estimate
+(they are buffered and then processed, so nothing is lost), then again every ``options.noise_every`` samples
+over the last ``options.noise_window`` samples. Chosen over a recursive estimate because it is the batch
+estimator itself on a sliding window: a constant noise level gives the batch figure, a changing one is
+followed within a window.
+
+Start. With ``u0`` the observer starts there; without it from a batch identification over the warm-up
+samples (:func:`kincontact.start.cold_start`, as :func:`kincontact.observe` does over its first
+``init_window`` samples; the batch call may lengthen that window when the contacts are not determined
+there, the tracker cannot look ahead).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._validate import as_array, check_instance, check_options
+from .errors import InputError
+from .hands.base import Hand
+from .logs import FingertipLog
+from .noise import JointNoise, estimate_joint_noise
+from .observer import Estimate, Observer, ObserverOptions
+from .result import InitInfo, ObserverResult
+from .scene import Scene
+from .start import cold_start
+
+__all__ = ["Tracker", "TrackerOptions"]
+
+_H = 1e-6  # central-difference step of ∂J/∂q (rad), as Hand.fingertip_log
+
+
+@dataclass(frozen=True)
+class TrackerOptions:
+    """Settings of a :class:`Tracker` (noise in rad, rad/s; counts in samples)."""
+
+    observer: ObserverOptions = field(default_factory=ObserverOptions)
+    """The observer's settings."""
+    joint_noise: float | None = None
+    """Joint-angle noise standard deviation (rad); None: estimated online (module docstring)."""
+    velocity_noise: float | None = None
+    """Measured joint-velocity noise standard deviation (rad/s); None: estimated online (or derived)."""
+    warmup: int = 40
+    """Samples buffered before the first estimate when the noise is estimated online or there is no ``u0``."""
+    noise_window: int = 400
+    """Samples the online noise estimate looks back over."""
+    noise_every: int = 50
+    """The online noise estimate is renewed every this many samples."""
+    angle_noise: bool = True
+    """Propagate the joint-angle noise into the twist covariance (as the batch pipeline); False skips the
+    2·nq extra Jacobians per sample this costs (faster, no longer the batch call's numbers)."""
+
+    def __post_init__(self):
+        check_options(self)
+        for name in ("warmup", "noise_window", "noise_every"):
+            if getattr(self, name) < 1:
+                raise InputError(f"TrackerOptions.{name}: expected a positive integer, got {getattr(self, name)!r}")
+        if self.warmup < 12 or self.noise_window < 12:
+            raise InputError("TrackerOptions: warmup and noise_window need at least 12 samples (the noise estimator's minimum)")
+
+
+class Tracker:
+    """Streaming contact estimates from joint samples of ``hand`` (module docstring).
+
+    ``fingers``: names of the hand's fingers to track (default all); ``u0 (n, 2)``: initial chart parameters
+    (rad) of those fingers; ``noise``: a known :class:`~kincontact.noise.JointNoise` (else from the options'
+    hints, else estimated online). ``keep`` keeps every estimate for :meth:`result`.
+    """
+
+    def __init__(self, hand: Hand, fingers: list[str] | None = None, options: TrackerOptions | None = None, *, u0=None,
+                 noise: JointNoise | None = None, keep: bool = True):
+        self.hand = check_instance(hand, Hand, "Tracker: hand")
+        self.options = opt = TrackerOptions() if options is None else check_instance(options, TrackerOptions, "Tracker: options")
+        scene = Scene(tuple(hand.finger_names), tuple(hand.surfaces), "rolling_twist")  # pyright: ignore[reportArgumentType]  # one type for all
+        if fingers is not None:
+            scene = scene.select(fingers)
+        self.scene = scene
+        self._rows = np.array([list(hand.finger_names).index(f) for f in scene.finger_names])
+        self.u0 = None if u0 is None else as_array(u0, "u0", (scene.n, 2))
+        if noise is not None:
+            noise = check_instance(noise, JointNoise, "Tracker: noise")
+        self.noise = noise
+        self._fixed_noise = noise is not None
+        self._noise_now = noise
+        self._first_done = False
+        self._prev3 = None
+        self.keep = bool(keep)
+        self.observer: Observer | None = None
+        self.estimates: list[Estimate] = []
+        self.cycle_time: list[float] = []
+        self._derived: bool | None = None
+        self._pending: deque = deque()  # (t, q, qd or None) not yet differentiable
+        self._raw: deque = deque(maxlen=max(opt.noise_window, opt.warmup))  # (t, q, qd) for the online noise
+        self._warm: list = []  # ready samples buffered before the start
+        self._since_noise = 0
+        self._t_last: float | None = None
+        self._init: InitInfo | None = None
+
+    # ---- public ------------------------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        return self.scene.n
+
+    def update(self, t: float, q, qd=None) -> Estimate | None:
+        """Add the joint sample at time ``t`` (s): angles ``q (nq,)`` in ``hand.joint_names`` order (rad, m), and
+        optionally the velocities ``qd (nq,)``. Returns the newest estimate this sample completes (None while
+        warming up); with derived velocities that is the previous sample's (``est.t``)."""
+        hand = self.hand
+        t = float(t)
+        if not np.isfinite(t):
+            raise InputError(f"Tracker.update: t must be finite, got {t}")
+        if self._t_last is not None and not t > self._t_last:
+            raise InputError(f"Tracker.update: time must increase (got {t} after {self._t_last})")
+        q = as_array(q, "q", (hand.nq,))
+        derived = qd is None
+        if self._derived is None:
+            self._derived = derived
+        elif derived != self._derived:
+            raise InputError("Tracker.update: give qd with every sample or with none")
+        if not derived:
+            qd = as_array(qd, "qd", (hand.nq,))
+        self._t_last = t
+        self._raw.append((t, q, qd))
+        if derived:
+            ready = self._differentiate(t, q)
+        else:
+            ready = [(t, q, qd)]
+        return self._feed(ready)
+
+    def finish(self) -> Estimate | None:
+        """End of the stream: the estimates still owed (derived velocities: the last sample's, by a one-sided
+        difference; a stream shorter than the warm-up: all of them). Returns the newest."""
+        ready = []
+        if self._derived and self._pending:
+            if self._prev3 is None:
+                raise InputError("Tracker.finish: at least 3 samples are needed to derive velocities")
+            (t0, q0, _), (t1, q1, _), (t2, q2, _) = self._prev3, self._pending[-2], self._pending[-1]
+            ready.append((t2, q2, _last_derivative(t0, t1, t2, q0, q1, q2)))
+            self._pending.clear()
+        est = self._feed(ready)
+        if self.observer is None and self._warm:
+            est = self._start()
+        return est
+
+    def result(self) -> ObserverResult:
+        """Every kept estimate as one :class:`~kincontact.result.ObserverResult` (the batch call's layout)."""
+        if not self.estimates:
+            raise InputError("Tracker.result: no estimates yet")
+        init = self._init or InitInfo()
+        if self.noise is not None:
+            init.noise = self.noise.describe()
+        return ObserverResult.from_estimates(self.scene.finger_names, self.estimates, np.array(self.cycle_time), init)
+
+    # ---- pieces ------------------------------------------------------------------------------------
+    def _differentiate(self, t: float, q: np.ndarray) -> list:
+        """The samples whose derivative the new sample completes (np.gradient's formulas, edge order 2)."""
+        self._pending.append((t, q, None))
+        P = self._pending
+        if len(P) < 3:
+            return []
+        out = []
+        if not self._first_done:  # the first sample: one-sided
+            (t0, q0, _), (t1, q1, _), (t2, q2, _) = P
+            out.append((t0, q0, _first_derivative(t0, t1, t2, q0, q1, q2)))
+            self._first_done = True
+        (t0, q0, _), (t1, q1, _), (t2, q2, _) = P[-3], P[-2], P[-1]
+        out.append((t1, q1, _central_derivative(t0, t1, t2, q0, q1, q2)))
+        self._prev3 = P[-3]
+        while len(P) > 2:
+            P.popleft()
+        return out
+
+    def _feed(self, ready: list) -> Estimate | None:
+        if self.observer is None:
+            self._warm.extend(ready)
+            need = self.u0 is None or not self._fixed_noise
+            if self._warm and (not need or len(self._warm) >= self.options.warmup):
+                return self._start()
+            return None
+        est = None
+        for sample in ready:
+            est = self._step(*sample)
+        return est
+
+    def _estimate_noise(self) -> JointNoise:
+        opt = self.options
+        if self.noise is not None:
+            return self.noise
+        raw = list(self._raw)
+        nq = self.hand.nq
+        t = np.array([r[0] for r in raw])
+        q = np.array([r[1] for r in raw]).reshape(len(raw), nq)
+        if self._derived:
+            qd = np.asarray(np.gradient(q, t, axis=0, edge_order=2)) if len(raw) >= 3 else np.zeros_like(q)
+        else:
+            qd = np.array([r[2] for r in raw])
+        return estimate_joint_noise(t, q, qd, derived=bool(self._derived), joint_noise=opt.joint_noise, velocity_noise=opt.velocity_noise)
+
+    def _start(self) -> Estimate | None:
+        """Noise (if estimated) and start (if no u0) from the buffered samples, then process them."""
+        opt = self.options
+        noise = self._estimate_noise()
+        self._noise_now = noise
+        warm, self._warm = self._warm, []
+        fl = [self.fingertips(s[1], s[2], noise) for s in warm]
+        P0 = None
+        if self.u0 is None:
+            R = np.array([f[0] for f in fl])
+            p = np.array([f[1] for f in fl])
+            V = np.array([f[2] for f in fl])
+            C = np.array([f[3] for f in fl])
+            log = FingertipLog(np.array([s[0] for s in warm]), p, R, V[..., :3], V[..., 3:], self.scene.finger_names, C)
+            u0, P0, info = cold_start(log, self.scene, opt.observer.init_window, opt.observer.prior_std)
+            self._init = InitInfo.from_dict(info)
+        else:
+            u0 = self.u0
+            self._init = InitInfo(how="the given u0", u=np.asarray(u0, dtype=float))
+        self.observer = Observer(self.scene, u0, options=opt.observer, P0=P0)
+        est = None
+        for s, f in zip(warm, fl):
+            est = self._cycle(s[0], *f)
+        return est
+
+    def fingertips(self, q: np.ndarray, qd: np.ndarray, noise: JointNoise):
+        """Tip rotations ``(n, 3, 3)`` world ← tip, positions ``(n, 3)`` m, ``LOCAL_WORLD_ALIGNED`` twists ``(n, 6)`` and
+        their covariance ``(n, 6, 6)`` of the tracked fingers for joint angles ``q`` and velocities ``qd (nq,)``
+        under ``noise`` (the rows of :meth:`kincontact.hands.base.Hand.fingertip_log` for this sample)."""
+        hand, rows = self.hand, self._rows
+        nq = hand.nq
+        if self.options.angle_noise:
+            dq = np.eye(nq) * _H
+            Q = np.concatenate([q[None], q + dq, q - dq])  # one batched call: q, then q ± h e_k
+        else:
+            Q = q[None]
+        kin = getattr(hand, "kinematics", None)
+        if kin is not None:
+            R, p, J = kin(Q)
+        else:
+            R, p = hand.tip_poses(Q[:1])
+            J = hand.tip_jacobians(Q)
+        # the formulas of Hand.fingertip_log with a sample axis of one, so that the sums run in the same order
+        R, p = R[0, rows], p[0, rows]
+        J0 = J[:1, rows]
+        qd1 = qd[None]
+        V1 = np.einsum("mfij,mj->mfi", J0, qd1)
+        cov = np.einsum("mfij,jk,mflk->mfil", J0, noise.qd_var * np.eye(nq), J0)
+        if self.options.angle_noise:
+            K = np.empty(J0.shape)
+            for k in range(nq):
+                dJ = (J[1 + k : 2 + k, rows] - J[1 + nq + k : 2 + nq + k, rows]) / (2 * _H)
+                K[..., k] = np.einsum("mfij,mj->mfi", dJ, qd1)
+            w = V1[..., 3:]
+            K[..., :3, :] -= np.cross(w[..., :, None], J0[..., :3, :], axis=-2)
+            cov = cov + np.einsum("mfij,jk,mflk->mfil", K, noise.q_var * np.eye(nq), K)
+        V, cov = V1[0], cov[0]
+        return np.ascontiguousarray(R), np.ascontiguousarray(p), V, cov
+
+    def _step(self, t: float, q: np.ndarray, qd: np.ndarray) -> Estimate:
+        if not self._fixed_noise:
+            self._since_noise += 1
+            if self._since_noise >= self.options.noise_every:
+                self._noise_now = self._estimate_noise()
+                self._since_noise = 0
+        t0 = time.perf_counter()
+        assert self._noise_now is not None  # set by _start
+        R, p, V, cov = self.fingertips(q, qd, self._noise_now)
+        return self._cycle(t, R, p, V, cov, t0)
+
+    def _cycle(self, t, R, p, V, cov, t0=None) -> Estimate:
+        t0 = time.perf_counter() if t0 is None else t0
+        assert self.observer is not None
+        est = self.observer.update(t, R, p, V, cov, check=False)
+        if self.keep:
+            self.estimates.append(est)
+            self.cycle_time.append(time.perf_counter() - t0)
+        self.noise = self.noise if self._fixed_noise else self._noise_now
+        return est
+
+
+def _central_derivative(t0, t1, t2, q0, q1, q2):
+    """np.gradient's interior formula (non-uniform spacing) at the middle sample."""
+    dx1, dx2 = t1 - t0, t2 - t1
+    a = -(dx2) / (dx1 * (dx1 + dx2))
+    b = (dx2 - dx1) / (dx1 * dx2)
+    c = dx1 / (dx2 * (dx1 + dx2))
+    return a * q0 + b * q1 + c * q2
+
+
+def _first_derivative(t0, t1, t2, q0, q1, q2):
+    """np.gradient's second-order edge formula at the first sample."""
+    dx1, dx2 = t1 - t0, t2 - t1
+    a = -(2.0 * dx1 + dx2) / (dx1 * (dx1 + dx2))
+    b = (dx1 + dx2) / (dx1 * dx2)
+    c = -dx1 / (dx2 * (dx1 + dx2))
+    return a * q0 + b * q1 + c * q2
+
+
+def _last_derivative(t0, t1, t2, q0, q1, q2):
+    """np.gradient's second-order edge formula at the last sample."""
+    dx1, dx2 = t1 - t0, t2 - t1
+    a = dx2 / (dx1 * (dx1 + dx2))
+    b = -(dx2 + dx1) / (dx1 * dx2)
+    c = (2.0 * dx2 + dx1) / (dx2 * (dx1 + dx2))
+    return a * q0 + b * q1 + c * q2
