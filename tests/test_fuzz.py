@@ -323,6 +323,12 @@ def _api_calls(log, sc):
         ],
         "Hand": [lambda: kc.load_hand("dlr_hand_ii").tip_poses(np.zeros(2))],
         "identify": [lambda: kc.identify(log, None), lambda: kc.identify(None, sc), lambda: kc.identify(log, sc, u0="x")],
+        "LMOptions": [lambda: kc.LMOptions(max_iter=0), lambda: kc.LMOptions(step_tol="a")],
+        "minimize": [
+            lambda: kc.minimize(None, [0.0]),
+            lambda: kc.minimize(lambda x: (x, np.eye(1)), "a"),
+            lambda: kc.minimize(lambda x: (x, np.eye(1)), [0.0], form="x"),  # pyright: ignore[reportArgumentType]
+        ],
         "IdentifyOptions": [
             lambda: kc.IdentifyOptions(max_iter=0),
             lambda: kc.IdentifyOptions(step_tol="a"),
@@ -390,7 +396,9 @@ def test_public_api_raises_the_package_error_class_for_bad_arguments(base):
         if callable(getattr(kc, n)) and not (inspect.isclass(getattr(kc, n)) and issubclass(getattr(kc, n), Exception))
     }
     assert (
-        public - set(calls) - {"Estimate", "ObserverResult", "IdentificationResult", "Status", "Landscape", "Surface", "JointNoise"}
+        public
+        - set(calls)
+        - {"Estimate", "ObserverResult", "IdentificationResult", "Status", "Outcome", "LMResult", "Landscape", "Surface", "JointNoise"}
         == set()
     )
     wrong = []

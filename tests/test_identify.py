@@ -6,11 +6,12 @@ from scipy.spatial.transform import Rotation
 
 from kincontact import _baseline
 from kincontact.errors import InputError
-from kincontact.identify import IdentifyOptions, Status, identify
+from kincontact.identify import IdentifyOptions, Outcome, identify
 from kincontact.logs import FingertipLog
 from kincontact.measure import Problem, evaluate, retract
 from kincontact.scene import Scene
 from kincontact.solvability import expected_constraints, paper_case, solvability
+from kincontact.solver import Status
 from kincontact.surfaces import Capsule, Ellipsoid, Sphere
 from kincontact.synthetic import synthetic_log
 
@@ -84,7 +85,7 @@ def test_cold_start_recovers_exact_contacts(ct, n):
         res = identify(log, sc)
         assert err(res, tr).max() < 1e-6, (res.summary(), err(res, tr))
         assert res.identifiable.all()
-        assert res.status is not Status.NOT_IDENTIFIABLE
+        assert res.outcome is not Outcome.NOT_IDENTIFIABLE
         np.testing.assert_allclose(res.normal_world, tr["normal_world"], atol=1e-6)
         # object twist (WORLD) and contact velocities follow (eq. 10)
         vo, wo = tr["object_twist"][:, :3], tr["object_twist"][:, 3:]
@@ -117,7 +118,7 @@ def test_sliding_identifies_nothing_below_four_fingers_and_normals_up_to_sign_ab
         log, _ = synthetic_log(sc, m=30, rng=n)
         res = identify(log, sc)
         assert not res.identifiable.any()
-        assert res.status is Status.NOT_IDENTIFIABLE
+        assert res.outcome is Outcome.NOT_IDENTIFIABLE
         assert res.report.total_rank == 0
         assert np.all(np.isinf(res.point_cov_tip))
     sc = scene(4, "sliding", [Sphere(0.012)] * 4)
@@ -134,7 +135,7 @@ def test_rigid_motion_determines_nothing():
     sc = scene(3)
     log, _ = synthetic_log(sc, m=30, rng=3, rigid=True)
     res = identify(log, sc)
-    assert res.status is Status.NOT_IDENTIFIABLE and not res.identifiable.any()
+    assert res.outcome is Outcome.NOT_IDENTIFIABLE and not res.identifiable.any()
     assert res.report.total_rank == 0
 
 
@@ -250,7 +251,7 @@ def test_start_at_optimum_and_bad_input():
     sc = scene(3)
     log, tr = synthetic_log(sc, m=10, rng=1)
     res = identify(log, sc, u0=tr["u"])
-    assert res.status is Status.ZERO_COST and res.iterations == 0
+    assert res.status is Status.ZERO_COST and res.outcome is Outcome.IDENTIFIED and res.iterations == 0
     with pytest.raises(InputError, match="u0"):
         identify(log, sc, u0=np.zeros((2, 2)))
     with pytest.raises(InputError, match="finger count mismatch"):
@@ -276,7 +277,7 @@ def test_model_that_does_not_fit_is_reported(case):
     sc = scene(3, "rolling_twist", [Sphere(0.012)] * 3)
     log, _ = synthetic_log(sc, m=50, rng=21, noise=1e-3)
     ok = identify(log, sc)
-    assert ok.status is not Status.MODEL_MISFIT and ok.identifiable.all() and 0.5 < ok.report.fit_ratio < 2
+    assert ok.outcome is not Outcome.MODEL_MISFIT and ok.identifiable.all() and 0.5 < ok.report.fit_ratio < 2
     bad_sc = sc
     if case == "radius_in_metres":
         bad_sc = scene(3, "rolling_twist", [Sphere(12.0)] * 3)
@@ -289,7 +290,7 @@ def test_model_that_does_not_fit_is_reported(case):
         lv = log.tip_lin_vel + g.normal(scale=0.02 * sc.L, size=log.tip_lin_vel.shape)
         log = FingertipLog(log.t, log.tip_pos, log.tip_rot, lv, log.tip_ang_vel, log.finger_names, log.twist_cov)
     res = identify(log, bad_sc)
-    assert res.status is Status.MODEL_MISFIT and not res.identifiable.any()
+    assert res.outcome is Outcome.MODEL_MISFIT and not res.identifiable.any()
     assert res.report.fit_ratio > 100 and np.all(np.isinf(res.point_cov_tip))
     assert "does not fit" in res.summary()
 
@@ -310,17 +311,17 @@ def test_misfit_without_a_noise_level_from_a_time_series():
     p = np.repeat(log.tip_pos[:1], log.m, axis=0)
     lg = FingertipLog(t, p, R, V[..., :3], V[..., 3:], log.finger_names)
     res = identify(lg, sc)
-    assert res.report.noise_source == "estimated" and res.status is not Status.MODEL_MISFIT
+    assert res.report.noise_source == "estimated" and res.outcome is not Outcome.MODEL_MISFIT
     assert 0.5 < res.report.fit_ratio < 2
     # non-rigid: one tip's velocity gets a smooth extra part no rigid object explains (white, it would be noise)
     Vb = V.copy()
     Vb[:, 0, :3] += 0.05 * sc.L * np.cos(2 * np.pi * t / 0.5)[:, None] * np.array([0.6, 0.0, 0.8])
     res = identify(FingertipLog(t, p, R, Vb[..., :3], Vb[..., 3:], log.finger_names), sc)
-    assert res.status is Status.MODEL_MISFIT and res.report.fit_ratio > 10 and not res.identifiable.any()
+    assert res.outcome is Outcome.MODEL_MISFIT and res.report.fit_ratio > 10 and not res.identifiable.any()
     # the radius in metres also makes the default weighting's length scale 1000 times too large, which
     # hides the linear residuals: then the fit is at the noise, but nothing is claimed
     res = identify(lg, scene(3, "rolling_twist", [Sphere(12.0)] * 3))
-    assert res.status is Status.MODEL_MISFIT or not res.identifiable.any()
+    assert res.outcome is Outcome.MODEL_MISFIT or not res.identifiable.any()
 
 
 def _one_finger_moving(sc, seed, noise):
@@ -377,3 +378,31 @@ def test_coverage_over_seeds_with_noise(known):
             assert d2 < 3.0**2 * 2 or np.linalg.norm(e) < 1e-4, (seed, i, d2)
     assert total >= 40
     assert 0.85 <= inside / total <= 0.99, inside / total
+
+
+@pytest.mark.parametrize("types", ["rolling_twist", "rolling", "sliding", ("rolling", "rolling_twist", "sliding", "rolling")])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_compiled_normal_terms_equal_the_numpy_reference(monkeypatch, types, seed):
+    """kernels_identify (cost, JᵀJ, Jᵀe; the solver's iterations and the landscape) == measure's numpy reference to
+    1e-9 of each array's scale: every contact type and built-in surface, a batch of estimates, with and without
+    derivatives; with a mask (samples with fewer fingers: a rank-deficient object twist) the cost."""
+    from kincontact import kernels
+    from kincontact.identify import normal_terms
+
+    rng = np.random.default_rng(seed)
+    n = 4 if isinstance(types, tuple) else 4 + seed
+    sc = Scene(tuple("abcde"[:n]), [TIPS[k] for k in rng.permutation(5)[:n]], types)
+    log, tr = synthetic_log(sc, m=9, rng=seed, noise=0.01)
+    pb = Problem.from_log(log if seed == 0 else _strip_cov(log), sc)  # a given covariance and the default weighting
+    s = retract(np.repeat(tr["s"][None], 5, 0), rng.normal(scale=0.4, size=(5, n, 2)))
+    mask = (rng.random((pb.m, n)) > 0.3).astype(float)
+    mask[0] = 0.0
+    for p, derivatives in ((pb, True), (pb.weighted(mask=mask), False)):
+        monkeypatch.setenv(kernels.ENV, "numba")
+        a = normal_terms(p, s, derivatives)
+        monkeypatch.setenv(kernels.ENV, "numpy")
+        b = normal_terms(p, s, derivatives)
+        for x, y in zip(a, b):
+            if y is None:
+                continue
+            assert np.abs(x - y).max() <= 1e-9 * np.abs(y).max(), np.abs(x - y).max() / np.abs(y).max()

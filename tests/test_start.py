@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from kincontact.errors import InputError
-from kincontact.identify import Status, identify
+from kincontact.identify import Outcome, identify
 from kincontact.sim.simulate import paper_scenario
 from kincontact.start import StartOptions, cold_start, rolling_fit
 
@@ -21,7 +21,7 @@ def test_rolling_model_explains_what_fixed_contacts_cannot(paper_start):
     sim, log, sc = paper_start
     k = 40
     res = identify(log.slice(slice(0, k)), sc)
-    assert res.status is Status.MODEL_MISFIT and not res.identifiable.any()
+    assert res.outcome is Outcome.MODEL_MISFIT and not res.identifiable.any()
     s_true = sim.truth["s"][0]
     fit = rolling_fit(log, sc, np.arange(k), s_true[None], np.array([1 / 0.035]))
     c = np.stack([sf.point(fit["s"][i]) for i, sf in enumerate(sc.surfaces)])

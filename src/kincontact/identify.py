@@ -5,10 +5,15 @@ contact of every finger (assumed fixed on the fingertip over the samples): conta
 coordinates, outward normal, object twist and contact velocities, with covariances, a solver status and a
 report of what the data do not determine. Conventions: ``docs/conventions.md``.
 
-The solver is a Levenberg–Marquardt on the variable-projection objective of :mod:`kincontact.measure`
-(object twists and contact velocities eliminated per sample), stepping on the unit sphere of ray
-directions, vectorised over a batch of starting points. Without an initial guess it starts from many
-(the cold start, see :func:`cold_start_seeds`).
+The solver is :func:`kincontact.solver.minimize` (Levenberg–Marquardt, normal-equation form) on the
+variable-projection objective of :mod:`kincontact.measure` (object twists and contact velocities eliminated
+per sample), stepping on the unit sphere of ray directions; its normal equations come from the compiled
+:mod:`kincontact.kernels_identify`. Without an initial guess it starts from many points (the cold start):
+the seeds of :func:`cold_start_seeds` are ranked by their cost on a subset of the samples, the best
+distinct ones refined there, and only those that end near the best are refined on all samples.
+
+The result carries two verdicts: ``status`` (:class:`kincontact.solver.Status`, why the solver stopped) and
+``outcome`` (:class:`Outcome`, what the data say: identified, partly, not identifiable, or a model misfit).
 
 What the result claims is tested against the noise:
 
@@ -39,51 +44,57 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
+from functools import lru_cache
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincc, gammainccinv
 
+from ._linalg import inv_small
 from ._validate import check_options
 from .contact import ContactType, free_basis
 from .errors import InputError
 from .logs import FingertipLog
-from .measure import Evaluation, Problem, evaluate, retract
+from .measure import SHIFT_RTOL, Evaluation, Problem, evaluate, pinv_sym, retract
 from .noise import hf_noise_std
 from .scene import Scene
+from .solver import STATUS_MESSAGES, LMOptions, LMResult, Status, minimize
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
+try:  # numba is a core dependency; without it the numpy reference (measure.evaluate) serves
+    from .kernels import backend
+    from .kernels_identify import Prepared, normal_terms_kernel, prepare, retract_kernel
+except ModuleNotFoundError as _exc:  # pragma: no cover - exercised only on installs without numba
+    if _exc.name not in ("numba", "llvmlite"):
+        raise
+    backend = prepare = normal_terms_kernel = retract_kernel = Prepared = None  # pyright: ignore[reportConstantRedefinition]
+
 __all__ = [
-    "Status",
+    "Outcome",
+    "OUTCOME_MESSAGES",
     "IdentifyOptions",
     "Alternative",
     "IdentifiabilityReport",
     "IdentificationResult",
     "identify",
-    "levenberg_marquardt",
+    "normal_terms",
     "cold_start_seeds",
 ]
 
 
-class Status(str, Enum):
-    """Why the solver stopped."""
+class Outcome(str, Enum):
+    """What the identification concludes from the data (the solver's own verdict is a :class:`kincontact.solver.Status`)."""
 
-    STEP_TOL = "step_tol"
-    COST_TOL = "cost_tol"
-    GRAD_TOL = "grad_tol"
-    ZERO_COST = "zero_cost"
-    MAX_ITER = "max_iter"
+    IDENTIFIED = "identified"
+    PARTLY_IDENTIFIED = "partly_identified"
     NOT_IDENTIFIABLE = "not_identifiable"
     MODEL_MISFIT = "model_misfit"
 
 
-STATUS_MESSAGES = {
-    Status.STEP_TOL: "converged: the step fell below step_tol",
-    Status.COST_TOL: "converged: the relative decrease of the cost fell below cost_tol",
-    Status.GRAD_TOL: "converged: the gradient fell below grad_tol",
-    Status.ZERO_COST: "converged: the data are fitted exactly (cost at round-off level)",
-    Status.MAX_ITER: "stopped: maximum number of iterations reached before convergence",
-    Status.NOT_IDENTIFIABLE: "the data do not determine the contacts (see the identifiability report)",
-    Status.MODEL_MISFIT: (
+OUTCOME_MESSAGES = {
+    Outcome.IDENTIFIED: "every contact is determined by the data",
+    Outcome.PARTLY_IDENTIFIED: "some contacts are not determined by the data (see the identifiability report)",
+    Outcome.NOT_IDENTIFIABLE: "the data do not determine the contacts (see the identifiability report)",
+    Outcome.MODEL_MISFIT: (
         "the model does not fit the data: the cost is far above what the noise explains (scene units or "
         "rotations wrong, contacts rolling or slipping over the samples, or a non-rigid object?)"
     ),
@@ -107,11 +118,13 @@ class IdentifyOptions:
     max_step: float = 0.4
     """Largest tangent step per finger and iteration (rad)."""
     n_seeds: int = 64
-    """Number of starting points screened in a cold start."""
+    """Number of starting points screened in a cold start (by their cost on the screening samples)."""
+    n_screen: int = 12
+    """Number of the best-ranked distinct seeds refined to convergence on the screening samples."""
     n_refine: int = 8
-    """Number of the best-screened starting points refined to convergence in a cold start."""
+    """At most this many of those, the ones ending near the best screening cost, are refined on all samples."""
     screen_samples: int = 60
-    """At most this many samples are used to screen starting points."""
+    """At most this many samples (evenly spread) are used to screen and refine the seeds of a cold start."""
     null_rtol: float = 1e-12
     """A direction is undetermined when its curvature ``λ`` of ``J^T J`` is below this fraction of the data energy."""
     max_point_std: float = 0.25
@@ -197,7 +210,8 @@ class IdentificationResult:
       (rad/s)² with the default weighting; ``noise_variance``: the variance scale ``σ²`` of the covariances
       (the cost per degree of freedom; with a given covariance at least 1);
     - ``u_cov (n, 2, 2)`` rad² (NaN at the apex, where the chart is singular), ``point_cov_tip (n, 3, 3)`` m²;
-    - ``identifiable (n,)``; ``status``, ``message``, ``iterations``; ``report``; ``trace`` (cost per iteration).
+    - ``identifiable (n,)``; ``status`` (the solver's, :class:`kincontact.solver.Status`), ``outcome``
+      (:class:`Outcome`), ``message``, ``iterations``; ``report``; ``trace`` (cost per iteration).
     """
 
     finger_names: tuple[str, ...]
@@ -215,6 +229,7 @@ class IdentificationResult:
     point_cov_tip: np.ndarray
     identifiable: np.ndarray
     status: Status
+    outcome: Outcome
     message: str
     iterations: int
     report: IdentifiabilityReport
@@ -239,6 +254,7 @@ class IdentificationResult:
             "point_cov_tip": self.point_cov_tip,
             "identifiable": self.identifiable,
             "status": np.array(self.status.value),
+            "outcome": np.array(self.outcome.value),
             "message": np.array(self.message),
             "iterations": np.array(self.iterations),
             "singular_values": self.report.singular_values,
@@ -254,7 +270,7 @@ class IdentificationResult:
     def summary(self) -> str:
         """A readable summary table."""
         lines = [
-            f"status: {self.status.value} ({self.message}) after {self.iterations} iterations",
+            f"outcome: {self.outcome.value}   solver: {self.status.value} after {self.iterations} iterations ({self.message})",
             f"cost: {self.cost:.3e} ({self.report.fit_ratio:.3g} × the noise's, noise {self.report.noise_source})   "
             f"samples: {self.contact_point_world.shape[0]}   "
             f"constraints/sample: {self.report.constraints_per_sample}   rank: {self.report.total_rank}/{2 * len(self.finger_names)}",
@@ -279,79 +295,59 @@ class IdentificationResult:
 # solver
 
 
-def levenberg_marquardt(problem: Problem, s0: np.ndarray, options: IdentifyOptions = IdentifyOptions(), max_iter=None):
-    """Minimise the inconsistency from starting directions ``s0 (G, n, 3)`` (a batch, solved together).
+def normal_terms(problem: Problem, s: np.ndarray, jacobian: bool = True, prepared=None):
+    """Cost ``(G,)`` and, with ``jacobian``, ``J^T J (G, 2n, 2n)`` and ``J^T e (G, 2n)`` at ray directions ``s (G, n, 3)``
+    (:func:`kincontact.measure.evaluate`'s, from the compiled :mod:`kincontact.kernels_identify` when selected and
+    every surface is built in). ``prepared``: the problem's :func:`kincontact.kernels_identify.prepare` (computed if
+    None)."""
+    s = np.ascontiguousarray(s, dtype=float)
+    if prepare is not None and backend is not None and backend() == "numba":
+        P = prepared if prepared is not None else prepare(problem)
+        if not P.given:
+            return normal_terms_kernel(  # pyright: ignore[reportOptionalCall]
+                P.R, P.A, P.W, P.z, P.mask, P.Gw, P.K, P.y, P.H0, P.g0, P.ctype, P.skind, P.spar, s, jacobian, SHIFT_RTOL
+            )
+    ev = evaluate(problem, s, jacobian=jacobian)
+    return ev.cost, ev.JtJ, ev.Jte
 
-    Returns ``(s, cost, status (G,), iterations (G,), trace (iters, G))``.
-    """
-    max_iter = options.max_iter if max_iter is None else max_iter
-    s = np.array(s0, dtype=float)
-    G, n = s.shape[:2]
-    ev = evaluate(problem, s)
-    cost = ev.cost.copy()
-    lam = np.full(G, 1e-3)
-    nu = np.full(G, 2.0)
-    active = np.ones(G, dtype=bool)
-    status = np.array([Status.MAX_ITER] * G, dtype=object)
-    iters = np.zeros(G, dtype=int)
-    energy = max(problem.energy, np.finfo(float).tiny)
-    trace = [cost.copy()]
-    JtJ, Jte = ev.JtJ, ev.Jte
-    zero = cost <= options.zero_cost_rtol * energy
-    status[zero] = Status.ZERO_COST
-    active &= ~zero
-    eye = np.eye(2 * n)
-    for it in range(max_iter):
-        if not active.any():
-            break
-        idx = np.flatnonzero(active)
-        A = JtJ[idx]
-        scale = np.maximum(np.trace(A, axis1=1, axis2=2) / (2 * n), np.finfo(float).tiny)
-        M = A + (lam[idx] * scale)[:, None, None] * eye
-        try:
-            step = -np.linalg.solve(M, Jte[idx][..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            step = -np.einsum("gij,gj->gi", np.linalg.pinv(M), Jte[idx])
-        st = step.reshape(len(idx), n, 2)
-        nrm = np.linalg.norm(st, axis=-1).max(axis=-1)
-        shrink = np.minimum(1.0, options.max_step / np.maximum(nrm, 1e-300))
-        st = st * shrink[:, None, None]
-        s_try = retract(s[idx], st)
-        sub = evaluate(problem, s_try)
-        pred = -(
-            np.einsum("gi,gi->g", st.reshape(len(idx), -1), Jte[idx]) * 2
-            + np.einsum("gi,gij,gj->g", st.reshape(len(idx), -1), A, st.reshape(len(idx), -1))
-        )
-        gain = (cost[idx] - sub.cost) / np.maximum(pred, 1e-300)
-        # accept a decrease, or (at round-off level of the cost) a step that shrinks the gradient
-        flat = sub.cost <= cost[idx] * (1 + 64 * np.finfo(float).eps)
-        # sub.Jte: evaluated with the Jacobian
-        ok = (sub.cost < cost[idx]) | (flat & (np.linalg.norm(sub.Jte, axis=1) < 0.5 * np.linalg.norm(Jte[idx], axis=1)))  # pyright: ignore[reportArgumentType, reportCallIssue]
-        iters[idx] += 1
-        for k, g in enumerate(idx):
-            if ok[k]:
-                rel = abs(cost[g] - sub.cost[k]) / max(cost[g], 1e-300)
-                s[g] = s_try[k]
-                cost[g] = sub.cost[k]
-                JtJ[g] = sub.JtJ[k]
-                Jte[g] = sub.Jte[k]
-                lam[g] *= max(1.0 / 3.0, 1.0 - (2.0 * min(gain[k], 2.0) - 1.0) ** 3)
-                nu[g] = 2.0
-                if cost[g] <= options.zero_cost_rtol * energy:
-                    status[g], active[g] = Status.ZERO_COST, False
-                elif nrm[k] * shrink[k] < options.step_tol:
-                    status[g], active[g] = Status.STEP_TOL, False
-                elif rel < options.cost_tol:
-                    status[g], active[g] = Status.COST_TOL, False
-                elif np.linalg.norm(Jte[g]) < options.grad_tol * energy:
-                    status[g], active[g] = Status.GRAD_TOL, False
-            else:
-                lam[g] *= nu[g]
-                nu[g] *= 2.0
-                if nrm[k] * shrink[k] < options.step_tol or lam[g] > 1e16:
-                    status[g], active[g] = Status.STEP_TOL, False
-        trace.append(cost.copy())
-    return s, cost, status, iters, np.array(trace)
+
+@lru_cache(maxsize=32)
+def _lm_options(options: IdentifyOptions, max_iter: int) -> LMOptions:
+    """The solver settings of ``options`` for the cost ``½ L`` (gradient ``J^T e``) and the scale ``½ energy``."""
+    return LMOptions(
+        max_iter=max_iter,
+        step_tol=options.step_tol,
+        cost_tol=options.cost_tol,
+        grad_tol=2.0 * options.grad_tol,
+        zero_cost_rtol=options.zero_cost_rtol,
+        max_step=options.max_step,
+    )
+
+
+def _refine(problem: Problem, s0: np.ndarray, options: IdentifyOptions, prepared=None, max_iter: int | None = None) -> LMResult:
+    """Levenberg–Marquardt (:func:`kincontact.solver.minimize`) from ray directions ``s0 (n, 3)``; the result's
+    ``cost`` is ``½ L`` (the solver's convention)."""
+    n = problem.n
+    prep = prepared if prepared is not None or prepare is None else prepare(problem)
+
+    def fun(s):
+        c, JtJ, Jte = normal_terms(problem, s[None], True, prep)
+        return 0.5 * c[0], Jte[0], JtJ[0]
+
+    compiled = retract_kernel is not None and backend is not None and backend() == "numba"
+
+    def step(s, d):
+        if compiled:
+            return retract_kernel(s, d)  # pyright: ignore[reportOptionalCall]
+        return retract(s[None], d.reshape(1, n, 2))[0]
+
+    opt = _lm_options(options, options.max_iter if max_iter is None else max_iter)
+    return minimize(fun, s0, form="normal", retract=step, options=opt, scale=0.5 * max(problem.energy, np.finfo(float).tiny), block=2)
+
+
+def _candidate(res: LMResult):
+    """``(s, L, status, iterations, trace of L)`` of a solver result."""
+    return (res.x, 2.0 * res.cost, res.status, res.iterations, 2.0 * res.costs)
 
 
 def cold_start_seeds(problem: Problem, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -500,37 +496,47 @@ def identify(
     problem = Problem.from_log(log, scene)
     n = scene.n
     rng = np.random.default_rng(options.seed)
+    prep = prepare(problem) if prepare is not None else None
     candidates = []
     if u0 is not None:
         u0 = np.asarray(u0, dtype=float)
         if u0.shape != (n, 2) or not np.all(np.isfinite(u0)):
             raise InputError(f"u0: expected finite (n, 2) = ({n}, 2) chart parameters in rad, got {u0.shape}")
-        s0 = direction_from_params(u0)[None]
-        s, cost, status, iters, trace = levenberg_marquardt(problem, s0, options)
-        candidates.append((s[0], cost[0], status[0], iters[0], trace[:, 0]))
+        candidates.append(_candidate(_refine(problem, direction_from_params(u0), options, prep)))
         cold = False
     else:
         cold = True
-        seeds = cold_start_seeds(problem, options.n_seeds, rng)
-        screen = problem
-        if problem.m > options.screen_samples:
-            screen = problem.subset(np.linspace(0, problem.m - 1, options.screen_samples).astype(int))
-        # a few LM iterations on all seeds, then refine the best ones on the full data
-        s_scr, c_scr, _, _, _ = levenberg_marquardt(screen, seeds, options, max_iter=6)
-        order = np.argsort(c_scr)
-        picked = _distinct(s_scr[order], scene, options.alt_min_distance, options.n_refine)
-        s, cost, status, iters, trace = levenberg_marquardt(problem, s_scr[order][picked], options)
-        for g in range(len(picked)):
-            candidates.append((s[g], cost[g], status[g], iters[g], trace[:, g]))
+        candidates = _cold_start(problem, scene, options, rng, prep)
     best = min(candidates, key=lambda c: c[1])
     # known symmetric alternatives, refined
     sym = _symmetric_candidates(problem, best[0])
-    if sym:
-        s2, c2, st2, it2, tr2 = levenberg_marquardt(problem, np.array(sym), options)
-        for g in range(len(sym)):
-            candidates.append((s2[g], c2[g], st2[g], it2[g], tr2[:, g]))
-        best = min(candidates, key=lambda c: c[1])
+    for cand in sym:
+        candidates.append(_candidate(_refine(problem, cand, options, prep)))
+    best = min(candidates, key=lambda c: c[1])
     return _finish(problem, log, best, candidates, options, cold)
+
+
+def _cold_start(problem: Problem, scene: Scene, options: IdentifyOptions, rng: np.random.Generator, prep) -> list:
+    """Candidates ``(s, L, status, iterations, trace)`` of a cold start: the seeds ranked by their cost on the
+    screening samples, the ``n_screen`` best distinct ones refined there, and those ending within a few times
+    the best screening cost (what the noise spreads; at most ``n_refine``) refined on all samples."""
+    seeds = cold_start_seeds(problem, options.n_seeds, rng)
+    screen, sprep = problem, prep
+    if problem.m > options.screen_samples:
+        screen = problem.subset(np.linspace(0, problem.m - 1, options.screen_samples).astype(int))
+        sprep = prepare(screen) if prepare is not None else None
+    c0 = normal_terms(screen, seeds, False, sprep)[0]
+    order = np.argsort(c0)
+    picked = _distinct(seeds[order], scene, options.alt_min_distance, options.n_screen)
+    fits = [_refine(screen, seeds[order][g], options, sprep) for g in picked]
+    if screen is problem:
+        return [_candidate(f) for f in fits]
+    costs = np.array([f.cost for f in fits])
+    order = np.argsort(costs)
+    distinct = _distinct(np.array([fits[g].x for g in order]), scene, options.alt_min_distance, len(fits))
+    near = 3.0 * costs[order[0]] + options.alt_cost_rtol * screen.energy
+    keep = [order[g] for g in distinct if costs[order[g]] <= near][: max(options.n_refine, 1)]
+    return [_candidate(_refine(problem, fits[g].x, options, prep)) for g in keep]
 
 
 def _distinct(s_sorted: np.ndarray, scene: Scene, min_dist: float, k: int) -> list[int]:
@@ -557,7 +563,7 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     known = log.twist_cov is not None
     ops = _fit_operators(problem, ev)
     # what the noise explains: sigma0^2 dof (given covariance: sigma0^2 = 1; otherwise the residual-maker
-    # I - X C X^T applied to the twists' high-frequency variances, per sample, over the s-fit's dof)
+    # I - X (X^T X)^+ X^T applied to the twists' high-frequency variances, per sample, over the s-fit's dof)
     if known:
         sigma0_2, noise_src = 1.0, "given"
     else:
@@ -565,15 +571,13 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
         if var is None:
             sigma0_2, noise_src = float("nan"), "unknown"
         else:
-            X, C = ops[0], ops[1]
-            hat = np.einsum("mij,mjk,mlk->mil", X, C, X)  # (m, 6n, 6n)
-            expected = float(np.sum((1.0 - np.einsum("mii->mi", hat)) * var.reshape(1, -1)))
+            expected = float(np.sum((1.0 - ops[0]) * var[None]))
             sigma0_2, noise_src = expected / max(resid_dim, 1), "estimated"
     fit_ratio = float(cost) / (sigma0_2 * dof) if np.isfinite(sigma0_2) else float("nan")
     misfit = bool(
         np.isfinite(sigma0_2)
         and fit_ratio > options.misfit_ratio
-        and chi2.sf(float(cost) / sigma0_2, dof) < options.misfit_false_alarm
+        and gammaincc(0.5 * dof, 0.5 * float(cost) / sigma0_2) < options.misfit_false_alarm  # chi2(dof).sf, without scipy.stats' overhead
     )
     # the covariances' scale: the fit's cost per degree of freedom, at least the noise's (a fit to noise that
     # nothing determines overfits); an estimated noise far above the cost is the signal leaking into the
@@ -652,18 +656,17 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     cps = int(np.max(np.sum(sv_per > 1e-7 * max(ref, 1e-300), axis=-1)))
     total_rank = int(np.sum(lam > options.null_rtol * energy))
     notes = []
-    st = status
+    outcome = Outcome.IDENTIFIED
     for i in np.flatnonzero(keep == 0.0):
         notes.append(f"{sc.finger_names[i]}: no relative motion above the noise at this contact")
     if misfit:
         ident[:] = False
         point_cov[:] = np.inf
         u_cov[:] = np.inf
-        st = Status.MODEL_MISFIT
+        outcome = Outcome.MODEL_MISFIT
         notes.append(f"model does not fit: the cost is {fit_ratio:.3g} times what the noise ({noise_src}) explains")
     elif not ident.all():
-        if not ident.any():
-            st = Status.NOT_IDENTIFIABLE
+        outcome = Outcome.PARTLY_IDENTIFIED if ident.any() else Outcome.NOT_IDENTIFIABLE
         bad = [sc.finger_names[i] for i in range(n) if not ident[i]]
         notes.append(f"not determined by these data: {', '.join(bad)}")
     if total_rank == 0:
@@ -692,8 +695,9 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
         u_cov=u_cov,
         point_cov_tip=point_cov,
         identifiable=ident,
-        status=st,
-        message=STATUS_MESSAGES[st] + (" (cold start)" if cold else ""),
+        status=status,
+        outcome=outcome,
+        message=f"{OUTCOME_MESSAGES[outcome]}; {STATUS_MESSAGES[status]}" + (" (cold start)" if cold else ""),
         iterations=int(iters),
         report=IdentifiabilityReport(
             sv, Q, np.array(point_dirs).reshape(-1, n, 3), tuple(alts), cps, total_rank, ident, tuple(notes), fit_ratio, noise_src, snr
@@ -716,22 +720,31 @@ def _twist_noise_variances(problem: Problem) -> np.ndarray | None:
 
 
 def _fit_operators(problem: Problem, ev: Evaluation):
-    """Per sample the least-squares design ``X (m, 6n, p)`` of object twist and contact velocities together
-    (whitened), ``C = (X^T X)^+``, the fingers' whitened free bases ``B_i (m, 6, k_i)`` and the column
-    offsets of each finger's contact velocities in ``X``."""
-    sc = problem.scene
+    """Per sample, of the least-squares fit of object twist and contact velocities together (whitened design
+    ``X = [A | B_1 … B_n]``): the diagonal of the hat matrix ``X (XᵀX)⁺ Xᵀ`` ``(m, n, 6)``, per finger
+    ``Σ_samples tr(B_i C_ii B_iᵀ)`` ``(n,)`` (``C_ii`` the contact-velocity block of ``(XᵀX)⁺``), and the whitened
+    free bases ``B_i (m, 6, k_i)``.
+
+    By the Schur complement on the contact velocities (``M_i = B_iᵀB_i`` invertible, ``P_i = I − B_i M_i⁻¹ B_iᵀ``,
+    ``H = Σ A_iᵀ P_i A_i``): the hat matrix is ``blockdiag(I − P_i) + (P A) H⁺ (P A)ᵀ`` and
+    ``tr(B_i C_ii B_iᵀ) = k_i + tr(Q_i H⁺ Q_iᵀ)`` with ``Q_i = (I − P_i) A_i`` — 6×6 products per sample instead of a
+    pseudo-inverse of the ``(6 + Σk) ×`` square ``XᵀX``. With a rank-deficient ``H`` (two fingers rolling with
+    twist) ``H⁺`` makes this one generalised inverse of ``XᵀX``; the hat matrix does not depend on the choice."""
     m, n = problem.m, problem.n
-    ks = [ct.n_free for ct in sc.contact_types]
-    off = np.concatenate([[6], 6 + np.cumsum(ks)]).astype(int)
-    X = np.zeros((m, 6 * n, off[-1]))
+    A, W = problem.A, problem.W
+    Hp = pinv_sym(ev.Hf[0].sum(axis=1), 1e-10)[0]  # (m, 6, 6)
+    hat = np.empty((m, n, 6))
+    noise_tr = np.empty(n)
     B = []
-    for i, ct in enumerate(sc.contact_types):
-        Bi = problem.W[:, i] @ free_basis(ct, ev.d[0, :, i], ev.normal[0, :, i])  # (m, 6, k)
+    for i, ct in enumerate(problem.scene.contact_types):
+        Bi = W[:, i] @ free_basis(ct, ev.d[0, :, i], ev.normal[0, :, i])  # (m, 6, k)
         B.append(Bi)
-        X[:, 6 * i : 6 * i + 6, :6] = problem.A[:, i]
-        X[:, 6 * i : 6 * i + 6, off[i] : off[i + 1]] = Bi
-    C = np.linalg.pinv(np.swapaxes(X, -1, -2) @ X, rcond=1e-10, hermitian=True)
-    return X, C, B, off
+        Ri = Bi @ inv_small(np.swapaxes(Bi, -1, -2) @ Bi) @ np.swapaxes(Bi, -1, -2)  # I - P_i, the range of B_i
+        Qi = Ri @ A[:, i]
+        PAi = A[:, i] - Qi
+        hat[:, i] = np.einsum("maa->ma", Ri) + np.einsum("mab,mbc,mac->ma", PAi, Hp, PAi)
+        noise_tr[i] = ct.n_free * m + float(np.einsum("mab,mbc,mac->", Qi, Hp, Qi))
+    return hat, noise_tr, B
 
 
 def _motion_above_noise(problem: Problem, ev: Evaluation, ops, sigma2: float, false_alarm: float) -> tuple[np.ndarray, np.ndarray]:
@@ -741,18 +754,17 @@ def _motion_above_noise(problem: Problem, ev: Evaluation, ops, sigma2: float, fa
 
     ``N_i = σ² Σ_j tr(B_ij C_ij B_ijᵀ)``: per sample the fitted ``B_i w_i`` is linear in the whitened
     twists, ``C`` the covariance (over ``σ²``) of the least-squares fit of object twist and contact
-    velocities together (the object twist's error leaks into every finger's fitted motion)."""
-    _, C, B, off = ops
+    velocities together (the object twist's error leaks into every finger's fitted motion; :func:`_fit_operators`)."""
+    _, noise_tr, B = ops
     m, n = problem.m, problem.n
     snr = np.zeros(n)
     keep = np.zeros(n)
     for i, ct in enumerate(problem.scene.contact_types):
         energy = float(np.sum(np.einsum("mij,mj->mi", B[i], ev.w[i][0]) ** 2))
-        Cii = C[:, off[i] : off[i + 1], off[i] : off[i + 1]]
-        noise = sigma2 * float(np.einsum("mij,mjk,mik->", B[i], Cii, B[i]))
+        noise = sigma2 * float(noise_tr[i])
         k = ct.n_free * m
         snr[i] = energy / max(noise, np.finfo(float).tiny)
-        if noise <= 0 or energy > chi2.isf(false_alarm, k) / k * noise:
+        if noise <= 0 or energy > 2.0 * gammainccinv(0.5 * k, false_alarm) / k * noise:  # chi2(k).isf(false_alarm)
             keep[i] = max(energy - noise, 0.0) / max(energy, np.finfo(float).tiny)
     return snr, keep
 

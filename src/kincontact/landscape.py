@@ -13,8 +13,9 @@ import numpy as np
 
 from ._validate import as_array, positive
 from .errors import InputError
+from .identify import normal_terms, prepare
 from .logs import FingertipLog
-from .measure import Problem, evaluate
+from .measure import Problem
 from .scene import Scene
 from .surfaces import direction_from_params
 
@@ -95,9 +96,10 @@ def landscape(
         U[..., f, k] = Y + (center[f, k] - y0)
     s = direction_from_params(U.reshape(-1, scene.n, 2))
     pb = Problem.from_log(log, scene)
+    prep = prepare(pb) if prepare is not None else None  # the contact-independent products, once
     out = np.empty(len(s))
     for a in range(0, len(s), chunk):
-        out[a : a + chunk] = evaluate(pb, s[a : a + chunk], jacobian=False).cost
+        out[a : a + chunk] = normal_terms(pb, s[a : a + chunk], False, prep)[0]
     names = scene.finger_names
 
     def label(ps):

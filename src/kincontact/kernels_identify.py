@@ -1,0 +1,452 @@
+"""Compiled (numba) normal equations of the batch identification and the landscape: cost, ``JᵀJ``, ``Jᵀe``.
+
+The same numbers as :func:`kincontact.measure.evaluate` (its numpy code is the reference; selected with
+``KINCONTACT_KERNELS=numpy``), computed with less work per sample for the two callers that need only the
+cost and the Gauss–Newton blocks (:mod:`kincontact.identify`'s solver iterations, :mod:`kincontact.landscape`):
+
+* the products that do not depend on the contacts are computed once per problem (:func:`prepare`):
+  ``G = WᵀW``, ``K = WᵀA``, ``y = Wᵀz`` per sample and finger, and ``H₀ = Σ AᵀA``, ``g₀ = Σ Aᵀz`` per sample;
+* no 6×6 projector is formed: with ``B = WΨ`` the object-twist normal equations are
+  ``H = H₀ − Σ Cᵀ M⁻¹ C``, ``g = g₀ − Σ Cᵀ M⁻¹ b`` (``C = ΨᵀK``, ``M = ΨᵀGΨ``, ``b = Ψᵀy``, ``k × 6``, ``k × k``,
+  ``k``), and the projected direction of a Jacobian column is ``P h = W (h' − Ψ M⁻¹ Ψᵀ G h')``.
+
+The subtraction in ``H`` costs a little of ``H``'s relative accuracy, but the cost is still formed as the
+squared norm of the residual ``e = z − AV − Bw`` at the solved object twist, so an error ``δV`` enters it
+only to second order (exact fits still reach costs at round-off level, ``IdentifyOptions.zero_cost_rtol``).
+``tests/test_identify.py`` checks this kernel against the reference to 1e-9 on all contact types and
+surfaces, with masks. Surfaces the kernels do not evaluate themselves (``SURF_GIVEN``) go through
+:func:`kincontact.measure.evaluate`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .kernels import CT_ROLLING, CT_ROLLING_TWIST, scene_codes, surface_kernel
+
+__all__ = ["Prepared", "prepare", "normal_terms_kernel", "retract_kernel"]
+
+# as kincontact.kernels: one compilation per function, cached on disk, numpy's error model
+_jit = njit(cache=True, error_model="numpy")
+_inl = njit(cache=True, error_model="numpy", inline="always")
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A problem's contact-independent products in the kernel's layout (float64 / int64, C-contiguous).
+
+    ``R (m,n,3,3)``, ``A, W (m,n,6,6)``, ``z (m,n,6)``, ``mask (m,n)`` (ones when none) as in
+    :class:`kincontact.measure.Problem`; ``Gw = WᵀW``, ``K = WᵀA`` ``(m,n,6,6)``, ``y = Wᵀz (m,n,6)``;
+    ``H0 = Σ_i mask AᵀA (m,6,6)``, ``g0 = Σ_i mask Aᵀz (m,6)``; the scene's codes; ``given``: whether a
+    surface needs :func:`kincontact.measure.evaluate` (``SURF_GIVEN``).
+    """
+
+    R: np.ndarray
+    A: np.ndarray
+    W: np.ndarray
+    z: np.ndarray
+    mask: np.ndarray
+    Gw: np.ndarray
+    K: np.ndarray
+    y: np.ndarray
+    H0: np.ndarray
+    g0: np.ndarray
+    ctype: np.ndarray
+    skind: np.ndarray
+    spar: np.ndarray
+    given: bool
+
+
+def prepare(problem) -> Prepared:
+    """The :class:`Prepared` products of a :class:`kincontact.measure.Problem` (computed once per problem)."""
+    f = np.ascontiguousarray
+    m, n = problem.m, problem.n
+    mask = np.ones((m, n)) if problem.mask is None else f(np.broadcast_to(problem.mask, (m, n)), dtype=float)
+    W, A, z = f(problem.W, dtype=float), f(problem.A, dtype=float), f(problem.z, dtype=float)
+    Wt = np.swapaxes(W, -1, -2)
+    Gw, K, y = f(Wt @ W), f(Wt @ A), f((Wt @ z[..., None])[..., 0])
+    At = np.swapaxes(A, -1, -2) * mask[..., None, None]
+    H0 = f((At @ A).sum(axis=1))
+    g0 = f((At @ z[..., None])[..., 0].sum(axis=1))
+    ct, kind, par, todo, _ = scene_codes(tuple(problem.scene.surfaces), tuple(problem.scene.contact_types))
+    return Prepared(f(problem.R, dtype=float), A, W, z, mask, Gw, K, y, H0, g0, ct, kind, par, bool(len(todo)))
+
+
+@_inl
+def _tangent(v, T):
+    """The tangent basis ``T (3, 2)`` of the unit ``v`` (:func:`kincontact.surfaces.tangent_basis`): ``e1 = v × ref``
+    (``ref = e_y`` if ``|v_x| > 0.8`` else ``e_x``, normalised), ``e2 = v × e1``."""
+    if abs(v[0]) > 0.8:
+        a0, a1, a2 = -v[2], 0.0, v[0]
+    else:
+        a0, a1, a2 = 0.0, v[2], -v[1]
+    nr = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    a0, a1, a2 = a0 / nr, a1 / nr, a2 / nr
+    T[0, 0], T[1, 0], T[2, 0] = a0, a1, a2
+    T[0, 1] = v[1] * a2 - v[2] * a1
+    T[1, 1] = v[2] * a0 - v[0] * a2
+    T[2, 1] = v[0] * a1 - v[1] * a0
+
+
+@_jit
+def retract_kernel(s, delta):
+    """:func:`kincontact.measure.retract` of unit directions ``s (n, 3)`` by tangent steps ``delta (2n,)``."""
+    n = s.shape[0]
+    out = np.empty((n, 3))
+    T = np.empty((3, 2))
+    for i in range(n):
+        _tangent(s[i], T)
+        acc = 0.0
+        for k in range(3):
+            out[i, k] = s[i, k] + (T[k, 0] * delta[2 * i] + T[k, 1] * delta[2 * i + 1])  # measure.retract's order
+            acc += out[i, k] * out[i, k]
+        nr = np.sqrt(acc)
+        for k in range(3):
+            out[i, k] /= nr
+    return out
+
+
+@_inl
+def _basis(ct, d, nw, Psi, T):
+    """The free basis ``Psi (6, k)`` (``contact.free_basis``) and, for rolling/sliding, the tangent basis ``T (3, 2)``
+    of the world normal ``nw`` (``surfaces.tangent_basis``); returns ``k``."""
+    for a in range(6):
+        for b in range(3):
+            Psi[a, b] = 0.0
+    if ct == CT_ROLLING_TWIST:
+        Psi[0, 1], Psi[0, 2] = -d[2], d[1]
+        Psi[1, 0], Psi[1, 2] = d[2], -d[0]
+        Psi[2, 0], Psi[2, 1] = -d[1], d[0]
+        Psi[3, 0] = Psi[4, 1] = Psi[5, 2] = 1.0
+        return 3
+    _tangent(nw, T)
+    for b in range(2):
+        t0, t1, t2 = T[0, b], T[1, b], T[2, b]
+        if ct == CT_ROLLING:
+            Psi[0, b] = d[1] * t2 - d[2] * t1
+            Psi[1, b] = d[2] * t0 - d[0] * t2
+            Psi[2, b] = d[0] * t1 - d[1] * t0
+            Psi[3, b], Psi[4, b], Psi[5, b] = t0, t1, t2
+        else:
+            Psi[0, b], Psi[1, b], Psi[2, b] = t0, t1, t2
+    return 2
+
+
+@_inl
+def _dpsi(ct, d, nw, T, w, dd, dn, h):
+    """``dΨ/dδ_a w (6,)`` into ``h`` for the contact's derivatives ``dd, dn (3,)`` (``measure._dpsi_w``'s formula)."""
+    for q in range(6):
+        h[q] = 0.0
+    if ct == CT_ROLLING_TWIST:
+        h[0] = dd[1] * w[2] - dd[2] * w[1]
+        h[1] = dd[2] * w[0] - dd[0] * w[2]
+        h[2] = dd[0] * w[1] - dd[1] * w[0]
+        return
+    tw0 = T[0, 0] * w[0] + T[0, 1] * w[1]
+    tw1 = T[1, 0] * w[0] + T[1, 1] * w[1]
+    tw2 = T[2, 0] * w[0] + T[2, 1] * w[1]
+    dot = dn[0] * tw0 + dn[1] * tw1 + dn[2] * tw2
+    e0, e1, e2 = -nw[0] * dot, -nw[1] * dot, -nw[2] * dot
+    if ct == CT_ROLLING:
+        h[0] = (dd[1] * tw2 - dd[2] * tw1) + (d[1] * e2 - d[2] * e1)
+        h[1] = (dd[2] * tw0 - dd[0] * tw2) + (d[2] * e0 - d[0] * e2)
+        h[2] = (dd[0] * tw1 - dd[1] * tw0) + (d[0] * e1 - d[1] * e0)
+        h[3], h[4], h[5] = e0, e1, e2
+    else:
+        h[0], h[1], h[2] = e0, e1, e2
+
+
+@_inl
+def _inv_sym(M, Mi, k):
+    """Inverse of the symmetric 2x2 or 3x3 ``M`` into ``Mi`` (adjugate)."""
+    if k == 2:
+        det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+        Mi[0, 0], Mi[0, 1] = M[1, 1] / det, -M[0, 1] / det
+        Mi[1, 0], Mi[1, 1] = -M[1, 0] / det, M[0, 0] / det
+        return
+    Mi[0, 0] = M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1]
+    Mi[0, 1] = M[0, 2] * M[2, 1] - M[0, 1] * M[2, 2]
+    Mi[0, 2] = M[0, 1] * M[1, 2] - M[0, 2] * M[1, 1]
+    Mi[1, 1] = M[0, 0] * M[2, 2] - M[0, 2] * M[2, 0]
+    Mi[1, 2] = M[0, 2] * M[1, 0] - M[0, 0] * M[1, 2]
+    Mi[2, 2] = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+    det = M[0, 0] * Mi[0, 0] + M[0, 1] * Mi[0, 1] + M[0, 2] * Mi[0, 2]
+    Mi[1, 0], Mi[2, 0], Mi[2, 1] = Mi[0, 1], Mi[0, 2], Mi[1, 2]
+    for a in range(3):
+        for b in range(3):
+            Mi[a, b] /= det
+
+
+@_inl
+def _chol_shifted(H, eps, L):
+    """Cholesky factor ``L`` of ``H + eps I`` (6x6, lower); the shift grows tenfold until it succeeds (a matrix
+    that is PSD only up to round-off)."""
+    for _attempt in range(40):
+        ok = True
+        for j in range(6):
+            acc = H[j, j] + eps
+            for q in range(j):
+                acc -= L[j, q] * L[j, q]
+            if not acc > 0.0:
+                ok = False
+                break
+            L[j, j] = np.sqrt(acc)
+            for i in range(j + 1, 6):
+                acc = H[i, j]
+                for q in range(j):
+                    acc -= L[i, q] * L[j, q]
+                L[i, j] = acc / L[j, j]
+        if ok:
+            return
+        eps = 10.0 * eps + 1e-300
+
+
+@_inl
+def _chol_solve(L, b, x):
+    """``x = (L Lᵀ)⁻¹ b`` (6,)."""
+    for i in range(6):
+        acc = b[i]
+        for q in range(i):
+            acc -= L[i, q] * x[q]
+        x[i] = acc / L[i, i]
+    for i in range(5, -1, -1):
+        acc = x[i]
+        for q in range(i + 1, 6):
+            acc -= L[q, i] * x[q]
+        x[i] = acc / L[i, i]
+
+
+@_jit
+def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, s, need_j, shift_rtol):
+    """Cost ``(G,)`` and (with ``need_j``) ``JᵀJ (G, 2n, 2n)``, ``Jᵀe (G, 2n)`` at ray directions ``s (G, n, 3)``:
+    :func:`kincontact.measure.evaluate`'s ``cost``, ``JtJ``, ``Jte`` (built-in surfaces only; arrays of :class:`Prepared`).
+    Where the object-twist step is rank-deficient (fewer fingers than it needs) the derivatives depend on the
+    shift's round-off, as the reference's do; the cost does not."""
+    G, n = s.shape[0], s.shape[1]
+    m = R.shape[0]
+    n2 = 2 * n
+    cost = np.zeros(G)
+    JtJ = np.zeros((G, n2, n2))
+    Jte = np.zeros((G, n2))
+    c_tip = np.empty((n, 3))
+    n_tip = np.empty((n, 3))
+    dc_tip = np.zeros((n, 3, 2))
+    dn_tip = np.zeros((n, 3, 2))
+    J3 = np.empty((3, 3))
+    S3 = np.empty((3, 3))
+    E3 = np.empty((3, 2))
+    Psi = np.zeros((n, 6, 3))
+    T = np.zeros((n, 3, 2))
+    GPsi = np.empty((6, 3))
+    M = np.empty((3, 3))
+    Mi = np.zeros((n, 3, 3))
+    C = np.empty((n, 3, 6))
+    MiC = np.empty((n, 3, 6))
+    b = np.empty((n, 3))
+    Mib = np.empty((n, 3))
+    kf = np.empty(n, dtype=np.int64)
+    H = np.empty((6, 6))
+    g = np.empty(6)
+    L = np.zeros((6, 6))
+    colv = np.empty(6)
+    V = np.empty(6)
+    rV = np.empty(6)
+    tmp = np.empty(6)
+    d = np.empty((n, 3))
+    nw = np.empty((n, 3))
+    w = np.empty((n, 3))
+    e = np.empty((n, 6))
+    dd = np.empty(3)
+    dn = np.empty(3)
+    h = np.empty(6)
+    Gh = np.empty(6)
+    p = np.empty(6)
+    sv = np.empty(3)
+    Ph = np.empty((n2, 6))
+    U = np.empty((n2, 6))
+    t = np.empty((6, n2))
+    for gi in range(G):
+        for i in range(n):
+            surface_kernel(skind[i], spar[i], s[gi, i], c_tip[i], n_tip[i], dc_tip[i], dn_tip[i], need_j, J3, S3, E3)
+        for j in range(m):
+            for a in range(6):
+                g[a] = g0[j, a]
+                for c in range(6):
+                    H[a, c] = H0[j, a, c]
+            for i in range(n):
+                Rm = R[j, i]
+                for a in range(3):
+                    d[i, a] = Rm[a, 0] * c_tip[i, 0] + Rm[a, 1] * c_tip[i, 1] + Rm[a, 2] * c_tip[i, 2]
+                    nw[i, a] = Rm[a, 0] * n_tip[i, 0] + Rm[a, 1] * n_tip[i, 1] + Rm[a, 2] * n_tip[i, 2]
+                k = _basis(ctype[i], d[i], nw[i], Psi[i], T[i])
+                kf[i] = k
+                Gi, Ki, Pi = Gw[j, i], K[j, i], Psi[i]
+                for a in range(6):  # G Psi
+                    for c in range(k):
+                        acc = 0.0
+                        for q in range(6):
+                            acc += Gi[a, q] * Pi[q, c]
+                        GPsi[a, c] = acc
+                for a in range(k):  # M = Psi^T G Psi
+                    for c in range(k):
+                        acc = 0.0
+                        for q in range(6):
+                            acc += Pi[q, a] * GPsi[q, c]
+                        M[a, c] = acc
+                _inv_sym(M, Mi[i], k)
+                for a in range(k):  # C = Psi^T K, b = Psi^T y
+                    for c in range(6):
+                        acc = 0.0
+                        for q in range(6):
+                            acc += Pi[q, a] * Ki[q, c]
+                        C[i, a, c] = acc
+                    acc = 0.0
+                    for q in range(6):
+                        acc += Pi[q, a] * y[j, i, q]
+                    b[i, a] = acc
+                for a in range(k):
+                    for c in range(6):
+                        acc = 0.0
+                        for q in range(k):
+                            acc += Mi[i, a, q] * C[i, q, c]
+                        MiC[i, a, c] = acc
+                    acc = 0.0
+                    for q in range(k):
+                        acc += Mi[i, a, q] * b[i, q]
+                    Mib[i, a] = acc
+                mk = mask[j, i]
+                for a in range(6):  # H -= mk C^T M^-1 C, g -= mk C^T M^-1 b
+                    for c in range(a, 6):
+                        acc = 0.0
+                        for q in range(k):
+                            acc += C[i, q, a] * MiC[i, q, c]
+                        H[a, c] -= mk * acc
+                    acc = 0.0
+                    for q in range(k):
+                        acc += C[i, q, a] * Mib[i, q]
+                    g[a] -= mk * acc
+            tr = 0.0
+            tr0 = 0.0
+            for a in range(6):
+                tr += H[a, a]
+                tr0 += H0[j, a, a]
+                for c in range(a):
+                    H[a, c] = H[c, a]
+            # object twist: (H + εI)⁻¹ g with one refinement step, as kincontact.kernels (ε = shift_rtol · mean
+            # eigenvalue), plus the round-off of the subtraction in H (a few ulps of H₀) so that a structurally
+            # singular H stays positive definite
+            _chol_shifted(H, shift_rtol * tr / 6.0 + 64.0 * 2.220446049250313e-16 * tr0 / 6.0 + 1e-300, L)
+            _chol_solve(L, g, V)
+            for a in range(6):
+                acc = g[a]
+                for q in range(6):
+                    acc -= H[a, q] * V[q]
+                rV[a] = acc
+            _chol_solve(L, rV, tmp)
+            for a in range(6):
+                V[a] += tmp[a]
+            # residual e = mk (z - A V - W Psi w), w = M^-1 (b - C V)
+            for i in range(n):
+                k = kf[i]
+                for a in range(k):
+                    acc = Mib[i, a]
+                    for q in range(6):
+                        acc -= MiC[i, a, q] * V[q]
+                    w[i, a] = acc
+                Pi = Psi[i]
+                for a in range(6):
+                    acc = 0.0
+                    for q in range(k):
+                        acc += Pi[a, q] * w[i, q]
+                    p[a] = acc
+                Ai, Wi = A[j, i], W[j, i]
+                mk = mask[j, i]
+                for a in range(6):
+                    acc = z[j, i, a]
+                    for q in range(6):
+                        acc -= Ai[a, q] * V[q] + Wi[a, q] * p[q]
+                    e[i, a] = mk * acc
+                    cost[gi] += e[i, a] * e[i, a]
+            if not need_j:
+                continue
+            # Kaufman Jacobian: column (i, a) is -(P h - P A t), P h = mk W (h' - Psi M^-1 Psi^T G h'), h' = dPsi_ia w_i,
+            # U = A^T P h (P symmetric and idempotent), t = H^+ U^T
+            for i in range(n):
+                k = kf[i]
+                Rm = R[j, i]
+                Gi, Wi, Ai, Pi = Gw[j, i], W[j, i], A[j, i], Psi[i]
+                mk = mask[j, i]
+                for a in range(2):
+                    col = 2 * i + a
+                    for q in range(3):
+                        dd[q] = Rm[q, 0] * dc_tip[i, 0, a] + Rm[q, 1] * dc_tip[i, 1, a] + Rm[q, 2] * dc_tip[i, 2, a]
+                        dn[q] = Rm[q, 0] * dn_tip[i, 0, a] + Rm[q, 1] * dn_tip[i, 1, a] + Rm[q, 2] * dn_tip[i, 2, a]
+                    _dpsi(ctype[i], d[i], nw[i], T[i], w[i], dd, dn, h)
+                    for q in range(6):
+                        acc = 0.0
+                        for r in range(6):
+                            acc += Gi[q, r] * h[r]
+                        Gh[q] = acc
+                    for c in range(k):
+                        acc = 0.0
+                        for q in range(6):
+                            acc += Pi[q, c] * Gh[q]
+                        tmp[c] = acc
+                    for c in range(k):
+                        acc = 0.0
+                        for q in range(k):
+                            acc += Mi[i, c, q] * tmp[q]
+                        sv[c] = acc
+                    for q in range(6):
+                        acc = h[q]
+                        for c in range(k):
+                            acc -= Pi[q, c] * sv[c]
+                        p[q] = acc
+                    for q in range(6):
+                        acc = 0.0
+                        for r in range(6):
+                            acc += Wi[q, r] * p[r]
+                        Ph[col, q] = mk * acc
+                    for q in range(6):
+                        acc = 0.0
+                        for r in range(6):
+                            acc += Ai[r, q] * Ph[col, r]
+                        U[col, q] = mk * acc
+            for c in range(n2):  # t = (H + εI)⁻¹ U^T
+                _chol_solve(L, U[c], colv)
+                for a in range(6):
+                    t[a, c] = colv[a]
+            for a in range(6):
+                acc = g[a]
+                for q in range(6):
+                    acc -= H[a, q] * V[q]
+                rV[a] = acc
+            JtJg, Jteg = JtJ[gi], Jte[gi]
+            for r in range(n2):
+                for c in range(r, n2):
+                    acc = 0.0
+                    for q in range(6):
+                        acc += U[r, q] * t[q, c]
+                    JtJg[r, c] -= acc
+            for i in range(n):
+                for a in range(2):
+                    ca = 2 * i + a
+                    for c in range(a, 2):
+                        cb = 2 * i + c
+                        acc = 0.0
+                        for q in range(6):
+                            acc += Ph[ca, q] * Ph[cb, q]
+                        JtJg[ca, cb] += acc
+                    acc = 0.0
+                    for q in range(6):
+                        acc += t[q, ca] * rV[q] - Ph[ca, q] * e[i, q]
+                    Jteg[ca] += acc
+        if need_j:
+            JtJg = JtJ[gi]
+            for r in range(n2):
+                for c in range(r):
+                    JtJg[r, c] = JtJg[c, r]
+    return cost, JtJ, Jte
