@@ -1,62 +1,132 @@
-"""Benchmark: microseconds per observer cycle for 3, 4 and 5 fingers, and the margin to a 1 kHz loop.
+"""Benchmark: one observer cycle compiled and numpy, its scaling in fingers, and Tracker.update on the Allegro.
 
-The per-cycle path (dynamic step, Levenberg–Marquardt step, consistency check) is timed on simulated
-rolling contacts: the paper's scenario for 3 fingers, synthetic constant-contact data for 4 and 5 (the
-cycle's cost does not depend on where the data come from). Medians over all cycles after the first 20.
+The cycle (dynamic step, consistency and presence tests, Levenberg–Marquardt correction, posterior) is timed
+on synthetic rolling-contact data with twist covariances (as the joint-log pipeline gives them), compiled
+(:mod:`kincontact.observer_kernels`) and with ``KINCONTACT_KERNELS=numpy`` (the reference), each next to its
+target. ``Tracker.update`` (joint sample → kinematics → twists and covariance → cycle) is timed on the
+Allegro (Pinocchio) with the pieces of its time. Medians after a warm-up; one BLAS thread. The machine is
+shared: timings are noisy (see the load average printed).
 Usage: python bench/bench_observer.py [--json FILE]
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
-import time
-from pathlib import Path
+import os
 
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import header, machine
+from _machine import header, machine  # noqa: E402
 
-from kincontact.observer import Observer
-from kincontact.scene import Scene
-from kincontact.sim.simulate import paper_scenario
-from kincontact.surfaces import Sphere
-from kincontact.synthetic import synthetic_log
+from kincontact.observer import Observer  # noqa: E402
+from kincontact.scene import Scene  # noqa: E402
+from kincontact.surfaces import Capsule, Ellipsoid, Sphere  # noqa: E402
+from kincontact.synthetic import synthetic_log  # noqa: E402
+
+TARGETS_US = {3: 30.0, 5: 60.0}
+GOAL_US = 20.0
+TRACKER_TARGET_US = 60.0
 
 
-def time_cycles(log, scene, u0, options=None):
-    ob = Observer(scene, u0, options=options)
+def time_cycles(log, scene, u0, backend: str, m: int):
+    os.environ["KINCONTACT_KERNELS"] = backend
+    ob = Observer(scene, u0)
     ts = []
-    V = log.twists
-    cov = log.twist_cov
-    for j in range(log.m):
+    for j in range(m):
         t0 = time.perf_counter()
-        ob.update(log.t[j], log.tip_rot[j], log.tip_pos[j], V[j], None if cov is None else cov[j], check=False)
+        ob.update(log.t[j], log.tip_rot[j], log.tip_pos[j], log.twists[j], log.twist_cov[j], check=False)
         ts.append(time.perf_counter() - t0)
-    return np.array(ts[20:])
+    os.environ["KINCONTACT_KERNELS"] = "numba"
+    return np.array(ts[10:])
+
+
+def scene_of(n: int) -> Scene:
+    kinds = [Sphere(0.01), Ellipsoid([0.012, 0.009, 0.015]), Capsule(0.008, 0.01), Sphere(0.012), Sphere(0.009)]
+    return Scene.uniform([kinds[i % len(kinds)] for i in range(n)], "rolling_twist")
+
+
+def tracker_rows(rows: list) -> None:
+    try:
+        import kincontact as kc
+
+        hand = kc.load_hand("allegro_right")
+    except Exception as exc:  # noqa: BLE001  # any missing backend: say so and go on
+        print(f"\nTracker.update on the Allegro: skipped ({type(exc).__name__}: {exc})")
+        return
+    from kincontact.logs import JointLog
+    from kincontact.pipeline import joint_fingertip_log
+    from kincontact.tracker import Tracker, TrackerOptions
+
+    m, nq = 400, hand.nq
+    t = np.arange(m) * 0.001
+    rng = np.random.default_rng(0)
+    q = 0.4 + 0.2 * np.sin(2 * np.pi * 1.5 * t[:, None] + rng.uniform(0, 6, nq)) + 1e-4 * rng.normal(size=(m, nq))
+    log = JointLog(t, hand.joint_names, q, np.gradient(q, t, axis=0))
+    qd = log.qd
+    assert qd is not None
+    _, noise = joint_fingertip_log(hand, JointLog(t[:50], hand.joint_names, q[:50], qd[:50]))
+    u0 = np.tile(np.deg2rad([0.0, 60.0]), (hand.n, 1))
+    print(f"\nTracker.update on the Allegro (Pinocchio, {hand.n} fingers, {nq} joints, 1 kHz joint samples; kinematics included)")
+    print(f"{'variant':<58} {'median µs':>10} {'target':>8}")
+    for label, opt in (("batch-equal (joint-angle noise propagated: 2·nq+1 Jacobians)", TrackerOptions()),
+                       ("angle_noise=False (one kinematics pass)", TrackerOptions(angle_noise=False))):
+        tr = Tracker(hand, options=opt, u0=u0, noise=noise, keep=False)
+        ts = []
+        for j in range(m):
+            t0 = time.perf_counter()
+            tr.update(t[j], q[j], qd[j])
+            ts.append(time.perf_counter() - t0)
+        med = float(np.median(ts[20:])) * 1e6
+        print(f"{label:<58} {med:>10.0f} {TRACKER_TARGET_US:>6.0f} µs")
+        rows.append({"what": f"Tracker.update allegro {label}", "median_us": med, "target_us": TRACKER_TARGET_US})
+    # where the time goes: the hand's kinematics calls (Pinocchio's bindings cost per call)
+    Q1 = q[:1]
+    Q33 = np.repeat(q[:1], 2 * nq + 1, axis=0)
+    for label, fn in (("  hand.tip_poses(q) (forwardKinematics + frame placements)", lambda: hand.tip_poses(Q1)),
+                      ("  hand.tip_jacobians(q) (joint Jacobians + 4 frame Jacobians)", lambda: hand.tip_jacobians(Q1)),
+                      (f"  hand.tip_jacobians on {2 * nq + 1} configurations (angle noise)", lambda: hand.tip_jacobians(Q33))):
+        ts = []
+        for _ in range(50):
+            t0 = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t0)
+        med = float(np.median(ts[5:])) * 1e6
+        print(f"{label:<58} {med:>10.0f}")
+        rows.append({"what": label.strip(), "median_us": med})
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
-    print(header("kincontact observer benchmark (one cycle = dynamic step + LM step + consistency check)"))
-    rows = []
-    sim = paper_scenario(t_end=8.0, progress=False)
-    cases = [("3 (paper scenario, DLR-like hand)", sim.fingertip_log, sim.scene(), sim.truth["u"][0])]
-    for n in (4, 5):
-        sc = Scene.uniform([Sphere(0.012)] * n)
-        log, tr = synthetic_log(sc, m=320, rng=n, noise=0.001)
-        cases.append((f"{n} (synthetic)", log, sc, tr["u"]))
-    print(f"\n{'fingers':<36} {'median µs':>10} {'p90 µs':>8} {'1 kHz budget used':>18} {'paper':>10}")
-    for name, log, sc, u0 in cases:
-        ts = time_cycles(log, sc, u0)
-        med, p90 = np.median(ts) * 1e6, np.percentile(ts, 90) * 1e6
-        print(f"{name:<36} {med:>10.0f} {p90:>8.0f} {med / 1000 * 100:>17.0f}% {'5000 µs' if name.startswith('3') else '':>10}")
-        rows.append({"fingers": name, "median_us": med, "p90_us": p90, "budget_1khz_fraction": med / 1000})
-    print("\n1 kHz budget used: median cycle time / 1000 µs (below 100 %: fits a 1 kHz loop on one core)")
+    print(header("kincontact observer benchmark (one cycle = dynamic step + consistency/presence + LM correction + posterior)"))
+    print(f"load average: {' '.join(f'{x:.1f}' for x in os.getloadavg())} (a shared machine: timings are noisy); "
+          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
+    rows: list = []
+    print(f"\n{'fingers':>7} {'compiled µs':>12} {'p90 µs':>8} {'target':>8} {'goal':>6} {'numpy µs':>10} {'speed-up':>9}")
+    for n in (2, 3, 4, 5, 6):
+        sc = scene_of(n)
+        log, tr = synthetic_log(sc, m=420, rng=n, noise=0.01)
+        Observer(sc, tr["u"]).update(0.0, log.tip_rot[0], log.tip_pos[0], log.twists[0], log.twist_cov[0])  # compile / load
+        tc = time_cycles(log, sc, tr["u"], "numba", 420)
+        tn = time_cycles(log, sc, tr["u"], "numpy", 70)
+        med, p90, medn = np.median(tc) * 1e6, np.percentile(tc, 90) * 1e6, np.median(tn) * 1e6
+        tgt = f"{TARGETS_US[n]:.0f} µs" if n in TARGETS_US else ""
+        goal = f"{GOAL_US:.0f}" if n == 3 else ""
+        print(f"{n:>7} {med:>12.1f} {p90:>8.1f} {tgt:>8} {goal:>6} {medn:>10.0f} {medn / med:>8.0f}x")
+        rows.append({"fingers": n, "compiled_median_us": med, "compiled_p90_us": p90, "numpy_median_us": medn,
+                     "target_us": TARGETS_US.get(n)})
+    print("(cost per added finger: the difference between rows; the leave-one-out test grows with the subsets it visits)")
+    tracker_rows(rows)
     if args.json:
         Path(args.json).write_text(json.dumps({"machine": machine(), "rows": rows}, indent=2))
 
