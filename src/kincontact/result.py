@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from .errors import InputError
+
 __all__ = ["InitInfo", "ObserverResult"]
 
 
@@ -50,6 +52,16 @@ class InitInfo:
     """The joint noise model of a joint-log run (:meth:`kincontact.noise.JointNoise.describe`)."""
     extra: dict = field(default_factory=dict)
     """Anything else an estimator reported."""
+
+    def __post_init__(self):
+        if not isinstance(self.how, str) or not (self.estimator is None or isinstance(self.estimator, str)):
+            raise InputError(f"InitInfo: how and estimator must be text, got {self.how!r}, {self.estimator!r}")
+        for name in ("window", "window_samples", "decimation"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer))):
+                raise InputError(f"InitInfo.{name}: expected a number of samples, got {v!r}")
+        if not isinstance(self.extra, dict) or not (self.noise is None or isinstance(self.noise, dict)):
+            raise InputError("InitInfo: noise and extra must be dicts")
 
     @classmethod
     def from_dict(cls, d: "dict | InitInfo | None") -> "InitInfo":
