@@ -6,7 +6,9 @@ import pytest
 import kincontact as kc
 from kincontact.errors import InputError
 from kincontact.logs import JointLog
-from kincontact.pipeline import estimate_joint_log, joint_fingertip_log
+from kincontact.observer import observe
+from kincontact.pipeline import joint_fingertip_log
+from kincontact.scene import Scene
 from kincontact.sim.simulate import paper_scenario
 from kincontact.tracker import Tracker, TrackerOptions
 
@@ -28,6 +30,14 @@ def _same(res, ref, rtol=1e-8):
         assert np.array_equal(getattr(res, k), getattr(ref, k)), k
 
 
+def _batch(hand, log, u0):
+    """The batch path on the same joint log: its fingertip log (noise estimated from the whole log) observed
+    (estimate_joint_log's observer run, before any cross-check of the pipeline), and the noise model."""
+    flog, noise = joint_fingertip_log(hand, log)
+    scene = Scene(tuple(hand.finger_names), tuple(hand.surfaces), "rolling_twist")
+    return observe(flog, scene, u0=u0), noise
+
+
 def _track(hand, log, u0, noise, derived, options=None):
     tr = kc.Tracker(hand, options=options, u0=u0, noise=noise)
     first = None
@@ -41,8 +51,7 @@ def _track(hand, log, u0, noise, derived, options=None):
 
 def test_tracker_gives_the_batch_numbers_with_measured_velocities(paper):
     hand, log, u0 = paper
-    ref = estimate_joint_log(hand, log, method="observer", u0=u0)
-    _, noise = joint_fingertip_log(hand, log)
+    ref, noise = _batch(hand, log, u0)
     tr, first = _track(hand, log, u0, noise, derived=False)
     assert first == (0, log.t[0])  # no delay with measured velocities
     _same(tr.result(), ref)
@@ -51,8 +60,7 @@ def test_tracker_gives_the_batch_numbers_with_measured_velocities(paper):
 def test_tracker_gives_the_batch_numbers_with_derived_velocities_one_sample_behind(paper):
     hand, log, u0 = paper
     log = JointLog(log.t, log.joint_names, log.q)  # no velocities: derived from the angles
-    ref = estimate_joint_log(hand, log, method="observer", u0=u0)
-    _, noise = joint_fingertip_log(hand, log)
+    ref, noise = _batch(hand, log, u0)
     tr, first = _track(hand, log, u0, noise, derived=True)
     assert first == (2, log.t[1])  # the estimate at t_1 needs t_2
     res = tr.result()
@@ -62,8 +70,7 @@ def test_tracker_gives_the_batch_numbers_with_derived_velocities_one_sample_behi
 
 def test_online_noise_estimate_follows_the_batch_estimate(paper):
     hand, log, u0 = paper
-    ref = estimate_joint_log(hand, log, method="observer", u0=u0)
-    _, batch = joint_fingertip_log(hand, log)
+    ref, batch = _batch(hand, log, u0)
     tr, first = _track(hand, log, u0, None, derived=False, options=TrackerOptions(warmup=40, noise_every=20, noise_window=200))
     assert first is not None and first[0] == 39  # the warm-up samples are buffered, then all processed
     res = tr.result()

@@ -5,7 +5,8 @@ per joint sample it computes the fingertip poses and Jacobians (the hand's kinem
 ``J q̇`` and their covariance (joint-velocity noise through ``J``, joint-angle noise through ``∂(J q̇)/∂q``
 and the tip-position error, as :meth:`kincontact.hands.base.Hand.fingertip_log`), the observer cycle
 (:class:`kincontact.observer.Observer`, compiled) and the contact-presence test. On the same joint log, with
-the same noise model and start, it gives the batch call's numbers (``tests/test_tracker.py``).
+the same noise model and start, it gives the batch observer's numbers (:func:`kincontact.observe` on the
+log's fingertip log, ``tests/test_tracker.py``; the pipeline's backward cross-check has no streaming form).
 
 Velocities. Given ``qd`` is used as it is. Without it the velocity of a sample is the batch pipeline's
 derivative (:func:`kincontact.signals.joint_velocities` without a cutoff: three-point differences exact for
@@ -58,9 +59,9 @@ class TrackerOptions:
     observer: ObserverOptions = field(default_factory=ObserverOptions)
     """The observer's settings."""
     joint_noise: float | None = None
-    """Joint-angle noise standard deviation (rad); None: estimated online (module docstring)."""
+    """Joint-angle noise standard deviation (rad), a hint to the online estimate (as the pipeline's); None: estimated."""
     velocity_noise: float | None = None
-    """Measured joint-velocity noise standard deviation (rad/s); None: estimated online (or derived)."""
+    """Measured joint-velocity noise standard deviation (rad/s), a hint likewise; None: estimated (or derived)."""
     warmup: int = 40
     """Samples buffered before the first estimate when the noise is estimated online or there is no ``u0``."""
     noise_window: int = 400
