@@ -34,7 +34,7 @@ def _batch(hand, log, u0):
     """The batch path on the same joint log: its fingertip log (noise estimated from the whole log) observed
     (estimate_joint_log's observer run, before any cross-check of the pipeline), and the noise model."""
     flog, noise = joint_fingertip_log(hand, log)
-    scene = Scene(tuple(hand.finger_names), tuple(hand.surfaces), "rolling_twist")
+    scene = Scene(tuple(hand.finger_names), tuple(hand.surfaces), "rolling_twist")  # pyright: ignore[reportArgumentType]  # one type for all
     return observe(flog, scene, u0=u0), noise
 
 
