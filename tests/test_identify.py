@@ -388,12 +388,19 @@ def test_compiled_normal_terms_equal_the_numpy_reference(monkeypatch, types, see
     derivatives; with a mask (samples with fewer fingers: a rank-deficient object twist) the cost."""
     from kincontact import kernels
     from kincontact.identify import normal_terms
+    from kincontact.kernels_identify import prepare
 
     rng = np.random.default_rng(seed)
     n = 4 if isinstance(types, tuple) else 4 + seed
     sc = Scene(tuple("abcde"[:n]), [TIPS[k] for k in rng.permutation(5)[:n]], types)
     log, tr = synthetic_log(sc, m=9, rng=seed, noise=0.01)
-    pb = Problem.from_log(log if seed == 0 else _strip_cov(log), sc)  # a given covariance and the default weighting
+    # seed 0 a full covariance (the kernel's general path), seed 1 the default weighting (its diagonal path)
+    L = rng.normal(size=(log.m, n, 6, 6)) * 0.1 + np.eye(6)
+    D = np.array([sc.L] * 3 + [1.0] * 3)
+    cov = np.einsum("...ij,...kj->...ik", L, L) * np.outer(D, D) * 1e-4
+    full = FingertipLog(log.t, log.tip_pos, log.tip_rot, log.tip_lin_vel, log.tip_ang_vel, log.finger_names, cov)
+    pb = Problem.from_log(full if seed == 0 else _strip_cov(log), sc)
+    assert prepare(pb).diag is (seed == 1)
     s = retract(np.repeat(tr["s"][None], 5, 0), rng.normal(scale=0.4, size=(5, n, 2)))
     mask = (rng.random((pb.m, n)) > 0.3).astype(float)
     mask[0] = 0.0
@@ -406,3 +413,23 @@ def test_compiled_normal_terms_equal_the_numpy_reference(monkeypatch, types, see
             if y is None:
                 continue
             assert np.abs(x - y).max() <= 1e-9 * np.abs(y).max(), np.abs(x - y).max() / np.abs(y).max()
+
+
+def test_compiled_fit_statistics_equal_the_numpy_code(monkeypatch):
+    """The fit statistics of the goodness-of-fit and motion tests (hat diagonal, noise traces, fitted energies):
+    compiled == numpy, all contact types, a full covariance; and a rank-deficient object twist (two fingers)."""
+    from kincontact import kernels
+    from kincontact.identify import _fit_operators  # pyright: ignore[reportPrivateUsage]  # the module's own helper under test
+
+    for n, types in ((4, ("rolling", "rolling_twist", "sliding", "rolling")), (2, "rolling_twist")):
+        sc = Scene(tuple("abcd"[:n]), TIPS[:n], types)
+        log, tr = synthetic_log(sc, m=12, rng=n, noise=0.01)
+        pb = Problem.from_log(log, sc)
+        ev = evaluate(pb, tr["s"][None], exact_rank=True)
+        monkeypatch.setenv(kernels.ENV, "numba")
+        a = _fit_operators(pb, ev)
+        monkeypatch.setenv(kernels.ENV, "numpy")
+        b = _fit_operators(pb, ev)
+        for x, y in zip(a, b):
+            assert np.abs(x - y).max() <= 1e-9 * np.abs(y).max()
+        assert np.all((b[0] > -1e-12) & (b[0] < 1 + 1e-12))  # a hat matrix's diagonal lies in [0, 1]

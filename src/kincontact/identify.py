@@ -61,12 +61,12 @@ from .solver import STATUS_MESSAGES, LMOptions, LMResult, Status, minimize
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
 try:  # numba is a core dependency; without it the numpy reference (measure.evaluate) serves
-    from .kernels import backend
-    from .kernels_identify import Prepared, normal_terms_kernel, prepare, retract_kernel
+    from .kernels import backend, contact_codes
+    from .kernels_identify import Prepared, fit_stats_kernel, normal_terms_kernel, prepare, retract_kernel
 except ModuleNotFoundError as _exc:  # pragma: no cover - exercised only on installs without numba
     if _exc.name not in ("numba", "llvmlite"):
         raise
-    backend = prepare = normal_terms_kernel = retract_kernel = Prepared = None  # pyright: ignore[reportConstantRedefinition]
+    backend = contact_codes = prepare = normal_terms_kernel = retract_kernel = fit_stats_kernel = Prepared = None  # pyright: ignore[reportConstantRedefinition]
 
 __all__ = [
     "Outcome",
@@ -304,9 +304,7 @@ def normal_terms(problem: Problem, s: np.ndarray, jacobian: bool = True, prepare
     if prepare is not None and backend is not None and backend() == "numba":
         P = prepared if prepared is not None else prepare(problem)
         if not P.given:
-            return normal_terms_kernel(  # pyright: ignore[reportOptionalCall]
-                P.R, P.A, P.W, P.z, P.mask, P.Gw, P.K, P.y, P.H0, P.g0, P.ctype, P.skind, P.spar, s, jacobian, SHIFT_RTOL
-            )
+            return normal_terms_kernel(*P.args(), s, jacobian, SHIFT_RTOL)  # pyright: ignore[reportOptionalCall]
     ev = evaluate(problem, s, jacobian=jacobian)
     return ev.cost, ev.JtJ, ev.Jte
 
@@ -723,28 +721,37 @@ def _fit_operators(problem: Problem, ev: Evaluation):
     """Per sample, of the least-squares fit of object twist and contact velocities together (whitened design
     ``X = [A | B_1 … B_n]``): the diagonal of the hat matrix ``X (XᵀX)⁺ Xᵀ`` ``(m, n, 6)``, per finger
     ``Σ_samples tr(B_i C_ii B_iᵀ)`` ``(n,)`` (``C_ii`` the contact-velocity block of ``(XᵀX)⁺``), and the whitened
-    free bases ``B_i (m, 6, k_i)``.
+    fitted energies (below).
 
     By the Schur complement on the contact velocities (``M_i = B_iᵀB_i`` invertible, ``P_i = I − B_i M_i⁻¹ B_iᵀ``,
     ``H = Σ A_iᵀ P_i A_i``): the hat matrix is ``blockdiag(I − P_i) + (P A) H⁺ (P A)ᵀ`` and
     ``tr(B_i C_ii B_iᵀ) = k_i + tr(Q_i H⁺ Q_iᵀ)`` with ``Q_i = (I − P_i) A_i`` — 6×6 products per sample instead of a
     pseudo-inverse of the ``(6 + Σk) ×`` square ``XᵀX``. With a rank-deficient ``H`` (two fingers rolling with
-    twist) ``H⁺`` makes this one generalised inverse of ``XᵀX``; the hat matrix does not depend on the choice."""
+    twist) ``H⁺`` makes this one generalised inverse of ``XᵀX``; the hat matrix does not depend on the choice.
+    Also the fitted energies ``Σ_samples |B_i w_i|²`` ``(n,)``. Compiled (:func:`kincontact.kernels_identify.fit_stats_kernel`)
+    unless ``KINCONTACT_KERNELS=numpy`` selects this numpy code."""
     m, n = problem.m, problem.n
     A, W = problem.A, problem.W
     Hp = pinv_sym(ev.Hf[0].sum(axis=1), 1e-10)[0]  # (m, 6, 6)
+    if fit_stats_kernel is not None and backend is not None and backend() == "numba":
+        f = np.ascontiguousarray
+        w = np.zeros((m, n, 3))
+        for i, wi in enumerate(ev.w):
+            w[:, i, : wi.shape[-1]] = wi[0]
+        ct = contact_codes(list(problem.scene.contact_types))  # pyright: ignore[reportOptionalCall]
+        return fit_stats_kernel(f(W, dtype=float), f(A, dtype=float), f(ev.d[0]), f(ev.normal[0]), ct, f(Hp), w)
     hat = np.empty((m, n, 6))
     noise_tr = np.empty(n)
-    B = []
+    energy = np.empty(n)
     for i, ct in enumerate(problem.scene.contact_types):
         Bi = W[:, i] @ free_basis(ct, ev.d[0, :, i], ev.normal[0, :, i])  # (m, 6, k)
-        B.append(Bi)
         Ri = Bi @ inv_small(np.swapaxes(Bi, -1, -2) @ Bi) @ np.swapaxes(Bi, -1, -2)  # I - P_i, the range of B_i
         Qi = Ri @ A[:, i]
         PAi = A[:, i] - Qi
-        hat[:, i] = np.einsum("maa->ma", Ri) + np.einsum("mab,mbc,mac->ma", PAi, Hp, PAi)
-        noise_tr[i] = ct.n_free * m + float(np.einsum("mab,mbc,mac->", Qi, Hp, Qi))
-    return hat, noise_tr, B
+        hat[:, i] = np.einsum("maa->ma", Ri) + np.sum((PAi @ Hp) * PAi, axis=-1)
+        noise_tr[i] = ct.n_free * m + float(np.sum((Qi @ Hp) * Qi))
+        energy[i] = float(np.sum(np.einsum("mij,mj->mi", Bi, ev.w[i][0]) ** 2))
+    return hat, noise_tr, energy
 
 
 def _motion_above_noise(problem: Problem, ev: Evaluation, ops, sigma2: float, false_alarm: float) -> tuple[np.ndarray, np.ndarray]:
@@ -755,12 +762,12 @@ def _motion_above_noise(problem: Problem, ev: Evaluation, ops, sigma2: float, fa
     ``N_i = σ² Σ_j tr(B_ij C_ij B_ijᵀ)``: per sample the fitted ``B_i w_i`` is linear in the whitened
     twists, ``C`` the covariance (over ``σ²``) of the least-squares fit of object twist and contact
     velocities together (the object twist's error leaks into every finger's fitted motion; :func:`_fit_operators`)."""
-    _, noise_tr, B = ops
+    _, noise_tr, energies = ops
     m, n = problem.m, problem.n
     snr = np.zeros(n)
     keep = np.zeros(n)
     for i, ct in enumerate(problem.scene.contact_types):
-        energy = float(np.sum(np.einsum("mij,mj->mi", B[i], ev.w[i][0]) ** 2))
+        energy = float(energies[i])
         noise = sigma2 * float(noise_tr[i])
         k = ct.n_free * m
         snr[i] = energy / max(noise, np.finfo(float).tiny)

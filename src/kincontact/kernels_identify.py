@@ -27,7 +27,7 @@ from numba import njit
 
 from .kernels import CT_ROLLING, CT_ROLLING_TWIST, scene_codes, surface_kernel
 
-__all__ = ["Prepared", "prepare", "normal_terms_kernel", "retract_kernel"]
+__all__ = ["Prepared", "prepare", "normal_terms_kernel", "retract_kernel", "fit_stats_kernel"]
 
 # as kincontact.kernels: one compilation per function, cached on disk, numpy's error model
 _jit = njit(cache=True, error_model="numpy")
@@ -41,7 +41,9 @@ class Prepared:
     ``R (m,n,3,3)``, ``A, W (m,n,6,6)``, ``z (m,n,6)``, ``mask (m,n)`` (ones when none) as in
     :class:`kincontact.measure.Problem`; ``Gw = WᵀW``, ``K = WᵀA`` ``(m,n,6,6)``, ``y = Wᵀz (m,n,6)``;
     ``H0 = Σ_i mask AᵀA (m,6,6)``, ``g0 = Σ_i mask Aᵀz (m,6)``; the scene's codes; ``given``: whether a
-    surface needs :func:`kincontact.measure.evaluate` (``SURF_GIVEN``).
+    surface needs :func:`kincontact.measure.evaluate` (``SURF_GIVEN``); ``diag``: every ``W`` is diagonal (the
+    default weighting, and any diagonal covariance), its diagonal ``wd (m,n,6)``, and ``r (m,n,3)`` the tip origins
+    relative to the centroid (``A = W X``, ``X = [[I, −[r]×], [0, I]]``: products with ``A`` by ``wd`` and ``r``).
     """
 
     R: np.ndarray
@@ -58,6 +60,14 @@ class Prepared:
     skind: np.ndarray
     spar: np.ndarray
     given: bool
+    diag: bool
+    wd: np.ndarray
+    r: np.ndarray
+
+    def args(self) -> tuple:
+        """The arrays :func:`normal_terms_kernel` takes before ``s``, in its order."""
+        return (self.R, self.A, self.W, self.z, self.mask, self.Gw, self.K, self.y, self.H0, self.g0, self.ctype, self.skind,
+                self.spar, self.diag, self.wd, self.r)
 
 
 def prepare(problem) -> Prepared:
@@ -66,13 +76,49 @@ def prepare(problem) -> Prepared:
     m, n = problem.m, problem.n
     mask = np.ones((m, n)) if problem.mask is None else f(np.broadcast_to(problem.mask, (m, n)), dtype=float)
     W, A, z = f(problem.W, dtype=float), f(problem.A, dtype=float), f(problem.z, dtype=float)
-    Wt = np.swapaxes(W, -1, -2)
-    Gw, K, y = f(Wt @ W), f(Wt @ A), f((Wt @ z[..., None])[..., 0])
-    At = np.swapaxes(A, -1, -2) * mask[..., None, None]
-    H0 = f((At @ A).sum(axis=1))
-    g0 = f((At @ z[..., None])[..., 0].sum(axis=1))
+    Gw, K, y, H0, g0, wd, diag = _products_kernel(W, A, z, mask)
     ct, kind, par, todo, _ = scene_codes(tuple(problem.scene.surfaces), tuple(problem.scene.contact_types))
-    return Prepared(f(problem.R, dtype=float), A, W, z, mask, Gw, K, y, H0, g0, ct, kind, par, bool(len(todo)))
+    return Prepared(f(problem.R, dtype=float), A, W, z, mask, Gw, K, y, H0, g0, ct, kind, par, bool(len(todo)), diag, wd,
+                    f(problem.r, dtype=float))
+
+
+@_jit
+def _products_kernel(W, A, z, mask):
+    """``(G = WᵀW, K = WᵀA, y = Wᵀz, H0 = Σ mask AᵀA, g0 = Σ mask Aᵀz, diag(W), every W exactly diagonal)`` (:class:`Prepared`)."""
+    m, n = W.shape[0], W.shape[1]
+    Gw = np.empty((m, n, 6, 6))
+    K = np.empty((m, n, 6, 6))
+    y = np.empty((m, n, 6))
+    H0 = np.zeros((m, 6, 6))
+    g0 = np.zeros((m, 6))
+    wd = np.empty((m, n, 6))
+    diag = True
+    for j in range(m):
+        for i in range(n):
+            Wi, Ai, zi, mk = W[j, i], A[j, i], z[j, i], mask[j, i]
+            for a in range(6):
+                wd[j, i, a] = Wi[a, a]
+                acc = 0.0
+                accg = 0.0
+                for q in range(6):
+                    if q != a and Wi[a, q] != 0.0:
+                        diag = False
+                    acc += Wi[q, a] * zi[q]
+                    accg += Ai[q, a] * zi[q]
+                y[j, i, a] = acc
+                g0[j, a] += mk * accg
+                for c in range(6):
+                    acc = 0.0
+                    acck = 0.0
+                    acch = 0.0
+                    for q in range(6):
+                        acc += Wi[q, a] * Wi[q, c]
+                        acck += Wi[q, a] * Ai[q, c]
+                        acch += Ai[q, a] * Ai[q, c]
+                    Gw[j, i, a, c] = acc
+                    K[j, i, a, c] = acck
+                    H0[j, a, c] += mk * acch
+    return Gw, K, y, H0, g0, wd, diag
 
 
 @_inl
@@ -220,11 +266,12 @@ def _chol_solve(L, b, x):
 
 
 @_jit
-def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, s, need_j, shift_rtol):
+def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, diag, wd, rr, s, need_j, shift_rtol):
     """Cost ``(G,)`` and (with ``need_j``) ``JᵀJ (G, 2n, 2n)``, ``Jᵀe (G, 2n)`` at ray directions ``s (G, n, 3)``:
     :func:`kincontact.measure.evaluate`'s ``cost``, ``JtJ``, ``Jte`` (built-in surfaces only; arrays of :class:`Prepared`).
-    Where the object-twist step is rank-deficient (fewer fingers than it needs) the derivatives depend on the
-    shift's round-off, as the reference's do; the cost does not."""
+    With ``diag`` (every ``W`` diagonal, ``wd``) the products with ``W``, ``G`` and ``A = W X`` use the diagonal and
+    the tip offsets ``rr`` instead of the 6x6 matrices. Where the object-twist step is rank-deficient (fewer fingers
+    than it needs) the derivatives depend on the shift's round-off, as the reference's do; the cost does not."""
     G, n = s.shape[0], s.shape[1]
     m = R.shape[0]
     n2 = 2 * n
@@ -284,12 +331,19 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
                 k = _basis(ctype[i], d[i], nw[i], Psi[i], T[i])
                 kf[i] = k
                 Gi, Ki, Pi = Gw[j, i], K[j, i], Psi[i]
-                for a in range(6):  # G Psi
-                    for c in range(k):
-                        acc = 0.0
-                        for q in range(6):
-                            acc += Gi[a, q] * Pi[q, c]
-                        GPsi[a, c] = acc
+                wdi, ri = wd[j, i], rr[j, i]
+                if diag:
+                    for a in range(6):
+                        ga = wdi[a] * wdi[a]
+                        for c in range(k):
+                            GPsi[a, c] = ga * Pi[a, c]
+                else:
+                    for a in range(6):  # G Psi
+                        for c in range(k):
+                            acc = 0.0
+                            for q in range(6):
+                                acc += Gi[a, q] * Pi[q, c]
+                            GPsi[a, c] = acc
                 for a in range(k):  # M = Psi^T G Psi
                     for c in range(k):
                         acc = 0.0
@@ -297,12 +351,19 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
                             acc += Pi[q, a] * GPsi[q, c]
                         M[a, c] = acc
                 _inv_sym(M, Mi[i], k)
-                for a in range(k):  # C = Psi^T K, b = Psi^T y
-                    for c in range(6):
-                        acc = 0.0
-                        for q in range(6):
-                            acc += Pi[q, a] * Ki[q, c]
-                        C[i, a, c] = acc
+                for a in range(k):  # C = Psi^T K (= (G Psi)^T X with a diagonal W), b = Psi^T y
+                    if diag:
+                        u0, u1, u2 = GPsi[0, a], GPsi[1, a], GPsi[2, a]
+                        C[i, a, 0], C[i, a, 1], C[i, a, 2] = u0, u1, u2
+                        C[i, a, 3] = ri[1] * u2 - ri[2] * u1 + GPsi[3, a]
+                        C[i, a, 4] = ri[2] * u0 - ri[0] * u2 + GPsi[4, a]
+                        C[i, a, 5] = ri[0] * u1 - ri[1] * u0 + GPsi[5, a]
+                    else:
+                        for c in range(6):
+                            acc = 0.0
+                            for q in range(6):
+                                acc += Pi[q, a] * Ki[q, c]
+                            C[i, a, c] = acc
                     acc = 0.0
                     for q in range(6):
                         acc += Pi[q, a] * y[j, i, q]
@@ -364,12 +425,23 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
                     p[a] = acc
                 Ai, Wi = A[j, i], W[j, i]
                 mk = mask[j, i]
-                for a in range(6):
-                    acc = z[j, i, a]
-                    for q in range(6):
-                        acc -= Ai[a, q] * V[q] + Wi[a, q] * p[q]
-                    e[i, a] = mk * acc
-                    cost[gi] += e[i, a] * e[i, a]
+                if diag:  # e = mk (z - W (X V + Psi w)), X V = (v - r x w, w)
+                    wdi, ri = wd[j, i], rr[j, i]
+                    p[0] += V[0] - (ri[1] * V[5] - ri[2] * V[4])
+                    p[1] += V[1] - (ri[2] * V[3] - ri[0] * V[5])
+                    p[2] += V[2] - (ri[0] * V[4] - ri[1] * V[3])
+                    for a in range(3, 6):
+                        p[a] += V[a]
+                    for a in range(6):
+                        e[i, a] = mk * (z[j, i, a] - wdi[a] * p[a])
+                        cost[gi] += e[i, a] * e[i, a]
+                else:
+                    for a in range(6):
+                        acc = z[j, i, a]
+                        for q in range(6):
+                            acc -= Ai[a, q] * V[q] + Wi[a, q] * p[q]
+                        e[i, a] = mk * acc
+                        cost[gi] += e[i, a] * e[i, a]
             if not need_j:
                 continue
             # Kaufman Jacobian: column (i, a) is -(P h - P A t), P h = mk W (h' - Psi M^-1 Psi^T G h'), h' = dPsi_ia w_i,
@@ -385,11 +457,15 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
                         dd[q] = Rm[q, 0] * dc_tip[i, 0, a] + Rm[q, 1] * dc_tip[i, 1, a] + Rm[q, 2] * dc_tip[i, 2, a]
                         dn[q] = Rm[q, 0] * dn_tip[i, 0, a] + Rm[q, 1] * dn_tip[i, 1, a] + Rm[q, 2] * dn_tip[i, 2, a]
                     _dpsi(ctype[i], d[i], nw[i], T[i], w[i], dd, dn, h)
-                    for q in range(6):
-                        acc = 0.0
-                        for r in range(6):
-                            acc += Gi[q, r] * h[r]
-                        Gh[q] = acc
+                    if diag:
+                        for q in range(6):
+                            Gh[q] = wd[j, i, q] * wd[j, i, q] * h[q]
+                    else:
+                        for q in range(6):
+                            acc = 0.0
+                            for r in range(6):
+                                acc += Gi[q, r] * h[r]
+                            Gh[q] = acc
                     for c in range(k):
                         acc = 0.0
                         for q in range(6):
@@ -405,16 +481,26 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
                         for c in range(k):
                             acc -= Pi[q, c] * sv[c]
                         p[q] = acc
-                    for q in range(6):
-                        acc = 0.0
-                        for r in range(6):
-                            acc += Wi[q, r] * p[r]
-                        Ph[col, q] = mk * acc
-                    for q in range(6):
-                        acc = 0.0
-                        for r in range(6):
-                            acc += Ai[r, q] * Ph[col, r]
-                        U[col, q] = mk * acc
+                    if diag:  # P h = mk W p;  U = mk A^T P h = mk X^T (W P h), X^T x = (x_v, r x x_v + x_w)
+                        wdi, ri = wd[j, i], rr[j, i]
+                        for q in range(6):
+                            Ph[col, q] = mk * wdi[q] * p[q]
+                            tmp[q] = wdi[q] * Ph[col, q]
+                        U[col, 0], U[col, 1], U[col, 2] = mk * tmp[0], mk * tmp[1], mk * tmp[2]
+                        U[col, 3] = mk * (ri[1] * tmp[2] - ri[2] * tmp[1] + tmp[3])
+                        U[col, 4] = mk * (ri[2] * tmp[0] - ri[0] * tmp[2] + tmp[4])
+                        U[col, 5] = mk * (ri[0] * tmp[1] - ri[1] * tmp[0] + tmp[5])
+                    else:
+                        for q in range(6):
+                            acc = 0.0
+                            for r in range(6):
+                                acc += Wi[q, r] * p[r]
+                            Ph[col, q] = mk * acc
+                        for q in range(6):
+                            acc = 0.0
+                            for r in range(6):
+                                acc += Ai[r, q] * Ph[col, r]
+                            U[col, q] = mk * acc
             for c in range(n2):  # t = (H + εI)⁻¹ U^T
                 _chol_solve(L, U[c], colv)
                 for a in range(6):
@@ -450,3 +536,87 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
                 for c in range(r):
                     JtJg[r, c] = JtJg[c, r]
     return cost, JtJ, Jte
+
+
+@_jit
+def fit_stats_kernel(W, A, d, nw, ctype, Hp, w):
+    """Statistics of the per-sample least-squares fit of object twist and contact velocities (whitened design
+    ``X = [A | B_1 … B_n]``, ``B_i = W_i Ψ_i``) at the contacts ``d, nw (m,n,3)`` (world), for
+    :func:`kincontact.identify._fit_operators`: the hat matrix's diagonal ``(m,n,6)``, per finger
+    ``Σ_samples tr(B_i C_ii B_iᵀ)`` and the fitted energy ``Σ_samples |B_i w_i|²`` ``(n,)``, from ``Hp (m,6,6)``
+    the pseudo-inverse of the object-twist normal matrix and ``w (m,n,3)`` the fitted contact velocities (padded)."""
+    m, n = W.shape[0], W.shape[1]
+    hat = np.empty((m, n, 6))
+    noise = np.zeros(n)
+    energy = np.zeros(n)
+    Psi = np.zeros((6, 3))
+    T = np.zeros((3, 2))
+    B = np.empty((6, 3))
+    M = np.empty((3, 3))
+    Mi = np.zeros((3, 3))
+    BMi = np.empty((6, 3))
+    Rg = np.empty((6, 6))
+    Q = np.empty((6, 6))
+    PA = np.empty((6, 6))
+    QH = np.empty((6, 6))
+    PH = np.empty((6, 6))
+    for j in range(m):
+        H = Hp[j]
+        for i in range(n):
+            k = _basis(ctype[i], d[j, i], nw[j, i], Psi, T)
+            Wi, Ai = W[j, i], A[j, i]
+            for a in range(6):
+                for c in range(k):
+                    acc = 0.0
+                    for q in range(6):
+                        acc += Wi[a, q] * Psi[q, c]
+                    B[a, c] = acc
+            for a in range(k):
+                for c in range(k):
+                    acc = 0.0
+                    for q in range(6):
+                        acc += B[q, a] * B[q, c]
+                    M[a, c] = acc
+            _inv_sym(M, Mi, k)
+            en = 0.0
+            for a in range(6):
+                acc = 0.0
+                for c in range(k):
+                    acc += B[a, c] * w[j, i, c]
+                    acc2 = 0.0
+                    for q in range(k):
+                        acc2 += B[a, q] * Mi[q, c]
+                    BMi[a, c] = acc2
+                en += acc * acc
+            energy[i] += en
+            for a in range(6):  # the range projector R = B M^-1 B^T = I - P
+                for c in range(6):
+                    acc = 0.0
+                    for q in range(k):
+                        acc += BMi[a, q] * B[c, q]
+                    Rg[a, c] = acc
+            for a in range(6):  # Q = R A, PA = A - Q
+                for c in range(6):
+                    acc = 0.0
+                    for q in range(6):
+                        acc += Rg[a, q] * Ai[q, c]
+                    Q[a, c] = acc
+                    PA[a, c] = Ai[a, c] - acc
+            for a in range(6):
+                for c in range(6):
+                    acc = 0.0
+                    acc2 = 0.0
+                    for q in range(6):
+                        acc += Q[a, q] * H[q, c]
+                        acc2 += PA[a, q] * H[q, c]
+                    QH[a, c] = acc
+                    PH[a, c] = acc2
+            tq = 0.0
+            for a in range(6):
+                hp = 0.0
+                for c in range(6):
+                    tq += QH[a, c] * Q[a, c]
+                    hp += PH[a, c] * PA[a, c]
+                hat[j, i, a] = Rg[a, a] + hp
+            noise[i] += k + tq
+    return hat, noise, energy
