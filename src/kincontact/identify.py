@@ -304,7 +304,7 @@ def normal_terms(problem: Problem, s: np.ndarray, jacobian: bool = True, prepare
     if prepare is not None and backend is not None and backend() == "numba":
         P = prepared if prepared is not None else prepare(problem)
         if not P.given:
-            return normal_terms_kernel(*P.args(), s, jacobian, SHIFT_RTOL)  # pyright: ignore[reportOptionalCall]
+            return normal_terms_kernel(*P.args(), s, jacobian, SHIFT_RTOL)  # pyright: ignore[reportOptionalCall, reportCallIssue]  # star-expanded arrays
     ev = evaluate(problem, s, jacobian=jacobian)
     return ev.cost, ev.JtJ, ev.Jte
 
