@@ -1,109 +1,155 @@
-"""Benchmark: batch identification (3 fingers, rolling with twist) against scipy.optimize.least_squares.
+"""Benchmark: batch identification (3 fingers, spheres, rolling with twist) and the landscape, against the
+issue's targets and against scipy.optimize.least_squares, in one run.
 
-Prints, in one run and on the same data: µs per landscape point (paper: 1 ms on a 195 MHz R10K), and
-the time of a batch identification for m = 10, 100, 1000 samples — kincontact from the same initial guess
-as the baseline (warm) and from no guess (cold start) — next to least_squares over all unknowns with a
-finite-difference Jacobian, with and without a sparsity pattern. Medians of repeated runs.
+Prints the machine and its load, then each target next to its measured median with the compiled kernels
+(numba, the default) and with the numpy reference kernels (``KINCONTACT_KERNELS=numpy``) side by side, and
+the baseline: ``least_squares`` over all unknowns (chart parameters, object twists, contact velocities)
+with a finite-difference Jacobian and its sparsity pattern, started 5° from the truth (kincontact's warm
+start gets the same initial guess; its cold start none). Then the scaling in the number of samples. Times
+are medians of repeated wall-clock runs with one BLAS thread; on a shared machine they are noisy (the
+load average is printed), the CPU time of the process is printed next to them.
 Usage: python bench/bench_identify.py [--json FILE] [--quick]
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
-import time
-from pathlib import Path
+import os
 
-import numpy as np
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # one BLAS thread, before numpy loads
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import header, machine
+from _machine import header, machine  # noqa: E402
 
-from kincontact import _baseline
-from kincontact.identify import identify
-from kincontact.landscape import landscape
-from kincontact.measure import Problem
-from kincontact.scene import Scene
-from kincontact.surfaces import Sphere
-from kincontact.synthetic import synthetic_log
+from kincontact import _baseline  # noqa: E402
+from kincontact.identify import identify  # noqa: E402
+from kincontact.kernels import ENV  # noqa: E402
+from kincontact.landscape import landscape  # noqa: E402
+from kincontact.measure import Problem  # noqa: E402
+from kincontact.scene import Scene  # noqa: E402
+from kincontact.surfaces import Sphere, direction_from_params  # noqa: E402
+from kincontact.synthetic import synthetic_log  # noqa: E402
+
+TARGETS = {"landscape_us": 1.0, "warm_100_ms": 2.0, "warm_1000_ms": 15.0, "cold_speedup": 20.0}
 
 
 def timed(f, reps, budget=None):
-    ts, out = [], None
-    t_start = time.perf_counter()
+    """Median wall and CPU seconds of ``reps`` calls of ``f`` (fewer once ``budget`` seconds are spent), and the last result."""
+    wall, cpu, out = [], [], None
+    start = time.perf_counter()
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = f()
-        ts.append(time.perf_counter() - t0)
-        if budget and time.perf_counter() - t_start > budget:
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+        if budget and time.perf_counter() - start > budget:
             break
-    return float(np.median(ts)), out, len(ts)
+    return float(np.median(wall)), float(np.median(cpu)), out
+
+
+def with_kernels(name, f):
+    os.environ[ENV] = name
+    try:
+        return f()
+    finally:
+        os.environ.pop(ENV, None)
+
+
+def points(sc, u):
+    s = direction_from_params(u)
+    return np.stack([sf.point(s[i]) for i, sf in enumerate(sc.surfaces)])
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--json", default=None)
-    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions and no m = 1000 baseline")
     args = ap.parse_args(argv)
     sc = Scene.uniform([Sphere(0.012)] * 3, "rolling_twist")
-    rows = []
     print(header("kincontact identification benchmark (3 fingers, spheres r = 12 mm, rolling with twist)"))
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; one BLAS thread; times: median wall (median CPU)")
+    res_rows = {}
 
-    # landscape: one motion, as fig. 7
+    # warm the compiled kernels (numba's on-disk cache; the first call of a session loads them)
+    log_w, tr_w = synthetic_log(sc, m=20, rng=0, noise=0.002)
+    identify(log_w, sc)
+    landscape(log_w, sc, tr_w["u"], resolution=3)
+
+    # landscape: one sample, as fig. 7
     log1, tr1 = synthetic_log(sc, m=1, rng=0)
     res_pts = 101 if args.quick else 201
-    t_ls, _, _ = timed(lambda: landscape(log1, sc, tr1["u"], resolution=res_pts), 3)
-    us_pt = t_ls / res_pts**2 * 1e6
-    print(f"\nlandscape, 1 sample, {res_pts}x{res_pts} grid: {us_pt:.2f} µs per point (paper: 1000 µs on a 195 MHz R10K)")
+    ls = {}
+    for kern in ("numba", "numpy"):
+        w, c, _ = with_kernels(kern, lambda: timed(lambda: landscape(log1, sc, tr1["u"], resolution=res_pts), 3 if kern == "numba" else 1))
+        ls[kern] = (w / res_pts**2 * 1e6, c / res_pts**2 * 1e6)
+    res_rows["landscape_us_per_point"] = ls
 
-    print(f"\n{'m':>5} {'solver':<34} {'median time':>12} {'error [µm]':>11} {'cost':>12} {'speed-up':>9}")
-    ms = (10, 100) if args.quick else (10, 100, 1000)
-    for m in ms:
+    # identification at m = 100 and 1000: warm (u0 5° off), cold (no u0), least_squares + sparsity from the same u0
+    ident = {}
+    for m in (100, 1000):
         log, tr = synthetic_log(sc, m=m, rng=m, noise=0.002)
         pb = Problem.from_log(log, sc)
         u0 = tr["u"] + np.deg2rad(5.0)
-        reps = 20 if m <= 100 else 5
-        entries = []
-        t, res, _ = timed(lambda: identify(log, sc, u0=u0), reps)
-        entries.append(("kincontact (warm, same u0)", t, res.contact_point_tip, res.cost))
-        t, res, _ = timed(lambda: identify(log, sc), max(3, reps // 4))
-        entries.append(("kincontact (cold start, no u0)", t, res.contact_point_tip, res.cost))
-        t, (u, out), _ = timed(lambda: _baseline.solve(pb, u0, use_sparsity=True), 3 if m <= 100 else 1)
-        entries.append(("least_squares + sparsity", t, _points(sc, u), 2 * out.cost))
-        if m <= 100:
-            t, (u, out), _ = timed(lambda: _baseline.solve(pb, u0, use_sparsity=False), 1 if m == 100 else 3)
-            entries.append(("least_squares dense", t, _points(sc, u), 2 * out.cost))
-        best_ls = min(e[1] for e in entries if e[0].startswith("least"))
-        for name, t, pts, cost in entries:
-            err = np.linalg.norm(pts - tr["contact_point_tip"], axis=-1).max() * 1e6
-            speed = best_ls / t
-            print(f"{m:>5} {name:<34} {t * 1e3:>9.2f} ms {err:>11.3f} {cost:>12.5e} {speed:>8.1f}x")
-            rows.append(
-                {
-                    "m": m,
-                    "solver": name,
-                    "seconds": t,
-                    "max_point_error_m": err * 1e-6,
-                    "cost": cost,
-                    "speedup_vs_best_least_squares": speed,
-                }
-            )
-        if m == 1000:
-            print(
-                f"{m:>5} {'least_squares dense':<34} {'skipped':>12}  (15006 unknowns: "
-                "one finite-difference Jacobian alone takes 15006 residual evaluations)"
-            )
-    print("\nspeed-up: time of the fastest least_squares variant in this run divided by the solver's time")
+        row = {}
+        for kern in ("numba", "numpy"):
+            reps = (20 if m == 100 else 7) if kern == "numba" else 3
+            w, c, r = with_kernels(kern, lambda: timed(lambda: identify(log, sc, u0=u0), reps))
+            row[f"warm_{kern}"] = (w, c, float(np.linalg.norm(r.contact_point_tip - tr["contact_point_tip"], axis=-1).max()))
+            w, c, r = with_kernels(kern, lambda: timed(lambda: identify(log, sc), max(3, reps // 2) if kern == "numba" else 1))
+            row[f"cold_{kern}"] = (w, c, float(np.linalg.norm(r.contact_point_tip - tr["contact_point_tip"], axis=-1).max()))
+        if not (args.quick and m == 1000):
+            w, c, (u, _) = timed(lambda: _baseline.solve(pb, u0, use_sparsity=True), 3 if m == 100 else 1)
+            row["least_squares"] = (w, c, float(np.linalg.norm(points(sc, u) - tr["contact_point_tip"], axis=-1).max()))
+        ident[m] = row
+    res_rows["identify"] = {str(k): v for k, v in ident.items()}
+
+    def fmt(v, unit, scale):
+        return f"{v[0] * scale:8.2f} {unit} ({v[1] * scale:.2f})"
+
+    print(f"\n{'target':<46} {'goal':>10} {'compiled':>22} {'numpy kernels':>22} {'least_squares':>22}")
+    lc, ln = ls["numba"], ls["numpy"]
+    print(f"{'landscape point (1 sample)':<46} {'<= 1.0 µs':>10} {lc[0]:10.2f} µs ({lc[1]:.2f}) {ln[0]:10.2f} µs ({ln[1]:.2f}) {'':>22}")
+    for m, goal in ((100, 2.0), (1000, 15.0)):
+        r = ident[m]
+        ls_txt = fmt(r["least_squares"], "ms", 1e3) if "least_squares" in r else "skipped"
+        print(f"{f'identify m = {m}, warm (u0 5° off)':<46} {f'<= {goal:g} ms':>10} {fmt(r['warm_numba'], 'ms', 1e3):>22} "
+              f"{fmt(r['warm_numpy'], 'ms', 1e3):>22} {ls_txt:>22}")
+    for m in (100, 1000):
+        r = ident[m]
+        cold = f"identify m = {m}, cold start (no u0)"
+        print(f"{cold:<46} {'':>10} {fmt(r['cold_numba'], 'ms', 1e3):>22} {fmt(r['cold_numpy'], 'ms', 1e3):>22}")
+    r = ident[1000]
+    if "least_squares" in r:
+        sp_w = r["least_squares"][0] / r["cold_numba"][0]
+        sp_c = r["least_squares"][1] / r["cold_numba"][1]
+        sp_n = r["least_squares"][0] / r["cold_numpy"][0]
+        print(f"{'cold start m = 1000 vs least_squares + sparsity':<46} {'>= 20x':>10} {sp_w:13.1f}x ({sp_c:.1f}) {sp_n:13.1f}x")
+        res_rows["cold_speedup_vs_least_squares"] = {"wall": sp_w, "cpu": sp_c, "numpy_wall": sp_n}
+    print("\nlargest contact point error [µm] (noise 0.002, same data):")
+    for m in (100, 1000):
+        r = ident[m]
+        print(f"  m = {m:>4}: " + ", ".join(f"{k} {v[2] * 1e6:.2f}" for k, v in r.items()))
+
+    # scaling in the number of samples (compiled, warm): time per sample should be flat
+    print(f"\nscaling (compiled, warm, u0 5° off):\n{'m':>6} {'median':>12} {'per sample':>14}")
+    scal = []
+    for m in (30, 100, 300, 1000, 3000) if not args.quick else (30, 100, 300):
+        log, tr = synthetic_log(sc, m=m, rng=m + 1, noise=0.002)
+        u0 = tr["u"] + np.deg2rad(5.0)
+        w, c, _ = timed(lambda: identify(log, sc, u0=u0), 9 if m <= 300 else 5, budget=10.0)
+        scal.append({"m": m, "wall": w, "cpu": c})
+        print(f"{m:>6} {w * 1e3:9.2f} ms {w / m * 1e6:11.2f} µs  (CPU {c * 1e3:.2f} ms)")
+    res_rows["scaling"] = scal
     if args.json:
-        Path(args.json).write_text(json.dumps({"machine": machine(), "landscape_us_per_point": us_pt, "rows": rows}, indent=2))
-
-
-def _points(sc, u):
-    from kincontact.surfaces import direction_from_params
-
-    s = direction_from_params(u)
-    return np.stack([sf.point(s[i]) for i, sf in enumerate(sc.surfaces)])
+        Path(args.json).write_text(json.dumps({"machine": machine(), "targets": TARGETS, **res_rows}, indent=2, default=float))
 
 
 if __name__ == "__main__":
