@@ -10,13 +10,12 @@ from kincontact.errors import InputError, MissingDependencyError, ModelError  # 
 from kincontact.hands.adapters import (  # noqa: E402
     Coupling,
     example_robot_data_dir,
-    quat_wxyz_to_matrix,
-    quat_xyzw_to_matrix,
     require,
 )
 from kincontact.hands.adapters.mujoco_hand import MujocoHand  # noqa: E402
 from kincontact.hands.adapters.pinocchio_hand import PinocchioHand  # noqa: E402
 from kincontact.hands.models import available_hands, load_hand  # noqa: E402
+from kincontact.rotations import quat_wxyz_to_matrix, quat_xyzw_to_matrix  # noqa: E402
 from kincontact.surfaces import Capsule, Ellipsoid, Sphere  # noqa: E402
 
 ALLEGRO_TIPS = ["link_3.0_tip", "link_7.0_tip", "link_11.0_tip", "link_15.0_tip"]

@@ -11,9 +11,6 @@ from kincontact.hands.chain import (
     Finger,
     Joint,
     dlr_hand_ii,
-    matrix_to_quat_wxyz,
-    matrix_to_rpy,
-    rpy_to_matrix,
 )
 from kincontact.surfaces import Sphere
 
@@ -109,15 +106,6 @@ def test_inverse_kinematics(hand):
     _, p = hand.tip_poses(q_true)
     q = hand.inverse_kinematics(p, q_true + 0.05)
     assert np.max(np.abs(hand.tip_poses(q)[1] - p)) < 1e-12
-
-
-def test_rotation_conversions_exact():
-    mats = list(Rotation.random(20, random_state=4).as_matrix())
-    mats += [rpy_to_matrix([0.3, np.pi / 2, -0.2]), rpy_to_matrix([0.3, -np.pi / 2, 1.0]), np.eye(3), np.diag([1.0, -1, -1])]
-    for R in mats:
-        assert np.max(np.abs(rpy_to_matrix(matrix_to_rpy(R)) - R)) < 1e-14
-        w, x, y, z = matrix_to_quat_wxyz(R)
-        assert np.max(np.abs(Rotation.from_quat([x, y, z, w]).as_matrix() - R)) < 1e-14
 
 
 def test_bad_input():

@@ -16,12 +16,12 @@ mujoco = pytest.importorskip("mujoco")
 
 from kincontact.app.cli import main  # noqa: E402
 from kincontact.errors import InputError, ModelError  # noqa: E402
-from kincontact.hands.adapters import quat_wxyz_to_matrix  # noqa: E402
 from kincontact.hands.adapters.mujoco_hand import MujocoHand  # noqa: E402
 from kincontact.hands.adapters.pinocchio_hand import PinocchioHand  # noqa: E402
 from kincontact.hands.chain import ChainHand, dlr_hand_ii  # noqa: E402
 from kincontact.hands.models import load_hand, read_tips, resolve_fingers  # noqa: E402
 from kincontact.logs import JointLog  # noqa: E402
+from kincontact.rotations import quat_wxyz_to_matrix  # noqa: E402
 from kincontact.surfaces import Capsule, Ellipsoid, Sphere  # noqa: E402
 
 HANDS = Path(__file__).parent / "data" / "hands"

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..hands.base import Hand
+from ..rotations import min_rotation
 from .resultplots import STATE_COLORS, STATE_NAMES, finger_states, load_result
 
 if TYPE_CHECKING:
@@ -81,25 +82,6 @@ def ellipse_axes(cov: np.ndarray, level: float = 0.95) -> np.ndarray:
     return np.swapaxes(V[..., :, 1:] * (k * sd)[..., None, :], -1, -2)[..., ::-1, :]
 
 
-def _min_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotations ``(..., 3, 3)`` of least angle taking unit vectors ``a`` to ``b`` (both ``(..., 3)``)."""
-    v = np.cross(a, b)
-    c = np.sum(a * b, axis=-1)
-    K = np.zeros(v.shape + (3,))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-    K = K - np.swapaxes(K, -1, -2)
-    R = np.eye(3) + K + (K @ K) / (1.0 + np.maximum(c, -1 + 1e-9))[..., None, None]
-    # antiparallel vectors: a half turn about any axis orthogonal to a
-    flip = c < -1 + 1e-9
-    if np.any(flip):
-        af = a[flip]
-        ref = np.where(np.abs(af[:, :1]) < 0.9, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
-        ax = np.cross(af, ref)
-        ax /= np.linalg.norm(ax, axis=-1, keepdims=True)
-        R[flip] = 2 * ax[:, :, None] * ax[:, None, :] - np.eye(3)
-    return R
-
-
 def tip_poses_from_contacts(surfaces: Sequence[Surface], result: dict) -> tuple[np.ndarray, np.ndarray]:
     """Tip poses ``R_world_tip (m, n, 3, 3)``, ``p_world_tip (m, n, 3)`` (m) completed from the contacts alone.
 
@@ -114,7 +96,7 @@ def tip_poses_from_contacts(surfaces: Sequence[Surface], result: dict) -> tuple[
     nt = np.stack([surf.normal(cpt[:, i]) for i, surf in enumerate(surfaces)], axis=1)
     nt = nt / np.linalg.norm(nt, axis=-1, keepdims=True)
     nw = nw / np.linalg.norm(nw, axis=-1, keepdims=True)
-    R = _min_rotation(nt, nw)
+    R = min_rotation(nt, nw)
     p = cpw - np.einsum("...ij,...j->...i", R, cpt)
     return R, p
 

@@ -31,6 +31,7 @@ import numpy as np
 from .._validate import as_array, check_rotations
 from ..contact import skew
 from ..errors import InputError, ModelError
+from ..rotations import matrix_to_quat_wxyz, matrix_to_rpy, quat_wxyz_to_matrix, rotation_about, rpy_to_matrix
 from ..surfaces import Sphere, Surface
 from .base import Hand
 
@@ -40,88 +41,7 @@ __all__ = [
     "Finger",
     "ChainHand",
     "dlr_hand_ii",
-    "rotation_about",
-    "matrix_to_rpy",
-    "rpy_to_matrix",
-    "matrix_to_quat_wxyz",
 ]
-
-_I3 = np.eye(3)
-
-
-# ---------------------------------------------------------------------------------------------------
-# small rotation helpers (exact to rounding)
-# ---------------------------------------------------------------------------------------------------
-def rotation_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotations ``(…, 3, 3)`` by ``angle (…)`` (rad) about the fixed unit ``axis (3,)`` (Rodrigues)."""
-    a = np.asarray(axis, dtype=float)
-    th = np.asarray(angle, dtype=float)
-    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-    s = np.sin(th)[..., None, None]
-    c = np.cos(th)[..., None, None]
-    return _I3 + s * K + (1.0 - c) * (K @ K)
-
-
-def rpy_to_matrix(rpy: Sequence[float]) -> np.ndarray:
-    """URDF roll-pitch-yaw (fixed axes x, y, z): ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
-    r, p, y = (float(x) for x in rpy)
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
-def matrix_to_rpy(R: np.ndarray) -> tuple[float, float, float]:
-    """URDF ``(roll, pitch, yaw)`` of a rotation matrix, the inverse of :func:`rpy_to_matrix`.
-
-    Away from gimbal lock (``|pitch| = π/2``) the three ``atan2`` formulas are exact to rounding; at gimbal
-    lock (``cos(pitch) < 1e-9``) roll is set to 0 and yaw taken from the remaining entries, which is again
-    exact. :meth:`ChainHand.to_urdf` checks every conversion by the round trip.
-    """
-    R = np.asarray(R, dtype=float)
-    cp = float(np.hypot(R[0, 0], R[1, 0]))
-    pitch = float(np.arctan2(-R[2, 0], cp))
-    if cp < 1e-9:
-        return 0.0, pitch, float(np.arctan2(-R[0, 1], R[1, 1]))
-    return float(np.arctan2(R[2, 1], R[2, 2])), pitch, float(np.arctan2(R[1, 0], R[0, 0]))
-
-
-def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion ``(w, x, y, z)`` of a rotation matrix (Shepperd's method, exact to rounding)."""
-    R = np.asarray(R, dtype=float)
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    cand = np.array([tr, R[0, 0], R[1, 1], R[2, 2]])
-    k = int(np.argmax(cand))
-    if k == 0:
-        w = 0.5 * np.sqrt(1.0 + tr)
-        q = [w, (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w)]
-    elif k == 1:
-        x = 0.5 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [(R[2, 1] - R[1, 2]) / (4 * x), x, (R[0, 1] + R[1, 0]) / (4 * x), (R[0, 2] + R[2, 0]) / (4 * x)]
-    elif k == 2:
-        y = 0.5 * np.sqrt(1.0 - R[0, 0] + R[1, 1] - R[2, 2])
-        q = [(R[0, 2] - R[2, 0]) / (4 * y), (R[0, 1] + R[1, 0]) / (4 * y), y, (R[1, 2] + R[2, 1]) / (4 * y)]
-    else:
-        z = 0.5 * np.sqrt(1.0 - R[0, 0] - R[1, 1] + R[2, 2])
-        q = [(R[1, 0] - R[0, 1]) / (4 * z), (R[0, 2] + R[2, 0]) / (4 * z), (R[1, 2] + R[2, 1]) / (4 * z), z]
-    q = np.array(q)
-    q /= np.linalg.norm(q)
-    return q if q[0] >= 0 else -q
-
-
-def _quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def _fmt(x: float) -> str:
@@ -424,7 +344,7 @@ class ChainHand(Hand):
 
         Exactness: numbers are written with Python's ``repr`` (the shortest decimal that reads back as the
         same float); rotations are written as URDF ``rpy`` (``R = Rz(yaw) Ry(pitch) Rx(roll)``) by
-        :func:`matrix_to_rpy`, and every conversion is checked by the round trip to 1e-14 (a
+        :func:`kincontact.rotations.matrix_to_rpy`, and every conversion is checked by the round trip to 1e-14 (a
         :class:`~kincontact.errors.ModelError` otherwise). Parsers recompute the matrices from the angles,
         so poses agree with this class to a few 1e-16.
         """
@@ -485,12 +405,12 @@ class ChainHand(Hand):
         coupled joints' ``qpos`` yourself for kinematics). Link capsules are visual only (no contacts).
 
         Exactness: numbers are written with Python's ``repr``; rotations as unit quaternions ``(w, x, y,
-        z)`` from :func:`matrix_to_quat_wxyz` (checked by the round trip to 1e-14). MuJoCo normalises
+        z)`` from :func:`kincontact.rotations.matrix_to_quat_wxyz` (checked by the round trip to 1e-14). MuJoCo normalises
         quaternions, which changes them by at most a rounding error.
         """
         def quat(R):
             qq = matrix_to_quat_wxyz(R)
-            err = np.max(np.abs(_quat_wxyz_to_matrix(qq) - R))
+            err = np.max(np.abs(quat_wxyz_to_matrix(qq) - R))
             if err > 1e-14:
                 raise ModelError(f"to_mjcf: quaternion round trip error {err:.1e}")
             return _vec(qq)

@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from ..rotations import exp_so3, matrix_to_quat_wxyz
 from .mujoco_scene import ALLEGRO_GRASP, TIP_RADIUS, grip_torque, surface_gap
 
 __all__ = [
@@ -82,16 +83,6 @@ FOLLOW_DRIVE_MOTION: dict[str, dict[str, Any]] = dict(
 HAND_DRIVE_SCENE = dict(
     weld_timeconst=0.02, weld_torquescale=0.0, grip_force=(3.0, 3.0, 3.0, 9.0), kp=3.0, kv=0.1, friction=3.0, box_half=(0.045, 0.045, 0.026)
 )
-
-
-def _rotvec(v) -> np.ndarray:
-    """Rotation matrix of the rotation vector ``v`` (Rodrigues)."""
-    a = float(np.linalg.norm(v))
-    if a < 1e-12:
-        return np.eye(3)
-    k = np.asarray(v, float) / a
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
 
 
 def hand_trajectory(
@@ -163,8 +154,8 @@ def hand_trajectory(
         if not np.any(th):
             state["q"] = ALLEGRO_GRASP.copy()
             return base
-        Ro = _rotvec(th)
-        Rt = _rotvec(-counter * th)
+        Ro = exp_so3(th)
+        Rt = exp_so3(-counter * th)
         q = state["q"]
         dk.qpos[jq] = q
         mujoco.mj_kinematics(m, dk)
@@ -285,16 +276,13 @@ def follow_trajectory(
     def centre(t):
         tau = t - start
         s = np.array([np.sin(2 * np.pi * f * tau + p) for f, p in zip(fs, phs)])
-        return c0 + (np.eye(3) - _rotvec(rotvec(t))) @ (o - c0) + env(t) * np.column_stack([e1, e2, ax]) @ (sh * s)
+        return c0 + (np.eye(3) - exp_so3(rotvec(t))) @ (o - c0) + env(t) * np.column_stack([e1, e2, ax]) @ (sh * s)
 
     def beta(t):
         return env(t) * null_roll * np.sin(2 * np.pi * null_freq * (t - start) + nph)
 
     def pose(t):
-        v = rotvec(t)
-        a = np.linalg.norm(v)
-        q = np.array([1.0, 0, 0, 0]) if a < 1e-12 else np.r_[np.cos(a / 2), np.sin(a / 2) * v / a]
-        return centre(t), q
+        return centre(t), matrix_to_quat_wxyz(exp_so3(rotvec(t)))
 
     lo, hi = m.jnt_range[[m.joint(n).id for n in info["joints"]]].T
     state = dict(q=grasp.copy())
@@ -312,9 +300,9 @@ def follow_trajectory(
         dk.qpos[jq] = q
         mujoco.mj_kinematics(m, dk)
         mujoco.mj_comPos(m, dk)
-        c, Ro = centre(t), _rotvec(rotvec(t))
+        c, Ro = centre(t), exp_so3(rotvec(t))
         vc = (centre(t + h) - centre(t - h)) / (2 * h)
-        E = _rotvec(rotvec(t + h)) @ _rotvec(rotvec(t - h)).T
+        E = exp_so3(rotvec(t + h)) @ exp_so3(rotvec(t - h)).T
         w = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]]) / (2 * h)
         db = (beta(t + h) - beta(t - h)) / (2 * h)
         qd = np.zeros(16)

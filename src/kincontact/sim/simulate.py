@@ -39,6 +39,7 @@ from ..errors import InputError, KinContactError
 from ..hands.base import Hand
 from ..hands.chain import ChainHand, dlr_hand_ii
 from ..logs import FingertipLog, JointLog
+from ..rotations import exp_so3
 from ..scene import Scene
 from ..surfaces import Sphere, direction_from_params, params_from_direction, tangent_basis
 from .objects import BoxObject, ContactLeftFaceError, GraspObject, SphereObject, check_object
@@ -71,14 +72,6 @@ class SimulationError(KinContactError):
 def _polar(R):
     U, _, Vt = np.linalg.svd(R)
     return U @ Vt
-
-
-def _exp_so3(w):
-    th = np.linalg.norm(w)
-    K = skew(w)
-    if th < 1e-12:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * (K @ K)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -389,7 +382,7 @@ def _project_contacts(hand, obj, q, Ro, po, s, co, patch, *, free_s=True, free_o
                 k += hand.nq
             else:
                 dp, dth = x[k : k + 3], x[k + 3 : k + 6]
-                Ro = _exp_so3(dth) @ Ro
+                Ro = exp_so3(dth) @ Ro
                 po = po + dp
                 k += 6
     return q, Ro, po, s, co, err

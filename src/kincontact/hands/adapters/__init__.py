@@ -54,6 +54,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence, overload
 import numpy as np
 
 from ...errors import InputError, MissingDependencyError, ModelError
+from ...rotations import quat_wxyz_to_matrix, rpy_to_matrix
 from ...surfaces import Capsule, Ellipsoid, Sphere, Surface, surface_from_dict
 
 if TYPE_CHECKING:  # the backends are imported lazily (__getattr__ below); type checkers see them here
@@ -65,9 +66,6 @@ __all__ = [
     "TipSpec",
     "PinocchioHand",
     "MujocoHand",
-    "quat_xyzw_to_matrix",
-    "quat_wxyz_to_matrix",
-    "matrix_to_quat_wxyz",
     "example_robot_data_dir",
     "tip_spec_from_dict",
     "tip_specs",
@@ -104,35 +102,6 @@ def require(module: str, extra: str):
             f"the {module!r} package is needed for this (install kincontact[{extra}], i.e. pip install "
             f"'kincontact[{extra}]'); import failed with: {exc}"
         ) from None
-
-
-# ---- quaternions (the API uses rotation matrices; these pin the backends' orders) -------------------
-def quat_wxyz_to_matrix(q) -> np.ndarray:
-    """Rotation matrix of a unit quaternion in MuJoCo's order ``(w, x, y, z)``."""
-    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def quat_xyzw_to_matrix(q) -> np.ndarray:
-    """Rotation matrix of a unit quaternion in Pinocchio's / Eigen's storage order ``(x, y, z, w)``."""
-    x, y, z, w = np.asarray(q, dtype=float)
-    return quat_wxyz_to_matrix([w, x, y, z])
-
-
-def matrix_to_quat_wxyz(R) -> np.ndarray:
-    """Unit quaternion ``(w, x, y, z)``, ``w >= 0``, of a rotation matrix."""
-    R = np.asarray(R, dtype=float)
-    from scipy.spatial.transform import Rotation
-
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
-    q = np.array([w, x, y, z])
-    return q if q[0] >= 0 else -q
 
 
 # ---- specs -----------------------------------------------------------------------------------------
@@ -183,9 +152,7 @@ def surface_pose(origin=None, rpy=None, quat=None, where: str = "tip") -> tuple[
     p = vec(origin, 3, "origin (m)") if origin is not None else np.zeros(3)
     R = np.eye(3)
     if rpy is not None:
-        from scipy.spatial.transform import Rotation
-
-        R = Rotation.from_euler("xyz", vec(rpy, 3, "rpy (rad)")).as_matrix()
+        R = rpy_to_matrix(vec(rpy, 3, "rpy (rad)"))
     elif quat is not None:
         q = vec(quat, 4, "quat (w, x, y, z)")
         if abs(np.linalg.norm(q) - 1.0) > 1e-5:

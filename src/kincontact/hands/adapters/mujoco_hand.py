@@ -6,7 +6,7 @@
 #   Stacked as [jacp; jacr] evaluated at the tip origin this is the LOCAL_WORLD_ALIGNED (v, ω) Jacobian
 #   kincontact uses. They need ``mj_kinematics`` and ``mj_comPos`` (cdof) to have run.
 # * Quaternions: MuJoCo stores (w, x, y, z) (body_quat, site_quat, geom_quat, a free joint's qpos[3:7]);
-#   converted with kincontact.hands.adapters.quat_wxyz_to_matrix. World poses come from xmat / site_xmat
+#   converted with kincontact.rotations.quat_wxyz_to_matrix. World poses come from xmat / site_xmat
 #   (row-major 3 x 3 in a 9-vector).
 # * qpos vs qvel: a joint's configuration starts at ``jnt_qposadr`` and its velocity at ``jnt_dofadr``; they
 #   differ as soon as a free or ball joint precedes it. Hinge / slide joints use one of each; a free
@@ -39,6 +39,7 @@ from typing import Sequence
 import numpy as np
 
 from ...errors import InputError, ModelError
+from ...rotations import quat_wxyz_to_matrix
 from ...surfaces import Surface
 from ..base import Hand
 from . import (
@@ -49,7 +50,6 @@ from . import (
     aliases_of,
     apply_base,
     check_base_pose,
-    quat_wxyz_to_matrix,
     read_model,
     require,
     surface_from_shape,
