@@ -27,8 +27,8 @@ def _rand_q(hand, m, seed, lo=-1.0, hi=1.0):
 
 
 def _agree(a, b, q, qd=None, tol=TOL):
-    Ra, pa, Ja = a.tip_poses_and_jacobians(q)
-    Rb, pb, Jb = b.tip_poses_and_jacobians(q)
+    Ra, pa, Ja = a.kinematics(q)
+    Rb, pb, Jb = b.kinematics(q)
     assert np.abs(Ra - Rb).max() < tol
     assert np.abs(pa - pb).max() < tol
     assert np.abs(Ja - Jb).max() < tol
@@ -129,7 +129,7 @@ def test_mujoco_site_frame_and_jacobian_match_mj_jacsite():
     q = np.array([0.3, -0.4, 0.01, 0.5])
     d.qpos[:] = hand.qpos(q)
     mujoco.mj_forward(m, d)
-    R, p, J = hand.tip_poses_and_jacobians(q)
+    R, p, J = hand.kinematics(q)
     sid = m.site("tip3").id
     assert np.allclose(R[0], d.site_xmat[sid].reshape(3, 3), atol=1e-12)
     assert np.allclose(p[0], d.site_xpos[sid], atol=1e-12)
@@ -195,8 +195,8 @@ def test_extra_coupling_and_joint_order_and_base_pose():
     c = PinocchioHand(URDF, ["l3", "m2"], base_pose=(Rb, pb))
     h = PinocchioHand(URDF, ["l3", "m2"])
     q = _rand_q(h, 3, 9)
-    R0, p0, J0 = h.tip_poses_and_jacobians(q)
-    R1, p1, J1 = c.tip_poses_and_jacobians(q)
+    R0, p0, J0 = h.kinematics(q)
+    R1, p1, J1 = c.kinematics(q)
     assert np.allclose(R1, Rb @ R0) and np.allclose(p1, p0 @ Rb.T + pb)
     assert np.allclose(J1[..., :3, :], Rb @ J0[..., :3, :]) and np.allclose(J1[..., 3:, :], Rb @ J0[..., 3:, :])
 
@@ -235,7 +235,7 @@ def test_builtin_dlr_hand_ii_all_backends_agree():
     J0 = h.tip_jacobians(q)
     for a in hands:
         assert a.joint_names == h.joint_names
-        R, p, J = a.tip_poses_and_jacobians(q)
+        R, p, J = a.kinematics(q)
         assert np.abs(R - R0).max() < TOL and np.abs(p - p0).max() < TOL and np.abs(J - J0).max() < TOL
         assert np.abs(a.tip_twists(q, qd) - h.tip_twists(q, qd)).max() < TOL
         for s, s0 in zip(a.surfaces, h.surfaces):

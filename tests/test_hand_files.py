@@ -65,8 +65,8 @@ def test_hand_files_load_with_both_backends_from_anywhere(key, elsewhere):
     for (Ra, pa), (Rb, pb) in zip(a.tip_offsets, b.tip_offsets):
         assert np.allclose(Ra, Rb, atol=1e-12) and np.allclose(pa, pb, atol=1e-12)
     t, q, qd = _smooth_q(a)
-    Ra, pa, Ja = a.tip_poses_and_jacobians(q)
-    Rb, pb, Jb = b.tip_poses_and_jacobians(q)
+    Ra, pa, Ja = a.kinematics(q)
+    Rb, pb, Jb = b.kinematics(q)
     assert np.abs(Ra - Rb).max() < 1e-9 and np.abs(pa - pb).max() < 1e-9 and np.abs(Ja - Jb).max() < 1e-9
     # the fingertip log's twists are the time derivatives of its poses (central differences, O(dt²))
     fa, fb = a.fingertip_log(JointLog(t, a.joint_names, q, qd)), b.fingertip_log(JointLog(t, b.joint_names, q, qd))
@@ -99,7 +99,7 @@ def test_hand_files_are_the_builtin_hand(key, backend, elsewhere):
     R0, p0 = h0.tip_poses(q)
     J0 = h0.tip_jacobians(q)
     Rb, pb = DLR_MJCF_BASE if "mjcf" in key else (np.eye(3), np.zeros(3))
-    R, p, J = h.tip_poses_and_jacobians(q)
+    R, p, J = h.kinematics(q)
     assert np.abs(R - Rb @ R0).max() < 1e-8
     assert np.abs(p - (p0 @ Rb.T + pb)).max() < 1e-8
     assert np.abs(J[..., :3, :] - Rb @ J0[..., :3, :]).max() < 1e-8 and np.abs(J[..., 3:, :] - Rb @ J0[..., 3:, :]).max() < 1e-8
@@ -114,7 +114,7 @@ def test_include_gives_the_same_hand_as_the_included_file(elsewhere):
     for cls in (PinocchioHand, MujocoHand):
         via = cls(HANDS / "capsule_hand/scene.xml", tips)
         direct = cls(HANDS / "capsule_hand/right_hand.xml", tips)
-        for x, y in zip(via.tip_poses_and_jacobians(q), direct.tip_poses_and_jacobians(q)):
+        for x, y in zip(via.kinematics(q), direct.kinematics(q)):
             assert np.abs(x - y).max() < 1e-12
 
 

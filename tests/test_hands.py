@@ -43,3 +43,41 @@ def test_fingertip_log_bad_input():
         hand.fingertip_log(JointLog(np.arange(3.0), tuple(f"j{i}" for i in range(hand.nq)), q, q))
     with pytest.raises(InputError, match="joint_cov"):
         hand.fingertip_log(JointLog(np.arange(3.0), hand.joint_names, q, q), joint_cov=np.ones(2))
+
+
+def test_kinematics_is_poses_and_jacobians_for_every_backend():
+    """Hand.kinematics (one pass where the backend can) equals tip_poses and tip_jacobians, and the default
+    implementation of the base class gives a backend without one the same method."""
+    from kincontact.hands.base import Hand
+
+    chain = dlr_hand_ii()
+    hands = [chain]
+    try:
+        from kincontact.hands.adapters.mujoco_hand import MujocoHand
+        from kincontact.hands.adapters.pinocchio_hand import PinocchioHand
+        from kincontact.hands.models import load_hand
+
+        hands += [load_hand("allegro_right", backend="pinocchio"), load_hand("allegro_right", backend="mujoco")]
+        assert isinstance(hands[1], PinocchioHand) and isinstance(hands[2], MujocoHand)
+    except ImportError:
+        pass
+
+    class PosesOnly(Hand):  # a backend with only the two abstract methods
+        joint_names, finger_names, surfaces = chain.joint_names, chain.finger_names, chain.surfaces
+
+        def tip_poses(self, q):
+            return chain.tip_poses(q)
+
+        def tip_jacobians(self, q):
+            return chain.tip_jacobians(q)
+
+    hands.append(PosesOnly())
+    rng = np.random.default_rng(3)
+    for hand in hands:
+        q = rng.uniform(-0.3, 0.3, size=(4, hand.nq)) + 0.4
+        R, p, J = hand.kinematics(q)
+        R2, p2 = hand.tip_poses(q)
+        np.testing.assert_allclose(R, R2, atol=1e-14)
+        np.testing.assert_allclose(p, p2, atol=1e-14)
+        np.testing.assert_allclose(J, hand.tip_jacobians(q), atol=1e-14)
+        assert J.shape == (4, hand.n, 6, hand.nq)

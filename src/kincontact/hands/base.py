@@ -3,7 +3,8 @@
 A :class:`Hand` maps joint angles ``q (..., nq)`` (and velocities ``qd``) to the poses and
 ``LOCAL_WORLD_ALIGNED`` twists of its fingertip frames (``docs/conventions.md``). Backends (the built-in
 serial-chain description, Pinocchio, MuJoCo) implement :meth:`Hand.tip_poses` and
-:meth:`Hand.tip_jacobians`; the rest is shared here.
+:meth:`Hand.tip_jacobians`, and those that compute both in one pass override :meth:`Hand.kinematics`;
+the rest is shared here.
 """
 
 from __future__ import annotations
@@ -44,6 +45,13 @@ class Hand(ABC):
     @abstractmethod
     def tip_jacobians(self, q: np.ndarray) -> np.ndarray:
         """Fingertip Jacobians ``(..., n, 6, nq)``: ``LOCAL_WORLD_ALIGNED`` tip twist (v, ω) = J @ qd."""
+
+    def kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Tip poses and Jacobians together: ``R_world_tip (..., n, 3, 3)``, ``p_world_tip (..., n, 3)`` (m) and
+        the ``LOCAL_WORLD_ALIGNED`` Jacobians ``(..., n, 6, nq)``. Backends that compute them in one pass
+        override this; the default calls :meth:`tip_poses` and :meth:`tip_jacobians`."""
+        R, p = self.tip_poses(q)
+        return R, p, self.tip_jacobians(q)
 
     @property
     def n(self) -> int:
@@ -106,8 +114,7 @@ class Hand(ABC):
         q = log.q[:, idx]
         self._check_limits(q)
         qd = log.qd[:, idx]
-        R, p = self.tip_poses(q)
-        J = self.tip_jacobians(q)
+        R, p, J = self.kinematics(q)
         V = np.einsum("mfij,mj->mfi", J, qd)
         cov = None
 

@@ -726,8 +726,8 @@ class EvaluatingHand:
     def tip_jacobians(self, q):
         return self._eval(q, True)[2]
 
-    def tip_poses_and_jacobians(self, q):
-        """``(R, p, J)`` in one pass over the samples."""
+    def kinematics(self, q):
+        """``(R, p, J)`` in one pass over the samples (:meth:`kincontact.hands.base.Hand.kinematics`)."""
         return self._eval(q, True)
 
     def fingertip_log(self, log, joint_cov=None, q_cov=None):
