@@ -162,6 +162,26 @@ def check_time(t, name: str = "t") -> np.ndarray:
     return t
 
 
+def finger_indices(fingers, names: tuple[str, ...]) -> list[int]:
+    """Indices into ``names`` of fingers given by name or (possibly negative) index; InputError for unknown ones."""
+    if isinstance(fingers, (str, bytes)) or not hasattr(fingers, "__iter__"):
+        raise InputError(f"fingers: expected a sequence of finger names or indices, got {fingers!r}")
+    out = []
+    for f in fingers:
+        if isinstance(f, str):
+            if f not in names:
+                raise InputError(f"unknown finger {f!r} (known: {', '.join(names)})")
+            out.append(names.index(f))
+        else:
+            if isinstance(f, bool) or not isinstance(f, (int, np.integer)):
+                raise InputError(f"finger {f!r}: expected a finger name or an integer index")
+            i = int(f)
+            if not -len(names) <= i < len(names):
+                raise InputError(f"finger index {i} out of range for {len(names)} fingers")
+            out.append(i % len(names))
+    return out
+
+
 def check_rotations(R: np.ndarray, name: str, tol: float = ROT_TOL) -> None:
     """Raise if any (..., 3, 3) matrix is not a proper rotation to ``tol``."""
     err = np.abs(np.einsum("...ji,...jk->...ik", R, R) - np.eye(3)).max(axis=(-2, -1))

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import as_array, check_rotations
+from ._validate import as_array, check_rotations, finger_indices
 from .errors import InputError
 
 __all__ = ["FingertipLog", "JointLog"]
@@ -17,26 +17,6 @@ __all__ = ["FingertipLog", "JointLog"]
 #: smallest allowed largest variance of a twist covariance matrix (in the log's units squared): below it
 #: the inverse overflows in floating point
 MIN_COVARIANCE = 1e-60
-
-
-def _indices(fingers, names: tuple[str, ...]) -> list[int]:
-    """Indices of fingers given by name or index; InputError for unknown ones."""
-    if isinstance(fingers, (str, bytes)) or not hasattr(fingers, "__iter__"):
-        raise InputError(f"fingers: expected a sequence of finger names or indices, got {fingers!r}")
-    out = []
-    for f in fingers:
-        if isinstance(f, str):
-            if f not in names:
-                raise InputError(f"unknown finger {f!r} (known: {', '.join(names)})")
-            out.append(names.index(f))
-        else:
-            if isinstance(f, bool) or not isinstance(f, (int, np.integer)):
-                raise InputError(f"finger {f!r}: expected a finger name or an integer index")
-            i = int(f)
-            if not -len(names) <= i < len(names):
-                raise InputError(f"finger index {i} out of range for {len(names)} fingers")
-            out.append(i % len(names))
-    return out
 
 
 def _names(names, n: int, what: str, default_prefix: str) -> tuple[str, ...]:
@@ -130,7 +110,7 @@ class FingertipLog:
 
     def select(self, fingers) -> "FingertipLog":
         """The log restricted to some fingers (indices or names), in the given order."""
-        idx = _indices(fingers, self.finger_names)
+        idx = finger_indices(fingers, self.finger_names)
         return FingertipLog(
             self.t,
             self.tip_pos[:, idx],

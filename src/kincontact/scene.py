@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import positive
+from ._validate import finger_indices, positive
 from .contact import ContactType
 from .errors import InputError
 from .surfaces import Surface
@@ -81,9 +81,7 @@ class Scene:
 
     def select(self, fingers) -> "Scene":
         """The scene restricted to some fingers (indices or names), in the given order."""
-        from .logs import _indices
-
-        idx = _indices(fingers, self.finger_names)
+        idx = finger_indices(fingers, self.finger_names)
         return Scene(
             tuple(self.finger_names[i] for i in idx),
             tuple(self.surfaces[i] for i in idx),

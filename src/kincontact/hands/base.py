@@ -63,7 +63,8 @@ class Hand(ABC):
         """Number of joints."""
         return len(self.joint_names)
 
-    def _check_q(self, q, name="q") -> np.ndarray:
+    def check_q(self, q, name: str = "q") -> np.ndarray:
+        """``q`` as a float array whose last axis has one entry per joint (``nq``); InputError otherwise."""
         q = as_array(q, name)
         if q.shape[-1:] != (self.nq,):
             raise InputError(f"{name}: expected last axis of length {self.nq} (joints {list(self.joint_names)}), got shape {q.shape}")
@@ -89,8 +90,8 @@ class Hand(ABC):
 
     def tip_twists(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Fingertip twists ``(..., n, 6)``, ``LOCAL_WORLD_ALIGNED``, (v, ω), for ``q, qd (..., nq)``."""
-        q = self._check_q(q)
-        qd = self._check_q(qd, "qd")
+        q = self.check_q(q)
+        qd = self.check_q(qd, "qd")
         return np.einsum("...fij,...j->...fi", self.tip_jacobians(q), qd)
 
     def fingertip_log(

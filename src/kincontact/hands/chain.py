@@ -231,7 +231,7 @@ class ChainHand(Hand):
     # ---- joints ------------------------------------------------------------------------------
     def full_q(self, q: np.ndarray) -> np.ndarray:
         """All joint angles ``(…, n_all)`` (coupled joints included) from the independent ``q (…, nq)``."""
-        q = self._check_q(q)
+        q = self.check_q(q)
         return q @ self.coupling_matrix.T + self.coupling_offset
 
     def finger_joints(self, finger: int | str) -> list[int]:
@@ -256,7 +256,7 @@ class ChainHand(Hand):
     # ---- kinematics ----------------------------------------------------------------------------
     def kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Tip poses and Jacobians in one pass: ``R (…, n, 3, 3)``, ``p (…, n, 3)``, ``J (…, n, 6, nq)``."""
-        q = self._check_q(q)
+        q = self.check_q(q)
         qa = q @ self.coupling_matrix.T + self.coupling_offset
         lead = q.shape[:-1]
         n, nfull = self.n, len(self.all_joint_names)
@@ -310,7 +310,7 @@ class ChainHand(Hand):
         steps when the problem is under-determined). Raises :class:`~kincontact.errors.InputError` for bad
         shapes and :class:`~kincontact.errors.ModelError` if the targets are not reached to ``tol`` (m).
         """
-        q = self._check_q(q0, "q0").astype(float).copy()
+        q = self.check_q(q0, "q0").astype(float).copy()
         if q.ndim != 1:
             raise InputError(f"q0: expected shape ({self.nq},), got {q.shape}")
         tg = as_array(targets, "targets", (self.n, 3), finite=False)

@@ -416,7 +416,7 @@ def solve_grasp(
     :class:`SimulationError` if the equations are not met to ``tol`` or the joints leave their limits.
     """
     check_object(obj)
-    q = hand._check_q(q_guess, "q_guess")
+    q = hand.check_q(q_guess, "q_guess")
     if q.shape != (hand.nq,):
         raise InputError(f"q_guess: expected shape ({hand.nq},), got {q.shape}")
     Ro, po = _check_pose(object_pose_guess, "object_pose_guess")
@@ -587,7 +587,7 @@ def simulate_grasp(
         raise InputError(f"hand: expected a kincontact Hand, got {type(hand).__name__}")
     check_object(obj)
     ctype = ContactType.parse(contact, "simulate_grasp contact")
-    q = hand._check_q(q0, "q0")
+    q = hand.check_q(q0, "q0")
     if q.shape != (hand.nq,):
         raise InputError(f"q0: expected shape ({hand.nq},), got {q.shape}")
     Ro, po = _check_pose(object_pose0, "object_pose0")

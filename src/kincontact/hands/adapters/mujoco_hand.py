@@ -257,12 +257,12 @@ class MujocoHand(EvaluatingHand, Hand):
     def qpos(self, q) -> np.ndarray:
         """MuJoCo's ``qpos (model.nq,)`` for the hand's joint angles ``q (nq,)`` (free joints at qpos0)."""
         qp = self._qpos0.copy()
-        qp[self._qadr] = self.joint_map.full(self._check_q(q))
+        qp[self._qadr] = self.joint_map.full(self.check_q(q))
         return qp
 
     def _eval(self, q, jac: bool):
         mj = self._mj
-        q = self._check_q(q)
+        q = self.check_q(q)
         lead = q.shape[:-1]
         qf = self.joint_map.full(q.reshape(-1, self.nq))
         n, m, d = self.n, self.model, self.data

@@ -320,11 +320,11 @@ class PinocchioHand(EvaluatingHand, Hand):
 
     def configuration(self, q) -> np.ndarray:
         """Pinocchio's configuration vector ``(model.nq,)`` for the hand's joint angles ``q (nq,)``."""
-        return self._pin_q(self.joint_map.full(self._check_q(q)))
+        return self._pin_q(self.joint_map.full(self.check_q(q)))
 
     def _eval(self, q, jac: bool):
         pin = self._pin
-        q = self._check_q(q)
+        q = self.check_q(q)
         lead = q.shape[:-1]
         qf = self.joint_map.full(q.reshape(-1, self.nq))
         n = self.n
