@@ -363,7 +363,27 @@ def build_parser() -> argparse.ArgumentParser:
             help="go on although values look like a slip of units (degrees, milliseconds, millimetres; docs/formats.md)",
         )
 
-    backend_help = "kinematics of --hand / --model: auto (default: MJCF with MuJoCo, URDF with Pinocchio), pinocchio or mujoco"
+    def hand_opts(sp, scene: bool = False, came_from: str = ""):
+        """The hand options read by :func:`_load_hand`: one of --hand / --model (or --scene, for commands that
+        also take fingertip-level logs), with --tips and --backend."""
+        g = sp.add_mutually_exclusive_group()
+        if scene:
+            g.add_argument("--scene", metavar="SCENE.toml", help="scene file (fingertip-level logs)")
+        g.add_argument(
+            "--hand", metavar="NAME", nargs="?", action=_HandAction, help=f"a known hand{came_from} (--hand list: the known hands)"
+        )
+        g.add_argument("--model", metavar="FILE", help=f"a hand model file (URDF/MJCF){came_from}, with --tips")
+        sp.add_argument(
+            "--tips",
+            metavar="TIPS.toml",
+            help="fingertip frames and surfaces for --model (alone if it names the model; --model wins over its 'model')",
+        )
+        sp.add_argument(
+            "--backend",
+            choices=BACKEND_CHOICES,
+            help="kinematics of --hand / --model: auto (default: MJCF with MuJoCo, URDF with Pinocchio), pinocchio or mujoco",
+        )
+
     u0_help = "initial contacts: longitude,colatitude per finger in degrees, e.g. '0,60,180,60'"
 
     s = sub.add_parser("identify", help="identify contact points from a fingertip log (batch)")
@@ -386,16 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("observe", help="track contact points over a log (moving-horizon estimator or observer)")
     s.add_argument("log", metavar="LOG", help="fingertip .npz, or joint log (.npz with q, .csv, ROS 2 bag directory, .mcap)")
-    g = s.add_mutually_exclusive_group()
-    g.add_argument("--scene", metavar="SCENE.toml", help="scene file (fingertip-level logs)")
-    g.add_argument("--hand", metavar="NAME", nargs="?", action=_HandAction, help="a known hand (--hand list: the known hands)")
-    g.add_argument("--model", metavar="FILE", help="a hand model file (URDF/MJCF), with --tips")
-    s.add_argument(
-        "--tips",
-        metavar="TIPS.toml",
-        help="fingertip frames and surfaces for --model (alone if it names the model; --model wins over its 'model')",
-    )
-    s.add_argument("--backend", choices=BACKEND_CHOICES, help=backend_help)
+    hand_opts(s, scene=True)
     out_opts(s)
     s.add_argument("--fingers", metavar="a,b,c", help="use only these fingers")
     s.add_argument("--u0", metavar="DEG,...", help=u0_help)
@@ -414,17 +425,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("view", help="write a 3-D view of a result (one HTML file, opens offline in a browser)")
     s.add_argument("result", metavar="RESULT.npz", help="result of kincontact observe")
-    g = s.add_mutually_exclusive_group()
-    g.add_argument(
-        "--hand", metavar="NAME", nargs="?", action=_HandAction, help="the known hand the result came from (--hand list: the known hands)"
-    )
-    g.add_argument("--model", metavar="FILE", help="the hand model file (URDF/MJCF) the result came from, with --tips")
-    s.add_argument(
-        "--tips",
-        metavar="TIPS.toml",
-        help="fingertip frames and surfaces for --model (alone if it names the model; --model wins over its 'model')",
-    )
-    s.add_argument("--backend", choices=BACKEND_CHOICES, help=backend_help)
+    hand_opts(s, came_from=" the result came from")
     s.add_argument(
         "--log",
         metavar="LOG",
