@@ -59,24 +59,11 @@ def pivot_log(m=60, dt=2e-3, seed=0, names=("thumb", "index", "middle")):
     return {"t": t, "finger_names": np.array(names), **out}, u_true
 
 
-SCENE_TOML = """contact = "rolling_twist"
-[[finger]]
-name = "middle"
-surface = { type = "sphere", radius = 0.012 }
-[[finger]]
-name = "thumb"
-surface = { type = "sphere", radius = 0.012 }
-[[finger]]
-name = "index"
-surface = { type = "sphere", radius = 0.012 }
-"""
-
-
 @pytest.fixture
-def files(tmp_path):
+def files(tmp_path, sphere_scene):
     arrays, u_true = pivot_log()
     np.savez(tmp_path / "log.npz", **arrays)
-    (tmp_path / "scene.toml").write_text(SCENE_TOML)
+    (tmp_path / "scene.toml").write_text(sphere_scene(("middle", "thumb", "index")))
     return types.SimpleNamespace(
         dir=tmp_path, log=str(tmp_path / "log.npz"), scene=str(tmp_path / "scene.toml"), u_true=u_true, arrays=arrays
     )
@@ -144,7 +131,7 @@ def test_missing_log(capsys, files, command):
 
 def test_bad_inputs_one_line(capsys, files):
     bad = files.dir / "bad.toml"
-    bad.write_text(SCENE_TOML.replace("0.012 }\n[[finger]]\nname = \"thumb\"", "-1 }\n[[finger]]\nname = \"thumb\""))
+    bad.write_text(Path(files.scene).read_text().replace("0.012 }\n[[finger]]\nname = \"thumb\"", "-1 }\n[[finger]]\nname = \"thumb\""))
     code, _, err = run(capsys, "identify", files.log, "--scene", bad, "--out", files.dir / "r.npz")
     assert_one_error(code, err, "bad.toml", "finger 'middle'", "radius")
     arrays = dict(files.arrays)

@@ -24,7 +24,6 @@ from kincontact.errors import InputError, KinContactError
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 NAMES = ("thumb", "index", "middle")
-SCENE = "".join(f'[[finger]]\nname = "{n}"\nsurface = {{ type = "sphere", radius = 0.012 }}\n' for n in NAMES)
 
 
 @pytest.fixture(scope="module")
@@ -42,10 +41,10 @@ def base():
 
 
 @pytest.fixture
-def files(tmp_path, base):
+def files(tmp_path, base, sphere_scene):
     arrays, _ = base
     np.savez(tmp_path / "log.npz", **arrays)
-    (tmp_path / "scene.toml").write_text(SCENE)
+    (tmp_path / "scene.toml").write_text(sphere_scene(NAMES, contact=None))
     return tmp_path
 
 
@@ -202,7 +201,8 @@ def test_oversized_files_are_refused(capsys, files, base, monkeypatch):
     np.savez_compressed(files / "log.npz", **base[0], true_pad=np.zeros(100_000))
     assert (files / "log.npz").stat().st_size < io.npz.MAX_LOG_BYTES
     assert "uncompressed" in error_line(capsys, *identify_args(files))
-    (files / "scene.toml").write_text("# " + "x" * io.MAX_TOML_BYTES + "\n" + SCENE)
+    scene = (files / "scene.toml").read_text()
+    (files / "scene.toml").write_text("# " + "x" * io.MAX_TOML_BYTES + "\n" + scene)
     np.savez(files / "log.npz", **base[0])
     assert "exceeds the limit" in error_line(capsys, *identify_args(files))
 
@@ -237,7 +237,8 @@ def test_time_in_milliseconds(capsys, files, base):
 
 
 def test_tip_radius_in_millimetres(capsys, files):
-    (files / "scene.toml").write_text(SCENE.replace("0.012", "12", 1))
+    scene = files / "scene.toml"
+    scene.write_text(scene.read_text().replace("0.012", "12", 1))
     assert "looks like millimetres" in error_line(capsys, *identify_args(files))
 
 
@@ -445,23 +446,25 @@ def test_fuzz_fingertip_arrays(capsys, files, base, key):
 
 
 @pytest.mark.parametrize(
-    "text",
+    "edit",
     [
-        "",
-        "[[[[ = =",
-        SCENE.replace("sphere", "cube", 1),
-        SCENE.replace("0.012", '"a"', 1),
-        SCENE.replace("0.012", "-1", 1),
-        SCENE.replace("0.012", "nan", 1),
-        SCENE.replace("0.012", "1e308", 1),
-        SCENE.replace('"index"', '"thumb"'),
-        SCENE + "colour = 1\n",
-        'finger = 5\n',
-        "length_scale = true\n" + SCENE,
+        lambda s: "",
+        lambda s: "[[[[ = =",
+        lambda s: s.replace("sphere", "cube", 1),
+        lambda s: s.replace("0.012", '"a"', 1),
+        lambda s: s.replace("0.012", "-1", 1),
+        lambda s: s.replace("0.012", "nan", 1),
+        lambda s: s.replace("0.012", "1e308", 1),
+        lambda s: s.replace('"index"', '"thumb"'),
+        lambda s: s + "colour = 1\n",
+        lambda s: "finger = 5\n",
+        lambda s: "length_scale = true\n" + s,
     ],
 )
-def test_fuzz_scene_files(capsys, files, text):
-    (files / "scene.toml").write_text(text)
+def test_fuzz_scene_files(capsys, files, edit):
+    """Each edit of a valid scene file (the files fixture's) is refused with one error line."""
+    scene = files / "scene.toml"
+    scene.write_text(edit(scene.read_text()))
     assert error_line(capsys, *identify_args(files))
 
 
