@@ -316,3 +316,79 @@ def test_view_in_headless_chromium(dlr_case, tmp_path):
     assert console == "", f"console messages: {console}"
     img2 = mpimg.imread(tmp_path / "view2.png")
     assert colour_pixels(img2, STATE_COLORS[2]) > 50 and colour_pixels(img2, STATE_COLORS[1]) > 100
+
+
+# ------------------------------------------------------------------------------------------------
+# link geometry of a model (MuJoCo backend): Menagerie-style test hand with boxes, a mesh and capsule tips
+# ------------------------------------------------------------------------------------------------
+CAPSULE_HAND = Path(__file__).parent / "data" / "hands" / "capsule_hand" / "tips.toml"
+
+
+@pytest.fixture(scope="module")
+def capsule_case():
+    pytest.importorskip("mujoco")
+    from kincontact.hands.models import load_hand
+
+    hand = load_hand(tips=CAPSULE_HAND, backend="mujoco")
+    t = 0.05 * np.arange(40)
+    lo, hi = hand.model.jnt_range[[hand.model.joint(j).id for j in hand.joint_names]].T  # the model's joint limits
+    q = 0.5 * (lo + hi) + 0.2 * (hi - lo) * np.sin(0.7 * t[:, None] + np.arange(hand.nq))
+    return hand, t, q
+
+
+def test_link_geometry_holds_the_tip_capsules_and_the_boxes(capsule_case):
+    """Every capsule fingertip (read by the adapter as the tip surface, its frame moved to the capsule's
+    centre) is one of the link capsules (read from MuJoCo's posed geoms), at every sample; every box geom
+    is a link box with its size; the mesh is a box too; the floor plane (on the world body) is not a link."""
+    import mujoco
+
+    hand, t, q = capsule_case
+    g = hand.link_geometry(q)
+    a, b, r, box = g["a"], g["b"], g["r"], g["box"]
+    m, T = hand.model, mujoco.mjtGeom
+    on_hand = [k for k in range(m.ngeom) if m.geom_bodyid[k] != 0]
+    kinds = [int(m.geom_type[k]) for k in on_hand]
+    assert int(T.mjGEOM_PLANE) in [int(x) for x in m.geom_type] and int(T.mjGEOM_PLANE) not in kinds
+    n_caps = kinds.count(int(T.mjGEOM_CAPSULE))
+    n_box = kinds.count(int(T.mjGEOM_BOX)) + kinds.count(int(T.mjGEOM_MESH))
+    assert n_caps == hand.n and kinds.count(int(T.mjGEOM_MESH)) == 1
+    assert a.shape == b.shape == (len(t), n_caps, 3) and r.shape == (n_caps,) and box.shape == (len(t), n_box, 8, 3)
+    R, p = hand.tip_poses(q)
+    for i, s in enumerate(hand.surfaces):
+        assert type(s).__name__ == "Capsule"
+        mid, half = 0.5 * (a + b), 0.5 * np.linalg.norm(b - a, axis=-1)
+        match = (np.abs(r - s.radius) < 1e-12) & np.all(np.linalg.norm(mid - p[:, i, None], axis=-1) < 1e-9, axis=0)
+        assert match.sum() == 1, (hand.finger_names[i], match.sum())
+        np.testing.assert_allclose(half[:, match][:, 0], s.half_length, atol=1e-12)
+    # the boxes: their edges have the lengths of the geoms' sizes, in the geoms' order
+    sizes = [np.sort(2 * m.geom_size[k]) for k in on_hand if int(m.geom_type[k]) == int(T.mjGEOM_BOX)]
+    edges = [np.sort([np.linalg.norm(bx[1] - bx[0]), np.linalg.norm(bx[2] - bx[0]), np.linalg.norm(bx[4] - bx[0])]) for bx in box[7]]
+    boxes = [e for e, k in zip(edges, [k for k in on_hand if int(m.geom_type[k]) != int(T.mjGEOM_CAPSULE)])
+             if int(m.geom_type[k]) == int(T.mjGEOM_BOX)]
+    np.testing.assert_allclose(boxes, sizes, atol=1e-12)
+
+
+def test_view_data_carries_the_links_with_a_joint_log(capsule_case):
+    hand, t, q = capsule_case
+    res = synthetic_result(hand, t, q)
+    with_log = view_data(res, hand, JointLog(t, hand.joint_names, q))
+    G = len(with_log["links"]["r"])
+    assert np.shape(with_log["links"]["ab"]) == (len(t), G, 2, 3) and G == hand.n
+    assert np.shape(with_log["links"]["box"])[:1] == (len(t),) and np.shape(with_log["links"]["box"])[2:] == (8, 3)
+    assert view_data(res, hand, None)["links"] is None  # no log: no hand pose, no links
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install chromium) - the browser test needs it")
+def test_links_in_headless_chromium(capsule_case, tmp_path):
+    import matplotlib.image as mpimg
+
+    hand, t, q = capsule_case
+    data = view_data(synthetic_result(hand, t, q), hand, JointLog(t, hand.joint_names, q))
+    drawn = {}
+    for key, d in (("links", data), ("none", {**data, "links": None})):
+        html = write_view(tmp_path / f"{key}.html", d)
+        console = screenshot(html, tmp_path / f"{key}.png", frame=0)
+        assert console == "", f"console messages: {console}"
+        img = mpimg.imread(tmp_path / f"{key}.png")
+        drawn[key] = np.mean(np.any(np.abs(img[..., :3] - BACKGROUND) > 0.05, axis=-1))
+    assert drawn["links"] > drawn["none"] + 0.01, drawn  # the links cover pixels the tips and contacts do not

@@ -2,6 +2,7 @@
 
 The page (:func:`write_view`) draws, for every sample on a time slider: the fingertip surfaces posed in
 the world, the fingers as lines between their joint axes and the palm between the finger bases, the
+model's link geometry where the backend gives it (:func:`links_from_log`: capsules and boxes), the
 contact points with their 95 % uncertainty ellipses (from ``point_cov_tip``) and their paths, the
 contact normals, the contact polygon and the object twist (arrows at the polygon's centroid), each
 finger coloured by its state (:func:`kincontact.app.resultplots.finger_states`: grey not in contact, green
@@ -44,6 +45,7 @@ __all__ = [
     "tip_poses_from_contacts",
     "tip_poses_from_log",
     "finger_chains",
+    "links_from_log",
     "ellipse_axes",
 ]
 
@@ -164,6 +166,26 @@ def finger_chains(hand: Hand, q: np.ndarray) -> list[np.ndarray]:
     return chains
 
 
+def _angles_at(hand: Hand, log: JointLog, t: np.ndarray) -> np.ndarray:
+    """The hand's joint angles ``(m, nq)`` at times ``t (m,)`` s, interpolated linearly in the joint log."""
+    idx = [log.joint_names.index(j) for j in hand.joint_names]
+    qs = log.q[:, idx]
+    return np.stack([np.interp(t, np.asarray(log.t, dtype=float), qs[:, j]) for j in range(qs.shape[1])], axis=-1)
+
+
+def links_from_log(hand: Hand, log: JointLog | FingertipLog | None, t: np.ndarray) -> dict | None:
+    """The hand's link geometry at times ``t (m,)`` s, if the hand's model gives it (backends with a
+    ``link_geometry(q)`` method: MuJoCo, :meth:`kincontact.hands.adapters.mujoco_hand.MujocoHand.link_geometry`)
+    and ``log`` is the joint log; else None."""
+    from ..logs import JointLog
+
+    geometry = getattr(hand, "link_geometry", None)
+    if geometry is None or not isinstance(log, JointLog):
+        return None
+    g = geometry(_angles_at(hand, log, np.asarray(t, dtype=float)))
+    return g if len(g["r"]) or g["box"].shape[1] else None
+
+
 def tip_poses_from_log(
     hand: Hand, log: JointLog | FingertipLog, t: np.ndarray, fingers: Sequence[str]
 ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray] | None]:
@@ -201,9 +223,7 @@ def tip_poses_from_log(
     missing = [f for f in fingers if f not in hand.finger_names]
     if missing:
         raise InputError(f"finger(s) {missing} of the result are not fingers of the hand ({', '.join(hand.finger_names)})")
-    idx = [log.joint_names.index(j) for j in hand.joint_names]
-    qs = log.q[:, idx]
-    q = np.stack([np.interp(t, tl, qs[:, j]) for j in range(qs.shape[1])], axis=-1)
+    q = _angles_at(hand, log, t)
     R, p = hand.tip_poses(q)
     fi = [hand.finger_names.index(f) for f in fingers]
     chains = finger_chains(hand, q)
@@ -258,10 +278,11 @@ def view_data(result: dict, hand: Hand, log: JointLog | FingertipLog | None = No
     t = np.asarray(sub["t"], dtype=float)
     if log is not None:
         R, p, chains = tip_poses_from_log(hand, log, t, names)
+        links = links_from_log(hand, log, t)
         placed = "from the log"
     else:
         R, p = tip_poses_from_contacts(surfaces, sub)
-        chains = None
+        chains = links = None
         placed = "from the contacts (no --log: spin about the normal unknown, no finger chains)"
     cw, nw = sub["contact_point_world"], sub["normal_world"]
     nw = nw / np.linalg.norm(nw, axis=-1, keepdims=True)
@@ -309,6 +330,7 @@ def view_data(result: dict, hand: Hand, log: JointLog | FingertipLog | None = No
         "std_mm": _r(std_mm, 3),
         "u_deg": None if u_deg is None else _r(u_deg, 2),
         "chains": None if chains is None else [[_r(ch[k]) for ch in chains] for k in range(len(t))],
+        "links": None if links is None else {"r": _r(links["r"]), "ab": _r(np.stack([links["a"], links["b"]], axis=2)), "box": _r(links["box"])},
         "centroid": _r(centroid),
         "twist": twist,
     }
@@ -343,6 +365,7 @@ let frame = 0, playing = false, yaw = -2.2, pitch = 0.45, zoom = 1.0, pan = [0, 
 let lo = [1e9, 1e9, 1e9], hi = [-1e9, -1e9, -1e9];
 function grow(q) { for (let k = 0; k < 3; k++) { lo[k] = Math.min(lo[k], q[k]); hi[k] = Math.max(hi[k], q[k]); } }
 for (let i = 0; i < N; i++) for (let f = 0; f < F; f++) { grow(D.p[i][f]); grow(D.c[i][f]); if (D.chains) for (const q of D.chains[i][f]) grow(q); }
+if (D.links) for (let i = 0; i < N; i++) { for (const ab of D.links.ab[i]) { grow(ab[0]); grow(ab[1]); } for (const bx of D.links.box[i]) for (const q of bx) grow(q); }
 const centre = [0, 1, 2].map(k => 0.5 * (lo[k] + hi[k]));
 const size = Math.max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], 1e-3);
 function add(a, b) { return [a[0] + b[0], a[1] + b[1], a[2] + b[2]]; }
@@ -393,6 +416,19 @@ function draw() {
       const lit = 0.45 + 0.55 * Math.abs(nrm[0] * light[0] + nrm[1] * light[1] + nrm[2] * light[2]);
       const z = 0.25 * (P[q[0]][2] + P[q[1]][2] + P[q[2]][2] + P[q[3]][2]);
       prims.push([z, "poly", [q.map(k => P[k]), shade("#c8b49a", lit), facing > 0 ? 0.55 : 0.25, rgba(col, 0.35)]]);
+    }
+  }
+  // link geometry of the model: capsules (a segment as wide as the capsule at its depth) and boxes (faces)
+  if (D.links) {
+    for (let g = 0; g < D.links.r.length; g++) {
+      const a = proj(D.links.ab[i][g][0]), b = proj(D.links.ab[i][g][1]), z = 0.5 * (a[2] + b[2]);
+      const w = 2 * D.links.r[g] * cam.f * cam.dist / Math.max(z, 1e-3 * size);
+      prims.push([z + D.links.r[g], "seg", [a, b, "rgba(140,140,150,0.35)", Math.max(1, w)]]);
+    }
+    const faces = [[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]];
+    for (const bx of D.links.box[i]) {
+      const P = bx.map(proj);
+      for (const fc of faces) prims.push([0.25 * fc.reduce((s, k) => s + P[k][2], 0), "poly", [fc.map(k => P[k]), "#9a9aa5", 0.18, "rgba(120,120,130,0.5)"]]);
     }
   }
   // finger chains and palm

@@ -260,6 +260,55 @@ class MujocoHand(EvaluatingHand, Hand):
         qp[self._qadr] = self.joint_map.full(self.check_q(q))
         return qp
 
+    def link_geometry(self, q) -> dict[str, np.ndarray]:
+        """The model's link geometry, for drawing (``kincontact view``), for joint angles ``q (..., nq)``:
+        every geom on a body of the hand (geoms of the world body, planes and height fields left out), world
+        coordinates (m). Spheres, capsules, cylinders and ellipsoids as capsules: end points ``"a", "b" (...,
+        G, 3)`` and radii ``"r" (G,)`` (a sphere has ``a = b``; an ellipsoid is the capsule along its longest
+        axis with the larger other semi-axis as radius); boxes and meshes as boxes: ``"box" (..., K, 8, 3)``,
+        the corners of the box or of the mesh's bounding box (MuJoCo's ``geom_aabb``), corner ``k`` at the
+        signs of the bits of ``k`` along the geom's x, y, z."""
+        mj = self._mj
+        q = self.check_q(q)
+        lead = q.shape[:-1]
+        qf = self.joint_map.full(q.reshape(-1, self.nq))
+        m, d = self.model, self.data
+        T = mj.mjtGeom
+        skip = {int(T.mjGEOM_PLANE), int(T.mjGEOM_HFIELD)}
+        rounded = {int(T.mjGEOM_SPHERE), int(T.mjGEOM_CAPSULE), int(T.mjGEOM_CYLINDER), int(T.mjGEOM_ELLIPSOID)}
+        geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0 and int(m.geom_type[g]) not in skip]
+        caps = [g for g in geoms if int(m.geom_type[g]) in rounded]
+        boxes = [g for g in geoms if int(m.geom_type[g]) not in rounded]
+        half, r = np.zeros((len(caps), 3)), np.zeros(len(caps))  # capsule half-axis in the geom frame
+        for k, g in enumerate(caps):
+            kind, size = int(m.geom_type[g]), m.geom_size[g]
+            if kind in (int(T.mjGEOM_CAPSULE), int(T.mjGEOM_CYLINDER)):
+                r[k], half[k, 2] = size[0], size[1]
+            elif kind == int(T.mjGEOM_ELLIPSOID):
+                j = int(np.argmax(size[:3]))
+                r[k] = max(size[i] for i in range(3) if i != j)
+                half[k, j] = size[j] - r[k]
+            else:
+                r[k] = size[0]
+        signs = np.array([[(k >> i & 1) * 2.0 - 1.0 for i in range(3)] for k in range(8)])  # (8, 3)
+        corners = m.geom_aabb[boxes, None, :3] + signs[None] * m.geom_aabb[boxes, None, 3:]  # (K, 8, 3) geom frame
+        A = np.empty((len(qf), len(caps), 3))
+        B = np.empty((len(qf), len(caps), 3))
+        C = np.empty((len(qf), len(boxes), 8, 3))
+        for i, qa in enumerate(qf):
+            d.qpos[:] = self._qpos0
+            d.qpos[self._qadr] = qa
+            mj.mj_kinematics(m, d)
+            X = d.geom_xmat[caps].reshape(-1, 3, 3)
+            ax = np.einsum("gij,gj->gi", X, half)
+            A[i], B[i] = d.geom_xpos[caps] - ax, d.geom_xpos[caps] + ax
+            C[i] = d.geom_xpos[boxes, None] + np.einsum("gij,gkj->gki", d.geom_xmat[boxes].reshape(-1, 3, 3), corners)
+
+        def world(x):
+            return (np.einsum("ij,...j->...i", self._R_base, x) + self._p_base).reshape(lead + x.shape[1:])
+
+        return {"a": world(A), "b": world(B), "r": r, "box": world(C)}
+
     def _eval(self, q, jac: bool):
         mj = self._mj
         q = self.check_q(q)
