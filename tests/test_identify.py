@@ -433,3 +433,23 @@ def test_compiled_fit_statistics_equal_the_numpy_code(monkeypatch):
         for x, y in zip(a, b):
             assert np.abs(x - y).max() <= 1e-9 * np.abs(y).max()
         assert np.all((b[0] > -1e-12) & (b[0] < 1 + 1e-12))  # a hat matrix's diagonal lies in [0, 1]
+
+
+@pytest.mark.parametrize(
+    "x_params, y_params", [(((0, 1),), None), (((0, 0), (2, 1)), ((0, 1),)), (((1, 0),), ((3, 0), (3, 1)))]
+)
+def test_landscape_compiled_grid_equals_the_numpy_reference(monkeypatch, x_params, y_params):
+    """The landscape's compiled grid (per-finger terms once per grid column/row, summed per point) == the numpy
+    reference at every point, for fingers on x, on y, on both and on neither; the grid's minimum is the truth."""
+    from kincontact import kernels
+    from kincontact.landscape import landscape
+
+    sc = Scene(tuple("abcd"), TIPS[:4], ("rolling_twist", "rolling", "rolling_twist", "sliding"))
+    log, tr = synthetic_log(sc, m=5, rng=2, noise=0.0)
+    out = {}
+    for kern in ("numba", "numpy"):
+        monkeypatch.setenv(kernels.ENV, kern)
+        out[kern] = landscape(log, sc, tr["u"], x_params=x_params, y_params=y_params, span=0.3, resolution=9, chunk=20)
+    a, b = out["numba"].L, out["numpy"].L
+    assert np.abs(a - b).max() <= 1e-9 * np.abs(b).max()
+    assert a[4, 4] <= 1e-20 * np.abs(b).max() and a.min() == a[4, 4]  # the centre (the truth) fits exactly

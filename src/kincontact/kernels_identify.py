@@ -27,7 +27,7 @@ from numba import njit
 
 from .kernels import CT_ROLLING, CT_ROLLING_TWIST, scene_codes, surface_kernel
 
-__all__ = ["Prepared", "prepare", "normal_terms_kernel", "retract_kernel", "fit_stats_kernel"]
+__all__ = ["Prepared", "prepare", "normal_terms_kernel", "grid_cost_kernel", "retract_kernel", "fit_stats_kernel"]
 
 # as kincontact.kernels: one compilation per function, cached on disk, numpy's error model
 _jit = njit(cache=True, error_model="numpy")
@@ -265,6 +265,131 @@ def _chol_solve(L, b, x):
         x[i] = acc / L[i, i]
 
 
+@_inl
+def _finger_terms(ct, Rm, ci, ni, Gi, Ki, yi, wdi, ri, mk, diag, di, nwi, Pi, Ti, GPsi, M, Mii, Ci, bi, MiCi, Mibi, H, g):
+    """One finger of one sample: world contact ``di`` and normal ``nwi`` from the tip's ``ci``, ``ni``, the free basis
+    ``Pi`` (and tangent basis ``Ti``), ``M⁻¹`` into ``Mii``, ``C = ΨᵀK``, ``b = Ψᵀy``, ``M⁻¹C``, ``M⁻¹b``; subtracts
+    ``mk CᵀM⁻¹C`` from ``H``'s upper triangle and ``mk CᵀM⁻¹b`` from ``g``. Returns ``k``."""
+    for a in range(3):
+        di[a] = Rm[a, 0] * ci[0] + Rm[a, 1] * ci[1] + Rm[a, 2] * ci[2]
+        nwi[a] = Rm[a, 0] * ni[0] + Rm[a, 1] * ni[1] + Rm[a, 2] * ni[2]
+    k = _basis(ct, di, nwi, Pi, Ti)
+    if diag:
+        for a in range(6):
+            ga = wdi[a] * wdi[a]
+            for c in range(k):
+                GPsi[a, c] = ga * Pi[a, c]
+    else:
+        for a in range(6):  # G Psi
+            for c in range(k):
+                acc = 0.0
+                for q in range(6):
+                    acc += Gi[a, q] * Pi[q, c]
+                GPsi[a, c] = acc
+    for a in range(k):  # M = Psi^T G Psi
+        for c in range(k):
+            acc = 0.0
+            for q in range(6):
+                acc += Pi[q, a] * GPsi[q, c]
+            M[a, c] = acc
+    _inv_sym(M, Mii, k)
+    for a in range(k):  # C = Psi^T K (= (G Psi)^T X with a diagonal W), b = Psi^T y
+        if diag:
+            u0, u1, u2 = GPsi[0, a], GPsi[1, a], GPsi[2, a]
+            Ci[a, 0], Ci[a, 1], Ci[a, 2] = u0, u1, u2
+            Ci[a, 3] = ri[1] * u2 - ri[2] * u1 + GPsi[3, a]
+            Ci[a, 4] = ri[2] * u0 - ri[0] * u2 + GPsi[4, a]
+            Ci[a, 5] = ri[0] * u1 - ri[1] * u0 + GPsi[5, a]
+        else:
+            for c in range(6):
+                acc = 0.0
+                for q in range(6):
+                    acc += Pi[q, a] * Ki[q, c]
+                Ci[a, c] = acc
+        acc = 0.0
+        for q in range(6):
+            acc += Pi[q, a] * yi[q]
+        bi[a] = acc
+    for a in range(k):
+        for c in range(6):
+            acc = 0.0
+            for q in range(k):
+                acc += Mii[a, q] * Ci[q, c]
+            MiCi[a, c] = acc
+        acc = 0.0
+        for q in range(k):
+            acc += Mii[a, q] * bi[q]
+        Mibi[a] = acc
+    for a in range(6):  # H -= mk C^T M^-1 C, g -= mk C^T M^-1 b
+        for c in range(a, 6):
+            acc = 0.0
+            for q in range(k):
+                acc += Ci[q, a] * MiCi[q, c]
+            H[a, c] -= mk * acc
+        acc = 0.0
+        for q in range(k):
+            acc += Ci[q, a] * Mibi[q]
+        g[a] -= mk * acc
+    return k
+
+
+@_inl
+def _solve_twist(H, g, H0j, shift_rtol, L, V, rV, tmp):
+    """Symmetrise ``H`` (upper triangle given) and solve the object twist ``V = (H + εI)⁻¹ g`` with one refinement
+    step, as kincontact.kernels (``ε = shift_rtol`` · mean eigenvalue), plus the round-off of the subtraction in ``H``
+    (a few ulps of ``H₀``) so that a structurally singular ``H`` stays positive definite; ``L`` its Cholesky factor."""
+    tr = 0.0
+    tr0 = 0.0
+    for a in range(6):
+        tr += H[a, a]
+        tr0 += H0j[a, a]
+        for c in range(a):
+            H[a, c] = H[c, a]
+    _chol_shifted(H, shift_rtol * tr / 6.0 + 64.0 * 2.220446049250313e-16 * tr0 / 6.0 + 1e-300, L)
+    _chol_solve(L, g, V)
+    for a in range(6):
+        acc = g[a]
+        for q in range(6):
+            acc -= H[a, q] * V[q]
+        rV[a] = acc
+    _chol_solve(L, rV, tmp)
+    for a in range(6):
+        V[a] += tmp[a]
+
+
+@_inl
+def _finger_residual(k, MiCi, Mibi, Pi, V, zi, Ai, Wi, wdi, ri, mk, diag, wi, p, ei):
+    """The finger's contact velocities ``wi = M⁻¹(b − C V)`` and residual ``ei = mk (z − A V − W Ψ w)``; returns ``|ei|²``."""
+    for a in range(k):
+        acc = Mibi[a]
+        for q in range(6):
+            acc -= MiCi[a, q] * V[q]
+        wi[a] = acc
+    for a in range(6):
+        acc = 0.0
+        for q in range(k):
+            acc += Pi[a, q] * wi[q]
+        p[a] = acc
+    out = 0.0
+    if diag:  # e = mk (z - W (X V + Psi w)), X V = (v - r x w, w)
+        p[0] += V[0] - (ri[1] * V[5] - ri[2] * V[4])
+        p[1] += V[1] - (ri[2] * V[3] - ri[0] * V[5])
+        p[2] += V[2] - (ri[0] * V[4] - ri[1] * V[3])
+        for a in range(3, 6):
+            p[a] += V[a]
+        for a in range(6):
+            ei[a] = mk * (zi[a] - wdi[a] * p[a])
+            out += ei[a] * ei[a]
+    else:
+        for a in range(6):
+            acc = zi[a]
+            for q in range(6):
+                acc -= Ai[a, q] * V[q] + Wi[a, q] * p[q]
+            ei[a] = mk * acc
+            out += ei[a] * ei[a]
+    return out
+
+
 @_jit
 def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, diag, wd, rr, s, need_j, shift_rtol):
     """Cost ``(G,)`` and (with ``need_j``) ``JᵀJ (G, 2n, 2n)``, ``Jᵀe (G, 2n)`` at ray directions ``s (G, n, 3)``:
@@ -324,124 +449,12 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
                 for c in range(6):
                     H[a, c] = H0[j, a, c]
             for i in range(n):
-                Rm = R[j, i]
-                for a in range(3):
-                    d[i, a] = Rm[a, 0] * c_tip[i, 0] + Rm[a, 1] * c_tip[i, 1] + Rm[a, 2] * c_tip[i, 2]
-                    nw[i, a] = Rm[a, 0] * n_tip[i, 0] + Rm[a, 1] * n_tip[i, 1] + Rm[a, 2] * n_tip[i, 2]
-                k = _basis(ctype[i], d[i], nw[i], Psi[i], T[i])
-                kf[i] = k
-                Gi, Ki, Pi = Gw[j, i], K[j, i], Psi[i]
-                wdi, ri = wd[j, i], rr[j, i]
-                if diag:
-                    for a in range(6):
-                        ga = wdi[a] * wdi[a]
-                        for c in range(k):
-                            GPsi[a, c] = ga * Pi[a, c]
-                else:
-                    for a in range(6):  # G Psi
-                        for c in range(k):
-                            acc = 0.0
-                            for q in range(6):
-                                acc += Gi[a, q] * Pi[q, c]
-                            GPsi[a, c] = acc
-                for a in range(k):  # M = Psi^T G Psi
-                    for c in range(k):
-                        acc = 0.0
-                        for q in range(6):
-                            acc += Pi[q, a] * GPsi[q, c]
-                        M[a, c] = acc
-                _inv_sym(M, Mi[i], k)
-                for a in range(k):  # C = Psi^T K (= (G Psi)^T X with a diagonal W), b = Psi^T y
-                    if diag:
-                        u0, u1, u2 = GPsi[0, a], GPsi[1, a], GPsi[2, a]
-                        C[i, a, 0], C[i, a, 1], C[i, a, 2] = u0, u1, u2
-                        C[i, a, 3] = ri[1] * u2 - ri[2] * u1 + GPsi[3, a]
-                        C[i, a, 4] = ri[2] * u0 - ri[0] * u2 + GPsi[4, a]
-                        C[i, a, 5] = ri[0] * u1 - ri[1] * u0 + GPsi[5, a]
-                    else:
-                        for c in range(6):
-                            acc = 0.0
-                            for q in range(6):
-                                acc += Pi[q, a] * Ki[q, c]
-                            C[i, a, c] = acc
-                    acc = 0.0
-                    for q in range(6):
-                        acc += Pi[q, a] * y[j, i, q]
-                    b[i, a] = acc
-                for a in range(k):
-                    for c in range(6):
-                        acc = 0.0
-                        for q in range(k):
-                            acc += Mi[i, a, q] * C[i, q, c]
-                        MiC[i, a, c] = acc
-                    acc = 0.0
-                    for q in range(k):
-                        acc += Mi[i, a, q] * b[i, q]
-                    Mib[i, a] = acc
-                mk = mask[j, i]
-                for a in range(6):  # H -= mk C^T M^-1 C, g -= mk C^T M^-1 b
-                    for c in range(a, 6):
-                        acc = 0.0
-                        for q in range(k):
-                            acc += C[i, q, a] * MiC[i, q, c]
-                        H[a, c] -= mk * acc
-                    acc = 0.0
-                    for q in range(k):
-                        acc += C[i, q, a] * Mib[i, q]
-                    g[a] -= mk * acc
-            tr = 0.0
-            tr0 = 0.0
-            for a in range(6):
-                tr += H[a, a]
-                tr0 += H0[j, a, a]
-                for c in range(a):
-                    H[a, c] = H[c, a]
-            # object twist: (H + εI)⁻¹ g with one refinement step, as kincontact.kernels (ε = shift_rtol · mean
-            # eigenvalue), plus the round-off of the subtraction in H (a few ulps of H₀) so that a structurally
-            # singular H stays positive definite
-            _chol_shifted(H, shift_rtol * tr / 6.0 + 64.0 * 2.220446049250313e-16 * tr0 / 6.0 + 1e-300, L)
-            _chol_solve(L, g, V)
-            for a in range(6):
-                acc = g[a]
-                for q in range(6):
-                    acc -= H[a, q] * V[q]
-                rV[a] = acc
-            _chol_solve(L, rV, tmp)
-            for a in range(6):
-                V[a] += tmp[a]
-            # residual e = mk (z - A V - W Psi w), w = M^-1 (b - C V)
+                kf[i] = _finger_terms(ctype[i], R[j, i], c_tip[i], n_tip[i], Gw[j, i], K[j, i], y[j, i], wd[j, i], rr[j, i], mask[j, i],
+                                      diag, d[i], nw[i], Psi[i], T[i], GPsi, M, Mi[i], C[i], b[i], MiC[i], Mib[i], H, g)
+            _solve_twist(H, g, H0[j], shift_rtol, L, V, rV, tmp)
             for i in range(n):
-                k = kf[i]
-                for a in range(k):
-                    acc = Mib[i, a]
-                    for q in range(6):
-                        acc -= MiC[i, a, q] * V[q]
-                    w[i, a] = acc
-                Pi = Psi[i]
-                for a in range(6):
-                    acc = 0.0
-                    for q in range(k):
-                        acc += Pi[a, q] * w[i, q]
-                    p[a] = acc
-                Ai, Wi = A[j, i], W[j, i]
-                mk = mask[j, i]
-                if diag:  # e = mk (z - W (X V + Psi w)), X V = (v - r x w, w)
-                    wdi, ri = wd[j, i], rr[j, i]
-                    p[0] += V[0] - (ri[1] * V[5] - ri[2] * V[4])
-                    p[1] += V[1] - (ri[2] * V[3] - ri[0] * V[5])
-                    p[2] += V[2] - (ri[0] * V[4] - ri[1] * V[3])
-                    for a in range(3, 6):
-                        p[a] += V[a]
-                    for a in range(6):
-                        e[i, a] = mk * (z[j, i, a] - wdi[a] * p[a])
-                        cost[gi] += e[i, a] * e[i, a]
-                else:
-                    for a in range(6):
-                        acc = z[j, i, a]
-                        for q in range(6):
-                            acc -= Ai[a, q] * V[q] + Wi[a, q] * p[q]
-                        e[i, a] = mk * acc
-                        cost[gi] += e[i, a] * e[i, a]
+                cost[gi] += _finger_residual(kf[i], MiC[i], Mib[i], Psi[i], V, z[j, i], A[j, i], W[j, i], wd[j, i], rr[j, i], mask[j, i],
+                                             diag, w[i], p, e[i])
             if not need_j:
                 continue
             # Kaufman Jacobian: column (i, a) is -(P h - P A t), P h = mk W (h' - Psi M^-1 Psi^T G h'), h' = dPsi_ia w_i,
@@ -620,3 +633,76 @@ def fit_stats_kernel(W, A, d, nw, ctype, Hp, w):
                 hat[j, i, a] = Rg[a, a] + hp
             noise[i] += k + tq
     return hat, noise, energy
+
+
+@_jit
+def grid_cost_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, diag, wd, rr, atom_s, atom_finger, point_atoms, shift_rtol):
+    """Cost ``(P,)`` (as :func:`normal_terms_kernel`'s) at ``P`` estimates that share directions: estimate ``p`` has
+    finger ``i`` at ``atom_s[point_atoms[p, i]] (3,)`` (an atom of finger ``atom_finger[...] = i``). The per-finger
+    terms are computed once per atom and sample and summed per estimate: a landscape grid whose fingers follow
+    one axis each costs per point only the object-twist solve and the residuals."""
+    NA = atom_s.shape[0]
+    P, n = point_atoms.shape[0], point_atoms.shape[1]
+    m = R.shape[0]
+    c_at = np.empty((NA, 3))
+    n_at = np.empty((NA, 3))
+    dc = np.zeros((3, 2))
+    dnn = np.zeros((3, 2))
+    J3 = np.empty((3, 3))
+    S3 = np.empty((3, 3))
+    E3 = np.empty((3, 2))
+    for a in range(NA):
+        f = atom_finger[a]
+        surface_kernel(skind[f], spar[f], atom_s[a], c_at[a], n_at[a], dc, dnn, False, J3, S3, E3)
+    Psi = np.zeros((NA, 6, 3))
+    MiC = np.zeros((NA, 3, 6))
+    Mib = np.zeros((NA, 3))
+    dH = np.zeros((NA, 6, 6))
+    dg = np.zeros((NA, 6))
+    k_at = np.zeros(NA, dtype=np.int64)
+    d = np.empty(3)
+    nw = np.empty(3)
+    T = np.zeros((3, 2))
+    GPsi = np.empty((6, 3))
+    M = np.empty((3, 3))
+    Mi = np.zeros((3, 3))
+    C = np.empty((3, 6))
+    b = np.empty(3)
+    H = np.empty((6, 6))
+    g = np.empty(6)
+    L = np.zeros((6, 6))
+    V = np.empty(6)
+    rV = np.empty(6)
+    tmp = np.empty(6)
+    w = np.empty(3)
+    p = np.empty(6)
+    e = np.empty(6)
+    cost = np.zeros(P)
+    for j in range(m):
+        for a in range(NA):
+            f = atom_finger[a]
+            for q in range(6):
+                dg[a, q] = 0.0
+                for c in range(6):
+                    dH[a, q, c] = 0.0
+            k_at[a] = _finger_terms(ctype[f], R[j, f], c_at[a], n_at[a], Gw[j, f], K[j, f], y[j, f], wd[j, f], rr[j, f], mask[j, f],
+                                    diag, d, nw, Psi[a], T, GPsi, M, Mi, C, b, MiC[a], Mib[a], dH[a], dg[a])
+        for pt in range(P):
+            for q in range(6):
+                g[q] = g0[j, q]
+                for c in range(q, 6):
+                    H[q, c] = H0[j, q, c]
+            for i in range(n):
+                a = point_atoms[pt, i]
+                for q in range(6):
+                    g[q] += dg[a, q]
+                    for c in range(q, 6):
+                        H[q, c] += dH[a, q, c]
+            _solve_twist(H, g, H0[j], shift_rtol, L, V, rV, tmp)
+            acc = 0.0
+            for i in range(n):
+                a = point_atoms[pt, i]
+                acc += _finger_residual(k_at[a], MiC[a], Mib[a], Psi[a], V, z[j, i], A[j, i], W[j, i], wd[j, i], rr[j, i], mask[j, i],
+                                        diag, w, p, e)
+            cost[pt] += acc
+    return cost

@@ -15,9 +15,17 @@ from ._validate import as_array, positive
 from .errors import InputError
 from .identify import normal_terms, prepare
 from .logs import FingertipLog
-from .measure import Problem
+from .measure import SHIFT_RTOL, Problem
 from .scene import Scene
 from .surfaces import direction_from_params
+
+try:  # numba is a core dependency; without it the numpy reference serves (measure.evaluate)
+    from .kernels import backend
+    from .kernels_identify import grid_cost_kernel
+except ModuleNotFoundError as _exc:  # pragma: no cover - exercised only on installs without numba
+    if _exc.name not in ("numba", "llvmlite"):
+        raise
+    backend = grid_cost_kernel = None  # pyright: ignore[reportConstantRedefinition]
 
 __all__ = ["Landscape", "landscape", "run_landscape", "MAX_RESOLUTION"]
 
@@ -94,12 +102,35 @@ def landscape(
         U[..., f, k] = X + (center[f, k] - x0)
     for f, k in y_params:
         U[..., f, k] = Y + (center[f, k] - y0)
-    s = direction_from_params(U.reshape(-1, scene.n, 2))
     pb = Problem.from_log(log, scene)
     prep = prepare(pb) if prepare is not None else None  # the contact-independent products, once
-    out = np.empty(len(s))
-    for a in range(0, len(s), chunk):
-        out[a : a + chunk] = normal_terms(pb, s[a : a + chunk], False, prep)[0]
+    out = np.empty(X.size)
+    if prep is not None and grid_cost_kernel is not None and backend is not None and backend() == "numba" and not prep.given:
+        # each finger's directions: one per grid column (x only), row (y only), point (both) or one (neither);
+        # the kernel computes a finger's terms once per direction and sums them per point
+        atoms, owner, point_atoms, off = [], [], np.empty((X.size, scene.n), dtype=np.int64), 0
+        for f in range(scene.n):
+            on_x, on_y = any(p[0] == f for p in x_params), any(p[0] == f for p in y_params)
+            if on_x and on_y:
+                a, idx = U[:, :, f].reshape(-1, 2), np.arange(X.size)
+            elif on_x:
+                a, idx = U[0, :, f], np.tile(np.arange(resolution), resolution)
+            elif on_y:
+                a, idx = U[:, 0, f], np.repeat(np.arange(resolution), resolution)
+            else:
+                a, idx = U[0, 0, f][None], np.zeros(X.size, dtype=np.int64)
+            atoms.append(a)
+            owner.append(np.full(len(a), f, dtype=np.int64))
+            point_atoms[:, f] = idx + off
+            off += len(a)
+        atom_s = np.ascontiguousarray(direction_from_params(np.concatenate(atoms)))
+        own = np.concatenate(owner)
+        for a in range(0, X.size, chunk):
+            out[a : a + chunk] = grid_cost_kernel(*prep.args(), atom_s, own, np.ascontiguousarray(point_atoms[a : a + chunk]), SHIFT_RTOL)  # pyright: ignore[reportCallIssue]
+    else:
+        s = direction_from_params(U.reshape(-1, scene.n, 2))
+        for a in range(0, len(s), chunk):
+            out[a : a + chunk] = normal_terms(pb, s[a : a + chunk], False, prep)[0]
     names = scene.finger_names
 
     def label(ps):
