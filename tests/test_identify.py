@@ -453,3 +453,23 @@ def test_landscape_compiled_grid_equals_the_numpy_reference(monkeypatch, x_param
     a, b = out["numba"].L, out["numpy"].L
     assert np.abs(a - b).max() <= 1e-9 * np.abs(b).max()
     assert a[4, 4] <= 1e-20 * np.abs(b).max() and a.min() == a[4, 4]  # the centre (the truth) fits exactly
+
+
+def test_whitening_of_diagonal_covariances_equals_the_general_path():
+    """measure.whitening's shortcut for diagonal covariances (no LAPACK) gives the general path's numbers, floor
+    included (a zero variance: a finger with fewer than six joints), and refuses a negative variance."""
+    from kincontact import measure
+
+    sc = scene(3)
+    rng = np.random.default_rng(0)
+    C = np.zeros((20, 3, 6, 6))
+    k = np.arange(6)
+    C[..., k, k] = rng.uniform(1e-8, 1e-2, size=(20, 3, 6))
+    C[..., 2, 2] = 0.0
+    D = np.array([sc.L] * 3 + [1.0] * 3)
+    Cn = C / D[:, None] / D[None, :]
+    Cn = Cn + (measure.COV_FLOOR * np.linalg.eigvalsh(Cn)[..., -1])[..., None, None] * np.eye(6)
+    np.testing.assert_array_equal(measure.whitening(sc, 20, 3, C), np.linalg.inv(np.linalg.cholesky(Cn)) / D[None, :])
+    C[3, 1, 4, 4] = -1.0
+    with pytest.raises(InputError, match="positive semidefinite"):
+        measure.whitening(sc, 20, 3, C)

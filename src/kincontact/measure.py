@@ -192,6 +192,12 @@ def whitening(scene: Scene, m: int, n: int, twist_cov=None) -> np.ndarray:
         return np.broadcast_to(np.diag(1.0 / D), (m, n, 6, 6))
     C = np.broadcast_to(np.asarray(twist_cov, dtype=float), (m, n, 6, 6))
     Cn = C / D[:, None] / D[None, :]
+    dg = np.einsum("...ii->...i", Cn)
+    if not np.any(Cn - dg[..., None] * EYE6):  # diagonal covariances (a common noise model): the same numbers without LAPACK
+        v = dg + (COV_FLOOR * dg.max(axis=-1))[..., None]
+        if not np.all(v > 0):
+            raise InputError("twist_cov: covariance matrices must be symmetric positive semidefinite")
+        return (1.0 / np.sqrt(v) / D)[..., None] * EYE6
     top = np.linalg.eigvalsh(Cn)[..., -1]
     Cn = Cn + (COV_FLOOR * top)[..., None, None] * EYE6
     try:
