@@ -37,16 +37,27 @@ GOAL_US = 20.0
 TRACKER_TARGET_US = 60.0
 
 
+def timed(fn, m: int, skip: int):
+    """Medians of wall-clock and of this thread's CPU time (µs) over calls ``fn(j)``, ``j = 0..m-1``, after ``skip``.
+    On a loaded machine the wall clock also counts the time other processes hold the core; the CPU time
+    does not (it still pays for the caches they share)."""
+    wall, cpu = [], []
+    for j in range(m):
+        c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
+        fn(j)
+        wall.append(time.perf_counter_ns() - t0)
+        cpu.append(time.thread_time_ns() - c0)
+    w, c = np.array(wall[skip:]) / 1e3, np.array(cpu[skip:]) / 1e3
+    return float(np.median(w)), float(np.percentile(w, 90)), float(np.median(c))
+
+
 def time_cycles(log, scene, u0, backend: str, m: int):
     os.environ["KINCONTACT_KERNELS"] = backend
     ob = Observer(scene, u0)
-    ts = []
-    for j in range(m):
-        t0 = time.perf_counter()
-        ob.update(log.t[j], log.tip_rot[j], log.tip_pos[j], log.twists[j], log.twist_cov[j], check=False)
-        ts.append(time.perf_counter() - t0)
+    R, p, V, C = log.tip_rot, log.tip_pos, log.twists, log.twist_cov
+    out = timed(lambda j: ob.update(log.t[j], R[j], p[j], V[j], C[j], check=False), m, 10)
     os.environ["KINCONTACT_KERNELS"] = "numba"
-    return np.array(ts[10:])
+    return out
 
 
 def scene_of(n: int) -> Scene:
@@ -76,32 +87,22 @@ def tracker_rows(rows: list) -> None:
     _, noise = joint_fingertip_log(hand, JointLog(t[:50], hand.joint_names, q[:50], qd[:50]))
     u0 = np.tile(np.deg2rad([0.0, 60.0]), (hand.n, 1))
     print(f"\nTracker.update on the Allegro (Pinocchio, {hand.n} fingers, {nq} joints, 1 kHz joint samples; kinematics included)")
-    print(f"{'variant':<58} {'median µs':>10} {'target':>8}")
+    print(f"{'variant':<62} {'median µs':>10} {'cpu µs':>8} {'target':>8}")
     for label, opt in (("batch-equal (joint-angle noise propagated: 2·nq+1 Jacobians)", TrackerOptions()),
                        ("angle_noise=False (one kinematics pass)", TrackerOptions(angle_noise=False))):
         tr = Tracker(hand, options=opt, u0=u0, noise=noise, keep=False)
-        ts = []
-        for j in range(m):
-            t0 = time.perf_counter()
-            tr.update(t[j], q[j], qd[j])
-            ts.append(time.perf_counter() - t0)
-        med = float(np.median(ts[20:])) * 1e6
-        print(f"{label:<58} {med:>10.0f} {TRACKER_TARGET_US:>6.0f} µs")
-        rows.append({"what": f"Tracker.update allegro {label}", "median_us": med, "target_us": TRACKER_TARGET_US})
+        med, _, cpu = timed(lambda j, tr=tr: tr.update(float(t[j]), q[j], qd[j]), m if opt.angle_noise is False else m // 4, 20)
+        print(f"{label:<62} {med:>10.0f} {cpu:>8.0f} {TRACKER_TARGET_US:>6.0f} µs")
+        rows.append({"what": f"Tracker.update allegro {label}", "median_us": med, "cpu_us": cpu, "target_us": TRACKER_TARGET_US})
     # where the time goes: the hand's kinematics calls (Pinocchio's bindings cost per call)
     Q1 = q[:1]
     Q33 = np.repeat(q[:1], 2 * nq + 1, axis=0)
-    for label, fn in (("  hand.tip_poses(q) (forwardKinematics + frame placements)", lambda: hand.tip_poses(Q1)),
-                      ("  hand.tip_jacobians(q) (joint Jacobians + 4 frame Jacobians)", lambda: hand.tip_jacobians(Q1)),
-                      (f"  hand.tip_jacobians on {2 * nq + 1} configurations (angle noise)", lambda: hand.tip_jacobians(Q33))):
-        ts = []
-        for _ in range(50):
-            t0 = time.perf_counter()
-            fn()
-            ts.append(time.perf_counter() - t0)
-        med = float(np.median(ts[5:])) * 1e6
-        print(f"{label:<58} {med:>10.0f}")
-        rows.append({"what": label.strip(), "median_us": med})
+    for label, fn in (("  hand.tip_poses(q) (forwardKinematics + frame placements)", lambda j: hand.tip_poses(Q1)),
+                      ("  hand.kinematics(q) (joint Jacobians + 4 frame Jacobians)", lambda j: hand.kinematics(Q1)),
+                      (f"  hand.kinematics on {2 * nq + 1} configurations (angle noise)", lambda j: hand.kinematics(Q33))):
+        med, _, cpu = timed(fn, 60, 10)
+        print(f"{label:<62} {med:>10.0f} {cpu:>8.0f}")
+        rows.append({"what": label.strip(), "median_us": med, "cpu_us": cpu})
 
 
 def main(argv=None):
@@ -112,19 +113,19 @@ def main(argv=None):
     print(f"load average: {' '.join(f'{x:.1f}' for x in os.getloadavg())} (a shared machine: timings are noisy); "
           f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
     rows: list = []
-    print(f"\n{'fingers':>7} {'compiled µs':>12} {'p90 µs':>8} {'target':>8} {'goal':>6} {'numpy µs':>10} {'speed-up':>9}")
+    print(f"\n{'fingers':>7} {'compiled µs':>12} {'p90 µs':>8} {'cpu µs':>7} {'target':>8} {'goal':>6} "
+          f"{'numpy µs':>10} {'cpu µs':>8} {'speed-up':>9}")
     for n in (2, 3, 4, 5, 6):
         sc = scene_of(n)
         log, tr = synthetic_log(sc, m=420, rng=n, noise=0.01)
         Observer(sc, tr["u"]).update(0.0, log.tip_rot[0], log.tip_pos[0], log.twists[0], log.twist_cov[0])  # compile / load
-        tc = time_cycles(log, sc, tr["u"], "numba", 420)
-        tn = time_cycles(log, sc, tr["u"], "numpy", 70)
-        med, p90, medn = np.median(tc) * 1e6, np.percentile(tc, 90) * 1e6, np.median(tn) * 1e6
+        med, p90, cpu = time_cycles(log, sc, tr["u"], "numba", 420)
+        medn, _, cpun = time_cycles(log, sc, tr["u"], "numpy", 70)
         tgt = f"{TARGETS_US[n]:.0f} µs" if n in TARGETS_US else ""
         goal = f"{GOAL_US:.0f}" if n == 3 else ""
-        print(f"{n:>7} {med:>12.1f} {p90:>8.1f} {tgt:>8} {goal:>6} {medn:>10.0f} {medn / med:>8.0f}x")
-        rows.append({"fingers": n, "compiled_median_us": med, "compiled_p90_us": p90, "numpy_median_us": medn,
-                     "target_us": TARGETS_US.get(n)})
+        print(f"{n:>7} {med:>12.1f} {p90:>8.1f} {cpu:>7.1f} {tgt:>8} {goal:>6} {medn:>10.0f} {cpun:>8.0f} {medn / med:>8.0f}x")
+        rows.append({"fingers": n, "compiled_median_us": med, "compiled_p90_us": p90, "compiled_cpu_us": cpu,
+                     "numpy_median_us": medn, "numpy_cpu_us": cpun, "target_us": TARGETS_US.get(n)})
     print("(cost per added finger: the difference between rows; the leave-one-out test grows with the subsets it visits)")
     tracker_rows(rows)
     if args.json:

@@ -106,8 +106,8 @@ def test_tracker_on_the_allegro_gives_the_batch_fingertip_log():
         R, p, V, C = tr.fingertips(q[j], log.qd[j], noise)  # pyright: ignore[reportOptionalSubscript]
         np.testing.assert_array_equal(R, flog.tip_rot[j])
         np.testing.assert_array_equal(p, flog.tip_pos[j])
-        np.testing.assert_allclose(V, flog.twists[j], rtol=1e-14, atol=1e-15)
-        np.testing.assert_allclose(C, flog.twist_cov[j], rtol=1e-12, atol=1e-14 * np.abs(C).max())  # pyright: ignore[reportOptionalSubscript]
+        np.testing.assert_allclose(V, flog.twists[j], rtol=1e-12, atol=1e-13 * np.abs(V).max())
+        np.testing.assert_allclose(C, flog.twist_cov[j], rtol=1e-10, atol=1e-12 * np.abs(C).max())  # pyright: ignore[reportOptionalSubscript]
         est = tr.update(t[j], q[j], log.qd[j])  # pyright: ignore[reportOptionalSubscript]
         assert est is not None and np.all(np.isfinite(est.contact_point_tip)) and est.in_contact is not None
 

@@ -149,6 +149,37 @@ class Estimate:
     """The residual scale σ² of this cycle (whitened units; 1 with a given twist covariance)."""
 
 
+class _PackedEstimate(Estimate):
+    """An :class:`Estimate` of the compiled cycle: its arrays are views into the kernel's one output array
+    (``_vals``, ``_flags``; :data:`kincontact.observer_kernels.OUT_LAYOUT`), made on first access (building
+    twelve arrays per cycle cost more than the rest of the Python side)."""
+
+    def _view(self, name: str):
+        d = self.__dict__
+        v = d.get("_v_" + name)
+        if v is None:
+            n, vals, flags = d["_n"], d["_vals"], d["_flags"]
+            if name == "object_lin_vel":
+                v = vals[-6:-3]
+            elif name == "object_ang_vel":
+                v = vals[-3:]
+            elif name == "consistent":
+                v = flags[:n]
+            elif name == "in_contact":
+                v = flags[n:]
+            else:
+                a, b, shape = d["_layout"][name]
+                v = vals[a:b].reshape(shape)
+            d["_v_" + name] = v
+        return v
+
+
+for _name in ("s", "u", "contact_point_tip", "contact_point_world", "normal_world", "point_cov_tip", "inconsistency",
+              "curvature", "object_lin_vel", "object_ang_vel", "consistent", "in_contact"):
+    setattr(_PackedEstimate, _name, property(lambda self, _k=_name: self._view(_k),
+                                             lambda self, v, _k=_name: self.__dict__.__setitem__("_v_" + _k, v)))
+
+
 class Observer:
     """Streaming contact observer for one scene (see the module docstring).
 
@@ -316,11 +347,11 @@ class Observer:
             "ring_i": np.zeros(2, dtype=np.int64),
             "nocov": np.zeros((n, 6, 6)),
             "status": [Status(v) for v in ok.STATUS_ORDER],
-            "layout": [],
+            "layout": {},
         }
         o = 0
         for name, k, shape in ok.OUT_LAYOUT:
-            st["layout"].append((name, o, o + n * k, (n, *shape)))
+            st["layout"][name] = (o, o + n * k, (n, *shape))
             o += n * k
         self._ring(st, 64)
         return st
@@ -338,6 +369,9 @@ class Observer:
         st["ring_t"], st["ring_f"], st["ring_dof"] = rt, rf, rd
         # thresholds chi2_{1-α}(max(k, 1)) for every pooled dof the buffer can reach (≤ 6 per sample)
         st["chi"] = chi2.ppf(1 - self.options.false_alarm, np.maximum(np.arange(6 * cap + 7), 1))
+        # the kernel's arguments after the sample, in its order (rebuilt when the buffer grows)
+        st["tail"] = (st["codes"], st["geom"], st["cfg"], st["chi"], self.s, self.P, self.kappa, st["rel"], st["flt"], st["incon"],
+                      st["pin"], rt, rf, rd, st["ring_i"])
 
     def _update_compiled(self, t: float, R, p, twists, twist_cov) -> Estimate:
         st = self._kernel
@@ -347,21 +381,13 @@ class Observer:
         f = np.ascontiguousarray
         has_cov = twist_cov is not None
         out = self._cycle(t, f(R, dtype=float), f(p, dtype=float), f(twists, dtype=float),
-                          f(twist_cov, dtype=float) if has_cov else st["nocov"], has_cov, st["codes"], st["geom"], st["cfg"],
-                          st["chi"], self.s, self.P, self.kappa, st["rel"], st["flt"], st["incon"], st["pin"], st["ring_t"],
-                          st["ring_f"], st["ring_dof"], st["ring_i"])
+                          f(twist_cov, dtype=float) if has_cov else st["nocov"], has_cov, *st["tail"])
         if out[0]:
             raise InputError("twist_cov: covariance matrices must be symmetric positive semidefinite")
         self._t = t
-        # the Estimate's arrays are views into the kernel's one fresh output array (cheaper than one array each)
-        vals, flags = out[4], out[5]
-        e = object.__new__(Estimate)
-        d = e.__dict__
-        for name, a, b, shape in st["layout"]:
-            d[name] = vals[a:b].reshape(shape)
-        n = self.scene.n
-        d.update(t=t, object_lin_vel=vals[-6:-3], object_ang_vel=vals[-3:], consistent=flags[:n], in_contact=flags[n:],
-                 iterations=out[1], chi2=out[3], status=st["status"][out[2]], sigma2=out[6])
+        e = object.__new__(_PackedEstimate)
+        e.__dict__.update(_vals=out[4], _flags=out[5], _n=self.scene.n, _layout=st["layout"], t=t, iterations=out[1], chi2=out[3],
+                          status=st["status"][out[2]], sigma2=out[6])
         return e
 
     @staticmethod

@@ -542,6 +542,9 @@ def _predict(dt, s, P, kappa, rel, incon, ctype, skind, spar, sizes, kmap, nk, c
     q = np.empty(n)
     s_new = np.empty((n, 3))
     rcond = cfg[C_CURV_RCOND]
+    w_tip, vr, v_tip, rhs, un = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    tmp, cdot, cn, vt, dcdk, dsdk = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    K, Kp = np.empty((2, 2)), np.empty((2, 2))
     for i in range(n):
         surface_kernel(skind[i], spar[i], s[i], c, nrm, dc, dn, True, J3, S, E3)
         kf = kappa[kmap[i]] if nk else kappa[0]
@@ -549,29 +552,23 @@ def _predict(dt, s, P, kappa, rel, incon, ctype, skind, spar, sizes, kmap, nk, c
             for b in range(3):
                 Pt[a, b] = (1.0 if a == b else 0.0) - nrm[a] * nrm[b]
         Rm = rel[i, 6:15]
-        w_tip = np.empty(3)
-        vr = np.empty(3)
         for a in range(3):  # R^T w_rel, R^T v_rel (R row-major in rel[i, 6:])
             w_tip[a] = Rm[a] * rel[i, 0] + Rm[3 + a] * rel[i, 1] + Rm[6 + a] * rel[i, 2]
             vr[a] = Rm[a] * rel[i, 3] + Rm[3 + a] * rel[i, 4] + Rm[6 + a] * rel[i, 5]
         slide = 1.0 if ctype[i] == CT_SLIDING else 0.0
-        v_tip = np.empty(3)
         for a in range(3):
             v_tip[a] = (Pt[a, 0] * vr[0] + Pt[a, 1] * vr[1] + Pt[a, 2] * vr[2]) * slide
-        rhs = np.empty(3)
         rhs[0] = w_tip[1] * nrm[2] - w_tip[2] * nrm[1] + kf * v_tip[0]
         rhs[1] = w_tip[2] * nrm[0] - w_tip[0] * nrm[2] + kf * v_tip[1]
         rhs[2] = w_tip[0] * nrm[1] - w_tip[1] * nrm[0] + kf * v_tip[2]
         # contact.relative_curvature_pinv(S_f, κ P_t, n): least-norm inverse on the tangent plane
         nn = np.sqrt(nrm[0] * nrm[0] + nrm[1] * nrm[1] + nrm[2] * nrm[2])
-        un = np.empty(3)
         for a in range(3):
             un[a] = nrm[a] / nn
         tangent_basis_kernel(un, Tn)
         for a in range(3):
             for b in range(3):
                 Hm[a, b] = S[a, b] + kf * Pt[a, b]
-        K = np.empty((2, 2))
         for a in range(2):
             for b in range(2):
                 acc = 0.0
@@ -585,7 +582,7 @@ def _predict(dt, s, P, kappa, rel, incon, ctype, skind, spar, sizes, kmap, nk, c
         rad = np.hypot(0.5 * (ka - kd), kb)
         big = mean + rad if mean >= 0 else mean - rad
         small = mean - rad if mean >= 0 else mean + rad
-        Kp = np.zeros((2, 2))
+        Kp[0, 0] = Kp[0, 1] = Kp[1, 0] = Kp[1, 1] = 0.0
         if abs(small) > rcond * abs(big):
             det = ka * kd - kb * kb
             Kp[0, 0], Kp[0, 1], Kp[1, 0], Kp[1, 1] = kd / det, -kb / det, -kb / det, ka / det
@@ -602,28 +599,22 @@ def _predict(dt, s, P, kappa, rel, incon, ctype, skind, spar, sizes, kmap, nk, c
                         acc += Tn[a, x] * Kp[x, y] * Tn[b, y]
                 Ainv[a, b] = acc
         ic = incon[i]
-        tmp = np.empty(3)
-        cdot = np.empty(3)
         for a in range(3):
             tmp[a] = Ainv[a, 0] * rhs[0] + Ainv[a, 1] * rhs[1] + Ainv[a, 2] * rhs[2]
         for a in range(3):
             cdot[a] = (Pt[a, 0] * tmp[0] + Pt[a, 1] * tmp[1] + Pt[a, 2] * tmp[2]) * ic
-        cn = np.empty(3)
         for a in range(3):
             cn[a] = c[a] + cdot[a] * dt
         rn = np.sqrt(cn[0] * cn[0] + cn[1] * cn[1] + cn[2] * cn[2])
         for a in range(3):
             s_new[i, a] = cn[a] / rn
-        vt = np.empty(3)
         for a in range(3):
             vt[a] = v_tip[a] - cdot[a]
         for a in range(3):
             tmp[a] = Ainv[a, 0] * vt[0] + Ainv[a, 1] * vt[1] + Ainv[a, 2] * vt[2]
-        dcdk = np.empty(3)
         for a in range(3):
             dcdk[a] = (Pt[a, 0] * tmp[0] + Pt[a, 1] * tmp[1] + Pt[a, 2] * tmp[2]) * dt
         sd = s_new[i, 0] * dcdk[0] + s_new[i, 1] * dcdk[1] + s_new[i, 2] * dcdk[2]
-        dsdk = np.empty(3)
         for a in range(3):
             dsdk[a] = (dcdk[a] - s_new[i, a] * sd) / rn
         tangent_basis_kernel(s_new[i], En)

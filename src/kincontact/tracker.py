@@ -260,21 +260,16 @@ class Tracker:
         else:
             R, p = hand.tip_poses(Q[:1])
             J = hand.tip_jacobians(Q)
-        # the formulas of Hand.fingertip_log with a sample axis of one, so that the sums run in the same order
+        # Hand.fingertip_log's formulas for one sample, as matrix products (the same numbers to round-off)
         R, p = R[0, rows], p[0, rows]
-        J0 = J[:1, rows]
-        qd1 = qd[None]
-        V1 = np.einsum("mfij,mj->mfi", J0, qd1)
-        cov = np.einsum("mfij,jk,mflk->mfil", J0, noise.qd_var * np.eye(nq), J0)
+        J0 = J[0, rows]
+        V = J0 @ qd
+        cov = (J0 * noise.qd_var) @ np.swapaxes(J0, -1, -2)
         if self.options.angle_noise:
-            K = np.empty(J0.shape)
-            for k in range(nq):
-                dJ = (J[1 + k : 2 + k, rows] - J[1 + nq + k : 2 + nq + k, rows]) / (2 * _H)
-                K[..., k] = np.einsum("mfij,mj->mfi", dJ, qd1)
-            w = V1[..., 3:]
-            K[..., :3, :] -= np.cross(w[..., :, None], J0[..., :3, :], axis=-2)
-            cov = cov + np.einsum("mfij,jk,mflk->mfil", K, noise.q_var * np.eye(nq), K)
-        V, cov = V1[0], cov[0]
+            dJ = (J[1 : 1 + nq, rows] - J[1 + nq :, rows]) / (2 * _H)  # (nq, n, 6, nq)
+            K = np.moveaxis(dJ @ qd, 0, -1)  # (n, 6, nq): d(twist)/dq at fixed qd
+            K[:, :3, :] -= np.cross(V[:, None, 3:], np.swapaxes(J0[:, :3, :], -1, -2)).swapaxes(-1, -2)
+            cov = cov + (K * noise.q_var) @ np.swapaxes(K, -1, -2)
         return np.ascontiguousarray(R), np.ascontiguousarray(p), V, cov
 
     def _step(self, t: float, q: np.ndarray, qd: np.ndarray) -> Estimate:
