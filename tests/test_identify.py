@@ -428,11 +428,13 @@ def test_compiled_fit_statistics_equal_the_numpy_code(monkeypatch):
         ev = evaluate(pb, tr["s"][None], exact_rank=True)
         monkeypatch.setenv(kernels.ENV, "numba")
         a = _fit_operators(pb, ev)
+        a2 = _fit_operators(pb, ev, hat=False)
         monkeypatch.setenv(kernels.ENV, "numpy")
         b = _fit_operators(pb, ev)
         for x, y in zip(a, b):
             assert np.abs(x - y).max() <= 1e-9 * np.abs(y).max()
         assert np.all((b[0] > -1e-12) & (b[0] < 1 + 1e-12))  # a hat matrix's diagonal lies in [0, 1]
+        assert not a2[0].any() and np.array_equal(a2[1], a[1]) and np.array_equal(a2[2], a[2])  # without the hat diagonal
 
 
 @pytest.mark.parametrize(

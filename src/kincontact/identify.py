@@ -559,7 +559,7 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     resid_dim = int(np.sum(6 * n - sum(ct.n_free for ct in sc.contact_types) - ev.rank[0]))
     dof = max(resid_dim - 2 * n, 1)
     known = log.twist_cov is not None
-    ops = _fit_operators(problem, ev)
+    ops = _fit_operators(problem, ev, hat=not known)
     # what the noise explains: sigma0^2 dof (given covariance: sigma0^2 = 1; otherwise the residual-maker
     # I - X (X^T X)^+ X^T applied to the twists' high-frequency variances, per sample, over the s-fit's dof)
     if known:
@@ -717,7 +717,7 @@ def _twist_noise_variances(problem: Problem) -> np.ndarray | None:
     return np.maximum(var, floor).reshape(n, 6)
 
 
-def _fit_operators(problem: Problem, ev: Evaluation):
+def _fit_operators(problem: Problem, ev: Evaluation, hat: bool = True):
     """Per sample, of the least-squares fit of object twist and contact velocities together (whitened design
     ``X = [A | B_1 … B_n]``): the diagonal of the hat matrix ``X (XᵀX)⁺ Xᵀ`` ``(m, n, 6)``, per finger
     ``Σ_samples tr(B_i C_ii B_iᵀ)`` ``(n,)`` (``C_ii`` the contact-velocity block of ``(XᵀX)⁺``), and the whitened
@@ -728,7 +728,8 @@ def _fit_operators(problem: Problem, ev: Evaluation):
     ``tr(B_i C_ii B_iᵀ) = k_i + tr(Q_i H⁺ Q_iᵀ)`` with ``Q_i = (I − P_i) A_i`` — 6×6 products per sample instead of a
     pseudo-inverse of the ``(6 + Σk) ×`` square ``XᵀX``. With a rank-deficient ``H`` (two fingers rolling with
     twist) ``H⁺`` makes this one generalised inverse of ``XᵀX``; the hat matrix does not depend on the choice.
-    Also the fitted energies ``Σ_samples |B_i w_i|²`` ``(n,)``. Compiled (:func:`kincontact.kernels_identify.fit_stats_kernel`)
+    Also the fitted energies ``Σ_samples |B_i w_i|²`` ``(n,)``. Without ``hat`` (a given covariance needs no
+    noise estimate) the hat diagonal is not computed (zeros). Compiled (:func:`kincontact.kernels_identify.fit_stats_kernel`)
     unless ``KINCONTACT_KERNELS=numpy`` selects this numpy code."""
     m, n = problem.m, problem.n
     A, W = problem.A, problem.W
@@ -739,8 +740,8 @@ def _fit_operators(problem: Problem, ev: Evaluation):
         for i, wi in enumerate(ev.w):
             w[:, i, : wi.shape[-1]] = wi[0]
         ct = contact_codes(list(problem.scene.contact_types))  # pyright: ignore[reportOptionalCall]
-        return fit_stats_kernel(f(W, dtype=float), f(A, dtype=float), f(ev.d[0]), f(ev.normal[0]), ct, f(Hp), w)
-    hat = np.empty((m, n, 6))
+        return fit_stats_kernel(f(W, dtype=float), f(A, dtype=float), f(ev.d[0]), f(ev.normal[0]), ct, f(Hp), w, hat)
+    hd = np.zeros((m, n, 6))
     noise_tr = np.empty(n)
     energy = np.empty(n)
     for i, ct in enumerate(problem.scene.contact_types):
@@ -748,10 +749,11 @@ def _fit_operators(problem: Problem, ev: Evaluation):
         Ri = Bi @ inv_small(np.swapaxes(Bi, -1, -2) @ Bi) @ np.swapaxes(Bi, -1, -2)  # I - P_i, the range of B_i
         Qi = Ri @ A[:, i]
         PAi = A[:, i] - Qi
-        hat[:, i] = np.einsum("maa->ma", Ri) + np.sum((PAi @ Hp) * PAi, axis=-1)
+        if hat:
+            hd[:, i] = np.einsum("maa->ma", Ri) + np.sum((PAi @ Hp) * PAi, axis=-1)
         noise_tr[i] = ct.n_free * m + float(np.sum((Qi @ Hp) * Qi))
         energy[i] = float(np.sum(np.einsum("mij,mj->mi", Bi, ev.w[i][0]) ** 2))
-    return hat, noise_tr, energy
+    return hd, noise_tr, energy
 
 
 def _motion_above_noise(problem: Problem, ev: Evaluation, ops, sigma2: float, false_alarm: float) -> tuple[np.ndarray, np.ndarray]:

@@ -552,14 +552,15 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
 
 
 @_jit
-def fit_stats_kernel(W, A, d, nw, ctype, Hp, w):
+def fit_stats_kernel(W, A, d, nw, ctype, Hp, w, want_hat):
     """Statistics of the per-sample least-squares fit of object twist and contact velocities (whitened design
     ``X = [A | B_1 … B_n]``, ``B_i = W_i Ψ_i``) at the contacts ``d, nw (m,n,3)`` (world), for
     :func:`kincontact.identify._fit_operators`: the hat matrix's diagonal ``(m,n,6)``, per finger
     ``Σ_samples tr(B_i C_ii B_iᵀ)`` and the fitted energy ``Σ_samples |B_i w_i|²`` ``(n,)``, from ``Hp (m,6,6)``
-    the pseudo-inverse of the object-twist normal matrix and ``w (m,n,3)`` the fitted contact velocities (padded)."""
+    the pseudo-inverse of the object-twist normal matrix and ``w (m,n,3)`` the fitted contact velocities (padded);
+    without ``want_hat`` the hat diagonal is left zero."""
     m, n = W.shape[0], W.shape[1]
-    hat = np.empty((m, n, 6))
+    hat = np.zeros((m, n, 6))
     noise = np.zeros(n)
     energy = np.zeros(n)
     Psi = np.zeros((6, 3))
@@ -572,7 +573,6 @@ def fit_stats_kernel(W, A, d, nw, ctype, Hp, w):
     Q = np.empty((6, 6))
     PA = np.empty((6, 6))
     QH = np.empty((6, 6))
-    PH = np.empty((6, 6))
     for j in range(m):
         H = Hp[j]
         for i in range(n):
@@ -618,19 +618,22 @@ def fit_stats_kernel(W, A, d, nw, ctype, Hp, w):
             for a in range(6):
                 for c in range(6):
                     acc = 0.0
-                    acc2 = 0.0
                     for q in range(6):
                         acc += Q[a, q] * H[q, c]
-                        acc2 += PA[a, q] * H[q, c]
                     QH[a, c] = acc
-                    PH[a, c] = acc2
             tq = 0.0
             for a in range(6):
-                hp = 0.0
                 for c in range(6):
                     tq += QH[a, c] * Q[a, c]
-                    hp += PH[a, c] * PA[a, c]
-                hat[j, i, a] = Rg[a, a] + hp
+            if want_hat:
+                for a in range(6):
+                    hp = 0.0
+                    for c in range(6):
+                        acc = 0.0
+                        for q in range(6):
+                            acc += PA[a, q] * H[q, c]
+                        hp += acc * PA[a, c]
+                    hat[j, i, a] = Rg[a, a] + hp
             noise[i] += k + tq
     return hat, noise, energy
 
