@@ -126,3 +126,21 @@ def test_bad_samples_are_refused(paper):
         TrackerOptions(warmup=5)
     with pytest.raises(InputError):
         Tracker(hand, fingers=["no such finger"], u0=u0)
+
+
+def test_tracker_cold_start_over_the_warm_up_is_the_batch_cold_start(paper):
+    """Without u0 the tracker identifies the start over its buffered warm-up; over the window the batch start
+    used (it lengthens its window while a contact is undetermined, a stream cannot look ahead) it is the same."""
+    hand, log, _ = paper
+    flog, noise = joint_fingertip_log(hand, log)
+    scene = Scene(tuple(hand.finger_names), tuple(hand.surfaces), "rolling_twist")  # pyright: ignore[reportArgumentType]  # one type for all
+    ref = observe(flog, scene)  # batch identification over the first init_window samples, or more
+    k = int(ref.init.window)  # pyright: ignore[reportArgumentType]
+    opt = TrackerOptions(warmup=k, observer=kc.ObserverOptions(init_window=k))
+    tr, first = _track(hand, log, None, noise, derived=False, options=opt)
+    assert first is not None and first == (k - 1, log.t[k - 1])  # buffered, then all processed (the newest returned)
+    res = tr.result()
+    assert "batch identification" in res.init.how and res.init.window == k
+    # the start is a multi-start iterative fit of twists that differ from the batch's at 1e-16 (summation
+    # order): it and what follows agree to 1e-6 instead of 1e-8
+    _same(res, ref, rtol=1e-6)
