@@ -39,7 +39,8 @@ class Prepared:
     """A problem's contact-independent products in the kernel's layout (float64 / int64, C-contiguous).
 
     ``R (m,n,3,3)``, ``A, W (m,n,6,6)``, ``z (m,n,6)``, ``mask (m,n)`` (ones when none) as in
-    :class:`kincontact.measure.Problem`; ``Gw = WᵀW``, ``K = WᵀA`` ``(m,n,6,6)``, ``y = Wᵀz (m,n,6)``;
+    :class:`kincontact.measure.Problem`; ``Gw = WᵀW``, ``K = WᵀA`` ``(m,n,6,6)`` (``(1,1,6,6)`` zeros with ``diag``),
+    ``y = Wᵀz (m,n,6)``;
     ``H0 = Σ_i mask AᵀA (m,6,6)``, ``g0 = Σ_i mask Aᵀz (m,6)``; the scene's codes; ``given``: whether a
     surface needs :func:`kincontact.measure.evaluate` (``SURF_GIVEN``); ``diag``: every ``W`` is diagonal (the
     default weighting, and any diagonal covariance), its diagonal ``wd (m,n,6)``, and ``r (m,n,3)`` the tip origins
@@ -84,10 +85,9 @@ def prepare(problem) -> Prepared:
 
 @_jit
 def _products_kernel(W, A, z, mask):
-    """``(G = WᵀW, K = WᵀA, y = Wᵀz, H0 = Σ mask AᵀA, g0 = Σ mask Aᵀz, diag(W), every W exactly diagonal)`` (:class:`Prepared`)."""
+    """``(G = WᵀW, K = WᵀA, y = Wᵀz, H0 = Σ mask AᵀA, g0 = Σ mask Aᵀz, diag(W), every W exactly diagonal)``
+    (:class:`Prepared`); with every ``W`` diagonal, ``G`` and ``K`` (which the diagonal path does not read) are one zero block."""
     m, n = W.shape[0], W.shape[1]
-    Gw = np.empty((m, n, 6, 6))
-    K = np.empty((m, n, 6, 6))
     y = np.empty((m, n, 6))
     H0 = np.zeros((m, 6, 6))
     g0 = np.zeros((m, 6))
@@ -107,17 +107,30 @@ def _products_kernel(W, A, z, mask):
                     accg += Ai[q, a] * zi[q]
                 y[j, i, a] = acc
                 g0[j, a] += mk * accg
+                for c in range(a, 6):
+                    acch = 0.0
+                    for q in range(6):
+                        acch += Ai[q, a] * Ai[q, c]
+                    H0[j, a, c] += mk * acch
+            for a in range(6):
+                for c in range(a):
+                    H0[j, a, c] = H0[j, c, a]
+    if diag:
+        return np.zeros((1, 1, 6, 6)), np.zeros((1, 1, 6, 6)), y, H0, g0, wd, diag  # read at [0, 0] only (none)
+    Gw = np.empty((m, n, 6, 6))
+    K = np.empty((m, n, 6, 6))
+    for j in range(m):
+        for i in range(n):
+            Wi, Ai = W[j, i], A[j, i]
+            for a in range(6):
                 for c in range(6):
                     acc = 0.0
                     acck = 0.0
-                    acch = 0.0
                     for q in range(6):
                         acc += Wi[q, a] * Wi[q, c]
                         acck += Wi[q, a] * Ai[q, c]
-                        acch += Ai[q, a] * Ai[q, c]
                     Gw[j, i, a, c] = acc
                     K[j, i, a, c] = acck
-                    H0[j, a, c] += mk * acch
     return Gw, K, y, H0, g0, wd, diag
 
 
@@ -449,7 +462,8 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
                 for c in range(6):
                     H[a, c] = H0[j, a, c]
             for i in range(n):
-                kf[i] = _finger_terms(ctype[i], R[j, i], c_tip[i], n_tip[i], Gw[j, i], K[j, i], y[j, i], wd[j, i], rr[j, i], mask[j, i],
+                jg, ig = (0, 0) if diag else (j, i)
+                kf[i] = _finger_terms(ctype[i], R[j, i], c_tip[i], n_tip[i], Gw[jg, ig], K[jg, ig], y[j, i], wd[j, i], rr[j, i], mask[j, i],
                                       diag, d[i], nw[i], Psi[i], T[i], GPsi, M, Mi[i], C[i], b[i], MiC[i], Mib[i], H, g)
             _solve_twist(H, g, H0[j], shift_rtol, L, V, rV, tmp)
             for i in range(n):
@@ -462,7 +476,7 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
             for i in range(n):
                 k = kf[i]
                 Rm = R[j, i]
-                Gi, Wi, Ai, Pi = Gw[j, i], W[j, i], A[j, i], Psi[i]
+                Gi, Wi, Ai, Pi = Gw[0, 0] if diag else Gw[j, i], W[j, i], A[j, i], Psi[i]
                 mk = mask[j, i]
                 for a in range(2):
                     col = 2 * i + a
@@ -688,7 +702,8 @@ def grid_cost_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, dia
                 dg[a, q] = 0.0
                 for c in range(6):
                     dH[a, q, c] = 0.0
-            k_at[a] = _finger_terms(ctype[f], R[j, f], c_at[a], n_at[a], Gw[j, f], K[j, f], y[j, f], wd[j, f], rr[j, f], mask[j, f],
+            jg, fg = (0, 0) if diag else (j, f)
+            k_at[a] = _finger_terms(ctype[f], R[j, f], c_at[a], n_at[a], Gw[jg, fg], K[jg, fg], y[j, f], wd[j, f], rr[j, f], mask[j, f],
                                     diag, d, nw, Psi[a], T, GPsi, M, Mi, C, b, MiC[a], Mib[a], dH[a], dg[a])
         for pt in range(P):
             for q in range(6):
