@@ -8,17 +8,22 @@ Each cycle takes one sample of fingertip poses and ``LOCAL_WORLD_ALIGNED`` twist
    driven by the previous cycle's estimated relative twist; the object's shape operator ``S_o`` is that of
    a sphere of curvature ``object_curvature`` (0: a plane, the paper's choice). The covariance is carried
    along and grows by the process noise (eq. 11's ``C_z``).
-2. **Levenberg–Marquardt step** on ``χ = |residual|²/σ² + |d(s)|²_{P⁻¹}``: the measurement term is the
-   inconsistency of :mod:`kincontact.measure` for this sample (object twist and contact velocities
-   eliminated), the second the prior from the dynamic step. The posterior covariance is the inverse of
-   χ's Gauss–Newton Hessian.
-3. **Consistency check** per finger: the increase of the fit's cost when the finger is added to the
-   others (a leave-one-out test, exact from per-finger parts of the normal equations). A finger whose
-   increase is both statistically significant and a sizeable part of its own measured motion is flagged
-   inconsistent (lifted off, slipping) and left out of this cycle's estimate.
+2. **Consistency check** per finger, at the prediction: the increase of the fit's cost when the finger is
+   added to the others (a leave-one-out test, exact from per-finger parts of the normal equations). A finger
+   whose increase is both statistically significant and a sizeable part of its own measured motion is
+   flagged inconsistent (lifted off, slipping) and left out of this cycle's estimate; the pooled
+   contact-presence test (:mod:`kincontact.presence`) gives ``in_contact``.
+3. **Levenberg–Marquardt correction** (:func:`kincontact.solver.minimize`, the one solver: a worse step is
+   never taken; ``Estimate.status`` says why it stopped) on ``½χ``, ``χ = |residual|²/σ² + |d(s)|²_{P⁻¹}``:
+   the measurement term is the inconsistency of :mod:`kincontact.measure` for this sample (object twist and
+   contact velocities eliminated), the second the prior from the dynamic step. The posterior covariance is
+   the inverse of χ's Gauss–Newton Hessian at the final point.
 
 :class:`Observer` is the streaming interface (one sample in, one :class:`Estimate` out); :func:`observe`
-runs it over a log and returns the same numbers as arrays.
+runs it over a log and returns the same numbers as arrays. The whole cycle runs compiled
+(:mod:`kincontact.observer_kernels`, one call per sample) unless ``KINCONTACT_KERNELS=numpy`` selects the
+numpy code below, the reference it is tested against; the first compile takes about a minute and is cached
+on disk (once per machine).
 """
 
 from __future__ import annotations
