@@ -342,15 +342,24 @@ def fake_hand_observer(monkeypatch):
         return PlanarHand()
 
     def observe(log, scene, u0=None, progress=False, method="observer"):
-        seen.update(log=log, scene=scene, u0=u0, method=method)
+        if isinstance(log, tuple):  # the cross-check's run on the reversed log (below)
+            seen["backward_runs"] = seen.get("backward_runs", 0) + 1
+        else:
+            seen.update(log=log, scene=scene, u0=u0, method=method)
         return Result(scene.finger_names)
 
     def estimate_window(log, scene, u0=None, progress=False):
         return observe(log, scene, u0, progress, method="window")
 
+    def cross_check(fwd, bwd, scene):
+        seen["cross_checked"] = True
+        return fwd
+
     fake_module(monkeypatch, "hands.models", load_hand=load_hand)
     fake_module(monkeypatch, "observer", observe=observe)
     fake_module(monkeypatch, "window", estimate_window=estimate_window)
+    fake_module(monkeypatch, "crosscheck", cross_check=cross_check, reversed_log=lambda log, rng=None: ("reversed", log),
+                reversed_result=lambda res, t: res)
     return seen
 
 
@@ -389,9 +398,10 @@ def test_observe_joint_log_with_hand(capsys, tmp_path, fake_hand_observer, fmt):
     np.testing.assert_allclose(flog.twists, V, atol=1e-4)
     assert flog.twist_cov is not None and np.all(flog.twist_cov[:, :, 5, 5] > 0)
     np.testing.assert_allclose(seen["u0"], np.radians([[0, 90], [180, 90]]))
+    assert seen.pop("cross_checked") and seen.pop("backward_runs") == 1  # by default a second run on the reversed log
     with np.load(out) as z:
         assert list(z["finger_names"]) == ["thumb", "index"]
-    # --fingers restricts; velocities measured in the log are used as they are
+    # --fingers restricts; velocities measured in the log are used as they are; --no-cross-check: one run
     io.save_joint_log(tmp_path / "withqd.npz", full)
     code, _, err = run(
         capsys,
@@ -408,8 +418,10 @@ def test_observe_joint_log_with_hand(capsys, tmp_path, fake_hand_observer, fmt):
         "index,thumb",
         "--velocity-noise",
         "0.01",
+        "--no-cross-check",
     )
     assert code == 0, err
+    assert "cross_checked" not in seen and "backward_runs" not in seen
     assert seen["hand_args"] == (None, "hand.urdf", "tips.toml")
     assert seen["log"].finger_names == ("index", "thumb")
     np.testing.assert_allclose(seen["log"].twists, V[:, ::-1], atol=1e-12)

@@ -360,6 +360,9 @@ def _api_calls(log, sc):
         "InitInfo": [lambda: kc.InitInfo(how=5), lambda: kc.InitInfo(window="a")],
         "estimate_joint_log": [lambda: kc.estimate_joint_log(None, None), lambda: kc.estimate_joint_log(kc.load_hand("dlr_hand_ii"), log)],
         "PipelineOptions": [lambda: kc.PipelineOptions(joint_noise=-1.0), lambda: kc.PipelineOptions(cutoff="a")],
+        "cross_check": [lambda: kc.cross_check(None, None, sc), lambda: kc.cross_check(log, log, sc), lambda: kc.cross_check(1, 2, None)],
+        "CrossCheckOptions": [lambda: kc.CrossCheckOptions(level=2.0), lambda: kc.CrossCheckOptions(calibration_span="a")],
+        "reversed_log": [lambda: kc.reversed_log(None), lambda: kc.reversed_log(log, rng="a")],
         "estimate_joint_noise": [lambda: kc.estimate_joint_noise(1, 2, 3, derived=False)],
         "estimate_window": [lambda: kc.estimate_window(log, None), lambda: kc.estimate_window(log, sc, options="a")],
         "WindowOptions": [

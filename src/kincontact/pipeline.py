@@ -39,6 +39,10 @@ class PipelineOptions:
     """Standard deviation of measured joint velocities (rad/s); None: estimated from the log."""
     cutoff: float | None = None
     """Low-pass cutoff (Hz) for velocities derived from the angles; None: central differences."""
+    cross_check: bool = True
+    """Cross-check the run by a second one on the log played backwards (:mod:`kincontact.crosscheck`):
+    the covariances are calibrated by, and widened to cover, the two runs' disagreement. Twice the run
+    time; off: the estimator's own covariances."""
 
     def __post_init__(self):
         check_options(self)
@@ -77,18 +81,32 @@ def joint_fingertip_log(hand: Hand, log: JointLog, options: PipelineOptions | No
     return flog, noise
 
 
-def estimate_fingertip_log(flog: FingertipLog, scene: Scene, method: str = "window", u0=None, progress: bool = False) -> "ObserverResult":
+def estimate_fingertip_log(
+    flog: FingertipLog, scene: Scene, method: str = "window", u0=None, progress: bool = False, cross_check: bool = True
+) -> "ObserverResult":
     """Run the estimator ``method`` ("window": :func:`kincontact.estimate_window`, "observer":
-    :func:`kincontact.observe`) on a fingertip log whose fingers match ``scene``."""
-    if method == "window":
-        from .window import estimate_window
+    :func:`kincontact.observe`) on a fingertip log whose fingers match ``scene``; ``cross_check``: and a
+    second run on the log played backwards (:mod:`kincontact.crosscheck`)."""
+    if method not in METHODS:
+        raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
 
-        return estimate_window(flog, scene, u0=u0, progress=progress)
-    if method == "observer":
+    def run(log: FingertipLog, guess=None) -> "ObserverResult":
+        if method == "window":
+            from .window import estimate_window
+
+            return estimate_window(log, scene, u0=guess, progress=progress)
         from .observer import observe
 
-        return observe(flog, scene, u0=u0, progress=progress)
-    raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+        return observe(log, scene, u0=guess, progress=progress)
+
+    if not cross_check:
+        return run(flog, u0)
+    from .crosscheck import cross_check as check
+    from .crosscheck import reversed_log, reversed_result
+
+    fwd = run(flog, u0)
+    bwd = reversed_result(run(reversed_log(flog)), flog.t)
+    return check(fwd, bwd, scene)
 
 
 def estimate_joint_log(
@@ -112,6 +130,6 @@ def estimate_joint_log(
     if fingers is not None:
         scene = scene.select(fingers)
         flog = flog.select(fingers)
-    res = estimate_fingertip_log(flog, scene, method, u0=u0, progress=progress)
+    res = estimate_fingertip_log(flog, scene, method, u0=u0, progress=progress, cross_check=(options or PipelineOptions()).cross_check)
     res.init["noise"] = noise.describe()
     return res

@@ -166,7 +166,14 @@ class ObserverResult:
             "chi2": self.chi2,
             "cycle_time": self.cycle_time,
             **({"robust_weight": self.init.robust_weight} if self.init.robust_weight is not None else {}),
+            **self._cross_check_arrays(),
         }
+
+    def _cross_check_arrays(self) -> dict:
+        cc = self.init.get("cross_check")
+        if not cc:
+            return {}
+        return {"cross_check_scale": cc["scale"], "cross_check_disagree": cc["disagree"]}
 
     def summary(self) -> str:
         """A readable summary: the method, per finger the share of samples in contact and consistent, the
@@ -185,6 +192,15 @@ class ObserverResult:
             )
         if self.init:
             lines.append(f"initialised by {self.init.how or '?'}")
+        cc = self.init.get("cross_check")
+        if cc:
+            lines.append(
+                "cross-checked by a run on the log played backwards: covariance scaled by "
+                + ", ".join(f"{x:.2g}" for x in cc["median_scale"])
+                + " (median per finger); runs disagree in "
+                + ", ".join(f"{100 * x:.0f}%" for x in cc["disagree_fraction"])
+                + " of the in-contact samples"
+            )
         noise = self.init.noise
         if noise:
             lines.append(

@@ -260,7 +260,7 @@ def cmd_observe(args) -> int:
     flog = match_scene(flog, scene)
     u0 = _degrees_list(args.u0, "--u0", scene.n)
     # the estimators (and scipy.stats) are imported once the inputs have been read and checked
-    res = estimate_fingertip_log(flog, scene, args.method, u0=u0, progress=sys.stderr.isatty())
+    res = estimate_fingertip_log(flog, scene, args.method, u0=u0, progress=sys.stderr.isatty(), cross_check=not args.no_cross_check)
     if noise_model is not None:
         res.init["noise"] = noise_model.describe()
     arrays = dict(res.to_arrays())
@@ -420,6 +420,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="window",
         help="window: moving-horizon estimator (default; the accurate one on real, soft contacts); "
              "observer: the streaming observer of the paper's section 4 (one sample per cycle)",
+    )
+    s.add_argument(
+        "--no-cross-check",
+        action="store_true",
+        help="skip the second run on the log played backwards that calibrates the uncertainty (half the time; "
+             "the estimator's own covariances, which are too small where its model does not fit)",
     )
     s.set_defaults(func=cmd_observe)
 
