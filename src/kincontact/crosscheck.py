@@ -98,7 +98,7 @@ def reversed_result(res: Any, t: np.ndarray) -> Any:
     """A result of a run on :func:`reversed_log` put back in the original time order: every per-sample
     array (first axis ``m``) reversed, object velocities negated, ``t`` the original time stamps.
     Per-sample arrays in ``res.init`` are reversed too."""
-    if not dataclasses.is_dataclass(res) or isinstance(res, type):
+    if not _is_result(res):
         raise InputError(f"reversed_result: expected an estimator result (kincontact.ObserverResult), got {type(res).__name__}")
     t = np.asarray(t, dtype=float)
     m = len(t)
@@ -115,6 +115,11 @@ def reversed_result(res: Any, t: np.ndarray) -> Any:
         per_sample = lambda v: isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == m  # noqa: E731
         changes["init"] = _map_info(res.init, lambda v: v[::-1].copy() if per_sample(v) else v)
     return dataclasses.replace(res, **changes)
+
+
+def _is_result(r: Any) -> bool:
+    """Whether ``r`` is a result of the estimators' layout (a dataclass instance with the fields read here)."""
+    return dataclasses.is_dataclass(r) and not isinstance(r, type) and all(hasattr(r, a) for a in _NEEDED)
 
 
 def _map_info(info: Any, f: Callable[[Any], Any]) -> Any:
@@ -157,7 +162,7 @@ def cross_check(fwd: Any, bwd: Any, scene: Scene, options: CrossCheckOptions | N
     opt = CrossCheckOptions() if options is None else check_instance(options, CrossCheckOptions, "options")
     check_instance(scene, Scene, "scene")
     for what, r in (("fwd", fwd), ("bwd", bwd)):
-        if not (dataclasses.is_dataclass(r) and all(hasattr(r, a) for a in _NEEDED)):
+        if not _is_result(r):
             raise InputError(f"cross_check: {what} must be an estimator result (kincontact.ObserverResult), got {type(r).__name__}")
     if len(scene.surfaces) != len(fwd.finger_names):
         raise InputError(f"cross_check: the scene has {len(scene.surfaces)} fingers, the results {len(fwd.finger_names)}")
