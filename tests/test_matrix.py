@@ -4,8 +4,11 @@ detection events, and one tiny real cell through the user's path."""
 import numpy as np
 import pytest
 
+from kincontact.errors import InputError
 from kincontact.sim.matrix import (
     CHI2_2_95,
+    LIFT_HOLD,
+    UNOBSERVABLE,
     Cell,
     detection_metrics,
     finger_events,
@@ -194,26 +197,76 @@ def test_joint_log_variants():
 def test_finger_events():
     speeds = [finger_events(Cell("l", fingers="liftoff"), s)[1]["speed"] for s in range(10)]
     assert min(speeds) >= 3e-3 and max(speeds) <= 30e-3 and len(set(speeds)) == 10
-    gaps, _ev = finger_events(Cell("l", fingers="liftoff", lift_speed=1e-3), 0)
-    bp = np.array(gaps[2])
+    sched, _ev = finger_events(Cell("l", fingers="liftoff", lift_speed=1e-3), 0)
+    bp = np.array(sched["finger_gap"][2])
     assert np.allclose(np.diff(bp[:2, 1]) / np.diff(bp[:2, 0]), 1e-3)  # lifts at the cell's speed
+    # idle (target fixed) exactly while the lifted finger holds its height, then it returns
+    ((a, b),) = sched["finger_idle"][2]
+    assert (a, b) == pytest.approx((bp[1, 0], bp[2, 0])) and b - a == pytest.approx(LIFT_HOLD) and bp[1, 1] == bp[2, 1] > 0
+    assert bp[-1, 1] == 0.0
+    # a never-touching finger idles for the whole log; the shadowing one follows (no idle) and is unobservable
+    never, _ = finger_events(Cell("n", fingers="never"), 0)
+    assert never["finger_idle"] == {2: [(0.0, np.inf)]} and never["finger_gap"][2][0][1] > 0
+    shadow, ev = finger_events(Cell("s", fingers="never_shadow"), 0)
+    assert "finger_idle" not in shadow and shadow["finger_gap"] == never["finger_gap"] and ev["kind"] == "never_shadow"
+    late, _ = finger_events(Cell("late", fingers="late"), 0)
+    assert late["finger_idle"][0][0][1] == late["finger_gap"][0][0][0]  # idle until the approach starts
     assert finger_events(Cell("b"), 0) == ({}, {})
+    with pytest.raises(InputError):
+        finger_events(Cell("x", fingers="sometimes"), 0)
     assert CHI2_2_95 == pytest.approx(-2 * np.log(0.05))
+
+
+def test_a_shadowing_finger_is_not_judged():
+    """The same record (the ring finger never touches and is never reported out): a miss for the idle
+    finger, unjudged ("u", no miss, labelled unobservable) for the one shadowing the object."""
+    t = _t(T=2.0)
+    m = len(t)
+    truth = np.ones((m, 2), bool)
+    truth[:, 1] = False
+    rep = np.ones((m, 2), bool)
+    err, sig = np.full((m, 2), 0.3), np.full((m, 2), 0.3)
+    idle, shadow = Cell("idle", fingers="never"), Cell("shadow", fingers="never_shadow")
+    s_idle = summarize(idle, [_record(idle, 0, err, sig, t, truth, rep)])
+    s_shadow = summarize(shadow, [_record(shadow, 0, err, sig, t, truth, rep)])
+    assert s_idle["never_out"] == s_shadow["never_out"] == 0.0
+    assert any("never-touching" in x for x in s_idle["misses"]) and not any("never-touching" in x for x in s_shadow["misses"])
+    assert s_shadow["unobservable"] == UNOBSERVABLE["never_shadow"] and s_idle["unobservable"] is None
+    assert "never_out" in targets(idle) and "never_out" not in targets(shadow)
+    table = format_table([idle, shadow], {"idle": s_idle, "shadow": s_shadow}, "test")
+    row = {ln.split()[0]: ln for ln in table.splitlines() if ln.split() and ln.split()[0] in ("idle", "shadow")}
+    assert "0.0✗" in row["idle"] and "0.0u" in row["shadow"] and "parallel surface" in table
 
 
 def test_a_tiny_real_cell():
     """A short MuJoCo run (40 Hz, 1 s of log, the ring finger held off) through the user's path: the record's
-    figures agree with the per-sample arrays, and the never-touching finger is never in contact."""
+    figures agree with the per-sample arrays, and the never-touching finger is never in contact; it is idle:
+    its tip stays put after the settle while the object moves."""
     pytest.importorskip("mujoco")
-    from kincontact.sim.matrix import run_cell_group
+    from kincontact.sim import matrix
 
-    (rec,) = run_cell_group([Cell("tiny", rate=40.0, fingers="never")], seed=0, duration=1.0)
+    seen = {}
+    simulate = matrix.simulate_cell
+
+    def keep(*a, **k):
+        log, truth = simulate(*a, **k)
+        seen["truth"] = truth
+        return log, truth
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(matrix, "simulate_cell", keep)
+        (rec,) = matrix.run_cell_group([Cell("tiny", rate=40.0, fingers="never")], seed=0, duration=1.0)
     assert rec["samples"] == rec["t"].size and rec["err"].shape == (rec["t"].size, 4)
     assert not rec["truth_in"][:, 2].any() and rec["truth_in"][:, [0, 1, 3]].mean() > 0.95
     assert rec["detection"][2]["never"] and not rec["mask"][:, 2].any()
     assert np.isfinite(rec["median_mm"]) and rec["median_mm"] == pytest.approx(np.nanmedian(rec["err"]) * 1e3)
     assert np.isfinite(rec["ref_err"]["fixed point"][rec["mask"]]).all()
     assert not rec["scene_glitch"] and rec["omega_max"] < 3.0
+    tr = seen["truth"]
+    tip = np.linalg.norm(tr["tip_pos"][:, 2] - tr["tip_pos"][0, 2], axis=-1).max()
+    obj = np.linalg.norm(tr["object_pos"] - tr["object_pos"][0], axis=-1).max()
+    assert tr["idle"][:, 2].all() and not tr["idle"][:, [0, 1, 3]].any()
+    assert tip < 1e-5 and obj > 100 * tip and obj > 1e-3, (tip, obj)
 
 
 def test_cli_matrix_bad_arguments(tmp_path, capsys):

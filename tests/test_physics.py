@@ -5,6 +5,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
+from kincontact.errors import InputError  # noqa: E402
 from kincontact.logs import JointLog  # noqa: E402
 from kincontact.sim.metrics import rolling_distance  # noqa: E402
 from kincontact.sim.mujoco_scene import TIP_RADIUS  # noqa: E402
@@ -154,3 +155,28 @@ def test_finger_gap_lifts_off_and_returns():
     assert inc[t < 0.8, 0].all() and not inc[(t > 0.85) & (t < 1.55), 0].any() and inc[t > 1.8, 0].all()
     assert truth["gap_target"][np.argmin(np.abs(t - 1.2)), 0] == pytest.approx(0.009)
     assert truth["gap_target"][:, 2] == pytest.approx(0.015)
+
+
+def test_dlr_hand_scene_holds_and_rolls():
+    """The second hand: the built-in DLR-like hand's MJCF export holding a sphere by its solved grasp. Its log
+    has the estimator model's joint and tip names (the coupled distal joints are not logged, and follow their
+    masters to within a rounding level), every tip stays on and rolls, and the truth lies on its 10 mm tips."""
+    from kincontact.hands.models import load_hand
+    from kincontact.sim.mujoco_scene import build_scene
+
+    log, truth = simulate_allegro("sphere", duration=1.5, settle=0.5, seed=0, progress=False, hand="dlr", rate=100.0)
+    hand = load_hand("dlr_hand_ii")
+    assert log.joint_names == hand.joint_names and truth["finger_names"] == hand.finger_names
+    inc = truth["in_contact"]
+    assert inc.shape == (log.m, 3) and inc.all()
+    assert truth["coupling_error_max"] < 1e-3
+    pt = truth["contact_point_tip"][inc]
+    assert truth["tip_radius"] == 0.01
+    assert np.all(np.abs(np.linalg.norm(pt, axis=-1) - 0.01) <= truth["penetration"][inc] + 1e-7)
+    span = np.linalg.norm(truth["contact_point_tip"] - truth["contact_point_tip"][:1], axis=-1).max(axis=0)
+    assert np.all(span > 0.5e-3), span  # the contacts roll over the tips
+    # the model's tip poses at the logged angles are MuJoCo's tip frames (the truth's frame)
+    R, P = hand.tip_poses(log.q)
+    assert np.allclose(P, truth["tip_pos"], atol=1e-5) and np.allclose(R, truth["tip_rot"], atol=1e-4)
+    with pytest.raises(InputError, match="hand"):
+        build_scene("sphere", hand="shadow")

@@ -21,9 +21,10 @@ over time of the two drives of :func:`kincontact.sim.mujoco_sim.simulate_allegro
   penetration 0.05-0.17 mm (median per tip; max 0.17 mm); in every 1 s window the rolling directions
   over each tip span >= 31 degrees (median 43-73); the object centre moves within 3-6 mm. About 6 s wall
   time per 8 s run. Seeds 1-3: the same within ~1 mm and ~1 mm/s (box slip p90 up to 1.3 mm/s).
-  **Finger events** (``simulate_allegro(finger_gap=...)``): a desired gap per tip over time, tracked by the
-  fingers' targets with the grip force faded out: a finger that never touches, lifts off and touches
-  again, or touches late.
+  **Finger events** (``simulate_allegro(finger_gap=..., finger_idle=...)``): a desired gap per tip over
+  time, tracked by the fingers' targets with the grip force faded out, and intervals in which a finger is
+  idle (its servo target held fixed): a finger that never touches (closes to its gap, then idle), lifts
+  off and touches again (lifts, idles, returns), or touches late.
 * **Hand drive** (``drive="hand"``, :data:`HAND_DRIVE_SCENE`, :func:`hand_trajectory`): the object is held
   in place by a weld to a fixed mocap body on its *position only* (``weld_torquescale = 0``, ``solref =
   0.02 s``: against drift and gravity), and is free to turn. The hand rolls it: after ``settle`` s
@@ -38,6 +39,10 @@ over time of the two drives of :func:`kincontact.sim.mujoco_sim.simulate_allegro
   and on it the observer stays near its initial guess (worse than the fixed-point reference, which is
   only ~1 mm off when the contacts roll this little).
 
+The follow drive runs on either hand of the scene (the Allegro, the DLR-like hand: per-finger joint index
+lists ``info["finger_joints"]``, coupled joints through :func:`kincontact.sim.mujoco_scene.hand_coordinates`);
+the hand drive on the Allegro only.
+
 (A third drive, the object dragged along segments of rotations by a stiff weld, was removed: the fingers
 could not follow it — slip bursts of 20-86 mm/s and lost contacts — and nothing used it.)
 """
@@ -49,9 +54,11 @@ from typing import Any
 import numpy as np
 
 from ..rotations import exp_so3, matrix_to_quat_wxyz
-from .mujoco_scene import ALLEGRO_GRASP, TIP_RADIUS, grip_torque, surface_gap
+from .mujoco_scene import ALLEGRO_GRASP, TIP_RADIUS, grip_torque, hand_coordinates, set_hand_q, surface_gap
 
 __all__ = [
+    "FOLLOW_DRIVE_HANDS",
+    "FOLLOW_DRIVE_HAND_MOTION",
     "FOLLOW_DRIVE_MOTION",
     "FOLLOW_DRIVE_SCENE",
     "HAND_DRIVE_SCENE",
@@ -71,6 +78,13 @@ FOLLOW_DRIVE_SCENE = dict(
     rolling=1e-5,
     box_half=(0.045, 0.045, 0.026),
 )
+#: per hand, scene options of the follow drive that differ from FOLLOW_DRIVE_SCENE: the DLR-like hand's thumb
+#: (its first tip) opposes two fingers, so it pushes with 6 N against their 3 N each
+FOLLOW_DRIVE_HANDS: dict[str, dict[str, Any]] = dict(dlr=dict(grip_force=(6.0, 3.0, 3.0)))
+#: per hand, motion defaults of the follow drive that differ from FOLLOW_DRIVE_MOTION: the DLR-like hand's
+#: fingers, curled towards the palm normal, follow a turn about it by their abduction on a short lever (at
+#: 0.15 rad the index and middle abductions reached their +-0.75 rad limits on seeds 1 and 2): 0.10 rad
+FOLLOW_DRIVE_HAND_MOTION: dict[str, dict[str, Any]] = dict(dlr=dict(amplitude=(0.10, 0.35)))
 #: motion defaults of the follow drive per object: rotation amplitudes (rad) about e1 / e2 of the figure eight, and
 #: translation amplitudes (m) along e1, e2 and the grasp axis (the box rolls more per radian: smaller angles)
 FOLLOW_DRIVE_MOTION: dict[str, dict[str, Any]] = dict(
@@ -203,6 +217,7 @@ def follow_trajectory(
     posture: float = 0.0,
     pivot: float = 0.0,
     gaps=None,
+    idle=None,
 ):
     """Mocap pose and servo targets over time for the follow drive.
 
@@ -223,11 +238,21 @@ def follow_trajectory(
     (damping feed-forward and
     the grip torque along the moved object's normals, :func:`grip_torque`).
 
-    ``gaps``: optional ``t -> (gap (n,), rate (n,))``, a desired gap (m) between each tip and the object and
-    its rate (m/s) at simulation time ``t``: a tip with a positive gap is held off the surface (the gap
-    correction tracks it, with the rate as feed-forward, also during the settle) and its grip force fades
-    out over the first 0.5 mm of gap (lift-off, renewed contact, late contact, a finger that never
-    touches).
+    ``gaps``: optional ``t -> (gap (n,), rate (n,))`` or ``(gap, rate, force (n,))``, a desired gap (m)
+    between each tip and the object, its rate (m/s) and the fraction of the grip force at simulation time
+    ``t``: a tip with a positive gap is held off the surface (the gap correction tracks it, with the rate as
+    feed-forward, also during the settle); without ``force`` its grip force fades out over the first 0.5 mm
+    of gap (lift-off, renewed contact, late contact, a finger that never touches).
+
+    ``idle``: optional ``t -> bool (n,)``: a tip that is idle at ``t`` keeps its servo target fixed (no
+    following, no grip force): a finger that is not touching and stays put, not moving with the object. (A
+    finger held at a constant gap *while following* the object moves exactly as if it rolled on a parallel
+    surface of the object: from joint angles alone that cannot be told from contact.) Meanwhile its
+    following trajectory (at the desired gap) keeps being integrated; after the spell the target blends
+    from the held one to it in proportion to how much of the desired gap has been closed (``1 - gap_d /
+    gap_d(end of spell)``), so the finger lands where and when the schedule says, on a trajectory in step
+    with the object (a finger that simply resumed following from where it idled is out of step with the
+    object's figure eight and ran into a joint limit on the way back).
 
     Known limit: on some seeds the thumb's base joint (joint_12.0) runs into its limit (sphere, seeds 5 and
     7, ~0.75 s into the log): the target is clipped, the thumb loses the object for ~0.1 s and the object
@@ -235,17 +260,19 @@ def follow_trajectory(
     import mujoco
 
     dk = mujoco.MjData(m)
-    jq = np.array([m.jnt_qposadr[m.joint(n).id] for n in info["joints"]])
-    jv = np.array([m.jnt_dofadr[m.joint(n).id] for n in info["joints"]])
+    hc = hand_coordinates(m, info)
+    T = hc["T"]
+    rt = float(info.get("tip_radius", TIP_RADIUS))
     grasp = np.asarray(info["grasp"], float)
-    dk.qpos[jq] = grasp
+    set_hand_q(dk, hc, grasp)
     mujoco.mj_kinematics(m, dk)
     c0 = np.asarray(info["object_pos"], float)
     shape = info["shape"]
     tips = [m.geom(g).id for g in info["tip_geoms"]]
     bodies = [m.geom_bodyid[g] for g in tips]
     X = np.array([dk.geom_xpos[g] for g in tips])
-    ax = X[3] - X[:3].mean(axis=0)
+    th = int(info.get("thumb", len(tips) - 1))  # the tip opposing the others
+    ax = X[th] - np.delete(X, th, axis=0).mean(axis=0)
     ax /= np.linalg.norm(ax)
     e1 = np.cross(ax, [1.0, 0.0, 0.0]) if abs(ax[0]) < 0.9 else np.cross(ax, [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
@@ -258,7 +285,7 @@ def follow_trajectory(
     ph = 2 * np.pi * np.array([f1, f2]) * t0
     fs = (0.37, 0.53, 0.29)
     phs = rng.uniform(0, 2 * np.pi, size=3)
-    nph = rng.uniform(0, 2 * np.pi) + np.arange(4) * np.pi / 2
+    nph = rng.uniform(0, 2 * np.pi) + np.arange(len(tips)) * np.pi / 2
     start = settle
 
     def env(t):
@@ -271,7 +298,7 @@ def follow_trajectory(
 
     # the rotation is about a pivot on the line from the centre to the thumb's contact (``pivot`` = 0: the
     # centre, 1: the thumb's contact), which shares the tip translations between the thumb and the fingers
-    o = c0 + pivot * (X[3] - c0) * (1.0 - TIP_RADIUS / np.linalg.norm(X[3] - c0))
+    o = c0 + pivot * (X[th] - c0) * (1.0 - rt / np.linalg.norm(X[th] - c0))
 
     def centre(t):
         tau = t - start
@@ -285,9 +312,15 @@ def follow_trajectory(
         return centre(t), matrix_to_quat_wxyz(exp_so3(rotvec(t)))
 
     lo, hi = m.jnt_range[[m.joint(n).id for n in info["joints"]]].T
+    nj = len(info["joints"])
+    fj = [np.asarray(ix, int) for ix in info["finger_joints"]]  # per tip: its joints' indices in info["joints"]
     state = dict(q=grasp.copy())
-    zs = [np.ones(4) for _ in tips]
+    zs = [np.ones(len(ix)) for ix in fj]
     held = np.zeros(len(tips), bool)  # fingers with a gap schedule: tracked from the start
+    # idle fingers: the target held at the spell's start (``hold``); after the spell the target blends from it to
+    # the following trajectory, which kept integrating meanwhile (``w_end``: the desired gap when the blend began)
+    hold: list = [None] * len(tips)
+    w_end = np.zeros(len(tips))
     if gaps is not None:
         ts = np.linspace(0.0, duration, 200)
         held = np.array([gaps(tt)[0] for tt in ts]).max(axis=0) > 0
@@ -297,7 +330,7 @@ def follow_trajectory(
 
     def ctrl(t):
         q = state["q"]
-        dk.qpos[jq] = q
+        set_hand_q(dk, hc, q)
         mujoco.mj_kinematics(m, dk)
         mujoco.mj_comPos(m, dk)
         c, Ro = centre(t), exp_so3(rotvec(t))
@@ -305,35 +338,54 @@ def follow_trajectory(
         E = exp_so3(rotvec(t + h)) @ exp_so3(rotvec(t - h)).T
         w = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]]) / (2 * h)
         db = (beta(t + h) - beta(t - h)) / (2 * h)
-        qd = np.zeros(16)
-        want, rate = gaps(t) if gaps is not None else (np.zeros(len(tips)), np.zeros(len(tips)))
+        qd = np.zeros(nj)
+        sched = gaps(t) if gaps is not None else (np.zeros(len(tips)), np.zeros(len(tips)))
+        want, rate = np.asarray(sched[0], float), np.asarray(sched[1], float)
+        force = np.asarray(sched[2], float) if len(sched) > 2 else np.clip(1.0 - want / 0.5e-3, 0.0, 1.0)
+        still = np.asarray(idle(t), bool) if idle is not None else np.zeros(len(tips), bool)
         for i, (g, b) in enumerate(zip(tips, bodies)):
             if t < start and not held[i]:
                 continue
             x = dk.geom_xpos[g]
-            nrm, gap = surface_gap(shape, c, Ro, x)
-            p = x + TIP_RADIUS * nrm
+            nrm, gap = surface_gap(shape, c, Ro, x, rt)
+            p = x + rt * nrm
             mujoco.mj_jac(m, dk, jp, jr, p, b)
-            idx = jv[4 * i : 4 * i + 4]
-            J, Jr = jp[:, idx], jr[:, idx]
+            J, Jr = (jp @ T)[:, fj[i]], (jr @ T)[:, fj[i]]
             u = vc + np.cross(w, p - c) + gap_gain * (gap - want[i]) * nrm - rate[i] * nrm
             dqi = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), u)
+            k = fj[i]
+            qd[k] = dqi
+            if J.shape[1] <= 3:  # no null space (a 3-joint finger)
+                continue
             z = np.linalg.svd(J)[2][-1]
             z = z / max(np.linalg.norm(Jr @ z), 1e-9)  # unit tip angular speed
             if z @ zs[i] < 0:  # continuous sign
                 z = -z
             zs[i] = z
-            g = posture * (grasp[4 * i : 4 * i + 4] - q[4 * i : 4 * i + 4]) / (hi - lo)[4 * i : 4 * i + 4] ** 2
+            g = posture * (grasp[k] - q[k]) / (hi - lo)[k] ** 2
             dqi = dqi + db[i] * z + z * (z @ g) / (z @ z)
-            qd[4 * i : 4 * i + 4] = dqi
+            qd[k] = dqi
         q = np.clip(q + qd * dt, lo, hi)
         state["q"] = q
-        dk.qpos[jq] = q
+        set_hand_q(dk, hc, q)
         mujoco.mj_kinematics(m, dk)
         mujoco.mj_comPos(m, dk)
-        scale = np.clip(1.0 - want / 0.5e-3, 0.0, 1.0)
-        tau = grip_torque(m, dk, tips, shape, c, Ro, grip, scale)[jv] if grip is not None else 0.0
-        return q + (kv / kp) * qd + tau / kp
+        scale = np.where(still, 0.0, force)
+        tau = T.T @ grip_torque(m, dk, tips, shape, c, Ro, grip, scale, rt) if grip is not None else 0.0
+        cmd, vcmd = q.copy(), qd.copy()
+        for i, k in enumerate(fj):
+            if still[i]:
+                if hold[i] is None:
+                    hold[i] = q[k].copy()
+                w_end[i] = want[i]
+                cmd[k], vcmd[k] = hold[i], 0.0
+            elif hold[i] is not None:
+                s = float(np.clip(1.0 - want[i] / w_end[i], 0.0, 1.0)) if w_end[i] > 0 else 1.0
+                cmd[k] = hold[i] + s * (q[k] - hold[i])
+                vcmd[k] = s * qd[k]
+                if s >= 1.0:
+                    hold[i] = None
+        return cmd + (kv / kp) * vcmd + tau / kp
 
     ctrl.state = state  # the desired joint angles q_d (inspection)
     return (

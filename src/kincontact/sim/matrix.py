@@ -8,6 +8,10 @@ four tips touching) and adds hard combinations
 (:func:`default_cells`). Seeds 0-4 are for choosing settings, seeds 5-9 are held out (:data:`TUNING_SEEDS`,
 :data:`HELD_OUT_SEEDS`); the table reports them apart.
 
+A second hand (``Cell(hand="dlr")``): the built-in DLR-Hand-II-like hand (thumb, index, middle; 3 joints each
+and a distal joint coupled 1:1), simulated from its MJCF export holding the sphere (grasp solved, follow drive,
+grip 6 N thumb / 3 N fingers), estimated with ``load_hand("dlr_hand_ii")`` (:data:`HAND_MODELS`).
+
 Every run goes through :func:`kincontact.pipeline.estimate_joint_log` with default settings, no noise hint,
 every listed tip (the path of ``kincontact observe LOG --hand allegro_right``), on a joint log built here from
 the simulation: ``q`` = MuJoCo's joint angles plus Gaussian noise (``noise`` rad, its own random stream per
@@ -35,6 +39,17 @@ ramps in over the first 0.5 s), pooled over the fingers and seeds of a cell:
   ignored as contact chatter.
 
 The targets (issue 9, :func:`targets`) are printed next to each figure, with the misses and by how much.
+
+**Fingers that do not touch** (:func:`finger_events`) are idle — their servo targets held fixed — as a real
+finger that is not touching: a never-touching finger closes to 15 mm during the settle and then stays put;
+a lifting finger lifts at its speed (following the object plus the normal rate: a normal velocity no
+rolling contact has), idles :data:`LIFT_HOLD` s, then returns (gap tracking, the rate as feed-forward); a
+late finger idles at 10 mm until it approaches. One cell keeps the ring finger *following* the object at a
+constant 15 mm gap ("never touches (shadowing, unobservable)", ``fingers="never_shadow"``): that finger moves
+exactly as if it rolled on a parallel surface of the object (offset 15 mm along the normal, rigidly
+attached to it), so from joint angles alone no method can tell it from contact (a screen found 99.9 % of
+its samples explained by contact). It is shown as a documented unobservable case (:data:`UNOBSERVABLE`):
+its presence figure is not judged against the target (marked "u" in the table).
 
 Outputs of :func:`run_matrix` (``kincontact validate --matrix``, ``bench/bench_matrix.py``) in the output
 directory: ``matrix.txt`` (the tables), ``matrix.json`` with ``cells`` (the :class:`Cell` fields), ``seeds``,
@@ -112,6 +127,18 @@ PIVOT = 0.5
 #: are in each run's record: ``roll_mm``, ``omega_max``). Extra rolling in the fingers' null space (``null_roll``)
 #: reached 7-11 mm per 1.5 s but with slip bursts to 6 mm/s and contacts lost (seed 0): not used.
 FAST_DRIVE = {"freqs": (0.6, 1.2), "amplitude": (0.12, 0.26)}
+#: the estimator's hand model (``load_hand`` name) for each simulated hand (``Cell.hand``)
+HAND_MODELS = {"allegro": "allegro_right", "dlr": "dlr_hand_ii"}
+#: a lifted finger idles (its servo target fixed) this long (s) before it returns (``fingers="liftoff"``)
+LIFT_HOLD = 0.3
+#: finger schedules (``Cell.fingers``) that no method can judge from joint angles, and why: the table shows
+#: their presence figures unjudged (marked "u")
+UNOBSERVABLE = {
+    "never_shadow": (
+        "the finger follows the object at a constant gap: kinematically the same as rolling on a parallel surface "
+        "of the object, so joint angles alone cannot tell it from contact"
+    )
+}
 #: the box with the three fingers' contacts within ~5 mm of the face's -x edge (half extents, m)
 EDGE_BOX = (0.0285, 0.045, 0.026)
 
@@ -136,12 +163,15 @@ class Cell:
     qd: str = "diff"
     """Logged velocities: "diff" (np.gradient of the noisy q), "none" (absent), "sensor" (MuJoCo's)."""
     fingers: str = "all"
-    """"all" touching; "never": the ring finger never touches; "liftoff": the ring finger lifts off and
+    """"all" touching; "never": the ring finger never touches (closes to 15 mm during the settle, then idle:
+    its servo target fixed); "never_shadow": the same but following the object at the constant gap (a
+    documented unobservable case, :data:`UNOBSERVABLE`); "liftoff": the ring finger lifts off and
     touches again; "late": the index finger touches late."""
     lift_speed: float | None = None
     """Lift-off / return speed (m/s) for fingers="liftoff"; None: log-uniform in 3-30 mm/s per seed."""
     hand: str = "allegro"
-    """The hand (only the Allegro so far)."""
+    """The hand: "allegro", or "dlr" (the built-in DLR-Hand-II-like hand in MuJoCo, its model for the estimator
+    ``load_hand("dlr_hand_ii")``; all fingers touching only), :data:`HAND_MODELS`."""
 
     def sim_key(self) -> tuple:
         """What the simulation depends on (cells with equal keys share one simulation per seed)."""
@@ -164,10 +194,11 @@ def default_cells() -> list[Cell]:
     c += [Cell("fast rolling", drive="fast"), Cell("fast + noise 1e-3 + qd absent", drive="fast", noise=1e-3, qd="none")]
     c += [Cell("40 Hz", rate=40.0), Cell("40 Hz + noise 1e-3", rate=40.0, noise=1e-3)]
     c += [Cell("1 kHz", rate=1000.0), Cell("1 kHz + noise 1e-3", rate=1000.0, noise=1e-3)]
-    c += [Cell("never touches", fingers="never")]
+    c += [Cell("never touches", fingers="never"), Cell("never touches (shadowing, unobservable)", fingers="never_shadow")]
     c += [Cell("lift-off 3-30 mm/s", fingers="liftoff"), Cell("lift-off + noise 1e-3", fingers="liftoff", noise=1e-3)]
     c += [Cell("lift-off 1 mm/s", fingers="liftoff", lift_speed=1e-3)]
     c += [Cell("late touch", fingers="late")]
+    c += [Cell("DLR hand", hand="dlr"), Cell("DLR hand + noise 1e-3", hand="dlr", noise=1e-3)]
     c += [
         Cell("fast + never touches", drive="fast", fingers="never"),
         Cell("fast + never + noise 1e-3 + qd absent", drive="fast", fingers="never", noise=1e-3, qd="none"),
@@ -186,29 +217,34 @@ def quick_cells() -> list[Cell]:
 
 
 def finger_events(cell: Cell, seed: int) -> tuple[dict, dict]:
-    """The gap schedule of the cell's scene for ``seed`` (``finger_gap`` of
-    :func:`kincontact.sim.mujoco_sim.simulate_allegro`, log time) and a description of the events."""
+    """The finger schedule of the cell's scene for ``seed`` (keywords ``finger_gap`` and ``finger_idle`` of
+    :func:`kincontact.sim.mujoco_sim.simulate_allegro`, log time) and a description of the events.
+
+    A finger that is not touching is *idle* (its servo target held fixed) except while it lifts off or
+    approaches: one that kept following the object at a gap would move as if it rolled on a parallel
+    surface of the object, which no method can tell from contact (``"never_shadow"`` keeps that case, as
+    the documented unobservable one)."""
     rng = np.random.default_rng([seed, 7])
     if cell.fingers == "all":
         return {}, {}
     if cell.fingers == "never":
-        return {2: [(0.0, 0.015)]}, {"finger": 2, "kind": "never"}
+        return {"finger_gap": {2: [(0.0, 0.015)]}, "finger_idle": {2: [(0.0, np.inf)]}}, {"finger": 2, "kind": "never"}
+    if cell.fingers == "never_shadow":
+        return {"finger_gap": {2: [(0.0, 0.015)]}}, {"finger": 2, "kind": "never_shadow"}
     if cell.fingers == "liftoff":
         v = cell.lift_speed if cell.lift_speed is not None else float(np.exp(rng.uniform(np.log(3e-3), np.log(30e-3))))
         t1 = float(rng.uniform(1.0, 1.5))
-        up = min(0.4, 0.008 / v)  # lift for at most 0.4 s or 8 mm, hold 0.3 s, return: back by t1 + 1.1 s
+        up = min(0.4, 0.008 / v)  # lift for at most 0.4 s or 8 mm, hold (idle) 0.3 s, return: back by t1 + 1.1 s
         h = v * up
-        return {2: [(t1, 0.0), (t1 + up, h), (t1 + up + 0.3, h), (t1 + 2 * up + 0.3, 0.0)]}, {
-            "finger": 2,
-            "kind": "liftoff",
-            "speed": v,
-            "height": h,
-            "t": t1,
+        sched = {
+            "finger_gap": {2: [(t1, 0.0), (t1 + up, h), (t1 + up + LIFT_HOLD, h), (t1 + 2 * up + LIFT_HOLD, 0.0)]},
+            "finger_idle": {2: [(t1 + up, t1 + up + LIFT_HOLD)]},
         }
+        return sched, {"finger": 2, "kind": "liftoff", "speed": v, "height": h, "t": t1}
     if cell.fingers == "late":
         t1 = float(rng.uniform(1.0, 1.8))
-        return {0: [(t1, 0.010), (t1 + 1.0, 0.0)]}, {"finger": 0, "kind": "late", "t": t1}
-    raise InputError(f"fingers: expected all, never, liftoff or late, got {cell.fingers!r}")
+        return {"finger_gap": {0: [(t1, 0.010), (t1 + 1.0, 0.0)]}, "finger_idle": {0: [(0.0, t1)]}}, {"finger": 0, "kind": "late", "t": t1}
+    raise InputError(f"fingers: expected all, never, never_shadow, liftoff or late, got {cell.fingers!r}")
 
 
 def simulate_cell(cell: Cell, seed: int, duration: float = 5.0):
@@ -216,17 +252,19 @@ def simulate_cell(cell: Cell, seed: int, duration: float = 5.0):
     (after a 1 s settle that is not logged)."""
     from .mujoco_sim import simulate_allegro
 
-    if cell.hand != "allegro":
-        raise InputError(f"hand: only 'allegro' is simulated, got {cell.hand!r}")
+    if cell.hand not in HAND_MODELS:
+        raise InputError(f"hand: expected one of {', '.join(HAND_MODELS)}, got {cell.hand!r}")
+    if cell.hand != "allegro" and cell.fingers != "all":
+        raise InputError(f"fingers={cell.fingers!r}: only with the Allegro (its ring / index finger)")
     kw: dict[str, Any] = dict(FAST_DRIVE) if cell.drive == "fast" else {}
     kw["pivot"] = PIVOT
     if cell.drive not in ("follow", "fast"):
         raise InputError(f"drive: expected follow or fast, got {cell.drive!r}")
     if cell.size is not None:
         kw["size"] = cell.size
-    gaps, events = finger_events(cell, seed)
+    sched, events = finger_events(cell, seed)
     log, truth = simulate_allegro(
-        cell.object, duration=duration + 1.0, seed=seed, progress=False, rate=cell.rate, finger_gap=gaps or None, **kw
+        cell.object, duration=duration + 1.0, seed=seed, progress=False, rate=cell.rate, hand=cell.hand, **sched, **kw
     )
     truth["events"] = events
     return log, truth
@@ -394,6 +432,7 @@ def run_metrics(cell: Cell, seed: int, res, truth: dict, tip_rot, tip_pos, surfa
                "median_mm": float(np.nanmedian(pm["err"]) * 1e3) if np.isfinite(pm["err"]).any() else float("nan"),
                "seconds": float(truth.get("estimator_seconds", np.nan))}
     out["detection"] = det
+    out["unobservable"] = UNOBSERVABLE.get(cell.fingers)
     if keep:
         out.update(t=t, err=pm["err"], sigma=pm["sigma"], covered=pm["covered"], confident_wrong=pm["confident_wrong"],
                    has_estimate=pm["has_estimate"], mask=mask, truth_in=inc, reported_in=rep, ref_err=ref_err, finger_names=names)
@@ -415,7 +454,12 @@ def run_cell_group(cells: list[Cell], seed: int, duration: float = 5.0, method: 
     sim_s = time.perf_counter() - t0
     truth["t_log"] = log.t
     motion = _motion_figures(truth, log.t)
-    hand = load_hand("allegro_right")
+    hand = load_hand(HAND_MODELS[cells[0].hand])
+    if tuple(hand.joint_names) != tuple(log.joint_names) or not set(truth["finger_names"]) <= set(hand.finger_names):
+        raise InputError(
+            f"run_cell_group: the {HAND_MODELS[cells[0].hand]} model's joints {hand.joint_names} / tips {hand.finger_names} do not "
+            f"match the simulated log's {log.joint_names} / {truth['finger_names']}"
+        )
     out = []
     for cell in cells:
         jlog = joint_log_for(cell, log, seed)
@@ -514,6 +558,7 @@ def summarize(cell: Cell, runs: list[dict]) -> dict:
     s["omega_max"] = float(np.max(omega)) if omega else float("nan")
     s["estimator_seconds"] = float(np.sum([r.get("estimator_seconds", 0.0) for r in runs]))
     s["log_seconds"] = float(np.sum([r["t"][-1] - r["t"][0] for r in runs]))
+    s["unobservable"] = UNOBSERVABLE.get(cell.fingers)
     s["misses"] = _misses(cell, s)
     return s
 
@@ -593,7 +638,8 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
         never = (
             ""
             if s["never_out"] is None
-            else f"{100 * s['never_out']:5.1f}" + _mark("never_out" not in t or s["never_out"] >= t["never_out"])
+            else f"{100 * s['never_out']:5.1f}"
+            + ("u" if c.fingers in UNOBSERVABLE else _mark("never_out" not in t or s["never_out"] >= t["never_out"]))
         )
 
         speed = s["estimator_seconds"] / max(s["log_seconds"], 1e-9)
@@ -614,7 +660,9 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
             f"errors over truly in-contact samples after {SETTLE:g} s, pooled over fingers and seeds; fixed / facing: the references "
             "(the run's mean true point; the tip point facing the grasp centre); cover: true point inside the reported 95 % region; "
             f"c.wrong: error > {CONF_ERROR * 1e3:g} mm and > {CONF_SIGMAS:g} reported std; n/a: in-contact samples without an estimate; "
-            f"never: a never-touching finger's samples reported out; lift-off / contact: detection delays (held {HOLD * 1e3:.0f} ms); "
+            "never: a never-touching finger's samples reported out (u: not judged, the case is unobservable: the finger follows "
+            "the object at a constant gap, which moves it exactly as rolling on a parallel surface of the object would); "
+            f"lift-off / contact: detection delays (held {HOLD * 1e3:.0f} ms); "
             "f.alarm: in-contact samples reported out; out: truly out-of-contact "
             "samples (any finger, after the first 0.1 s of each lift-off) "
             "reported out (no target; a contact claimed that is not there); roll: median "

@@ -15,12 +15,25 @@ import numpy as np
 
 from ..errors import InputError
 from ..logs import JointLog
-from .drives import FOLLOW_DRIVE_MOTION, FOLLOW_DRIVE_SCENE, HAND_DRIVE_SCENE, follow_trajectory, hand_trajectory
-from .mujoco_scene import ALLEGRO_OBJECT_POS, TIP_LINKS, TIP_RADIUS, build_scene, restore_precision
+from .drives import (
+    FOLLOW_DRIVE_HAND_MOTION,
+    FOLLOW_DRIVE_HANDS,
+    FOLLOW_DRIVE_MOTION,
+    FOLLOW_DRIVE_SCENE,
+    HAND_DRIVE_SCENE,
+    follow_trajectory,
+    hand_trajectory,
+)
+from .mujoco_scene import ALLEGRO_OBJECT_POS, HANDS, build_scene, hand_coordinates, restore_precision, set_hand_q
 
 __all__ = [
+    "LAND_RAMP",
     "simulate_allegro",
 ]
+
+#: after a finger's desired gap reaches 0 on the way in (renewed or late contact), its grip force ramps in over
+#: this long (s)
+LAND_RAMP = 0.1
 
 def simulate_allegro(
     object: str = "sphere",
@@ -43,10 +56,14 @@ def simulate_allegro(
     null_roll: float = 0.0,
     null_freq: float = 0.7,
     finger_gap: dict | None = None,
+    finger_idle: dict | None = None,
     pivot: float = 0.0,
+    hand: str = "allegro",
     **scene_kw,
 ) -> tuple[JointLog, dict]:
-    """Simulate the Allegro hand holding a moving object; return the joint log and the ground truth.
+    """Simulate a hand (the Allegro; ``hand="dlr"``: the built-in DLR-Hand-II-like hand, follow drive only, scene
+    and motion defaults :data:`FOLLOW_DRIVE_HANDS`, :data:`FOLLOW_DRIVE_HAND_MOTION`) holding a moving object;
+    return the joint log and the ground truth.
 
     ``drive="follow"`` (default): the object moved by a soft weld to a mocap body along a figure-eight
     rotation, the servo targets following by rolling without slip (:func:`follow_trajectory`:
@@ -71,16 +88,23 @@ def simulate_allegro(
     desired gap (m) between that tip and the object over log time ``t`` (s; constant before the first and
     after the last breakpoint, so a breakpoint at ``t <= 0`` holds through the settle): ``[(0, 0.015)]`` a
     finger that never touches; ``[(1.5, 0), (1.8, 0.009), (2.3, 0.009), (2.6, 0)]`` a lift-off at 30 mm/s
-    and renewed contact; ``[(1.5, 0.01), (2.5, 0)]`` a late contact at 10 mm/s.
+    and renewed contact; ``[(1.5, 0.01), (2.5, 0)]`` a late contact at 10 mm/s. The finger's grip force is
+    released over the first 0.5 mm of a lift, absent on the way in and ramped in over :data:`LAND_RAMP` s
+    after the desired gap reaches 0.
+    ``finger_idle`` (follow drive): ``{finger index: [(t0, t1), ...]}``, log-time intervals (s, ``t1`` may be
+    inf) in which that finger is idle: its servo target held fixed (no following, no grip force). A finger
+    with a gap that keeps following the object moves as if it rolled on a parallel surface of the object
+    (unobservable from joint angles); an idle one does not: ``finger_gap={2: [(0, 0.015)]}`` with
+    ``finger_idle={2: [(0, inf)]}`` closes to 15 mm during the settle and then stays put.
 
-    Truth (arrays with the logged sample axis first, fingers second, ``n = 4``):
+    Truth (arrays with the logged sample axis first, fingers second, ``n`` = 4 for the Allegro, 3 for the DLR-like hand):
     ``in_contact (m, n)``, ``contact_point_tip (m, n, 3)`` (on the tip surface, tip coordinates, m),
     ``contact_point_world (m, n, 3)``, ``normal_world (m, n, 3)`` (tip's outward normal),
     ``normal_tip (m, n, 3)``, ``penetration (m, n)`` (m), ``slip_velocity (m, n, 3)`` (tangential
     velocity of the object relative to the tip at the contact, world, m/s), ``slip_speed (m, n)``,
     ``object_pos (m, 3)``, ``object_rot (m, 3, 3)``, ``tip_pos``/``tip_rot`` (MuJoCo's), ``q_true``,
-    ``qd_true``, ``segment_index (m,)``, ``gap_target (m, n)`` (the desired gaps of ``finger_gap``, m); and facts: ``finger_names``,
-    ``object``, ``half_extents``, ...
+    ``qd_true``, ``segment_index (m,)``, ``gap_target (m, n)`` (the desired gaps of ``finger_gap``, m),
+    ``idle (m, n)`` (``finger_idle``); and facts: ``finger_names``, ``object``, ``half_extents``, ...
     Missing contacts are NaN.
     """
     from ..hands.adapters import require
@@ -88,11 +112,16 @@ def simulate_allegro(
     mujoco = require("mujoco", "mujoco")
     if drive not in ("follow", "hand"):
         raise InputError(f"drive: expected 'follow' or 'hand', got {drive!r}")
+    if hand not in HANDS:
+        raise InputError(f"hand: expected one of {', '.join(HANDS)}, got {hand!r}")
+    if drive == "hand" and hand != "allegro":
+        raise InputError("drive='hand': only with the Allegro")
     if drive == "hand":
         scene_kw = {**HAND_DRIVE_SCENE, **scene_kw}
     else:
-        scene_kw = {**FOLLOW_DRIVE_SCENE, **scene_kw}
-    xml, info = build_scene(object, **scene_kw)
+        scene_kw = {**FOLLOW_DRIVE_SCENE, **FOLLOW_DRIVE_HANDS.get(hand, {}), **scene_kw}
+    xml, info = build_scene(object, hand=hand, **scene_kw)
+    n = len(info["tip_geoms"])
     gaps = None
     if finger_gap:
         if drive != "follow":
@@ -100,23 +129,47 @@ def simulate_allegro(
         bps = {int(i): np.asarray(v, float).reshape(-1, 2) for i, v in finger_gap.items()}
 
         def _gaps(t):
-            want, rate = np.zeros(len(TIP_LINKS)), np.zeros(len(TIP_LINKS))
+            # desired gap, its rate, and the grip force fraction: released over the first 0.5 mm of a lift (the
+            # tip leaves when the force is gone), none while approaching, then ramped in over LAND_RAMP s after
+            # touching (a force already pushing on the way in would throw the tip at the object at ~20x the speed)
+            want, rate, force = np.zeros(n), np.zeros(n), np.ones(n)
             for i, bp in bps.items():
                 tl = t - settle
                 want[i] = np.interp(tl, bp[:, 0], bp[:, 1])
                 k = np.searchsorted(bp[:, 0], tl, side="right")
                 if 0 < k < len(bp):
                     rate[i] = (bp[k, 1] - bp[k - 1, 1]) / max(bp[k, 0] - bp[k - 1, 0], 1e-9)
-            return want, rate
+                force[i] = np.clip(1.0 - want[i] / 0.5e-3, 0.0, 1.0)
+                if rate[i] < 0:
+                    force[i] = 0.0
+                landed = [j for j in range(1, k) if bp[j, 1] <= 0 < bp[j - 1, 1]]
+                if landed and want[i] <= 0:
+                    force[i] = min(force[i], float(np.clip((tl - bp[landed[-1], 0]) / LAND_RAMP, 0.0, 1.0)))
+            return want, rate, force
 
         gaps = _gaps
+    idle = None
+    if finger_idle:
+        if drive != "follow":
+            raise InputError("finger_idle: only with drive='follow'")
+        spans = {int(i): np.asarray(v, float).reshape(-1, 2) for i, v in finger_idle.items()}
+
+        def _idle(t):
+            out = np.zeros(n, bool)
+            for i, sp in spans.items():
+                out[i] = bool(np.any((sp[:, 0] <= t - settle) & (t - settle < sp[:, 1])))
+            return out
+
+        idle = _idle
     m = mujoco.MjModel.from_xml_string(xml)
-    restore_precision(m)
+    if hand == "allegro":
+        restore_precision(m)
     d = mujoco.MjData(m)
     rng = np.random.default_rng(seed)
     if drive == "follow":
-        amp = FOLLOW_DRIVE_MOTION.get(object, {}).get("amplitude", 0.3) if amplitude is None else amplitude
-        sh = FOLLOW_DRIVE_MOTION.get(object, {}).get("shift", 0.0) if shift is None else shift
+        motion_kw = {**FOLLOW_DRIVE_MOTION.get(object, {}), **FOLLOW_DRIVE_HAND_MOTION.get(hand, {})}
+        amp = motion_kw.get("amplitude", 0.3) if amplitude is None else amplitude
+        sh = motion_kw.get("shift", 0.0) if shift is None else shift
         pose, ctrl_fn, motion = follow_trajectory(
             m,
             info,
@@ -134,6 +187,7 @@ def simulate_allegro(
             info["kv"],
             pivot=pivot,
             gaps=gaps,
+            idle=idle,
         )
         seg_start = settle
         nseg = int(np.ceil(max(duration - settle, 1e-9) / segment))
@@ -146,11 +200,11 @@ def simulate_allegro(
 
         def pose(t):
             return ALLEGRO_OBJECT_POS.copy(), np.array([1.0, 0, 0, 0])
-    nj = 16
-    jq = np.array([m.jnt_qposadr[m.joint(n).id] for n in info["joints"]])
+    nj = len(info["joints"])
+    hc = hand_coordinates(m, info)
     # start slightly open, servo towards the squeezed grasp
-    d.qpos[jq] = info["grasp"] - 0.05 * (np.arange(16) % 4 != 0)
-    tip_bodies = [m.body(b).id for b in TIP_LINKS]
+    set_hand_q(d, hc, info["grasp"] - 0.05 * np.asarray(info["flex"], float))
+    tip_bodies = [m.body(b).id for b in info["tip_bodies"]]
     d.ctrl[:] = info["ctrl"]
     mujoco.mj_forward(m, d)
     tip_geoms = [m.geom(g).id for g in info["tip_geoms"]]
@@ -160,8 +214,7 @@ def simulate_allegro(
     dt = m.opt.timestep
     every = max(1, int(round(1.0 / (rate * dt))))
     nsteps = int(round(duration / dt))
-    n = len(TIP_LINKS)
-    rec = {k: [] for k in ("t", "gap", "q", "qd", "pt", "pw", "nw", "pen", "slip", "inc", "op", "oR", "tp", "tR")}
+    rec = {k: [] for k in ("t", "gap", "idle", "cpl", "q", "qd", "pt", "pw", "nw", "pen", "slip", "inc", "op", "oR", "tp", "tR")}
     jp1, jr1, jp2, jr2 = (np.zeros((3, m.nv)) for _ in range(4))
     it = range(nsteps)
     if progress:
@@ -169,7 +222,7 @@ def simulate_allegro(
             from tqdm import tqdm
 
             # disable=None: no bar when stderr is not a terminal
-            it = tqdm(it, desc=f"MuJoCo Allegro + {object}", unit="step", mininterval=0.5, disable=None)
+            it = tqdm(it, desc=f"MuJoCo {hand} + {object}", unit="step", mininterval=0.5, disable=None)
         except ImportError:
             pass
     for k in it:
@@ -183,7 +236,10 @@ def simulate_allegro(
         if t < settle - 1e-12 or (k + 1) % every:
             continue
         rec["t"].append(t)
-        rec["gap"].append(gaps(t)[0] if gaps is not None else np.zeros(len(TIP_LINKS)))
+        rec["gap"].append(gaps(t)[0] if gaps is not None else np.zeros(n))
+        rec["idle"].append(idle(t) if idle is not None else np.zeros(n, bool))
+        qj = d.qpos[hc["jq"]]
+        rec["cpl"].append(max([abs(d.qpos[a] - (r * qj[k] + o)) for a, k, r, o in hc["cq"]], default=0.0))
         rec["q"].append(d.sensordata[:nj].copy())
         rec["qd"].append(d.sensordata[nj : 2 * nj].copy())
         rec["op"].append(d.xpos[obj_body].copy())
@@ -256,14 +312,18 @@ def simulate_allegro(
         qd_true=qd_true,
         segment_index=seg_idx,
         gap_target=A["gap"],
+        idle=A["idle"],
     )
     facts = dict(
-        finger_names=TIP_LINKS,
+        finger_names=tuple(info["finger_names"]),
+        hand=hand,
+        coupling_error_max=float(A["cpl"].max()) if len(A["cpl"]) else 0.0,
         object=object,
         half_extents=info["half_extents"],
         size=info["shape"][1],
         finger_gap={int(k): [tuple(map(float, b)) for b in v] for k, v in (finger_gap or {}).items()},
-        tip_radius=TIP_RADIUS,
+        finger_idle={int(k): [tuple(map(float, b)) for b in v] for k, v in (finger_idle or {}).items()},
+        tip_radius=float(info["tip_radius"]),
         segments=[(a.tolist(), float(g), s.tolist()) for a, g, s in segs],  # pyright: ignore[reportAttributeAccessIssue]  # arrays
         timestep=dt,
         rate=1.0 / (every * dt),
