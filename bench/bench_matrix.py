@@ -4,6 +4,7 @@
     python bench/bench_matrix.py --out out/matrix --held-out   # seeds 5-9 only
     python bench/bench_matrix.py --out out/matrix --quick      # 4 cells, seeds 0 and 5, 3.5 s runs (iterating)
     python bench/bench_matrix.py --out out/m --cells "base,never touches,lift-off + noise 1e-3" --seeds 5,6 --duration 4
+    python bench/bench_matrix.py --out out/m --cells "DLR hand,DLR hand + noise 1e-3" --seeds 0,1,2,3,4   # the second hand
 
 Prints the table with the tuning seeds (0-4) and the held-out seeds (5-9) apart; writes matrix.txt, matrix.json
 and worst_<cell>.png into --out; progress on stderr. Timings depend on the machine's load.

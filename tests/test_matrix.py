@@ -281,3 +281,19 @@ def test_cli_matrix_bad_arguments(tmp_path, capsys):
         assert not out.exists()
     assert main(["validate", "--seeds", "1", "--out", str(tmp_path / "v")]) == 2
     assert "--matrix" in capsys.readouterr().err
+
+
+def test_cells_of_the_second_hand_and_the_unobservable_case():
+    """The matrix has the DLR-like hand's cells and the shadowing cell; a finger event on the DLR hand and an
+    unknown hand are clear errors (before any simulation)."""
+    from kincontact.sim.matrix import HAND_MODELS, default_cells, simulate_cell
+
+    cells = {c.name: c for c in default_cells()}
+    assert cells["DLR hand"].hand == "dlr" and cells["DLR hand + noise 1e-3"].noise == 1e-3
+    assert cells["never touches (shadowing, unobservable)"].fingers in UNOBSERVABLE
+    assert cells["never touches"].fingers == "never" and "never" not in UNOBSERVABLE
+    assert HAND_MODELS == {"allegro": "allegro_right", "dlr": "dlr_hand_ii"}
+    with pytest.raises(InputError, match="only with the Allegro"):
+        simulate_cell(Cell("x", hand="dlr", fingers="never"), 0, 1.0)
+    with pytest.raises(InputError, match="hand"):
+        simulate_cell(Cell("x", hand="shadow"), 0, 1.0)

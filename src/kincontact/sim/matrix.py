@@ -57,8 +57,9 @@ directory: ``matrix.txt`` (the tables), ``matrix.json`` with ``cells`` (the :cla
 ``summaries[split][cell]`` (split "tuning" / "held out"; the figures of :func:`summarize`: ``median_mm``,
 ``p90_mm``, ``coverage``, ``confident_wrong``, ``no_estimate`` fractions, ``ref_fixed_mm``, ``ref_facing_mm``,
 ``never_out``, ``liftoff_s`` / ``regain_s`` as [median, max, events] in s (null: missed or none), ``false_alarm``,
-``roll_mm``, ``omega_max``, ``misses``) and ``runs`` (per cell and seed: ``median_mm``, the scene's motion
-figures, the noise model the pipeline used, the detection events, timings); ``worst_<cell>.png``: error over
+``roll_mm``, ``omega_max``, ``misses``, ``unobservable``) and ``runs`` (per cell and seed: ``median_mm``, the scene's motion
+figures, the noise model the pipeline used, the detection events, timings, ``unobservable``: why the
+cell's presence is not judged, or null); ``worst_<cell>.png``: error over
 time, the reported 2-sigma along the error, the references and the contact flags of the worst cells' worst seed.
 """
 
@@ -804,6 +805,7 @@ def run_matrix(out_dir, cells: list[Cell] | None = None, seeds=TUNING_SEEDS + HE
             "events",
             "detection",
             "noise_model",
+            "unobservable",
         )
         per_run = [{k: v for k, v in r.items() if k in keys} for r in records]
         doc = {
