@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import as_array, check_instance, check_options
+from ._validate import MAX_MAGNITUDE, as_array, check_instance, check_options
 from .errors import InputError
 from .hands.base import Hand
 from .logs import FingertipLog
@@ -97,7 +97,8 @@ class Tracker:
         if fingers is not None:
             scene = scene.select(fingers)
         self.scene = scene
-        self._rows = np.array([list(hand.finger_names).index(f) for f in scene.finger_names])
+        rows = [list(hand.finger_names).index(f) for f in scene.finger_names]
+        self._rows = slice(None) if rows == list(range(hand.n)) else np.array(rows)  # a slice: no copies
         self.u0 = None if u0 is None else as_array(u0, "u0", (scene.n, 2))
         if noise is not None:
             noise = check_instance(noise, JointNoise, "Tracker: noise")
@@ -133,14 +134,14 @@ class Tracker:
             raise InputError(f"Tracker.update: t must be finite, got {t}")
         if self._t_last is not None and not t > self._t_last:
             raise InputError(f"Tracker.update: time must increase (got {t} after {self._t_last})")
-        q = as_array(q, "q", (hand.nq,))
+        q = _joint_vector(q, "q", hand.nq)
         derived = qd is None
         if self._derived is None:
             self._derived = derived
         elif derived != self._derived:
             raise InputError("Tracker.update: give qd with every sample or with none")
         if not derived:
-            qd = as_array(qd, "qd", (hand.nq,))
+            qd = _joint_vector(qd, "qd", hand.nq)
         self._t_last = t
         self._raw.append((t, q, qd))
         if derived:
@@ -292,6 +293,14 @@ class Tracker:
             self.cycle_time.append(time.perf_counter() - t0)
         self.noise = self.noise if self._fixed_noise else self._noise_now
         return est
+
+
+def _joint_vector(x, name: str, nq: int) -> np.ndarray:
+    """``x`` as a checked float array ``(nq,)``: a float64 vector of plausible finite values passes with two
+    reductions (the per-sample path), anything else through the full check with its error messages."""
+    if isinstance(x, np.ndarray) and x.dtype == np.float64 and x.shape == (nq,) and float(np.abs(x).max()) < MAX_MAGNITUDE:
+        return x
+    return as_array(x, name, (nq,))
 
 
 def _central_derivative(t0, t1, t2, q0, q1, q2):
