@@ -25,7 +25,7 @@ def main(argv=None) -> int:
     from kincontact.errors import KinContactError
     from kincontact.sim.matrix import HELD_OUT_SEEDS, TUNING_SEEDS, run_matrix, select_cells
 
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=(__doc__ or "The scenario matrix").splitlines()[0])
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
     p.add_argument("--quick", action="store_true", help="4 cells, seeds 0 and 5, 3.5 s of log per run")
