@@ -8,7 +8,7 @@ from kincontact import _baseline
 from kincontact.errors import InputError
 from kincontact.identify import IdentifyOptions, Outcome, identify
 from kincontact.logs import FingertipLog
-from kincontact.measure import Problem, evaluate, retract
+from kincontact.measure import Problem, evaluate, pinv_sym, retract
 from kincontact.scene import Scene
 from kincontact.solvability import expected_constraints, paper_case, solvability
 from kincontact.solver import Status
@@ -426,11 +426,12 @@ def test_compiled_fit_statistics_equal_the_numpy_code(monkeypatch):
         log, tr = synthetic_log(sc, m=12, rng=n, noise=0.01)
         pb = Problem.from_log(log, sc)
         ev = evaluate(pb, tr["s"][None], exact_rank=True)
+        Hp = pinv_sym(ev.Hf[0].sum(axis=1))[0]
         monkeypatch.setenv(kernels.ENV, "numba")
-        a = _fit_operators(pb, ev)
-        a2 = _fit_operators(pb, ev, hat=False)
+        a = _fit_operators(pb, ev, Hp)
+        a2 = _fit_operators(pb, ev, Hp, hat=False)
         monkeypatch.setenv(kernels.ENV, "numpy")
-        b = _fit_operators(pb, ev)
+        b = _fit_operators(pb, ev, Hp)
         for x, y in zip(a, b):
             assert np.abs(x - y).max() <= 1e-9 * np.abs(y).max()
         assert np.all((b[0] > -1e-12) & (b[0] < 1 + 1e-12))  # a hat matrix's diagonal lies in [0, 1]
@@ -475,3 +476,32 @@ def test_whitening_of_diagonal_covariances_equals_the_general_path():
     C[3, 1, 4, 4] = -1.0
     with pytest.raises(InputError, match="positive semidefinite"):
         measure.whitening(sc, 20, 3, C)
+
+
+@pytest.mark.parametrize("n, types", [(4, ("rolling", "rolling_twist", "sliding", "rolling")), (2, "rolling_twist"), (3, "sliding")])
+def test_compiled_final_evaluation_equals_the_exact_rank_reference(monkeypatch, n, types):
+    """The result's evaluation (compiled, rank-revealing object-twist step) == measure.evaluate(exact_rank=True)'s
+    numpy reference: cost, JᵀJ, Jᵀe, object twists, contact velocities, points, normals, ranks, and H⁺; also with
+    a rank-deficient object twist (two fingers rolling with twist) and a flat cost (three sliding fingers: the
+    derivatives are round-off there and only the rest is compared)."""
+    from kincontact import kernels
+    from kincontact.identify import _final_evaluation  # pyright: ignore[reportPrivateUsage]  # the module's own helper under test
+
+    sc = Scene(tuple("abcd"[:n]), TIPS[:n], types)
+    log, tr = synthetic_log(sc, m=10, rng=n + 7, noise=0.01)
+    pb = Problem.from_log(log, sc)
+    s = retract(tr["s"][None], np.random.default_rng(n).normal(scale=0.2, size=(1, n, 2)))[0]
+    monkeypatch.setenv(kernels.ENV, "numba")
+    a, Ha = _final_evaluation(pb, s)
+    monkeypatch.setenv(kernels.ENV, "numpy")
+    b, Hb = _final_evaluation(pb, s)
+    flat = types == "sliding"
+    pairs = [(a.cost, b.cost), (a.V, b.V), (a.d, b.d), (a.normal, b.normal), (a.c_tip, b.c_tip), (a.dc_tip, b.dc_tip), (Ha, Hb)]
+    pairs += list(zip([w[0] for w in a.w], [w[0] for w in b.w]))
+    if not flat:
+        pairs += [(a.JtJ, b.JtJ), (a.Jte, b.Jte)]
+    for x, y in pairs:
+        assert np.abs(x - y).max() <= 1e-9 * max(np.abs(y).max(), 1e-300)
+    np.testing.assert_array_equal(a.rank, b.rank)
+    if n == 2:
+        assert np.all(a.rank == 5)

@@ -54,7 +54,7 @@ from ._validate import check_options
 from .contact import ContactType, free_basis
 from .errors import InputError
 from .logs import FingertipLog
-from .measure import SHIFT_RTOL, Evaluation, Problem, evaluate, pinv_sym, retract
+from .measure import RANK_RTOL, SHIFT_RTOL, Evaluation, Problem, evaluate, pinv_sym, retract
 from .noise import hf_noise_std
 from .scene import Scene
 from .solver import STATUS_MESSAGES, LMOptions, LMResult, Status, minimize
@@ -304,9 +304,29 @@ def normal_terms(problem: Problem, s: np.ndarray, jacobian: bool = True, prepare
     if prepare is not None and backend is not None and backend() == "numba":
         P = prepared if prepared is not None else prepare(problem)
         if not P.given:
-            return normal_terms_kernel(*P.args(), s, jacobian, SHIFT_RTOL)  # pyright: ignore[reportOptionalCall, reportCallIssue]  # star-expanded arrays
+            out = normal_terms_kernel(*P.args(), s, jacobian, SHIFT_RTOL, False, RANK_RTOL)  # pyright: ignore[reportOptionalCall, reportCallIssue]
+            return out[0], out[1], out[2]
     ev = evaluate(problem, s, jacobian=jacobian)
     return ev.cost, ev.JtJ, ev.Jte
+
+
+def _final_evaluation(problem: Problem, s: np.ndarray, prepared=None) -> tuple[Evaluation, np.ndarray]:
+    """:func:`kincontact.measure.evaluate` with ``exact_rank`` at one estimate ``s (n, 3)`` (the fields the result needs:
+    cost, ``J^T J``, ``J^T e``, object twists, contact velocities, contact points and normals, ranks) and the
+    object-twist normal matrices' pseudo-inverses ``(m, 6, 6)``; compiled (:mod:`kincontact.kernels_identify`) when
+    selected and every surface is built in."""
+    if prepare is not None and backend is not None and backend() == "numba":
+        P = prepared if prepared is not None else prepare(problem)
+        if not P.given:
+            s1 = np.ascontiguousarray(s[None], dtype=float)
+            out = normal_terms_kernel(*P.args(), s1, True, SHIFT_RTOL, True, RANK_RTOL)  # pyright: ignore[reportOptionalCall, reportCallIssue]
+            cost, JtJ, Jte, V, w, d, nw, rank, Hp, c_tip, dc_tip = out
+            ws = [w[:, :, i, : ct.n_free] for i, ct in enumerate(problem.scene.contact_types)]
+            ev = Evaluation(cost, None, V, ws, d, nw, c_tip, dc_tip, rank)  # pyright: ignore[reportArgumentType]  # no residual asked for
+            ev.JtJ, ev.Jte = JtJ, Jte
+            return ev, Hp[0]
+    ev = evaluate(problem, s[None], exact_rank=True)
+    return ev, pinv_sym(ev.Hf[0].sum(axis=1))[0]
 
 
 @lru_cache(maxsize=32)
@@ -511,7 +531,7 @@ def identify(
     for cand in sym:
         candidates.append(_candidate(_refine(problem, cand, options, prep)))
     best = min(candidates, key=lambda c: c[1])
-    return _finish(problem, log, best, candidates, options, cold)
+    return _finish(problem, log, best, candidates, options, cold, prep)
 
 
 def _cold_start(problem: Problem, scene: Scene, options: IdentifyOptions, rng: np.random.Generator, prep) -> list:
@@ -549,17 +569,17 @@ def _distinct(s_sorted: np.ndarray, scene: Scene, min_dist: float, k: int) -> li
     return chosen
 
 
-def _finish(problem: Problem, log: FingertipLog, best, candidates, options: IdentifyOptions, cold: bool) -> IdentificationResult:
+def _finish(problem: Problem, log: FingertipLog, best, candidates, options: IdentifyOptions, cold: bool, prep=None) -> IdentificationResult:
     sc = problem.scene
     n, m = problem.n, problem.m
     s, cost, status, iters, trace = best
-    ev = evaluate(problem, s[None], exact_rank=True)
+    ev, Hp = _final_evaluation(problem, s, prep)
     JtJ = ev.JtJ[0]
     energy = max(problem.energy, np.finfo(float).tiny)
     resid_dim = int(np.sum(6 * n - sum(ct.n_free for ct in sc.contact_types) - ev.rank[0]))
     dof = max(resid_dim - 2 * n, 1)
     known = log.twist_cov is not None
-    ops = _fit_operators(problem, ev, hat=not known)
+    ops = _fit_operators(problem, ev, Hp, hat=not known)
     # what the noise explains: sigma0^2 dof (given covariance: sigma0^2 = 1; otherwise the residual-maker
     # I - X (X^T X)^+ X^T applied to the twists' high-frequency variances, per sample, over the s-fit's dof)
     if known:
@@ -717,11 +737,11 @@ def _twist_noise_variances(problem: Problem) -> np.ndarray | None:
     return np.maximum(var, floor).reshape(n, 6)
 
 
-def _fit_operators(problem: Problem, ev: Evaluation, hat: bool = True):
+def _fit_operators(problem: Problem, ev: Evaluation, Hp: np.ndarray, hat: bool = True):
     """Per sample, of the least-squares fit of object twist and contact velocities together (whitened design
     ``X = [A | B_1 … B_n]``): the diagonal of the hat matrix ``X (XᵀX)⁺ Xᵀ`` ``(m, n, 6)``, per finger
     ``Σ_samples tr(B_i C_ii B_iᵀ)`` ``(n,)`` (``C_ii`` the contact-velocity block of ``(XᵀX)⁺``), and the whitened
-    fitted energies (below).
+    fitted energies (below); ``Hp (m, 6, 6)``: the pseudo-inverses ``H⁺`` of the object-twist normal matrices.
 
     By the Schur complement on the contact velocities (``M_i = B_iᵀB_i`` invertible, ``P_i = I − B_i M_i⁻¹ B_iᵀ``,
     ``H = Σ A_iᵀ P_i A_i``): the hat matrix is ``blockdiag(I − P_i) + (P A) H⁺ (P A)ᵀ`` and
@@ -733,7 +753,6 @@ def _fit_operators(problem: Problem, ev: Evaluation, hat: bool = True):
     unless ``KINCONTACT_KERNELS=numpy`` selects this numpy code."""
     m, n = problem.m, problem.n
     A, W = problem.A, problem.W
-    Hp = pinv_sym(ev.Hf[0].sum(axis=1), 1e-10)[0]  # (m, 6, 6)
     if fit_stats_kernel is not None and backend is not None and backend() == "numba":
         f = np.ascontiguousarray
         w = np.zeros((m, n, 3))

@@ -716,4 +716,5 @@ surface_kernel = _surface
 finger_kernel = _finger
 sample_jacobian_kernel = _sample_jacobian
 shifted_inv_kernel = _shifted_inv
+pinv_one_kernel = _pinv_one  # kincontact.kernels_identify: the rank-revealing object-twist step
 tangent_basis_kernel = _tangent_basis

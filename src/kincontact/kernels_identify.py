@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .kernels import CT_ROLLING, CT_ROLLING_TWIST, scene_codes, surface_kernel
+from .kernels import CT_ROLLING, CT_ROLLING_TWIST, pinv_one_kernel, scene_codes, surface_kernel
 
 __all__ = ["Prepared", "prepare", "normal_terms_kernel", "grid_cost_kernel", "retract_kernel", "fit_stats_kernel"]
 
@@ -264,6 +264,46 @@ def _chol_shifted(H, eps, L):
 
 
 @_inl
+def _chol_try(H, L):
+    """Cholesky factor ``L`` of the 6x6 ``H`` (lower); False if a pivot is not positive."""
+    for j in range(6):
+        acc = H[j, j]
+        for q in range(j):
+            acc -= L[j, q] * L[j, q]
+        if not acc > 0.0:
+            return False
+        L[j, j] = np.sqrt(acc)
+        for i in range(j + 1, 6):
+            acc = H[i, j]
+            for q in range(j):
+                acc -= L[i, q] * L[j, q]
+            L[i, j] = acc / L[j, j]
+    return True
+
+
+@_inl
+def _pinv_fast(H, rank_rtol, Hp, L, col, tmp, work, lam, Q):
+    """``kernels``' rank-revealing pseudo-inverse of the symmetric PSD 6x6 ``H`` into ``Hp``, returns the rank; by
+    Cholesky when that proves full rank (``1/|H⁻¹|_F ≤ λ_min`` above ``rank_rtol · trace(H) ≥ rank_rtol · λ_max``:
+    then ``H⁺ = H⁻¹``), by the eigendecomposition otherwise."""
+    tr = 0.0
+    for a in range(6):
+        tr += H[a, a]
+    if tr > 0.0 and _chol_try(H, L):
+        fro = 0.0
+        for c in range(6):
+            for a in range(6):
+                tmp[a] = 1.0 if a == c else 0.0
+            _chol_solve(L, tmp, col)
+            for a in range(6):
+                Hp[a, c] = col[a]
+                fro += col[a] * col[a]
+        if 1.0 / np.sqrt(fro) > rank_rtol * tr:
+            return 6
+    return pinv_one_kernel(H, rank_rtol, Hp, work, lam, Q)
+
+
+@_inl
 def _chol_solve(L, b, x):
     """``x = (L Lᵀ)⁻¹ b`` (6,)."""
     for i in range(6):
@@ -404,12 +444,17 @@ def _finger_residual(k, MiCi, Mibi, Pi, V, zi, Ai, Wi, wdi, ri, mk, diag, wi, p,
 
 
 @_jit
-def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, diag, wd, rr, s, need_j, shift_rtol):
+def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, diag, wd, rr, s, need_j, shift_rtol, exact, rank_rtol):
     """Cost ``(G,)`` and (with ``need_j``) ``JᵀJ (G, 2n, 2n)``, ``Jᵀe (G, 2n)`` at ray directions ``s (G, n, 3)``:
     :func:`kincontact.measure.evaluate`'s ``cost``, ``JtJ``, ``Jte`` (built-in surfaces only; arrays of :class:`Prepared`).
     With ``diag`` (every ``W`` diagonal, ``wd``) the products with ``W``, ``G`` and ``A = W X`` use the diagonal and
     the tip offsets ``rr`` instead of the 6x6 matrices. Where the object-twist step is rank-deficient (fewer fingers
-    than it needs) the derivatives depend on the shift's round-off, as the reference's do; the cost does not."""
+    than it needs) the derivatives depend on the shift's round-off, as the reference's do; the cost does not.
+
+    With ``exact`` the object-twist step is ``evaluate(exact_rank=True)``'s (rank-revealing pseudo-inverse, eigenvalues
+    below ``rank_rtol`` of the largest dropped: minimum-norm object twist, derivatives free of the shift) and the
+    per-sample results are returned too: ``(cost, JᵀJ, Jᵀe, V (G,m,6), w (G,m,n,3), d, nw (G,m,n,3), rank (G,m),
+    H⁺ (G,m,6,6), c_tip (G,n,3), dc_tip (G,n,3,2))``; otherwise those arrays are placeholders."""
     G, n = s.shape[0], s.shape[1]
     m = R.shape[0]
     n2 = 2 * n
@@ -453,9 +498,26 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
     Ph = np.empty((n2, 6))
     U = np.empty((n2, 6))
     t = np.empty((6, n2))
+    Gx, mx = (G, m) if exact else (1, 1)
+    V_out = np.zeros((Gx, mx, 6))
+    w_out = np.zeros((Gx, mx, n, 3))
+    d_out = np.zeros((Gx, mx, n, 3))
+    nw_out = np.zeros((Gx, mx, n, 3))
+    rank_out = np.zeros((Gx, mx), dtype=np.int64)
+    Hp_out = np.zeros((Gx, mx, 6, 6))
+    ctip_out = np.zeros((G, n, 3))
+    dctip_out = np.zeros((G, n, 3, 2))
+    Hp = np.zeros((6, 6))
+    work = np.empty((6, 6))
+    lam = np.empty(6)
+    Qe = np.empty((6, 6))
     for gi in range(G):
         for i in range(n):
             surface_kernel(skind[i], spar[i], s[gi, i], c_tip[i], n_tip[i], dc_tip[i], dn_tip[i], need_j, J3, S3, E3)
+            for a in range(3):
+                ctip_out[gi, i, a] = c_tip[i, a]
+                for c in range(2):
+                    dctip_out[gi, i, a, c] = dc_tip[i, a, c]
         for j in range(m):
             for a in range(6):
                 g[a] = g0[j, a]
@@ -465,10 +527,29 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
                 jg, ig = (0, 0) if diag else (j, i)
                 kf[i] = _finger_terms(ctype[i], R[j, i], c_tip[i], n_tip[i], Gw[jg, ig], K[jg, ig], y[j, i], wd[j, i], rr[j, i], mask[j, i],
                                       diag, d[i], nw[i], Psi[i], T[i], GPsi, M, Mi[i], C[i], b[i], MiC[i], Mib[i], H, g)
-            _solve_twist(H, g, H0[j], shift_rtol, L, V, rV, tmp)
+            if exact:  # rank-revealing: minimum-norm object twist (as measure.evaluate(exact_rank=True))
+                for a in range(6):
+                    for c in range(a):
+                        H[a, c] = H[c, a]
+                rank_out[gi, j] = _pinv_fast(H, rank_rtol, Hp, L, colv, rV, work, lam, Qe)
+                for a in range(6):
+                    acc = 0.0
+                    for q in range(6):
+                        acc += Hp[a, q] * g[q]
+                    V[a] = acc
+                    V_out[gi, j, a] = acc
+                    for c in range(6):
+                        Hp_out[gi, j, a, c] = Hp[a, c]
+            else:
+                _solve_twist(H, g, H0[j], shift_rtol, L, V, rV, tmp)
             for i in range(n):
                 cost[gi] += _finger_residual(kf[i], MiC[i], Mib[i], Psi[i], V, z[j, i], A[j, i], W[j, i], wd[j, i], rr[j, i], mask[j, i],
                                              diag, w[i], p, e[i])
+                if exact:
+                    for a in range(3):
+                        w_out[gi, j, i, a] = w[i, a] if a < kf[i] else 0.0
+                        d_out[gi, j, i, a] = d[i, a]
+                        nw_out[gi, j, i, a] = nw[i, a]
             if not need_j:
                 continue
             # Kaufman Jacobian: column (i, a) is -(P h - P A t), P h = mk W (h' - Psi M^-1 Psi^T G h'), h' = dPsi_ia w_i,
@@ -528,10 +609,17 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
                             for r in range(6):
                                 acc += Ai[r, q] * Ph[col, r]
                             U[col, q] = mk * acc
-            for c in range(n2):  # t = (H + εI)⁻¹ U^T
-                _chol_solve(L, U[c], colv)
-                for a in range(6):
-                    t[a, c] = colv[a]
+            for c in range(n2):  # t = (H + εI)⁻¹ U^T, or H⁺ U^T
+                if exact:
+                    for a in range(6):
+                        acc = 0.0
+                        for q in range(6):
+                            acc += Hp[a, q] * U[c, q]
+                        t[a, c] = acc
+                else:
+                    _chol_solve(L, U[c], colv)
+                    for a in range(6):
+                        t[a, c] = colv[a]
             for a in range(6):
                 acc = g[a]
                 for q in range(6):
@@ -562,7 +650,7 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
             for r in range(n2):
                 for c in range(r):
                     JtJg[r, c] = JtJg[c, r]
-    return cost, JtJ, Jte
+    return cost, JtJ, Jte, V_out, w_out, d_out, nw_out, rank_out, Hp_out, ctip_out, dctip_out
 
 
 @_jit
