@@ -56,12 +56,12 @@ def test_the_window_integrator_is_second_order(sphere_run):
     log, sc, tr = sphere_run
     d = _Data(log, sc)
     S = tr["s"]
-    kap = np.full((1, sc.n), 1 / 0.035)
+    kap = np.full(sc.n, 1 / 0.035)
     errs = []
     for step in (1, 2):
         idx = np.arange(80, 121, step)
-        ro = d.rollout(idx, S[idx[0]][None], kap)
-        errs.append(np.abs(ro.s[0, -1] - S[idx[-1]]).max())
+        ro = d.rollout(idx, S[idx[0]], kap)
+        errs.append(np.abs(ro.s[-1] - S[idx[-1]]).max())
     assert errs[0] < 2e-4  # rad of ray direction: 2 µm on the 10 mm tip, after 1 s of rolling
     assert 2.8 < errs[1] / errs[0] < 6.0, errs
 

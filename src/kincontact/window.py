@@ -17,9 +17,12 @@ contact kinematics. This estimator therefore fits, for a window of the last ``wi
   the samples before the window said, carried forward by the kinematics with process noise (a Gaussian
   from the previous window's Gauss–Newton information of the samples that left the window).
 
-Levenberg–Marquardt on ``θ`` with a Jacobian from a batched forward-difference rollout (all perturbed
-copies advance through the window together, so one rollout costs one pass over the window). The window
-slides by ``stride`` samples; each fit warm-starts from the previous trajectory.
+Levenberg–Marquardt on ``θ`` (:func:`kincontact.solver.minimize`, one trial per iteration) with the exact
+Jacobian from the forward sensitivities that the rollout carries (:mod:`kincontact.rollout`, compiled): one
+pass over the window gives the residual, its Jacobian and the transport map of the state to any sample,
+so the arrival cost needs no rollout of its own. Each fit's solver status is counted in
+``init["fit_status"]``. The window slides by ``stride`` samples; each fit warm-starts from the previous
+trajectory.
 
 The output is causal: the estimate at sample ``j`` uses samples up to ``j`` only (the last fit's end
 state, carried on through the samples since by the same kinematics). The fits use every k-th sample
@@ -37,15 +40,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
-from ._linalg import EYE3, cross, normalize
+from ._linalg import cross, normalize
 from ._validate import check_instance, check_log_and_scene, check_options
-from .contact import ContactType, rolling_rates
 from .errors import InputError
 from .logs import FingertipLog
-from .measure import Problem, evaluate, relative_twists, retract
-from .observer import ObserverResult
+from .measure import Problem
 from .presence import Presence, classify_fingers, subset_cost
+from .result import InitInfo, ObserverResult
+from .rollout import RolloutData, Trajectory, rollout
 from .scene import Scene
+from .solver import LMOptions, minimize
 from .start import cold_start
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
@@ -53,6 +57,9 @@ __all__ = ["WindowOptions", "estimate_window", "smooth_twists", "correlation_tim
 
 ROBUST_MEMORY = 200
 """Number of recent samples whose median cost per degree of freedom scales the robust weights."""
+
+DAMPING_INIT = 1e-3
+"""Initial Levenberg–Marquardt damping of a fit (Marquardt's, relative to the diagonal of ``JᵀJ``; see ``_Fitter.fit``)."""
 
 
 @dataclass(frozen=True)
@@ -90,10 +97,12 @@ class WindowOptions:
     """Lower bound of an estimated σ relative to the RMS of the whitened twists."""
     noise_memory: float = 50.0
     """Number of samples over which the online noise estimate averages."""
-    max_iter: int = 3
-    """Most Levenberg–Marquardt iterations per fit."""
+    max_iter: int = 5
+    """Most Levenberg–Marquardt iterations (one trial rollout each) per fit; a fit ends earlier at ``step_tol``."""
     step_tol: float = 1e-5
     """A fit stops after a step below this (rad, or 1/m over the curvature's prior std)."""
+    cost_tol: float = 1e-6
+    """... or after a step that decreases its cost by less than this fraction (a change far below the noise)."""
     init_window: int = 40
     """Without an initial guess: samples of the batch identification that starts the estimator
     (:func:`kincontact.observer.cold_start`)."""
@@ -125,6 +134,7 @@ class WindowOptions:
                 "curvature_process_std",
                 "min_relative_std",
                 "step_tol",
+                "cost_tol",
                 "min_inconsistency",
                 "robust_span",
                 "presence_span",
@@ -134,90 +144,29 @@ class WindowOptions:
         )
 
 
-# ---- the per-sample path: one step of the rollout ---------------------------------------------------------
-def _step(sc: Scene, pb: Problem, tw: np.ndarray, s: np.ndarray, kappa: np.ndarray, dt: float, sliding: np.ndarray, prev=None):
-    """Evaluate one sample at contacts ``s (K, n, 3)`` and advance them by ``dt``.
-
-    Returns ``(evaluation, s_next, cdot)``. ``kappa (K, n)`` object curvature at each contact; ``tw (n, 6)``
-    the sample's ``LOCAL_WORLD_ALIGNED`` tip twists; ``pb`` the sample's problem (its mask and weights: how
-    the fingers take part in the object twist; every contact moves with its relative twist to that object
-    twist, so a finger left out while it slips keeps rolling). With ``prev = (cdot_prev, dt_prev)`` the step is
-    the two-step Adams–Bashforth rule (second order: the fits use decimated samples), else an Euler step.
-    """
-    ev = evaluate(pb, s, jacobian=False)
-    if dt <= 0:
-        return ev, s, None
-    R, p = pb.R[0], pb.r[0] + pb.centroid[0]
-    c_tip = ev.c_tip  # (K, n, 3)
-    cw = p + np.einsum("fij,kfj->kfi", R, c_tip)
-    w_rel, v_rel = relative_twists(ev.V[:, 0], pb.centroid[0], p, tw, cw)
-    # in tip axes
-    w_rel = np.einsum("fji,kfj->kfi", R, w_rel)
-    v_rel = np.einsum("fji,kfj->kfi", R, v_rel) * sliding[:, None]
-    nrm = np.empty_like(c_tip)
-    S_f = np.empty(c_tip.shape + (3,))
-    for i, surf in enumerate(sc.surfaces):
-        nrm[:, i] = surf.normal(c_tip[:, i])
-        S_f[:, i] = surf.shape_operator(c_tip[:, i])
-    Pt = EYE3 - nrm[..., :, None] * nrm[..., None, :]
-    cdot, _ = rolling_rates(S_f, kappa[..., None, None] * Pt, nrm, v_rel, w_rel)
-    rate = cdot
-    if prev is not None and prev[0] is not None:
-        b = 0.5 * dt / prev[1]
-        rate = (1.0 + b) * cdot - b * prev[0]
-    return ev, normalize(c_tip + rate * dt), cdot
-
-
-@dataclass
-class _Rollout:
-    residual: np.ndarray  # (K, W, n*6) whitened (not yet divided by σ)
-    s: np.ndarray  # (K, W, n, 3)
-    V: np.ndarray  # (K, W, 6) object twist, linear part at the sample's centroid
-    evs: list  # per step: the Evaluation (all K copies)
-
-
+# ---- the window's fits ------------------------------------------------------------------------------------
 class _Data:
-    """The log cut into per-sample problems (built once)."""
+    """The log in the rollout's layout (built once); ``mask`` and ``weight`` are the rollout's mutable per-sample
+    arrays (fingers left out by the consistency test; robust weights in (0, 1], covariance inflated by 1/weight)."""
 
     def __init__(self, log: FingertipLog, sc: Scene):
         self.sc = sc
         self.pb = Problem.from_log(log, sc)
         self.t = log.t
-        self.tw = log.twists
-        self.one = [self.pb.subset(slice(j, j + 1)) for j in range(log.m)]
-        self.sliding = np.array([ct is ContactType.SLIDING for ct in sc.contact_types], dtype=float)
-        self.mask = np.ones((log.m, sc.n))
-        self.weight = np.ones((log.m, sc.n))  # robust weights in (0, 1] (covariance inflated by 1/weight)
+        self.rd = RolloutData.from_problem(self.pb, log.t, log.twists)
+        self.mask = self.rd.mask
+        self.weight = self.rd.weight
 
-    def rollout(self, idx: np.ndarray, s0: np.ndarray, kappa: np.ndarray) -> _Rollout:
-        """Carry contacts ``s0 (K, n, 3)`` at sample ``idx[0]`` through the samples ``idx`` (increasing);
-        ``kappa (K, n)``. Each step uses the sample's own twists over the time to the next index."""
-        K = s0.shape[0]
-        W = len(idx)
-        n = self.sc.n
-        res = np.empty((K, W, n * 6))
-        S = np.empty((K, W, n, 3))
-        V = np.empty((K, W, 6))
-        s = s0
-        evs = []
-        prev = None
-        for k, j in enumerate(idx):
-            S[:, k] = s
-            pb = self.one[j]
-            mk, wk = self.mask[j], self.weight[j]
-            if not mk.all() or not np.all(wk == 1.0):
-                pb = pb.weighted(mask=mk[None], weight=wk[None])
-            dt = self.t[idx[k + 1]] - self.t[j] if k + 1 < W else 0.0
-            ev, s, cdot = _step(self.sc, pb, self.tw[j], s, kappa, dt, self.sliding, prev)  # pyright: ignore[reportArgumentType]  # dt: a float
-            prev = (cdot, dt)
-            res[:, k] = ev.residual[:, 0].reshape(K, n * 6)
-            V[:, k] = ev.V[:, 0]
-            evs.append(ev)
-        return _Rollout(res, S, V, evs)
+    def rollout(self, idx: np.ndarray, s0: np.ndarray, kappa: np.ndarray, ds0=None, dkappa=None) -> Trajectory:
+        """Carry contacts ``s0 (n, 3)`` at sample ``idx[0]`` through the samples ``idx`` (increasing) with
+        curvatures ``kappa (n,)`` (:func:`kincontact.rollout.rollout`; with sensitivities given ``ds0, dkappa``)."""
+        return rollout(self.rd, idx, s0, kappa, ds0, dkappa)
 
 
 class _Fitter:
-    """Parameters ``θ = (δ (2n), κ (n_κ))`` about a reference ``s̄ (n, 3)`` and the arrival prior on them."""
+    """Parameters ``θ = (δ (2n), κ (n_κ))`` about a reference ``s̄ (n, 3)`` and the arrival prior on them.
+
+    """
 
     def __init__(self, data: _Data, opt: WindowOptions, s_ref: np.ndarray, kappa_ref: np.ndarray, Lam: np.ndarray, sigma2: float):
         """``kappa_ref``: the curvature state's reference (size ``n_κ``; empty: the fixed ``opt.object_curvature``)."""
@@ -226,98 +175,107 @@ class _Fitter:
         self.n = n
         self.nk = kappa_ref.size
         self.s_ref = s_ref
+        self.E_ref = tangent_basis(s_ref)
         self.kappa_ref = kappa_ref
         self.Lam = Lam
         self.Lc = np.linalg.cholesky(0.5 * (Lam + Lam.T)).T  # prior residual Lc θ
         self.sigma = np.sqrt(sigma2)
         self.kmap = np.zeros(n, dtype=int) if self.nk == 1 else np.arange(n)
-        self.h = np.full(self.D, 1e-6)
-        self.h[2 * n :] = 1e-4
 
     @property
     def D(self) -> int:
         return 2 * self.n + self.nk
 
-    def unpack(self, theta: np.ndarray):
-        """``θ (K, D)`` → contacts ``(K, n, 3)`` and curvatures per contact ``(K, n)``."""
-        K = theta.shape[0]
-        n = self.n
-        s = retract(np.broadcast_to(self.s_ref, (K, n, 3)), theta[:, : 2 * n].reshape(K, n, 2))
+    def start(self, theta: np.ndarray):
+        """``θ (D,)`` → contacts ``s0 (n, 3)``, curvatures per contact ``(n,)`` and their derivatives
+        ``(n, 3, D)``, ``(n, D)`` (the rollout's sensitivities at the window's first sample)."""
+        n, D = self.n, self.D
+        x = self.s_ref + np.einsum("fia,fa->fi", self.E_ref, theta[: 2 * n].reshape(n, 2))
+        xn = np.sqrt(np.sum(x * x, axis=-1))
+        s = x / xn[:, None]
+        ds = np.zeros((n, 3, D))
+        for i in range(n):  # d normalise(s̄ + E δ) = (I - s sᵀ) E dδ / |s̄ + E δ|
+            ds[i, :, 2 * i : 2 * i + 2] = (self.E_ref[i] - np.outer(s[i], s[i] @ self.E_ref[i])) / xn[i]
+        dk = np.zeros((n, D))
         if self.nk:
-            kap = np.clip(self.kappa_ref + theta[:, 2 * n :], 0.0, self.opt.max_curvature)[:, self.kmap]
+            kap = np.clip(self.kappa_ref + theta[2 * n :], 0.0, self.opt.max_curvature)[self.kmap]
+            # the fit keeps θ inside the bounds (_Fitter.fit), so the clip is inactive: derivative 1
+            dk[np.arange(n), 2 * n + self.kmap] = 1.0
         else:
-            kap = np.full((K, n), float(self.opt.object_curvature))
-        return s, kap
+            kap = np.full(n, float(self.opt.object_curvature))
+        return s, kap, ds, dk
 
-    def residuals(self, theta: np.ndarray, idx: np.ndarray):
-        s, kap = self.unpack(theta)
-        ro = self.data.rollout(idx, s, kap)
-        r = np.concatenate([ro.residual.reshape(theta.shape[0], -1) / self.sigma, theta @ self.Lc.T], axis=1)
-        return r, ro
+    def trajectory(self, theta: np.ndarray, idx: np.ndarray) -> Trajectory:
+        """The rollout from ``θ`` through the samples ``idx``, with its sensitivities to ``θ``."""
+        return self.data.rollout(idx, *self.start(theta))
 
-    def perturbed(self, theta: np.ndarray) -> np.ndarray:
-        """``θ`` and its ``D`` forward-difference perturbations, ``(D + 1, D)``."""
-        return np.concatenate([theta[None], theta[None] + np.diag(self.h)])
-
-    def jacobian(self, theta: np.ndarray, idx: np.ndarray):
-        """Residual, forward-difference Jacobian and the rollout (all ``D + 1`` copies) at ``θ``."""
-        r, ro = self.residuals(self.perturbed(theta), idx)
-        return r[0], (r[1:] - r[0]).T / self.h, ro
+    def residual_jacobian(self, theta: np.ndarray, tr: Trajectory):
+        """Residual (data over σ, then the prior ``Lc θ``) and its exact Jacobian w.r.t. ``θ`` from the rollout ``tr``."""
+        D = self.D
+        r = np.concatenate([tr.residual.ravel() / self.sigma, self.Lc @ theta])
+        J = np.concatenate([tr.dresidual.reshape(-1, D) / self.sigma, self.Lc])  # pyright: ignore[reportOptionalMemberAccess]  # with sensitivities
+        return r, J
 
     def fit(self, theta0: np.ndarray, idx: np.ndarray):
-        """LM from ``θ0``; returns ``(θ, J, rollout at θ (K = 1), iterations, cost)``; ``J`` is the Jacobian
-        at the last linearisation point (``θ`` itself unless the last iteration moved)."""
-        opt = self.opt
-        theta = theta0.copy()
-        lambdas = np.array([0.0, 1e-2, 1e-1, 1.0, 10.0])
-        r0, J, ro = self.jacobian(theta, idx)
-        ro_theta = _take(ro, 0)
-        cost = r0 @ r0
-        iters = 0
-        scale = np.ones(self.D)
-        scale[2 * self.n :] = 1.0 / max(opt.curvature_std, 1e-9)
-        eye = np.eye(self.D)
-        while iters < opt.max_iter:
-            H = J.T @ J
-            g = J.T @ r0
-            dH = np.diag(np.diag(H)) + 1e-12 * np.trace(H) / self.D * eye
-            steps = np.array([-np.linalg.solve(H + lam * dH + 1e-14 * np.trace(H) * eye, g) for lam in lambdas])
-            TH = theta[None] + steps
-            if self.nk:  # keep the curvature inside its bounds
-                TH[:, 2 * self.n :] = np.clip(self.kappa_ref + TH[:, 2 * self.n :], 0.0, opt.max_curvature) - self.kappa_ref
-            rt, rot = self.residuals(TH, idx)
-            ct = np.sum(rt * rt, axis=1)
-            k = int(np.argmin(ct))
-            if not ct[k] < cost:
-                break
-            iters += 1
-            step = TH[k] - theta
-            theta, cost = TH[k], float(ct[k])
-            ro_theta = _take(rot, k)
-            if np.max(np.abs(step * scale)) < opt.step_tol or iters >= opt.max_iter:
-                break
-            r0, J, ro = self.jacobian(theta, idx)
-            ro_theta = _take(ro, 0)
-        return theta, J, ro_theta, iters, cost
+        """Levenberg–Marquardt (:func:`kincontact.solver.minimize`, one trial rollout per iteration) from ``θ0``;
+        returns ``(θ, J, trajectory at θ, solver result)`` with ``J`` the exact Jacobian at ``θ``.
 
-    def transport(self, theta: np.ndarray, idx: np.ndarray):
-        """State at ``idx[-1]`` carried from ``θ`` at ``idx[0]``: ``(s (n, 3), κ (n_κ), T)`` with ``T (D, D)``
-        the derivative of its tangent coordinates (about ``s``) and curvatures w.r.t. ``θ``."""
+        The solver works in ``x = θ ⊘ c``, ``c`` the Jacobian's column norms at ``θ0`` (Jacobi scaling): its damping
+        ``λ`` (relative to the mean diagonal) then acts on every direction alike, as Marquardt's ``λ diag(JᵀJ)``
+        does, so that the weakly observed directions are not stalled by the well observed ones. Its step
+        tolerance is the one of ``opt.step_tol`` (rad, curvature over its prior std) in these coordinates."""
+        opt = self.opt
         n, D = self.n, self.D
-        s, kap = self.unpack(self.perturbed(theta))
-        if len(idx) > 1:
-            s = self.data.rollout(idx, s, kap).s[:, -1]  # the rollout records the state at each index
-        E = tangent_basis(s[0])
-        dd = np.einsum("fia,kfi->kfa", E, s[1:] - s[0][None]).reshape(D, 2 * n) / self.h[:, None]
+        seen: dict[bytes, tuple] = {}
+
+        def evaluate(theta):
+            tr = self.trajectory(theta, idx)
+            r, J = self.residual_jacobian(theta, tr)
+            return r, J, tr
+
+        r0, J0, tr0 = evaluate(theta0)
+        col = np.sqrt(np.sum(J0 * J0, axis=0))
+        col = np.where(col > 0, col, 1.0)
+        sc = 1.0 / col
+        x0 = theta0 / sc
+        seen[x0.tobytes()] = (theta0, r0, J0, tr0)
+        lo = (0.0 - self.kappa_ref) / sc[2 * n :]
+        hi = (opt.max_curvature - self.kappa_ref) / sc[2 * n :]
+
+        def fun(x):
+            hit = seen.get(x.tobytes())
+            if hit is None:
+                theta = x * sc
+                hit = (theta, *evaluate(theta))
+                seen[x.tobytes()] = hit
+            return hit[1], hit[2] * sc
+
+        def step(x, d):  # keep the curvature inside its bounds
+            y = x + d
+            if self.nk:
+                y[2 * n :] = np.clip(y[2 * n :], lo, hi)
+            return y
+
+        # |Δx_k| < tol' for all k implies |Δθ_k| / unit_k < step_tol (unit: 1 rad, or the curvature's prior std)
+        unit = np.ones(D)
+        unit[2 * n :] = max(opt.curvature_std, 1e-9)
+        tol = opt.step_tol * float(np.min(unit / sc))
+        lm = LMOptions(max_iter=opt.max_iter, step_tol=tol, cost_tol=opt.cost_tol, damping_init=DAMPING_INIT)
+        res = minimize(fun, x0, retract=step, options=lm)
+        theta, _, J, tr = seen[np.asarray(res.x, dtype=float).tobytes()]
+        return theta, J, tr, res
+
+    def transport(self, theta: np.ndarray, tr: Trajectory, k: int):
+        """State at the rollout's ``k``-th sample carried from ``θ`` at its first: ``(s (n, 3), κ (n_κ), T)`` with
+        ``T (D, D)`` the derivative of its tangent coordinates (about ``s``) and curvatures w.r.t. ``θ``."""
+        n, D = self.n, self.D
+        s = tr.s[k]
+        E = tangent_basis(s)
         T = np.zeros((D, D))
-        T[: 2 * n] = dd.T
+        T[: 2 * n] = np.einsum("fia,fid->fad", E, tr.ds[k]).reshape(2 * n, D)  # pyright: ignore[reportOptionalSubscript]  # with sensitivities
         T[2 * n :, 2 * n :] = np.eye(self.nk)
         kap_new = np.clip(self.kappa_ref + theta[2 * n :], 0.0, self.opt.max_curvature)
-        return s[0], kap_new, T
-
-
-def _take(ro: _Rollout, k: int) -> _Rollout:
-    return _Rollout(ro.residual[k : k + 1], ro.s[k : k + 1], ro.V[k : k + 1], None)  # pyright: ignore[reportArgumentType]  # no evs kept
+        return s, kap_new, T
 
 
 def _robust_weight(u, c: float):
@@ -477,7 +435,8 @@ def estimate_window(
 
         it = tqdm(ends, desc="window estimator", unit="fit", leave=False, disable=None)  # none when stderr is not a terminal
     theta = np.zeros(D)
-    prev = None  # (fitter, θ, J, grid start, grid end, information divisor τ) of the last fit
+    prev = None  # (fitter, θ, J, grid start, grid end, information divisor τ, trajectory) of the last fit
+    statuses: dict[str, int] = {}  # how the fits ended (kincontact.solver.Status values) and how often
     for f, ge in enumerate(it):
         last_fit = f == len(ends) - 1
         t0 = time.perf_counter()
@@ -489,28 +448,32 @@ def estimate_window(
         if learn_sigma:
             sigma2 = max(learned if learned is not None else 0.0, floor_at(grid[ge]))
         fitter = _Fitter(data, opt, s_bar, kap_bar, Lam, sigma2)
-        theta, J, ro, iters, cost = fitter.fit(theta, grid[ga : ge + 1])
+        theta, J, ro, lm = fitter.fit(theta, grid[ga : ge + 1])
+        iters = lm.iterations
+        statuses[lm.status.value] = statuses.get(lm.status.value, 0) + 1
+        Wf = ge - ga + 1
+        res_w = ro.residual.reshape(Wf, n * 6)
         # residuals correlated in time (model error) carry less information than as many independent
         # samples: the data's information is divided by their integrated correlation time
-        tau = correlation_time(ro.residual[0])
-        prev = (fitter, theta, J, ga, ge, tau)
+        tau = correlation_time(res_w)
+        prev = (fitter, theta, J, ga, ge, tau, ro)
         if robust:  # re-weight the window's samples at the fitted contacts (the fit's own rollout at θ)
             win = grid[ga : ge + 1]
-            E = ro.residual[0] / np.sqrt(data.weight[win, :1])  # full weight
+            E = res_w / np.sqrt(data.weight[win, :1])  # full weight
             data.weight[win] = _window_weights(E, half_span, opt.robust_scale)[:, None]  # pyright: ignore[reportArgumentType]  # set when robust
         # causal estimates from this fit's state at grid[ge] up to the next fit (full rate), with the
         # consistency test at these predicted contacts (it sets the masks the next fit uses)
         j0 = grid[ge]
         j1 = m - 1 if last_fit else grid[ends[f + 1]]
-        s_e, kap_e, T_e = fitter.transport(theta, grid[ga : ge + 1])
+        s_e, kap_e, T_e = fitter.transport(theta, ro, Wf - 1)
         Jdat = J[: (ge - ga + 1) * n * 6]
         P_e = T_e @ _safe_inv(Jdat.T @ Jdat / tau + fitter.Lam) @ T_e.T
         kap_f = (np.clip(kap_e, 0, opt.max_curvature)[fitter.kmap] if nk else np.full(n, float(opt.object_curvature)))
         idx = np.arange(j0, j1 + 1)
-        cont = data.rollout(idx, s_e[None], kap_f[None])
+        cont = data.rollout(idx, s_e, kap_f)
         out = idx if last_fit else idx[:-1]  # the next fit's own end sample is its to report
-        S_out[out] = cont.s[0, : len(out)]
-        V_out[out] = cont.V[0, : len(out)]
+        S_out[out] = cont.s[: len(out)]
+        V_out[out] = cont.V[: len(out)]
         K_out[out] = kap_f
         Eo = tangent_basis(S_out[out])
         Ee = tangent_basis(s_e)
@@ -521,14 +484,13 @@ def estimate_window(
             Ti = np.swapaxes(Eo[:, i], -1, -2) @ Ee[i]
             cov_out[out, i] = Ti @ P_e[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] @ np.swapaxes(Ti, -1, -2) + q_model[:, None, None] * np.eye(2)
         it_out[out] = iters
-        chi_out[out] = np.sum(cont.residual[0, : len(out)] ** 2, axis=-1) / sigma2
+        chi_out[out] = np.sum(cont.residual[: len(out)] ** 2, axis=(-2, -1)) / sigma2
         done[out] = True
         for k, j in enumerate(idx[1:], start=1):
-            ev = cont.evs[k]
-            Hf, gf, cf = ev.Hf[0, 0], ev.gf[0, 0], ev.cf[0, 0]
+            Hf, gf, cf = cont.Hf[k], cont.gf[k], cont.cf[k]
             bad = np.zeros(n, dtype=bool)
             if check:
-                energy = np.sum(data.one[j].z[0] ** 2, axis=-1)
+                energy = np.sum(data.pb.z[j] ** 2, axis=-1)
                 bad, stat = classify_fingers(data.t[j], Hf, gf, cf, presence, n_free, sigma2, energy, chi_tab,  # pyright: ignore[reportArgumentType]  # a stamp
                                              opt.min_inconsistency)
                 inc = presence.in_contact
@@ -581,26 +543,27 @@ def estimate_window(
         curvature=K_out,
         chi2=chi_out,
         cycle_time=times,
-        init={
+        init=InitInfo.from_dict({
             **init,
             "estimator": "moving horizon",
             "window_samples": Wg,
             "decimation": dec,
             "estimated": done,
             "robust_weight": data.weight.copy(),
-        },
+            "fit_status": statuses,
+        }),
     )
 
 
 def _advance_prior(prev, gs: int, grid: np.ndarray, opt: WindowOptions, nk: int):
     """Arrival prior at grid position ``gs`` from the last fit: the prior there plus the information of the
     samples that leave the window, carried forward by the kinematics, with process noise."""
-    fitter, theta, J, ga, ge, tau = prev
+    fitter, theta, J, ga, ge, tau, tr = prev
     n = fitter.n
     rows = (gs - ga) * n * 6
     Jd = J[:rows]
     P = _safe_inv(Jd.T @ Jd / tau + fitter.Lam)
-    s_new, kap_new, T = fitter.transport(theta, grid[ga : gs + 1])
+    s_new, kap_new, T = fitter.transport(theta, tr, gs - ga)
     span = float(fitter.data.t[grid[gs]] - fitter.data.t[grid[ga]])
     q = np.r_[np.full(2 * n, opt.process_std**2 * span), np.full(nk, opt.curvature_process_std**2 * span)]
     Pn = T @ P @ T.T + np.diag(q)
