@@ -7,6 +7,7 @@ import pytest
 from kincontact.errors import InputError
 from kincontact.logs import FingertipLog
 from kincontact.sim.simulate import box_scenario, paper_scenario
+from kincontact.solver import Status
 from kincontact.window import WindowOptions, _Data, estimate_window
 
 
@@ -33,6 +34,11 @@ def test_converges_on_a_sphere_and_finds_its_curvature(sphere_run):
     assert np.median(e[late]) < 0.2 and e[late].max() < 0.6
     assert np.all(np.abs(res.curvature[-1] - 1 / 0.035) < 3.0)  # one shared curvature, the sphere's
     assert res.consistent.all()
+    # every fit's solver status is counted: one per fit (one every `stride` fit samples)
+    st = res.init["fit_status"]
+    opt = WindowOptions()
+    fits = len(range(opt.min_samples - 1, log.m, opt.stride)) + ((log.m - opt.min_samples) % opt.stride != 0)
+    assert sum(st.values()) == fits and set(st) <= {v.value for v in Status}
     # the reported covariance is of the right size: most errors inside 3 standard deviations
     sd = np.sqrt(np.trace(res.point_cov_tip, axis1=-2, axis2=-1))
     assert np.mean(e[late] * 1e-3 < 3 * sd[late] + 1e-5) > 0.8
