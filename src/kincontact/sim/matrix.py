@@ -616,13 +616,14 @@ def _mark(ok: bool) -> str:
 def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
     """The matrix as a text table: one row per cell (``summaries[cell.name]``), each figure followed by ✗
     where it misses its target; then the misses with by how much."""
+    w = max([36] + [len(c.name) for c in cells])  # the cell column fits the longest name
     head = (
-        f"{'cell':36s} {'runs':>4s} {'median':>7s} {'p90':>6s} {'fixed':>6s} {'facing':>6s} {'cover':>6s} {'c.wrong':>7s} "
+        f"{'cell':{w}s} {'runs':>4s} {'median':>7s} {'p90':>6s} {'fixed':>6s} {'facing':>6s} {'cover':>6s} {'c.wrong':>7s} "
         f"{'n/a':>5s} {'never':>6s} {'lift-off ms':>13s} {'contact ms':>13s} "
         f"{'f.alarm':>7s} {'out':>5s} {'roll':>5s} {'ω max':>5s} {'glitch':>6s} {'s/s':>5s}"
     )
     unit = (
-        f"{'':36s} {'':>4s} {'mm':>7s} {'mm':>6s} {'mm':>6s} {'mm':>6s} {'%':>6s} {'%':>7s} {'%':>5s} {'%out':>6s} "
+        f"{'':{w}s} {'':>4s} {'mm':>7s} {'mm':>6s} {'mm':>6s} {'mm':>6s} {'%':>6s} {'%':>7s} {'%':>5s} {'%out':>6s} "
         f"{'med / max':>13s} {'med / max':>13s} {'%':>7s} {'%seen':>5s} {'mm':>5s} {'rad/s':>5s} {'runs':>6s} {'':>5s}"
     )
     lines = [title, head, unit]
@@ -630,7 +631,7 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
     for c in cells:
         s = summaries.get(c.name)
         if not s or not s.get("runs"):
-            lines.append(f"{c.name:36s}    0  (no runs)")
+            lines.append(f"{c.name:{w}s}    0  (no runs)")
             continue
         t = targets(c)
         med = s["median_mm"]
@@ -646,7 +647,7 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
         speed = s["estimator_seconds"] / max(s["log_seconds"], 1e-9)
         out_seen = "" if s.get("out_seen") is None else f"{100 * s['out_seen']:5.1f}"
         lines.append(
-            f"{c.name:36s} {s['runs']:4d} {med:6.2f}{_mark(ok_med)} {s['p90_mm']:6.2f} {s['ref_fixed_mm']:6.2f} {s['ref_facing_mm']:6.2f} "
+            f"{c.name:{w}s} {s['runs']:4d} {med:6.2f}{_mark(ok_med)} {s['p90_mm']:6.2f} {s['ref_fixed_mm']:6.2f} {s['ref_facing_mm']:6.2f} "
             f"{100 * cv:5.1f}{_mark(t['coverage'][0] <= cv <= t['coverage'][1])} {100 * cw:6.1f}{_mark(cw <= t['confident_wrong'])} "
             f"{100 * s['no_estimate']:5.1f} {never:>6s} {_delay(s, t, 'liftoff_s'):>13s} {_delay(s, t, 'regain_s'):>13s} "
             f"{100 * fa:6.1f}{_mark(fa <= t['false_alarm'])} {out_seen:>5s} "
