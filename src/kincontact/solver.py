@@ -23,11 +23,13 @@ termination settings in one place); the damping rule and the normal-equation for
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Callable, Literal
 
 import numpy as np
+from scipy.linalg.lapack import dposv as _dposv  # pyright: ignore[reportAttributeAccessIssue]  # generated LAPACK wrappers: no stubs
 
 from ._validate import check_options
 from .errors import InputError
@@ -188,7 +190,8 @@ def _add(x: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 
 def _finite(f, g, H) -> bool:
-    return bool(np.isfinite(f) and np.all(np.isfinite(g)) and np.all(np.isfinite(H)))
+    # a sum is finite only if every term is (or the sum overflows: values near 1e308 count as not finite)
+    return math.isfinite(f) and math.isfinite(float(g.sum())) and math.isfinite(float(H.sum()))
 
 
 def minimize(
@@ -246,11 +249,15 @@ def minimize(
     for it in range(opt.max_iter):
         d = max(float(np.trace(H)) / k, _TINY)
         M = H + (lam * d) * eye
-        try:
-            step = -np.linalg.solve(M, g)
-        except np.linalg.LinAlgError:
-            step = -np.linalg.pinv(M) @ g
-        snorm = float(np.max(np.sqrt(np.sum(step.reshape(-1, block) ** 2, axis=1))))
+        _, sol, info = _dposv(M, g)  # Cholesky (M is positive definite for λ > 0): LAPACK directly, little overhead
+        if info == 0:
+            step = -sol
+        else:  # not numerically positive definite: a general solve, or the pseudo-inverse
+            try:
+                step = -np.linalg.solve(M, g)
+            except np.linalg.LinAlgError:
+                step = -np.linalg.pinv(M) @ g
+        snorm = float(np.abs(step).max()) if block == 1 else math.sqrt(float(np.max(np.sum(step.reshape(-1, block) ** 2, axis=1))))
         if opt.max_step is not None and snorm > opt.max_step:
             step *= opt.max_step / snorm
             snorm = opt.max_step
