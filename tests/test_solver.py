@@ -155,3 +155,12 @@ def test_bad_arguments():
         minimize(rosenbrock, [0.0, 0.0], block=3)
     with pytest.raises(InputError):
         LMOptions(max_iter=0)
+
+
+def test_indefinite_hessian_falls_back_and_never_goes_uphill():
+    # a caller's H that is not positive semidefinite (here -I): the Cholesky solve fails, the general solve serves
+    def fun(x):
+        return 0.5 * float(x @ x), x.copy(), -np.eye(2)
+
+    res = minimize(fun, [1.0, -2.0], form="normal", options=LMOptions(max_iter=30))
+    assert res.cost <= 0.5 * 5.0 and np.all(np.diff(res.costs) <= 0.0)
