@@ -13,6 +13,10 @@ The observer's state lives in a few fixed arrays (``float64``/``int64``, C-conti
 updates in place; :class:`kincontact.observer.Observer` owns them. Only the built-in surfaces (sphere,
 ellipsoid, capsule) are evaluated here; scenes with other surfaces run the reference.
 
+numba's on-disk cache keys a kernel on its own file only: after an edit of the helpers of
+:mod:`kincontact.kernels` this module inlines, delete its cache (``__pycache__/observer_kernels*``) or touch
+this file, or the cycle keeps running the old helpers.
+
 Leave-one-out and joining statistics are costs of finger subsets; within one cycle each subset's cost is
 computed once (a table indexed by the subset's bit mask), so the presence test costs no extra
 pseudo-inverses in the common case that every finger is in contact and consistent.
