@@ -181,6 +181,10 @@ class Problem:
         return Problem(self.scene, self.R[idx], self.r[idx], self.centroid[idx], z, self.W[idx], self.A[idx], float(np.sum(z**2)), mask)
 
 
+_DIAGONAL = np.arange(6)
+_OFF_DIAGONAL = np.nonzero(~np.eye(6, dtype=bool))
+
+
 def whitening(scene: Scene, m: int, n: int, twist_cov=None) -> np.ndarray:
     """Whitening ``W (m, n, 6, 6)`` with ``W^T W = C^{-1}`` for twist covariances ``C`` (``LOCAL_WORLD_ALIGNED``).
 
@@ -190,14 +194,18 @@ def whitening(scene: Scene, m: int, n: int, twist_cov=None) -> np.ndarray:
     D = np.concatenate([np.full(3, scene.L), np.ones(3)])
     if twist_cov is None:
         return np.broadcast_to(np.diag(1.0 / D), (m, n, 6, 6))
-    C = np.broadcast_to(np.asarray(twist_cov, dtype=float), (m, n, 6, 6))
-    Cn = C / D[:, None] / D[None, :]
-    dg = np.einsum("...ii->...i", Cn)
-    if not np.any(Cn - dg[..., None] * EYE6):  # diagonal covariances (a common noise model): the same numbers without LAPACK
+    tc = np.asarray(twist_cov, dtype=float)
+    C = np.broadcast_to(tc, (m, n, 6, 6))
+    if tc.shape[-2:] == (6, 6) and not np.any(tc[..., _OFF_DIAGONAL[0], _OFF_DIAGONAL[1]]):
+        # diagonal covariances (a common noise model): the general path's numbers, without LAPACK or 6x6 temporaries
+        dg = np.einsum("...ii->...i", C) / D / D
         v = dg + (COV_FLOOR * dg.max(axis=-1))[..., None]
         if not np.all(v > 0):
             raise InputError("twist_cov: covariance matrices must be symmetric positive semidefinite")
-        return (1.0 / np.sqrt(v) / D)[..., None] * EYE6
+        W = np.zeros((m, n, 6, 6))
+        W[..., _DIAGONAL, _DIAGONAL] = 1.0 / np.sqrt(v) / D
+        return W
+    Cn = C / D[:, None] / D[None, :]
     top = np.linalg.eigvalsh(Cn)[..., -1]
     Cn = Cn + (COV_FLOOR * top)[..., None, None] * EYE6
     try:
