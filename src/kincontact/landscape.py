@@ -27,7 +27,7 @@ except ModuleNotFoundError as _exc:  # pragma: no cover - exercised only on inst
         raise
     backend = grid_cost_kernel = None  # pyright: ignore[reportConstantRedefinition]
 
-__all__ = ["Landscape", "landscape", "run_landscape", "MAX_RESOLUTION"]
+__all__ = ["Landscape", "landscape", "MAX_RESOLUTION"]
 
 #: Largest grid resolution (points per axis) :func:`landscape` accepts.
 MAX_RESOLUTION = 1000
@@ -137,21 +137,3 @@ def landscape(
         return " = ".join(f"{'lon' if k == 0 else 'colat'}({names[f]})" for f, k in ps) + " [deg]"
 
     return Landscape(xs, ys, out.reshape(X.shape), center, label(x_params), label(y_params), (float(x0), float(y0)))
-
-
-def run_landscape(log: FingertipLog, scene: Scene, out_png, center=None, span=np.deg2rad(30.0), resolution=121, overwrite=False) -> str:
-    """Compute the landscape (centred on ``center`` or on the identified contacts) and write a PNG."""
-    from .app.plots import plot_landscape
-
-    if center is None:
-        from .identify import identify
-
-        center = identify(log, scene).u
-    ls = landscape(log, scene, center, span=span, resolution=resolution)
-    plot_landscape([ls], out_png, titles=[f"{log.m} sample(s)"], overwrite=overwrite)
-    xm, ym = ls.argmin
-    return (
-        f"landscape {resolution}x{resolution} around the estimate written to {out_png}; "
-        f"grid minimum at {np.rad2deg(xm):.2f} deg / {np.rad2deg(ym):.2f} deg; "
-        f"L from {ls.L.min():.3e} to {ls.L.max():.3e}"
-    )

@@ -206,7 +206,7 @@ def cmd_landscape(args) -> int:
     kw["center"] = _degrees_list(args.center, "--center", scene.n)
     if kw["center"] is None:
         _batch_size(log, "landscape without --center (it identifies the centre first)")
-    from ..landscape import run_landscape  # heavy (scipy): once the inputs are checked
+    from .plots import run_landscape  # heavy (scipy): once the inputs are checked
 
     _print(run_landscape(log, scene, out, overwrite=args.overwrite, **kw))
     return 0

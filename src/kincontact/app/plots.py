@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["plot_landscape", "plot_series", "check_writable", "IMAGE_SUFFIXES"]
+__all__ = ["run_landscape", "plot_landscape", "plot_series", "check_writable", "IMAGE_SUFFIXES"]
 
 #: File name endings the plots are written in (the format follows the ending; nothing is appended).
 IMAGE_SUFFIXES = (".png", ".pdf", ".svg")
@@ -91,3 +91,20 @@ def plot_series(t, series: dict, out_png, ylabel: str, title: str = "", overwrit
     _save(fig, p)
     plt.close(fig)
     return p
+
+
+def run_landscape(log, scene, out_png, center=None, span=np.deg2rad(30.0), resolution=121, overwrite=False) -> str:
+    """Compute the landscape (centred on ``center`` or on the identified contacts) and write a PNG."""
+    from ..identify import identify
+    from ..landscape import landscape
+
+    if center is None:
+        center = identify(log, scene).u
+    ls = landscape(log, scene, center, span=span, resolution=resolution)
+    plot_landscape([ls], out_png, titles=[f"{log.m} sample(s)"], overwrite=overwrite)
+    xm, ym = ls.argmin
+    return (
+        f"landscape {resolution}x{resolution} around the estimate written to {out_png}; "
+        f"grid minimum at {np.rad2deg(xm):.2f} deg / {np.rad2deg(ym):.2f} deg; "
+        f"L from {ls.L.min():.3e} to {ls.L.max():.3e}"
+    )
