@@ -278,7 +278,9 @@ def test_landscape_plumbing(capsys, files, monkeypatch):
         Path(out_png).write_bytes(b"png")
         return "landscape written"
 
-    fake_module(monkeypatch, "app.plots", run_landscape=run_landscape)
+    from kincontact.app import plots
+
+    monkeypatch.setattr(plots, "run_landscape", run_landscape)
     out = files.dir / "p.png"
     code, stdout, _ = run(
         capsys,
