@@ -88,19 +88,31 @@ def tracker_rows(rows: list) -> None:
     u0 = np.tile(np.deg2rad([0.0, 60.0]), (hand.n, 1))
     print(f"\nTracker.update on the Allegro (Pinocchio, {hand.n} fingers, {nq} joints, 1 kHz joint samples; kinematics included)")
     print(f"{'variant':<62} {'median µs':>10} {'cpu µs':>8} {'target':>8}")
-    for label, opt in (("batch-equal (joint-angle noise propagated: 2·nq+1 Jacobians)", TrackerOptions()),
-                       ("angle_noise=False (one kinematics pass)", TrackerOptions(angle_noise=False))):
+    for label, opt in (("batch-equal (joint-angle noise propagated, derivatives analytic)", TrackerOptions()),
+                       ("angle_noise=False (kinematics only)", TrackerOptions(angle_noise=False))):
         tr = Tracker(hand, options=opt, u0=u0, noise=noise, keep=False)
-        med, _, cpu = timed(lambda j, tr=tr: tr.update(float(t[j]), q[j], qd[j]), m if opt.angle_noise is False else m // 4, 20)
+        med, _, cpu = timed(lambda j, tr=tr: tr.update(float(t[j]), q[j], qd[j]), m, 20)
         print(f"{label:<62} {med:>10.0f} {cpu:>8.0f} {TRACKER_TARGET_US:>6.0f} µs")
         rows.append({"what": f"Tracker.update allegro {label}", "median_us": med, "cpu_us": cpu, "target_us": TRACKER_TARGET_US})
-    # where the time goes: the hand's kinematics calls (Pinocchio's bindings cost per call)
-    Q1 = q[:1]
-    Q33 = np.repeat(q[:1], 2 * nq + 1, axis=0)
-    for label, fn in (("  hand.tip_poses(q) (forwardKinematics + frame placements)", lambda j: hand.tip_poses(Q1)),
-                      ("  hand.kinematics(q) (joint Jacobians + 4 frame Jacobians)", lambda j: hand.kinematics(Q1)),
-                      (f"  hand.kinematics on {2 * nq + 1} configurations (angle noise)", lambda j: hand.kinematics(Q33))):
-        med, _, cpu = timed(fn, 60, 10)
+    # where the time goes: the hand's kinematics calls (Pinocchio's bindings cost per call) and the cycle
+    from kincontact.hands.base import Hand
+
+    q1, qd1 = q[0], qd[0]
+    sc = Tracker(hand, u0=u0, noise=noise).scene
+    ob = Observer(sc, u0)
+    R1, p1, J1, K1 = hand.kinematics_with_derivatives(q1, qd1)
+    V1 = J1 @ qd1
+    C1 = (J1 * noise.qd_var) @ np.swapaxes(J1, -1, -2) + (K1 * noise.q_var) @ np.swapaxes(K1, -1, -2)
+    R1, p1 = np.ascontiguousarray(R1), np.ascontiguousarray(p1)
+    for label, fn, reps in (
+        ("  hand.tip_poses(q) (forwardKinematics + frame placements)", lambda j: hand.tip_poses(q1), 200),
+        ("  hand.kinematics(q) (joint Jacobians + 4 frame Jacobians)", lambda j: hand.kinematics(q1), 200),
+        ("  hand.kinematics_with_derivatives(q, qd) (analytic, one pass)", lambda j: hand.kinematics_with_derivatives(q1, qd1), 200),
+        (f"  the same by central differences ({2 * nq + 1} Jacobians; before)",
+         lambda j: Hand.kinematics_with_derivatives(hand, q1, qd1), 40),
+        ("  observer cycle alone (4 fingers, compiled)", lambda j: ob.update(float(t[j]), R1, p1, V1, C1, check=False), 200),
+    ):
+        med, _, cpu = timed(fn, reps, 10)
         print(f"{label:<62} {med:>10.0f} {cpu:>8.0f}")
         rows.append({"what": label.strip(), "median_us": med, "cpu_us": cpu})
 

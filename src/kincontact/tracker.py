@@ -3,7 +3,8 @@
 :class:`Tracker` is the streaming form of :func:`kincontact.estimate_joint_log` with ``method="observer"``:
 per joint sample it computes the fingertip poses and Jacobians (the hand's kinematics), the tip twists
 ``J q̇`` and their covariance (joint-velocity noise through ``J``, joint-angle noise through ``∂(J q̇)/∂q``
-and the tip-position error, as :meth:`kincontact.hands.base.Hand.fingertip_log`), the observer cycle
+and the tip-position error, :meth:`kincontact.hands.base.Hand.kinematics_with_derivatives`, as
+:meth:`kincontact.hands.base.Hand.fingertip_log`), the observer cycle
 (:class:`kincontact.observer.Observer`, compiled) and the contact-presence test. On the same joint log, with
 the same noise model and start, it gives the batch observer's numbers (:func:`kincontact.observe` on the
 log's fingertip log, ``tests/test_tracker.py``; the pipeline's backward cross-check has no streaming form).
@@ -49,8 +50,6 @@ from .start import cold_start
 
 __all__ = ["Tracker", "TrackerOptions"]
 
-_H = 1e-6  # central-difference step of ∂J/∂q (rad), as Hand.fingertip_log
-
 
 @dataclass(frozen=True)
 class TrackerOptions:
@@ -69,8 +68,9 @@ class TrackerOptions:
     noise_every: int = 50
     """The online noise estimate is renewed every this many samples."""
     angle_noise: bool = True
-    """Propagate the joint-angle noise into the twist covariance (as the batch pipeline); False skips the
-    2·nq extra Jacobians per sample this costs (faster, no longer the batch call's numbers)."""
+    """Propagate the joint-angle noise into the twist covariance (as the batch pipeline), with the hand's
+    :meth:`~kincontact.hands.base.Hand.kinematics_with_derivatives` (analytic on Pinocchio hands, else 2·nq
+    extra Jacobians per sample); False skips it (no longer the batch call's numbers)."""
 
     def __post_init__(self):
         check_options(self)
@@ -249,28 +249,18 @@ class Tracker:
         their covariance ``(n, 6, 6)`` of the tracked fingers for joint angles ``q`` and velocities ``qd (nq,)``
         under ``noise`` (the rows of :meth:`kincontact.hands.base.Hand.fingertip_log` for this sample)."""
         hand, rows = self.hand, self._rows
-        nq = hand.nq
-        if self.options.angle_noise:
-            dq = np.eye(nq) * _H
-            Q = np.concatenate([q[None], q + dq, q - dq])  # one batched call: q, then q ± h e_k
+        if self.options.angle_noise:  # one pass: analytic where the backend has it (Pinocchio), else differences
+            R, p, J, K = hand.kinematics_with_derivatives(q, qd)
         else:
-            Q = q[None]
-        kin = getattr(hand, "kinematics", None)
-        if kin is not None:
-            R, p, J = kin(Q)
-        else:
-            R, p = hand.tip_poses(Q[:1])
-            J = hand.tip_jacobians(Q)
+            R, p, J = hand.kinematics(q)
+            K = None
         # Hand.fingertip_log's formulas for one sample, as matrix products (the same numbers to round-off)
-        R, p = R[0, rows], p[0, rows]
-        J0 = J[0, rows]
-        V = J0 @ qd
-        cov = (J0 * noise.qd_var) @ np.swapaxes(J0, -1, -2)
-        if self.options.angle_noise:
-            dJ = (J[1 : 1 + nq, rows] - J[1 + nq :, rows]) / (2 * _H)  # (nq, n, 6, nq)
-            K = np.moveaxis(dJ @ qd, 0, -1)  # (n, 6, nq): d(twist)/dq at fixed qd
-            K[:, :3, :] -= np.cross(V[:, None, 3:], np.swapaxes(J0[:, :3, :], -1, -2)).swapaxes(-1, -2)
-            cov = cov + (K * noise.q_var) @ np.swapaxes(K, -1, -2)
+        R, p, J = R[rows], p[rows], J[rows]
+        V = J @ qd
+        cov = (J * noise.qd_var) @ np.swapaxes(J, -1, -2)
+        if K is not None:
+            K = K[rows]
+            cov += (K * noise.q_var) @ np.swapaxes(K, -1, -2)
         return np.ascontiguousarray(R), np.ascontiguousarray(p), V, cov
 
     def _step(self, t: float, q: np.ndarray, qd: np.ndarray) -> Estimate:

@@ -4,7 +4,9 @@ A :class:`Hand` maps joint angles ``q (..., nq)`` (and velocities ``qd``) to the
 ``LOCAL_WORLD_ALIGNED`` twists of its fingertip frames (``docs/conventions.md``). Backends (the built-in
 serial-chain description, Pinocchio, MuJoCo) implement :meth:`Hand.tip_poses` and
 :meth:`Hand.tip_jacobians`, and those that compute both in one pass override :meth:`Hand.kinematics`;
-the rest is shared here.
+the rest is shared here. :meth:`Hand.kinematics_with_derivatives` adds the change of the tip twists with the
+joint angles that the angle-noise term of :meth:`Hand.fingertip_log` needs (central differences here;
+Pinocchio's adapter overrides it with its analytic derivatives).
 """
 
 from __future__ import annotations
@@ -19,6 +21,9 @@ from ..logs import FingertipLog, JointLog
 from ..surfaces import Surface
 
 __all__ = ["Hand"]
+
+_FD_STEP = 1e-6  # central-difference step (rad, m) of the default twist derivative
+_FD_BATCH = 1024  # up to this many displaced configurations go to the backend in one call
 
 
 class Hand(ABC):
@@ -52,6 +57,40 @@ class Hand(ABC):
         override this; the default calls :meth:`tip_poses` and :meth:`tip_jacobians`."""
         R, p = self.tip_poses(q)
         return R, p, self.tip_jacobians(q)
+
+    def kinematics_with_derivatives(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`kinematics` for ``q (..., nq)`` and, for velocities ``qd`` of the same shape, ``K (..., n, 6, nq)``:
+        how an error ``δq`` in the joint angles changes the ``LOCAL_WORLD_ALIGNED`` tip twist ``V = J(q) qd``
+        that an object moving rigidly with the tip shows at the tip's computed origin, ``δV = K δq`` (first order).
+
+        Column ``k`` is ``∂(J qd)/∂q_k`` at fixed ``qd`` minus ``ω × ∂p/∂q_k`` in the linear rows: the tip
+        really is ``J_v δq`` away from where it is computed, and a point of the rotating object there moves
+        by ``ω × J_v δq`` less than at the true tip. (This is what Pinocchio's ``getFrameVelocityDerivatives``
+        returns for ``LOCAL_WORLD_ALIGNED``.) Units: ``K`` in (m/s, rad/s) per rad (or per m, prismatic).
+
+        The default takes ``∂J/∂q`` by central differences (step 1e-6) through :meth:`tip_jacobians`,
+        2·nq extra Jacobians per sample; backends with analytic derivatives override it.
+        """
+        q = self.check_q(q)
+        qd = self.check_q(qd, "qd")
+        if qd.shape != q.shape:
+            raise InputError(f"qd: expected the shape of q {q.shape}, got {qd.shape}")
+        lead, nq, n, h = q.shape[:-1], self.nq, self.n, _FD_STEP
+        q, qd = q.reshape(-1, nq), qd.reshape(-1, nq)
+        R, p, J = self.kinematics(q)
+        E = np.eye(nq) * h
+        K = np.empty(J.shape)
+        if len(q) * 2 * nq <= _FD_BATCH:  # few samples (a tracker's one): one call for all displaced configurations
+            Jpm = self.tip_jacobians(np.concatenate([q[None] + E[:, None], q[None] - E[:, None]]))  # (2nq, m, n, 6, nq)
+            dJ = (Jpm[:nq] - Jpm[nq:]) / (2 * h)
+            K[:] = np.moveaxis(np.einsum("kmfij,mj->kmfi", dJ, qd), 0, -1)
+        else:  # many samples: one displaced joint at a time (memory)
+            for k in range(nq):
+                dJ = (self.tip_jacobians(q + E[k]) - self.tip_jacobians(q - E[k])) / (2 * h)
+                K[..., k] = np.einsum("mfij,mj->mfi", dJ, qd)
+        w = np.einsum("mfij,mj->mfi", J[..., 3:, :], qd)
+        K[..., :3, :] -= np.cross(w[..., :, None], J[..., :3, :], axis=-2)
+        return R.reshape(lead + (n, 3, 3)), p.reshape(lead + (n, 3)), J.reshape(lead + (n, 6, nq)), K.reshape(lead + (n, 6, nq))
 
     @property
     def n(self) -> int:
@@ -103,7 +142,8 @@ class Hand(ABC):
         ``q_cov``: the same for the joint *angles*. Both are propagated into ``twist_cov``
         (``LOCAL_WORLD_ALIGNED``): velocity noise through the Jacobian, angle noise through the change of
         the Jacobian with ``q`` and through the tip position error it causes, seen by an object rotating
-        with the tip (first order, derivatives by central differences).
+        with the tip (first order, :meth:`kinematics_with_derivatives`: analytic where the backend has them,
+        else central differences).
         """
         idx = []
         for name in self.joint_names:
@@ -115,7 +155,11 @@ class Hand(ABC):
         q = log.q[:, idx]
         self._check_limits(q)
         qd = log.qd[:, idx]
-        R, p, J = self.kinematics(q)
+        if q_cov is not None:
+            R, p, J, K = self.kinematics_with_derivatives(q, qd)
+        else:
+            R, p, J = self.kinematics(q)
+            K = None
         V = np.einsum("mfij,mj->mfi", J, qd)
         cov = None
 
@@ -130,17 +174,8 @@ class Hand(ABC):
         if joint_cov is not None:
             C = as_cov(joint_cov, "joint_cov")
             cov = np.einsum("mfij,jk,mflk->mfil", J, C, J)
-        if q_cov is not None:
+        if q_cov is not None and K is not None:
             Cq = as_cov(q_cov, "q_cov")
-            h = 1e-6
-            K = np.empty(J.shape)  # (m, n, 6, nq): d(twist)/dq at fixed qd, plus the tip-position effect
-            for k in range(self.nq):
-                dq = np.zeros(self.nq)
-                dq[k] = h
-                dJ = (self.tip_jacobians(q + dq) - self.tip_jacobians(q - dq)) / (2 * h)
-                K[..., k] = np.einsum("mfij,mj->mfi", dJ, qd)
-            w = V[..., 3:]
-            K[..., :3, :] -= np.cross(w[..., :, None], J[..., :3, :], axis=-2)
             cq = np.einsum("mfij,jk,mflk->mfil", K, Cq, K)
             cov = cq if cov is None else cov + cq
         return FingertipLog(log.t, p, R, V[..., :3], V[..., 3:], self.finger_names, cov, dict(log.truth))

@@ -5,6 +5,11 @@
 #   (pinocchio.ReferenceFrame) is WORLD (v of the point at the world origin, world axes), LOCAL (v of the
 #   frame origin, frame axes) or LOCAL_WORLD_ALIGNED (v of the frame origin, world axes). kincontact's
 #   ``tip_jacobians`` are LOCAL_WORLD_ALIGNED, so that reference frame is requested and used unchanged.
+# * Twist derivatives: after ``pinocchio.computeForwardKinematicsDerivatives(model, data, q, v, a)``,
+#   ``getFrameVelocityDerivatives(model, data, frame_id, LOCAL_WORLD_ALIGNED)`` returns (∂V/∂q, ∂V/∂v), both
+#   6 x nv. ∂V/∂v is the frame Jacobian; ∂V/∂q is the change of the twist J(q) v minus ω × (change of the
+#   frame origin) in the linear rows -- exactly Hand.kinematics_with_derivatives' K (checked against its
+#   central differences in tests/test_hand_derivatives.py). For a continuous joint both are per unit angle.
 # * Quaternions: Pinocchio / Eigen store quaternions as (x, y, z, w) (e.g. in a free-flyer's q and in
 #   ``SE3ToXYZQUAT``); this adapter never reads quaternions, it takes rotation matrices from ``oMf``.
 # * Configuration vs velocity: q (nq) and v (nv) differ. A continuous (unbounded revolute) joint has
@@ -38,6 +43,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..._validate import MAX_MAGNITUDE
 from ...errors import InputError, ModelError
 from ...surfaces import Surface
 from ..base import Hand
@@ -202,6 +208,16 @@ class PinocchioHand(EvaluatingHand, Hand):
         self.joint_names = self.joint_map.joint_names
         self._idx = [self._scalar[n] for n in self.joint_map.all_names]
         self._q_neutral = pin.neutral(m)
+        # where each joint angle goes in Pinocchio's q (θ, or cos θ and sin θ) and v, as index arrays
+        self._lin = np.array([k for k, (_iq, _iv, nq) in enumerate(self._idx) if nq == 1], dtype=int)
+        self._lin_q = np.array([self._idx[k][0] for k in self._lin], dtype=int)
+        self._rot = np.array([k for k, (_iq, _iv, nq) in enumerate(self._idx) if nq == 2], dtype=int)
+        self._rot_q = np.array([self._idx[k][0] for k in self._rot], dtype=int)
+        self._cols = np.array([iv for (_iq, iv, _nq) in self._idx], dtype=int)
+        self._v = np.zeros(m.nv)  # velocity and (zero) acceleration buffers of the derivative pass
+        self._a = np.zeros(m.nv)
+        self._vmap = np.zeros((m.nv, self.nq))  # Pinocchio's v = vmap @ (independent joint velocities)
+        self._vmap[self._cols] = self.joint_map.C
 
         # tips
         self.finger_names = tuple(s.name for s in specs)
@@ -234,6 +250,7 @@ class PinocchioHand(EvaluatingHand, Hand):
         self.tip_offsets = tuple(offsets)
         self.data = m.createData()
         self._R_base, self._p_base = check_base_pose(base_pose)
+        self._based = base_pose is not None and not (np.array_equal(self._R_base, np.eye(3)) and not self._p_base.any())
         if src.fmt == "mjcf":
             self._check_mjcf_import(where)
 
@@ -311,11 +328,11 @@ class PinocchioHand(EvaluatingHand, Hand):
 
     def _pin_q(self, qa: np.ndarray) -> np.ndarray:
         q = self._q_neutral.copy()
-        for (iq, _iv, nq), th in zip(self._idx, qa):
-            if nq == 1:
-                q[iq] = th
-            else:
-                q[iq], q[iq + 1] = np.cos(th), np.sin(th)
+        q[self._lin_q] = qa[self._lin]
+        if len(self._rot):
+            th = qa[self._rot]
+            q[self._rot_q] = np.cos(th)
+            q[self._rot_q + 1] = np.sin(th)
         return q
 
     def configuration(self, q) -> np.ndarray:
@@ -327,31 +344,73 @@ class PinocchioHand(EvaluatingHand, Hand):
         q = self.check_q(q)
         lead = q.shape[:-1]
         qf = self.joint_map.full(q.reshape(-1, self.nq))
-        n = self.n
-        R = np.empty((len(qf), n, 3, 3))
-        p = np.empty((len(qf), n, 3))
-        J = np.empty((len(qf) if jac else 0, n, 6, self.nq))  # filled only when jac
-        cols = [iv for (_iq, iv, _nq) in self._idx]
+        n, mm = self.n, len(qf)
         m, d = self.model, self.data
-        for k, qa in enumerate(qf):
-            qp = self._pin_q(qa)
+        H = np.empty((mm, n, 4, 4))
+        Jv = np.empty((mm if jac else 0, n, 6, m.nv))  # filled only when jac; in Pinocchio's velocity coordinates
+        place, frame_jac, lwa = pin.updateFramePlacements, pin.getFrameJacobian, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        for k in range(mm):
+            qp = self._pin_q(qf[k])
             if jac:
                 pin.computeJointJacobians(m, d, qp)
             else:
                 pin.forwardKinematics(m, d, qp)
-            pin.updateFramePlacements(m, d)
+            place(m, d)
             for i, fid in enumerate(self._fids):
-                M = d.oMf[fid]
-                R[k, i] = M.rotation
-                p[k, i] = M.translation
+                H[k, i] = d.oMf[fid].homogeneous
                 if jac:
-                    Jf = pin.getFrameJacobian(m, d, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-                    J[k, i] = Jf[:, cols] @ self.joint_map.C
+                    Jv[k, i] = frame_jac(m, d, fid, lwa)
+        R, p = np.ascontiguousarray(H[..., :3, :3]), np.ascontiguousarray(H[..., :3, 3])  # contiguous, as before
+        J = Jv @ self._vmap  # columns per independent joint
         if jac:
-            R, p, J = apply_base(self._R_base, self._p_base, R, p, J)
+            if self._based:
+                R, p, J = apply_base(self._R_base, self._p_base, R, p, J)
             return R.reshape(lead + (n, 3, 3)), p.reshape(lead + (n, 3)), J.reshape(lead + (n, 6, self.nq))
-        R, p = apply_base(self._R_base, self._p_base, R, p)
+        if self._based:
+            R, p = apply_base(self._R_base, self._p_base, R, p)
         return R.reshape(lead + (n, 3, 3)), p.reshape(lead + (n, 3)), None
+
+    def kinematics_with_derivatives(self, q, qd):
+        """As :meth:`kincontact.hands.base.Hand.kinematics_with_derivatives`, analytic: per sample one
+        ``computeForwardKinematicsDerivatives`` and per tip one ``getFrameVelocityDerivatives``
+        (``LOCAL_WORLD_ALIGNED``), which gives the Jacobian and ``K`` together (notes at the top)."""
+        pin = self._pin
+        nq, n = self.nq, self.n
+        q, qd = _checked(q, "q", nq, self), _checked(qd, "qd", nq, self)
+        if qd.shape != q.shape:
+            raise InputError(f"qd: expected the shape of q {q.shape}, got {qd.shape}")
+        lead = q.shape[:-1]
+        jm = self.joint_map
+        qf = jm.full(q.reshape(-1, nq))
+        vf = qd.reshape(-1, nq) @ self._vmap.T  # Pinocchio's v (couplings are affine: v = C qd)
+        mm = len(qf)
+        m, d, a, lwa = self.model, self.data, self._a, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        H = np.empty((mm, n, 4, 4))
+        G = np.empty((mm, n, 12, m.nv))  # rows: ∂V/∂q (K), then ∂V/∂v (J), in Pinocchio's velocity coordinates
+        fk, place, vel = pin.computeForwardKinematicsDerivatives, pin.updateFramePlacements, pin.getFrameVelocityDerivatives
+        fids = self._fids
+        for k in range(mm):
+            fk(m, d, self._pin_q(qf[k]), vf[k], a)
+            place(m, d)
+            Hk, Gk = H[k], G[k]
+            for i, fid in enumerate(fids):
+                Hk[i] = d.oMf[fid].homogeneous
+                Gk[i, :6], Gk[i, 6:] = vel(m, d, fid, lwa)
+        G = G @ self._vmap  # (mm, n, 12, nq): columns per independent joint
+        R, p = np.ascontiguousarray(H[..., :3, :3]), np.ascontiguousarray(H[..., :3, 3])
+        K, J = np.ascontiguousarray(G[..., :6, :]), np.ascontiguousarray(G[..., 6:, :])
+        if self._based:
+            R, p, J = apply_base(self._R_base, self._p_base, R, p, J)
+            K = apply_base(self._R_base, self._p_base, R, p, K)[2]  # K's rows are LOCAL_WORLD_ALIGNED too
+        return R.reshape(lead + (n, 3, 3)), p.reshape(lead + (n, 3)), J.reshape(lead + (n, 6, nq)), K.reshape(lead + (n, 6, nq))
 
     def __repr__(self):
         return f"PinocchioHand({self.model.name!r}, fingers={list(self.finger_names)}, nq={self.nq})"
+
+
+def _checked(x, name: str, nq: int, hand: Hand) -> np.ndarray:
+    """``x`` as joint values ``(..., nq)``: a float64 array of finite, plausible values passes with one
+    reduction (the per-sample path of a tracker), anything else through :meth:`Hand.check_q`."""
+    if isinstance(x, np.ndarray) and x.dtype == np.float64 and x.shape[-1:] == (nq,) and x.size and float(np.abs(x).max()) < MAX_MAGNITUDE:
+        return x
+    return hand.check_q(x, name)
