@@ -72,3 +72,42 @@ def test_bad_input(paper_start):
         cold_start(log, sc.select([0, 1]), 40)
     with pytest.raises(InputError, match="FingertipLog"):
         cold_start(None, sc, 40)
+
+
+def test_a_listed_finger_that_does_not_touch_is_left_out_of_the_start(monkeypatch, paper_start):
+    """When the fit with every finger in contact determines nothing, the start is fitted without each finger
+    in turn; the one whose absence lets the others be determined starts out of contact (undetermined).
+    The fits are stubbed (each real one costs seconds); the matrix's never-touching and late-touching cells
+    are the end-to-end check."""
+    import kincontact.start as start
+
+    log, sc = paper_start[1:]
+    k = [0, 1, 2, 0]
+    big = type(log)(log.t, log.tip_pos[:, k], log.tip_rot[:, k], log.tip_lin_vel[:, k], log.tip_ang_vel[:, k], ("a", "b", "c", "d"))
+    sc4 = type(sc)(("a", "b", "c", "d"), tuple(sc.surfaces) + (sc.surfaces[0],), "rolling_twist")
+    calls = []
+
+    def fit(lg, scene, window, prior_std, opt):
+        calls.append((scene.finger_names, opt.max_growth))
+        n = scene.n
+        ok = scene.finger_names == ("a", "b", "d")  # only without c are the others determined
+        u = np.full((n, 2), 0.1 * len(calls))
+        info = {"how": "fit", "u": u, "window": 40 if ok else 640, "determined": np.full(n, ok), "cost_per_dof": 1.0}
+        return u, np.eye(2 * n) * 1e-4, info
+
+    monkeypatch.setattr(start, "_cold_start_all", fit)
+    u0, P0, info = cold_start(big, sc4)
+    assert calls[0] == (("a", "b", "c", "d"), StartOptions().max_growth)
+    assert [c[0] for c in calls[1:]] == [("b", "c", "d"), ("a", "c", "d"), ("a", "b", "d"), ("a", "b", "c")]
+    assert all(c[1] == StartOptions().subset_growth for c in calls[1:])
+    assert info["out_at_start"] == ["c"] and list(info["determined"]) == [True, True, False, True]
+    np.testing.assert_allclose(u0[[0, 1, 3]], 0.4)  # the subset fit's contacts
+    np.testing.assert_allclose(P0[4:6, 4:6], np.eye(2) * StartOptions().undetermined_std**2)
+    np.testing.assert_allclose(P0[:4, :4], np.eye(4) * 1e-4)
+    # nothing is left out when every finger is determined with all in contact
+
+    def all_fine(lg, scene, w, p, o):
+        return np.zeros((scene.n, 2)), np.eye(2 * scene.n), {"determined": np.ones(scene.n, bool)}
+
+    monkeypatch.setattr(start, "_cold_start_all", all_fine)
+    assert "out_at_start" not in cold_start(big, sc4)[2]

@@ -40,7 +40,7 @@ object between them) with that large standard deviation. Conventions: ``docs/con
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.stats import chi2
@@ -65,6 +65,8 @@ class StartOptions:
     """Rate (Hz) of the samples the fit uses (every k-th sample of the log, k ≥ 1)."""
     max_growth: int = 16
     """The window grows (doubling) to at most this many times the requested one while a contact is undetermined."""
+    subset_growth: int = 4
+    """The same limit for the fits that leave one finger out (:func:`cold_start`)."""
     max_fit_samples: int = 200
     """A longer window is fitted on every k-th sample so that at most this many are used."""
     n_carry: int = 3
@@ -257,8 +259,52 @@ def _starts(log: FingertipLog, scene: Scene, k: int, opt: StartOptions) -> list[
 
 
 def cold_start(log: FingertipLog, scene: Scene, window: int = 40, prior_std: float = np.deg2rad(10.0), options: StartOptions | None = None):
-    """Initial contacts at the first sample without a guess (module docstring), from the first ``window``
-    samples, the window doubling (up to ``options.max_growth`` times) while a contact is undetermined.
+    """Initial contacts at the first sample without a guess; see :func:`_cold_start_all` for the fit.
+
+    A listed finger that does not touch the object at the start (one that never touches, or touches late)
+    corrupts a fit that assumes every finger in contact: its window grows to the limit and nothing ends
+    determined. When that happens with four or more fingers, the start is fitted again without each finger
+    in turn (windows of at most ``options.subset_growth`` times the first); if leaving out one finger lets
+    the others be determined, that finger is taken as out of contact at the start: it starts facing the
+    other tips with the undetermined standard deviation (``info["out_at_start"]`` names it), and the
+    estimators' presence test then decides whether it touches. Returns ``(u0, P0, info)`` as
+    :func:`_cold_start_all` does.
+    """
+    opt = options or StartOptions()
+    u0, P0, info = _cold_start_all(log, scene, window, prior_std, opt)
+    n = scene.n
+    if info["determined"].all() or n < 4:
+        return u0, P0, info
+    sub_opt = replace(opt, max_growth=min(opt.max_growth, opt.subset_growth))
+    found = []
+    for i in range(n):
+        keep = [f for j, f in enumerate(scene.finger_names) if j != i]
+        u_i, P_i, info_i = _cold_start_all(log.select(keep), scene.select(keep), window, prior_std, sub_opt)
+        if info_i["determined"].all():
+            found.append((info_i["window"], info_i["cost_per_dof"], i, u_i, P_i, info_i))
+    if not found:
+        return u0, P0, info
+    _, _, i, u_i, P_i, info_i = min(found, key=lambda c: (c[0], c[1]))
+    rest = [j for j in range(n) if j != i]
+    u = u0.copy()
+    u[rest] = u_i
+    facing = cold_start_seeds(Problem.from_log(log.slice(slice(0, min(log.m, info_i["window"]))), scene), 1, np.random.default_rng(0))[0]
+    u[i] = params_from_direction(facing[i][None])[0]
+    P = np.zeros((2 * n, 2 * n))
+    idx = np.concatenate([[2 * j, 2 * j + 1] for j in rest])
+    P[np.ix_(idx, idx)] = P_i
+    P[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = np.eye(2) * opt.undetermined_std**2
+    det = np.zeros(n, dtype=bool)
+    det[rest] = info_i["determined"]
+    name = scene.finger_names[i]
+    how = info_i["how"] + f"; {name} left out: not in contact at the start (the others are determined only without it)"
+    out = dict(info_i, how=how, u=u, determined=det, out_at_start=[name])
+    return u, P, out
+
+
+def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: float, opt: StartOptions):
+    """Initial contacts at the first sample, every finger taken as touching (module docstring), from the first
+    ``window`` samples, the window doubling (up to ``options.max_growth`` times) while a contact is undetermined.
 
     Returns ``(u0 (n, 2), P0 (2n, 2n), info)``: chart parameters (rad), the covariance of the tangent
     coordinates of the ray directions at ``u0`` (rad², the fit's own, module docstring; ``prior_std`` (rad)
@@ -267,7 +313,6 @@ def cold_start(log: FingertipLog, scene: Scene, window: int = 40, prior_std: flo
     curvature, 1/m), ``window`` (samples used: the estimates before it ends are the start, which used them),
     ``determined (n,)``, ``cost_per_dof``.
     """
-    opt = options or StartOptions()
     if not isinstance(log, FingertipLog):
         raise InputError(f"cold_start: expected a FingertipLog, got {type(log).__name__}")
     if log.n != scene.n:
