@@ -105,7 +105,7 @@ class WindowOptions:
     """... or after a step that decreases its cost by less than this fraction (a change far below the noise)."""
     init_window: int = 40
     """Without an initial guess: samples of the batch identification that starts the estimator
-    (:func:`kincontact.observer.cold_start`)."""
+    (:func:`kincontact.start.cold_start`)."""
     check_consistency: bool = True
     """Leave out, sample by sample, fingers that the others' contacts do not explain (see the observer)."""
     false_alarm: float = 1e-4
@@ -346,9 +346,9 @@ def estimate_window(
     """Track the contacts over a fingertip log with the moving-horizon estimator (module docstring).
 
     ``u0 (n, 2)`` chart parameters (rad) or ``s0 (n, 3)`` ray directions: the initial guess (e.g.
-    :func:`kincontact.physics.facing_guess`, or a batch identification), loosely weighted by
+    :func:`kincontact.sim.validation.facing_guess`, or a batch identification), loosely weighted by
     ``options.prior_std``; without one, a batch identification over the first ``options.init_window``
-    samples (:func:`kincontact.observer.cold_start`). Fingers in the scene's order; twists ``LOCAL_WORLD_ALIGNED``. Returns an
+    samples (:func:`kincontact.start.cold_start`). Fingers in the scene's order; twists ``LOCAL_WORLD_ALIGNED``. Returns an
     :class:`~kincontact.observer.ObserverResult` (same layout as :func:`kincontact.observe`) with causal
     estimates; samples before the first fit hold the initial guess (``init["estimated"]`` marks the
     others); ``init["robust_weight"] (m, n)`` holds the final robust weights (one per sample, repeated
