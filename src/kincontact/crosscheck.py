@@ -153,7 +153,7 @@ def cross_check(fwd: Any, bwd: Any, scene: Scene, options: CrossCheckOptions | N
     """The forward result ``fwd`` with its point covariances calibrated and widened by the backward result
     ``bwd`` (already in forward time order, :func:`reversed_result`); module docstring.
 
-    Both results have the layout of :class:`kincontact.observer.ObserverResult` on the same time stamps and
+    Both results have the layout of :class:`kincontact.result.ObserverResult` on the same time stamps and
     fingers. Returns a copy of ``fwd`` with ``point_cov_tip`` replaced and in ``init["cross_check"]``:
     ``scale (m, n)`` (the covariance factor applied, ≥ 1), ``disagree (m, n)`` (bool: the other run's point
     lies outside the ``level`` region), ``d2 (m, n)`` (NaN where a run reports the finger out of contact),

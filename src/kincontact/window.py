@@ -349,7 +349,7 @@ def estimate_window(
     :func:`kincontact.sim.validation.facing_guess`, or a batch identification), loosely weighted by
     ``options.prior_std``; without one, a batch identification over the first ``options.init_window``
     samples (:func:`kincontact.start.cold_start`). Fingers in the scene's order; twists ``LOCAL_WORLD_ALIGNED``. Returns an
-    :class:`~kincontact.observer.ObserverResult` (same layout as :func:`kincontact.observe`) with causal
+    :class:`~kincontact.result.ObserverResult` (same layout as :func:`kincontact.observe`) with causal
     estimates; samples before the first fit hold the initial guess (``init["estimated"]`` marks the
     others); ``init["robust_weight"] (m, n)`` holds the final robust weights (one per sample, repeated
     over the fingers; 1 = full weight). ``cycle_time`` holds the wall-clock time per sample (each fit's time spread over the samples
