@@ -41,7 +41,7 @@ from .errors import InputError
 from .logs import FingertipLog
 from .scene import Scene
 
-__all__ = ["CrossCheckOptions", "reversed_log", "reversed_result", "cross_check", "estimate_two_way"]
+__all__ = ["CrossCheckOptions", "reversed_log", "reversed_result", "cross_check"]
 
 @dataclass(frozen=True)
 class CrossCheckOptions:
@@ -210,9 +210,3 @@ def cross_check(fwd: Any, bwd: Any, scene: Scene, options: CrossCheckOptions | N
     init["cross_check"] = report
     return dataclasses.replace(fwd, point_cov_tip=cov, cycle_time=np.asarray(fwd.cycle_time) + np.asarray(bwd.cycle_time), init=init)
 
-
-def estimate_two_way(log: FingertipLog, scene: Scene, run: Callable[[FingertipLog], Any], options: CrossCheckOptions | None = None) -> Any:
-    """``run(log)`` cross-checked by ``run(reversed_log(log))`` (:func:`cross_check`)."""
-    fwd = run(log)
-    bwd = reversed_result(run(reversed_log(log)), log.t)
-    return cross_check(fwd, bwd, scene, options)

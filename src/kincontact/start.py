@@ -288,12 +288,11 @@ def cold_start(log: FingertipLog, scene: Scene, window: int = 40, prior_std: flo
     rest = [j for j in range(n) if j != i]
     u = u0.copy()
     u[rest] = u_i
-    facing = cold_start_seeds(Problem.from_log(log.slice(slice(0, min(log.m, info_i["window"]))), scene), 1, np.random.default_rng(0))[0]
-    u[i] = params_from_direction(facing[i][None])[0]
+    u[i] = params_from_direction(_facing(log, scene, info_i["window"])[i][None])[0]
     P = np.zeros((2 * n, 2 * n))
     idx = np.concatenate([[2 * j, 2 * j + 1] for j in rest])
     P[np.ix_(idx, idx)] = P_i
-    P[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = np.eye(2) * opt.undetermined_std**2
+    _undetermined(P, i, opt.undetermined_std)
     det = np.zeros(n, dtype=bool)
     det[rest] = info_i["determined"]
     name = scene.finger_names[i]
@@ -365,9 +364,7 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
             far = np.linalg.norm(pts[g] - best_pts, axis=-1) > opt.alt_min_distance * sizes
             for i in np.flatnonzero(far & det):
                 det[i] = False
-                P[2 * i : 2 * i + 2, :] = 0.0
-                P[:, 2 * i : 2 * i + 2] = 0.0
-                P[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = np.eye(2) * opt.undetermined_std**2
+                _undetermined(P, i, opt.undetermined_std)
         if det.all() or k >= limit:
             break
         # a longer window, warm-started from the best distinct fits of this one
@@ -380,12 +377,10 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
         # what the data leave open starts at the prior guess that a grasp squeezes the object between the
         # tips: the tip point facing the other tips (the first of cold_start_seeds), with the large std
         s0 = s0.copy()
-        facing = cold_start_seeds(Problem.from_log(log.slice(slice(0, k)), scene), 1, np.random.default_rng(0))[0]
+        facing = _facing(log, scene, k)
         for i in np.flatnonzero(~det):
             s0[i] = facing[i]
-            P[2 * i : 2 * i + 2, :] = 0.0
-            P[:, 2 * i : 2 * i + 2] = 0.0
-            P[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = np.eye(2) * opt.undetermined_std**2
+            _undetermined(P, i, opt.undetermined_std)
     u0 = params_from_direction(s0)
     how = (
         f"batch identification of rolling contacts over the first {k} samples "
@@ -394,6 +389,19 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
     if not det.all():
         how += "; not determined there, started facing the other tips: " + ", ".join(np.array(scene.finger_names)[~det])
     return u0, P, {"how": how, "u": u0, "kappa": fit["kappa"], "window": k, "determined": det, "cost_per_dof": s2}
+
+
+def _facing(log: FingertipLog, scene: Scene, k: int) -> np.ndarray:
+    """The tip points facing the other tips over the first ``k`` samples (ray directions ``(n, 3)``): the
+    prior guess that a grasp squeezes the object between the tips (the first of ``cold_start_seeds``)."""
+    return cold_start_seeds(Problem.from_log(log.slice(slice(0, min(log.m, k))), scene), 1, np.random.default_rng(0))[0]
+
+
+def _undetermined(P: np.ndarray, i: int | np.integer, std: float) -> None:
+    """Give finger ``i`` the undetermined standard deviation ``std`` (rad) in ``P (2n, 2n)``, uncorrelated, in place."""
+    P[2 * i : 2 * i + 2, :] = 0.0
+    P[:, 2 * i : 2 * i + 2] = 0.0
+    P[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = np.eye(2) * std**2
 
 
 def _distinct(fit: dict, scene: Scene, sizes: np.ndarray, opt: StartOptions, count: int) -> np.ndarray:
