@@ -65,3 +65,17 @@ def inv_small(M: np.ndarray) -> np.ndarray:
         adj = np.stack([c0, c1, c2], axis=-1)
         return adj / det[..., None, None]
     return np.linalg.inv(M)
+
+
+def tangent_mahalanobis2(C: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Squared Mahalanobis distance of offsets ``e (..., 3)`` under point covariances ``C (..., 3, 3)`` of a
+    contact on a surface, with the rank-2 pseudo-inverse: the two largest eigen-directions (the tangent
+    plane). The third (the normal, ~0) is left out, so a rounding-level normal variance cannot blow the
+    distance up; an offset along a zero-variance direction gives ``inf``. ``C`` must be finite."""
+    C = 0.5 * (C + np.swapaxes(C, -1, -2))
+    w, V = np.linalg.eigh(C)
+    w2 = w[..., 1:]
+    proj = np.einsum("...ik,...i->...k", V[..., :, 1:], e)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(w2 > 0, proj**2 / np.where(w2 > 0, w2, 1.0), np.where(np.abs(proj) > 0, np.inf, 0.0))
+    return terms.sum(axis=-1)

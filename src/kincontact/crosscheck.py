@@ -36,6 +36,7 @@ from typing import Any, Callable
 import numpy as np
 from scipy.stats import chi2
 
+from ._linalg import tangent_mahalanobis2
 from ._validate import check_instance, check_options
 from .errors import InputError
 from .logs import FingertipLog
@@ -178,13 +179,7 @@ def cross_check(fwd: Any, bwd: Any, scene: Scene, options: CrossCheckOptions | N
     Pt = np.eye(3) - nrm[..., :, None] * nrm[..., None, :]
     d = np.einsum("mfij,mfj->mfi", Pt, pb - pf)
     S = Cf + Cb
-    S = 0.5 * (S + np.swapaxes(S, -1, -2))
-    w, V = np.linalg.eigh(np.where(np.isfinite(S), S, 0.0))
-    proj = np.einsum("mfik,mfi->mfk", V[..., 1:], d)
-    top = w[..., 1:]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        d2 = np.where(top > 0, proj**2 / np.where(top > 0, top, 1.0), np.where(np.abs(proj) > 0, np.inf, 0.0)).sum(-1)
-    d2 = np.where(both, d2, np.nan)
+    d2 = np.where(both, tangent_mahalanobis2(np.where(np.isfinite(S), S, 0.0), d), np.nan)
     dt = float(np.median(np.diff(fwd.t))) if m > 1 else 1.0
     k = int(round(opt.calibration_span / dt))
     scale = np.ones((m, n))

@@ -74,6 +74,7 @@ from typing import Any
 
 import numpy as np
 
+from .._linalg import tangent_mahalanobis2
 from ..errors import InputError
 
 __all__ = [
@@ -308,14 +309,7 @@ def point_metrics(est, cov, true, mask) -> dict:
     C = np.where(good_cov[..., None, None], cov, 0.0)
     C = 0.5 * (C + np.swapaxes(C, -1, -2))
     ez = np.where(has[..., None], e, 0.0)
-    # the pseudo-inverse at rank 2: the two largest eigen-directions (the tangent plane); the third (the normal,
-    # ~0) is left out, so a rounding-level normal variance cannot blow up d2
-    w, V = np.linalg.eigh(C)
-    w2, V2 = w[..., 1:], V[..., :, 1:]
-    proj = np.einsum("...ik,...i->...k", V2, ez)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        terms = np.where(w2 > 0, proj**2 / np.where(w2 > 0, w2, 1.0), np.where(np.abs(proj) > 0, np.inf, 0.0))
-    d2 = np.where(good_cov, terms.sum(axis=-1), np.inf)
+    d2 = np.where(good_cov, tangent_mahalanobis2(C, ez), np.inf)
     with np.errstate(invalid="ignore", divide="ignore"):
         u = ez / np.where(err > 0, err, 1.0)[..., None]
         sigma = np.where(good_cov, np.sqrt(np.maximum(np.einsum("...i,...ij,...j->...", u, C, u), 0.0)), 0.0)
