@@ -36,7 +36,7 @@ from numba import njit
 
 from ._linalg import EYE3, EYE6, cross, inv_small
 from .contact import CURVATURE_RCOND, ContactType, free_basis_and_tangent
-from .kernels import CT_ROLLING, CT_ROLLING_TWIST, SURF_ELLIPSOID, SURF_SPHERE, backend, scene_codes
+from .kernels import CT_ROLLING, CT_ROLLING_TWIST, SURF_ELLIPSOID, SURF_SPHERE, backend, scene_codes, tangent_basis_kernel
 from .measure import SHIFT_RTOL, Problem
 from .surfaces import Capsule, Ellipsoid, Sphere, Surface, tangent_basis
 
@@ -394,24 +394,6 @@ _inl = njit(cache=True, error_model="numpy", inline="always")
 
 
 @_inl
-def _k_tangent(s, E):
-    """``surfaces.tangent_basis`` of one unit vector ``s (3,)`` into ``E (3, 2)``."""
-    if abs(s[0]) > 0.8:
-        r0, r1 = 0.0, 1.0
-    else:
-        r0, r1 = 1.0, 0.0
-    a0 = -s[2] * r1
-    a1 = s[2] * r0
-    a2 = s[0] * r1 - s[1] * r0
-    nrm = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-    a0, a1, a2 = a0 / nrm, a1 / nrm, a2 / nrm
-    E[0, 0], E[1, 0], E[2, 0] = a0, a1, a2
-    E[0, 1] = s[1] * a2 - s[2] * a1
-    E[1, 1] = s[2] * a0 - s[0] * a2
-    E[2, 1] = s[0] * a1 - s[1] * a0
-
-
-@_inl
 def _k_grad_hess(kind, par, p, g, Hs):
     """Gradient ``g (3,)`` and Hessian ``Hs (3, 3)`` of the built-in implicit function at ``p`` (as :mod:`kincontact.surfaces`)."""
     if kind == SURF_SPHERE:
@@ -710,7 +692,7 @@ def rollout_kernel(
                 Psi[2, 0], Psi[2, 1] = -di[1], di[0]
                 Psi[3, 0] = Psi[4, 1] = Psi[5, 2] = 1.0
             else:
-                _k_tangent(nw[i], T[i])
+                tangent_basis_kernel(nw[i], T[i])
                 for b in range(2):
                     t0, t1, t2 = T[i, 0, b], T[i, 1, b], T[i, 2, b]
                     if ct == CT_ROLLING:
@@ -920,7 +902,7 @@ def rollout_kernel(
                 for b in range(3):
                     Pt[a, b] = (1.0 if a == b else 0.0) - ni[a] * ni[b]
                     Mc[a, b] = Sf[i, a, b] + kap * Pt[a, b]
-            _k_tangent(ni, T2)
+            tangent_basis_kernel(ni, T2)
             ka = kb = kd = 0.0
             for r in range(3):
                 for q2 in range(3):
