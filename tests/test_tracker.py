@@ -104,8 +104,9 @@ def test_tracker_on_the_allegro_gives_the_batch_fingertip_log():
     tr = Tracker(hand, u0=np.tile(np.deg2rad([0.0, 60.0]), (hand.n, 1)), noise=noise)
     for j in range(m):
         R, p, V, C = tr.fingertips(q[j], log.qd[j], noise)  # pyright: ignore[reportOptionalSubscript]
-        np.testing.assert_array_equal(R, flog.tip_rot[j])
-        np.testing.assert_array_equal(p, flog.tip_pos[j])
+        # the tracker's kinematics are compiled (kincontact.hands.compiled): equal to Pinocchio's to round-off
+        np.testing.assert_allclose(R, flog.tip_rot[j], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(p, flog.tip_pos[j], rtol=0, atol=1e-14 * np.abs(p).max())
         np.testing.assert_allclose(V, flog.twists[j], rtol=1e-12, atol=1e-13 * np.abs(V).max())
         np.testing.assert_allclose(C, flog.twist_cov[j], rtol=1e-10, atol=1e-12 * np.abs(C).max())  # pyright: ignore[reportOptionalSubscript]
         est = tr.update(t[j], q[j], log.qd[j])  # pyright: ignore[reportOptionalSubscript]

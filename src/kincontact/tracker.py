@@ -43,7 +43,7 @@ from .errors import InputError
 from .hands.base import Hand
 from .logs import FingertipLog
 from .noise import JointNoise, estimate_joint_noise
-from .observer import Estimate, Observer, ObserverOptions
+from .observer import Estimate, Observer, ObserverOptions, compiled
 from .result import InitInfo, ObserverResult
 from .scene import Scene
 from .start import cold_start
@@ -118,16 +118,28 @@ class Tracker:
         self._since_noise = 0
         self._t_last: float | None = None
         self._init: InitInfo | None = None
+        # the tracked fingers' kinematics compiled (one numba call per sample: poses, twists, covariance), or None:
+        # the hand's own (numpy kernels selected, or a model the compiled kinematics does not read)
+        ck = hand.compiled_kinematics() if compiled() else None
+        self._ck = None if ck is None else (ck if isinstance(self._rows, slice) else ck.select(self._rows))
 
     # ---- public ------------------------------------------------------------------------------------
     @property
     def n(self) -> int:
         return self.scene.n
 
+    @property
+    def kinematics_compiled(self) -> bool:
+        """Whether the per-sample kinematics run compiled (:meth:`kincontact.hands.base.Hand.compiled_kinematics`)."""
+        return self._ck is not None
+
     def update(self, t: float, q, qd=None) -> Estimate | None:
         """Add the joint sample at time ``t`` (s): angles ``q (nq,)`` in ``hand.joint_names`` order (rad, m), and
         optionally the velocities ``qd (nq,)``. Returns the newest estimate this sample completes (None while
         warming up); with derived velocities that is the previous sample's (``est.t``)."""
+        est = self._update_fast(t, q, qd)
+        if est is not None:
+            return est
         hand = self.hand
         t = float(t)
         if not np.isfinite(t):
@@ -175,6 +187,31 @@ class Tracker:
         return ObserverResult.from_estimates(self.scene.finger_names, self.estimates, np.array(self.cycle_time), init)
 
     # ---- pieces ------------------------------------------------------------------------------------
+    def _update_fast(self, t, q, qd) -> Estimate | None:
+        """:meth:`update` in the steady state of a stream with measured velocities and compiled kinematics: the
+        sample's checks happen in the kinematics kernel (one call), the rest as :meth:`update` and :meth:`_step`.
+        None when this sample takes the general path (anything else, a noise update due, or a value to refuse)."""
+        ck, nq = self._ck, self.hand.nq
+        if (ck is None or self.observer is None or self._derived is not False or qd is None or type(q) is not np.ndarray
+                or type(qd) is not np.ndarray or q.dtype != np.float64 or qd.dtype != np.float64 or q.shape != (nq,)
+                or qd.shape != (nq,) or (not self._fixed_noise and self._since_noise + 1 >= self.options.noise_every)):
+            return None
+        t = float(t)
+        t_last = self._t_last
+        if not (t > t_last) or not np.isfinite(t):  # pyright: ignore[reportOperatorIssue]  # set once the observer runs
+            return None
+        t0 = time.perf_counter()
+        noise = self._noise_now
+        assert noise is not None  # set by _start
+        out = ck.sample(q, qd, noise.qd_var, noise.q_var if self.options.angle_noise else None)
+        if out is None:
+            return None
+        self._t_last = t
+        self._raw.append((t, q, qd))
+        if not self._fixed_noise:
+            self._since_noise += 1
+        return self._cycle(t, *out, t0)
+
     def _differentiate(self, t: float, q: np.ndarray) -> list:
         """The samples whose derivative the new sample completes (np.gradient's formulas, edge order 2)."""
         self._pending.append((t, q, None))
@@ -249,6 +286,11 @@ class Tracker:
         their covariance ``(n, 6, 6)`` of the tracked fingers for joint angles ``q`` and velocities ``qd (nq,)``
         under ``noise`` (the rows of :meth:`kincontact.hands.base.Hand.fingertip_log` for this sample)."""
         hand, rows = self.hand, self._rows
+        if self._ck is not None:
+            q, qd = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(qd, dtype=float)
+            out = self._ck.sample(q, qd, noise.qd_var, noise.q_var if self.options.angle_noise else None)
+            if out is not None:
+                return out
         if self.options.angle_noise:  # one pass: analytic where the backend has it (Pinocchio), else differences
             R, p, J, K = hand.kinematics_with_derivatives(q, qd)
         else:

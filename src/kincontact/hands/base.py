@@ -92,6 +92,15 @@ class Hand(ABC):
         K[..., :3, :] -= np.cross(w[..., :, None], J[..., :3, :], axis=-2)
         return R.reshape(lead + (n, 3, 3)), p.reshape(lead + (n, 3)), J.reshape(lead + (n, 6, nq)), K.reshape(lead + (n, 6, nq))
 
+    def compiled_kinematics(self):
+        """The compiled form of this hand's kinematics (:class:`kincontact.hands.compiled.CompiledKinematics`: poses,
+        Jacobians, twist derivatives and a tracker's per-sample twists and covariance in one numba call), made
+        once per hand and checked equal to this backend's kinematics; None when the backend's model is not one it
+        reads or has joints it does not handle (then this backend is the only path)."""
+        from .compiled import compiled_kinematics
+
+        return compiled_kinematics(self)
+
     @property
     def n(self) -> int:
         """Number of fingers."""
