@@ -111,3 +111,28 @@ def test_a_listed_finger_that_does_not_touch_is_left_out_of_the_start(monkeypatc
 
     monkeypatch.setattr(start, "_cold_start_all", all_fine)
     assert "out_at_start" not in cold_start(big, sc4)[2]
+
+
+def test_the_fits_jacobian_is_the_derivative_of_the_rolling_residual(paper_start):
+    """The start's Jacobian (the rollout's forward sensitivities mapped to the tangent coordinates of each ray
+    direction and the curvature) against central differences of the rolled residual."""
+    from kincontact.measure import retract
+    from kincontact.start import _rolled, rolling_data
+
+    sim, log, sc = paper_start
+    n = sc.n
+    idx = np.arange(0, 40, 4)
+    data = rolling_data(log, sc, 40)
+    s = retract(sim.truth["s"][0], np.random.default_rng(1).normal(scale=0.1, size=(n, 2)))
+    kap = 25.0
+    r, J = _rolled(data, idx, s, kap)
+    h = 1e-6
+    Jfd = np.empty_like(J)
+    for k in range(2 * n):
+        d = np.zeros((n, 2))
+        d.reshape(-1)[k] = h
+        Jfd[:, k] = (_rolled(data, idx, retract(s, d), kap, False)[0] - _rolled(data, idx, retract(s, -d), kap, False)[0]) / (2 * h)
+    hk = 1e-3
+    Jfd[:, -1] = (_rolled(data, idx, s, kap + hk, False)[0] - _rolled(data, idx, s, kap - hk, False)[0]) / (2 * hk)
+    np.testing.assert_allclose(J, Jfd, rtol=1e-5, atol=1e-6 * np.abs(Jfd).max())
+    assert np.abs(J[:, -1]).max() > 0  # the curvature moves the residual (a sample-0 only test would not see it)

@@ -17,8 +17,8 @@ kinematics, so the start fits that model:
 * **cost**: the sum of the samples' whitened inconsistencies (:func:`kincontact.measure.evaluate`);
 * **starts**: the fixed-contact identification of the window and of its first quarter, the tip points
   facing the other tips, and the best-scoring of many seeds (:func:`kincontact.identify.cold_start_seeds`),
-  each refined by Levenberg–Marquardt (forward-difference Jacobian; all starts and perturbations rolled
-  out together); the lowest cost wins.
+  each refined by Levenberg–Marquardt with the exact Jacobian that the window estimator's rollout carries
+  (:mod:`kincontact.rollout`: forward sensitivities, compiled); the lowest cost wins.
 
 The window grows (doubling, up to ``max_growth`` times the first; longer windows fitted on every k-th
 sample) while some contact is not determined by it: a grasp that turns about one axis leaves the contacts'
@@ -45,16 +45,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.stats import chi2
 
-from ._linalg import EYE3, normalize
-from .contact import ContactType, rolling_rates
 from .errors import InputError
 from .identify import cold_start_seeds, identify
 from .logs import FingertipLog
-from .measure import Problem, evaluate, relative_twists, retract
+from .measure import Problem, retract
+from .rollout import RolloutData, rollout
 from .scene import Scene
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
-__all__ = ["StartOptions", "cold_start", "rolling_fit"]
+__all__ = ["StartOptions", "cold_start", "rolling_costs", "rolling_data", "rolling_fit"]
 
 
 @dataclass(frozen=True)
@@ -86,8 +85,6 @@ class StartOptions:
     """A fit stops once a step lowers the cost by less than this fraction of the σ² floor (below)."""
     curvatures: tuple[float, ...] = (0.0, 25.0, 80.0)
     """Starting values of the object curvature (1/m); each contact start is refined from each."""
-    curvature_scale: float = 40.0
-    """Typical object curvature (1/m): the scale of the curvature's finite-difference step."""
     max_curvature: float = 500.0
     """Upper bound of the curvature (1/m)."""
     max_point_std: float = 0.25
@@ -96,50 +93,39 @@ class StartOptions:
     """Standard deviation (rad) given to undetermined directions: the contact could be anywhere on the tip's side."""
     alt_min_distance: float = 0.05
     """Fits whose contact points differ by less than this fraction of the tip size are the same solution."""
-    fd_step: float = 1e-6
-    """Forward-difference step of the Jacobian (rad; times ``curvature_std`` for the curvature)."""
 
 
-def _rollout(
-    pbs: list[Problem], tw: np.ndarray, t: np.ndarray, scene: Scene, s0: np.ndarray, kappa: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Carry contacts ``s0 (K, n, 3)`` through the per-sample problems ``pbs`` (times ``t``, tip twists
-    ``tw (W, n, 6)``) with object curvatures ``kappa (K,)``. Returns the whitened residuals ``(K, W·6n)``
-    and the ray directions at every sample ``(K, W, n, 3)``."""
-    K, n = s0.shape[:2]
-    W = len(pbs)
-    res = np.empty((K, W, 6 * n))
-    S = np.empty((K, W, n, 3))
-    sliding = np.array([ct is ContactType.SLIDING for ct in scene.contact_types], dtype=float)
-    s = s0
-    prev = None
-    for k, pb in enumerate(pbs):
-        S[:, k] = s
-        ev = evaluate(pb, s, jacobian=False)
-        res[:, k] = ev.residual[:, 0].reshape(K, 6 * n)
-        if k + 1 == W:
-            break
-        dt = t[k + 1] - t[k]
-        R, p = pb.R[0], pb.r[0] + pb.centroid[0]
-        c_tip = ev.c_tip
-        cw = p + np.einsum("fij,kfj->kfi", R, c_tip)
-        w_rel, v_rel = relative_twists(ev.V[:, 0], pb.centroid[0], p, tw[k], cw)
-        w_rel = np.einsum("fji,kfj->kfi", R, w_rel)
-        v_rel = np.einsum("fji,kfj->kfi", R, v_rel) * sliding[:, None]
-        nrm = np.empty_like(c_tip)
-        S_f = np.empty(c_tip.shape + (3,))
-        for i, surf in enumerate(scene.surfaces):
-            nrm[:, i] = surf.normal(c_tip[:, i])
-            S_f[:, i] = surf.shape_operator(c_tip[:, i])
-        Pt = EYE3 - nrm[..., :, None] * nrm[..., None, :]
-        cdot, _ = rolling_rates(S_f, kappa[:, None, None, None] * Pt, nrm, v_rel, w_rel)
-        rate = cdot
-        if prev is not None:
-            b = 0.5 * dt / prev[1]
-            rate = (1.0 + b) * cdot - b * prev[0]
-        prev = (cdot, dt)
-        s = normalize(c_tip + rate * dt)
-    return res.reshape(K, -1), S
+def _rolled(rd: RolloutData, idx: np.ndarray, s: np.ndarray, kappa: float, jacobian: bool = True):
+    """One rollout (:func:`kincontact.rollout.rollout`, compiled) of contacts ``s (n, 3)`` at sample ``idx[0]``
+    with the object curvature ``kappa`` (1/m, shared): the whitened residual ``(W·6n,)`` and, with
+    ``jacobian``, its exact derivative ``(W·6n, 2n+1)`` w.r.t. the tangent coordinates of each ray direction
+    about ``s`` (:func:`kincontact.measure.retract`) and the curvature (else None)."""
+    n = s.shape[0]
+    kap = np.full(n, float(kappa))
+    if not jacobian:
+        return rollout(rd, idx, s, kap).residual.ravel(), None
+    D = 2 * n + 1
+    E = tangent_basis(s)
+    ds0 = np.zeros((n, 3, D))
+    for i in range(n):  # d retract(s, δ)/dδ at δ = 0 is the tangent basis
+        ds0[i, :, 2 * i : 2 * i + 2] = E[i]
+    dk = np.zeros((n, D))
+    dk[:, D - 1] = 1.0
+    tr = rollout(rd, idx, s, kap, ds0, dk)
+    return tr.residual.ravel(), tr.dresidual.reshape(-1, D)  # pyright: ignore[reportOptionalMemberAccess]  # with sensitivities
+
+
+def rolling_data(log: FingertipLog, scene: Scene, stop: int) -> RolloutData:
+    """The first ``stop`` samples of ``log`` in the rollout's layout (for :func:`rolling_fit`'s ``data``)."""
+    lg = log.slice(slice(0, int(stop)))
+    return RolloutData.from_problem(Problem.from_log(lg, scene), lg.t, lg.twists)
+
+
+def rolling_costs(data: RolloutData, idx: np.ndarray, starts: np.ndarray, kappas: np.ndarray) -> np.ndarray:
+    """Cost (sum of squared whitened residuals) of each start ``(S, n, 3)`` rolled through the samples ``idx``
+    of ``data`` with the curvatures ``kappas (S,)`` (1/m)."""
+    idx = np.asarray(idx, dtype=np.int64)
+    return np.array([np.sum(_rolled(data, idx, s, k, jacobian=False)[0] ** 2) for s, k in zip(starts, kappas)])
 
 
 def rolling_fit(
@@ -152,11 +138,14 @@ def rolling_fit(
     *,
     max_iter: int | None = None,
     cost_tol: float = 0.0,
+    data: RolloutData | None = None,
 ) -> dict:
     """Fit the contacts at sample ``idx[0]`` and one object curvature to the samples ``idx`` of ``log``
     with the contacts rolling (module docstring), from each of ``starts (S, n, 3)`` (ray directions) with
     the curvatures ``kappas (S,)`` (1/m; default 0). Each start stops after ``max_iter`` iterations (default
-    ``options.max_iter``) or an accepted step that lowers the cost by less than ``cost_tol``.
+    ``options.max_iter``) or an accepted step that lowers the cost by less than ``cost_tol``. ``data``: the
+    log's samples from 0 to at least ``idx[-1]`` in the rollout's layout (:func:`rolling_data`), to build
+    once for many fits; None: built here.
 
     Returns a dict: ``s (n, 3)`` the best fit's ray directions at ``idx[0]``, ``kappa`` (1/m), ``cost``
     (whitened), ``dof``, ``JtJ (2n+1, 2n+1)`` (Gauss–Newton, tangent coordinates
@@ -164,38 +153,18 @@ def rolling_fit(
     """
     opt = options or StartOptions()
     n = scene.n
-    idx = np.asarray(idx, dtype=int)
-    pb_all = Problem.from_log(log.slice(slice(int(idx[0]), int(idx[-1]) + 1)), scene)
-    loc = idx - idx[0]
-    pbs = [pb_all.subset(slice(j, j + 1)) for j in loc]
-    tw = log.twists[idx]
-    t = log.t[idx]
+    idx = np.asarray(idx, dtype=np.int64)
+    if data is None:
+        data = rolling_data(log.slice(slice(int(idx[0]), int(idx[-1]) + 1)), scene, int(idx[-1] - idx[0]) + 1)
+        idx = idx - idx[0]
     S0 = np.asarray(starts, dtype=float)
     G = S0.shape[0]
     D = 2 * n + 1
     s = S0.copy()
     kap = np.zeros(G) if kappas is None else np.clip(np.asarray(kappas, dtype=float), 0.0, opt.max_curvature)
-    ks = opt.curvature_scale
-
-    def full(s_b, kap_b):
-        return _rollout(pbs, tw, t, scene, s_b, kap_b)[0]
-
-    def jac(s_b, kap_b):
-        """Residuals and forward-difference Jacobians of a batch ``(B, n, 3)``: all perturbations rolled out together."""
-        B = s_b.shape[0]
-        h = opt.fd_step
-        dl = np.zeros((D + 1, n, 2))
-        for k in range(2 * n):
-            dl[k + 1].reshape(-1)[k] = h
-        sp = np.concatenate([retract(s_b[b][None].repeat(D + 1, 0), dl) for b in range(B)])
-        kp = np.repeat(kap_b, D + 1)
-        kp[D :: D + 1] += h * ks
-        r = full(sp, kp).reshape(B, D + 1, -1)
-        J = (r[:, 1:] - r[:, :1]) / h
-        J[:, D - 1] /= ks
-        return r[:, 0], np.swapaxes(J, 1, 2)
-
-    r, J = jac(s, kap)
+    rJ = [_rolled(data, idx, s[g], kap[g]) for g in range(G)]
+    r = np.stack([x[0] for x in rJ])
+    J = np.stack([x[1] for x in rJ])  # pyright: ignore[reportCallIssue, reportArgumentType]  # with the Jacobian
     cost = np.sum(r**2, axis=1)
     lam = np.full(G, 1e-3)
     active = np.ones(G, dtype=bool)
@@ -213,12 +182,14 @@ def rolling_fit(
         shrink = np.minimum(1.0, 0.3 / np.maximum(big, 1e-300))
         s_try = retract(s[ids], st * shrink[:, None, None])
         k_try = np.clip(kap[ids] + step[:, -1] * shrink, 0.0, opt.max_curvature)
-        c_try = np.sum(full(s_try, k_try) ** 2, axis=1)
-        ok = c_try < cost[ids]
         for q, gi in enumerate(ids):
-            if ok[q]:
-                rel = (cost[gi] - c_try[q]) / max(cost[gi], 1e-300)
-                s[gi], kap[gi], cost[gi] = s_try[q], k_try[q], c_try[q]
+            # the trial's Jacobian comes with its residual (one rollout); it is kept if the step is taken
+            r_q, J_q = _rolled(data, idx, s_try[q], k_try[q])
+            c_try = float(np.sum(r_q**2))
+            if c_try < cost[gi]:
+                rel = (cost[gi] - c_try) / max(cost[gi], 1e-300)
+                s[gi], kap[gi], cost[gi] = s_try[q], k_try[q], c_try
+                r[gi], J[gi] = r_q, J_q
                 lam[gi] = max(lam[gi] / 3, 1e-9)
                 if rel < 1e-10 or big[q] * shrink[q] < 1e-9 or rel * cost[gi] / max(1.0 - rel, 1e-300) < cost_tol:
                     active[gi] = False
@@ -226,9 +197,6 @@ def rolling_fit(
                 lam[gi] *= 4.0
                 if lam[gi] > 1e10:
                     active[gi] = False
-        upd = ids[ok]
-        if len(upd):
-            r[upd], J[upd] = jac(s[upd], kap[upd])
     best = int(np.argmin(cost))
     # residual degrees of freedom: per sample 6n components minus the contact velocities and the object twist
     per = 6 * n - sum(ct.n_free for ct in scene.contact_types) - 6
@@ -332,8 +300,8 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
     idx = np.arange(0, k, dec0)
     pb0 = Problem.from_log(log.slice(slice(0, k)), scene)
     seeds = cold_start_seeds(pb0, opt.n_seeds, np.random.default_rng(0))
-    r, _ = _rollout([pb0.subset(slice(j, j + 1)) for j in idx], log.twists[idx], log.t[idx], scene, seeds, np.zeros(len(seeds)))
-    order = np.argsort(np.sum(r**2, axis=1))
+    data = rolling_data(log, scene, limit)  # every fit's samples lie in the first `limit`
+    order = np.argsort(rolling_costs(data, idx, seeds, np.zeros(len(seeds))))
     starts = _starts(log, scene, k, opt)
     cand = np.array(starts + [seeds[g] for g in order[: max(opt.n_refine - len(starts), 2)]])
     kc = np.repeat(np.asarray(opt.curvatures, dtype=float), len(cand))
@@ -348,9 +316,11 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
         return opt.cost_rtol * floor2(k)
 
     # all starts a few iterations, then the best distinct ones to convergence
-    fit = rolling_fit(log, scene, idx, np.tile(cand, (len(opt.curvatures), 1, 1)), kc, opt, max_iter=opt.screen_iter, cost_tol=stop_tol(k))
+    fit = rolling_fit(
+        log, scene, idx, np.tile(cand, (len(opt.curvatures), 1, 1)), kc, opt, max_iter=opt.screen_iter, cost_tol=stop_tol(k), data=data
+    )
     keep = _distinct(fit, scene, sizes, opt, 2 * opt.n_carry)
-    fit = rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt, cost_tol=stop_tol(k))
+    fit = rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt, cost_tol=stop_tol(k), data=data)
     while True:
         s0 = fit["s"]
         # σ²: the cost per dof, at least the floor
@@ -372,7 +342,7 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
         dec = max(dec0, int(np.ceil(k / opt.max_fit_samples)))
         idx = np.arange(0, k, dec)
         keep = _distinct(fit, scene, sizes, opt, opt.n_carry)
-        fit = rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt, cost_tol=stop_tol(k))
+        fit = rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt, cost_tol=stop_tol(k), data=data)
     if not det.all():
         # what the data leave open starts at the prior guess that a grasp squeezes the object between the
         # tips: the tip point facing the other tips (the first of cold_start_seeds), with the large std
