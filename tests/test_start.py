@@ -136,3 +136,33 @@ def test_the_fits_jacobian_is_the_derivative_of_the_rolling_residual(paper_start
     Jfd[:, -1] = (_rolled(data, idx, s, kap + hk, False)[0] - _rolled(data, idx, s, kap - hk, False)[0]) / (2 * hk)
     np.testing.assert_allclose(J, Jfd, rtol=1e-5, atol=1e-6 * np.abs(Jfd).max())
     assert np.abs(J[:, -1]).max() > 0  # the curvature moves the residual (a sample-0 only test would not see it)
+
+
+def test_the_window_stops_growing_where_the_samples_stop_fitting(paper_start):
+    """A finger whose motion stops following the object part-way (here from sample 25 it also moves 20 mm/s
+    along its normal: a lift-off, a lost contact) makes the longer windows misfit by orders of magnitude;
+    the start keeps the last window that fits and says so, instead of fitting contacts to samples the model
+    cannot explain. Without the lift the same start grows on (the rule costs nothing where the model holds)."""
+    sim, log, sc = paper_start
+    lv = log.tip_lin_vel.copy()
+    lv[25:, 1] += 0.02 * sim.truth["normal_world"][25:, 1]
+    bad = type(log)(log.t, log.tip_pos, log.tip_rot, lv, log.tip_ang_vel, log.finger_names)
+    u0, P0, info = cold_start(bad, sc, 10, np.deg2rad(10.0))
+    assert info["window"] <= 25 and "do not fit" in info["how"] and not info["misfit"]
+    _, _, ok = cold_start(log, sc, 10, np.deg2rad(10.0))
+    assert ok["window"] > 25 and "do not fit" not in ok["how"]
+
+
+def test_a_first_window_that_misfits_determines_nothing(paper_start):
+    """With a twist covariance given, a first window whose cost is far above what that noise explains (one
+    finger's twists scrambled from the start: it does not touch) is a misfit: no finger is taken as
+    determined from it, all get the undetermined standard deviation."""
+    sim, log, sc = paper_start
+    rng = np.random.default_rng(3)
+    lv = log.tip_lin_vel.copy()
+    lv[:, 2] += rng.normal(scale=0.02, size=lv[:, 2].shape)
+    cov = np.broadcast_to(np.eye(6) * 1e-8, (log.m, sc.n, 6, 6)).copy()
+    bad = type(log)(log.t, log.tip_pos, log.tip_rot, lv, log.tip_ang_vel, log.finger_names, cov)
+    u0, P0, info = cold_start(bad, sc, 40, np.deg2rad(10.0))
+    assert info["misfit"] and not info["determined"].any() and "does not fit" in info["how"]
+    np.testing.assert_allclose(np.diag(P0), StartOptions().undetermined_std**2)

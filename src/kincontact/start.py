@@ -91,6 +91,11 @@ class StartOptions:
     """A direction is undetermined when the contact point's standard deviation along it exceeds this fraction of the tip size."""
     undetermined_std: float = 1.0
     """Standard deviation (rad) given to undetermined directions: the contact could be anywhere on the tip's side."""
+    misfit_ratio: float = 10.0
+    """A fit misfits when its cost per degree of freedom exceeds this many times what the noise explains (a
+    given twist covariance: 1) or, as the window grows, this many times the shorter window's: the model of
+    every listed finger rolling on one rigid object does not hold there (a finger not touching, a contact
+    lost for a moment, slip). Fits that hold give 0.02–1.1, misfits 370–9000 (tuning seeds 0–4)."""
     alt_min_distance: float = 0.05
     """Fits whose contact points differ by less than this fraction of the tip size are the same solution."""
 
@@ -248,7 +253,7 @@ def cold_start(log: FingertipLog, scene: Scene, window: int = 40, prior_std: flo
     for i in range(n):
         keep = [f for j, f in enumerate(scene.finger_names) if j != i]
         u_i, P_i, info_i = _cold_start_all(log.select(keep), scene.select(keep), window, prior_std, sub_opt)
-        if info_i["determined"].all():
+        if info_i["determined"].all() and not info_i.get("misfit", False):
             found.append((info_i["window"], info_i["cost_per_dof"], i, u_i, P_i, info_i))
     if not found:
         return u0, P0, info
@@ -321,11 +326,28 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
     )
     keep = _distinct(fit, scene, sizes, opt, 2 * opt.n_carry)
     fit = rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt, cost_tol=stop_tol(k), data=data)
+    prev = None
+    misfit = cut = False
     while True:
+        raw = fit["cost"] / fit["dof"]
+        if prev is not None and raw > opt.misfit_ratio * max(prev[0]["cost"] / prev[0]["dof"], floor2(prev[1])):
+            # the samples the longer window added do not fit (a contact lost for a moment, a finger touching,
+            # slip): keep the shorter window's answer and what it leaves undetermined, and stop growing
+            fit, k, s0, s2, P, det = prev
+            cut = True
+            break
         s0 = fit["s"]
         # σ²: the cost per dof, at least the floor
-        s2 = max(fit["cost"] / fit["dof"], floor2(k))
+        s2 = max(raw, floor2(k))
         P, det = _covariance(fit["JtJ"], s0, scene, s2, sizes, opt, prior_std)
+        if prev is None and known and raw > opt.misfit_ratio * floor2(k):
+            # the first window already misfits: its point means nothing, and more samples of a model that
+            # does not hold would not help (cold_start then tries leaving each finger out)
+            misfit = True
+            det[:] = False
+            for i in range(n):
+                _undetermined(P, i, opt.undetermined_std)
+            break
         # other fits that ended within what the noise explains and elsewhere: those fingers are not determined
         tol = chi2.ppf(0.95, 2 * n + 1) * s2
         pts = np.stack([sf.point(fit["s_all"][:, i]) for i, sf in enumerate(scene.surfaces)], axis=1)
@@ -337,6 +359,7 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
                 _undetermined(P, i, opt.undetermined_std)
         if det.all() or k >= limit:
             break
+        prev = (fit, k, s0, s2, P, det)
         # a longer window, warm-started from the best distinct fits of this one
         k = min(2 * k, limit)
         dec = max(dec0, int(np.ceil(k / opt.max_fit_samples)))
@@ -356,9 +379,13 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
         f"batch identification of rolling contacts over the first {k} samples "
         f"(curvature {fit['kappa']:.3g} 1/m, cost/dof {s2:.3g})"
     )
+    if misfit:
+        how += "; the model does not fit these samples (a listed finger not touching?)"
+    if cut:
+        how += f"; the samples after the first {k} do not fit (a contact lost, a finger touching, slip): the window stops there"
     if not det.all():
         how += "; not determined there, started facing the other tips: " + ", ".join(np.array(scene.finger_names)[~det])
-    return u0, P, {"how": how, "u": u0, "kappa": fit["kappa"], "window": k, "determined": det, "cost_per_dof": s2}
+    return u0, P, {"how": how, "u": u0, "kappa": fit["kappa"], "window": k, "determined": det, "cost_per_dof": s2, "misfit": misfit}
 
 
 def _facing(log: FingertipLog, scene: Scene, k: int) -> np.ndarray:
