@@ -49,7 +49,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.special import gammaincc, gammainccinv
 
-from ._linalg import inv_small
+from ._linalg import cross, inv_small
 from ._validate import check_options
 from .contact import ContactType, free_basis
 from .errors import InputError
@@ -62,11 +62,11 @@ from .surfaces import direction_from_params, params_from_direction, tangent_basi
 
 try:  # numba is a core dependency; without it the numpy reference (measure.evaluate) serves
     from .kernels import backend, contact_codes
-    from .kernels_identify import Prepared, fit_stats_kernel, normal_terms_kernel, prepare, retract_kernel
+    from .kernels_identify import Prepared, contact_velocity_kernel, fit_stats_kernel, normal_terms_kernel, prepare, retract_kernel
 except ModuleNotFoundError as _exc:  # pragma: no cover - exercised only on installs without numba
     if _exc.name not in ("numba", "llvmlite"):
         raise
-    backend = contact_codes = prepare = normal_terms_kernel = retract_kernel = fit_stats_kernel = Prepared = None  # pyright: ignore[reportConstantRedefinition]
+    backend = contact_codes = prepare = normal_terms_kernel = retract_kernel = fit_stats_kernel = contact_velocity_kernel = Prepared = None  # pyright: ignore[reportConstantRedefinition]
 
 __all__ = [
     "Outcome",
@@ -347,12 +347,15 @@ def _refine(problem: Problem, s0: np.ndarray, options: IdentifyOptions, prepared
     ``cost`` is ``½ L`` (the solver's convention)."""
     n = problem.n
     prep = prepared if prepared is not None or prepare is None else prepare(problem)
+    compiled = retract_kernel is not None and backend is not None and backend() == "numba"
+    args = prep.args() if compiled and prep is not None and not prep.given else None
 
     def fun(s):
-        c, JtJ, Jte = normal_terms(problem, s[None], True, prep)
+        if args is not None:  # the kernel directly: the wrapper's per-call checks are a tenth of a small problem's time
+            c, JtJ, Jte = normal_terms_kernel(*args, s[None], True, SHIFT_RTOL, False, RANK_RTOL)[:3]  # pyright: ignore[reportOptionalCall, reportCallIssue]
+        else:
+            c, JtJ, Jte = normal_terms(problem, s[None], True, prep)
         return 0.5 * c[0], Jte[0], JtJ[0]
-
-    compiled = retract_kernel is not None and backend is not None and backend() == "numba"
 
     def step(s, d):
         if compiled:
@@ -801,16 +804,30 @@ def _contact_velocities(problem: Problem, ev: Evaluation, s: np.ndarray) -> np.n
     """Relative twist object − finger in each contact (Gauss) frame, ``LOCAL`` (v, ω), ``(m, n, 6)``."""
     sc = problem.scene
     m, n = problem.m, problem.n
-    out = np.zeros((m, n, 6))
     u = params_from_direction(s)
-    for i, (surf, ct) in enumerate(zip(sc.surfaces, sc.contact_types)):
-        Psi = free_basis(ct, ev.d[0, :, i], ev.normal[0, :, i])
-        rel = np.einsum("mik,mk->mi", Psi, ev.w[i][0])  # relative twist (object - tip) at tip origin, LWA
-        # the model is z = A V + B w, i.e. tip twist = X V_o + Psi w: object - tip = -Psi w
-        rel = -rel
-        F = surf.gauss_frame(u[i]) if np.hypot(s[i, 0], s[i, 1]) > 1e-9 else np.eye(3)
-        Rc = np.einsum("mij,jk->mik", problem.R[:, i], F)
-        v_c = rel[:, :3] + np.cross(rel[:, 3:], ev.d[0, :, i])  # velocity at the contact point
-        out[:, i, :3] = np.einsum("mji,mj->mi", Rc, v_c)
-        out[:, i, 3:] = np.einsum("mji,mj->mi", Rc, rel[:, 3:])
+    # the Gauss frames (n, 3, 3): one call per distinct surface (numpy's per-call overhead, not the work, is the cost)
+    F = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()  # the identity at the apex, where the frame is undefined
+    todo = [i for i in range(n) if np.hypot(s[i, 0], s[i, 1]) > 1e-9]
+    while todo:
+        idx = [i for i in todo if sc.surfaces[i] is sc.surfaces[todo[0]]]
+        F[idx] = sc.surfaces[todo[0]].gauss_frame(u[idx])
+        todo = [i for i in todo if i not in idx]
+    if contact_velocity_kernel is not None and backend is not None and backend() == "numba":
+        w = np.zeros((m, n, 3))
+        for i, wi in enumerate(ev.w):
+            w[:, i, : wi.shape[-1]] = wi[0]
+        ct = contact_codes(list(sc.contact_types))  # pyright: ignore[reportOptionalCall]
+        f = np.ascontiguousarray
+        return contact_velocity_kernel(f(problem.R, dtype=float), f(ev.d[0]), f(ev.normal[0]), ct, w, F)
+    rel = np.empty((m, n, 6))
+    for ct, idx in problem.groups:
+        Psi = free_basis(ct, ev.d[0][:, idx], ev.normal[0][:, idx])  # (m, g, 6, k)
+        w = np.stack([ev.w[i][0] for i in idx], axis=1)
+        # the model is z = A V + B w, i.e. tip twist = X V_o + Psi w: object - tip = -Psi w (tip origin, LWA)
+        rel[:, idx] = -np.einsum("mgik,mgk->mgi", Psi, w)
+    rel[..., :3] += cross(rel[..., 3:], ev.d[0])  # velocity at the contact point
+    # into the contact frame R F: (R F)^T x = F^T (R^T x), per twist part
+    out = np.empty((m, n, 6))
+    for h in (slice(0, 3), slice(3, 6)):
+        out[..., h] = np.einsum("fji,mfj->mfi", F, np.einsum("mfji,mfj->mfi", problem.R, rel[..., h]))
     return out

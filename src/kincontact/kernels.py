@@ -718,3 +718,5 @@ sample_jacobian_kernel = _sample_jacobian
 shifted_inv_kernel = _shifted_inv
 pinv_one_kernel = _pinv_one  # kincontact.kernels_identify: the rank-revealing object-twist step
 tangent_basis_kernel = _tangent_basis
+free_basis_kernel = _free_basis  # kincontact.kernels_identify: the fit statistics and contact velocities
+dpsi_w_kernel = _dpsi_w  # kincontact.kernels_identify: the Jacobian columns

@@ -2,20 +2,26 @@
 
 The same numbers as :func:`kincontact.measure.evaluate` (its numpy code is the reference; selected with
 ``KINCONTACT_KERNELS=numpy``), computed with less work per sample for the two callers that need only the
-cost and the Gauss–Newton blocks (:mod:`kincontact.identify`'s solver iterations, :mod:`kincontact.landscape`):
+cost and the Gauss–Newton blocks (:mod:`kincontact.identify`'s solver iterations, :mod:`kincontact.landscape`).
+The reference eliminates each finger's contact velocities ``w`` with the projector ``P = I − B (BᵀB)⁻¹ Bᵀ``
+(``B = WΨ``, ``Ψ`` the free basis); these kernels use the constraints instead:
 
-* the products that do not depend on the contacts are computed once per problem (:func:`prepare`):
-  ``G = WᵀW``, ``K = WᵀA``, ``y = Wᵀz`` per sample and finger, and ``H₀ = Σ AᵀA``, ``g₀ = Σ Aᵀz`` per sample;
-* no 6×6 projector is formed: with ``B = WΨ`` the object-twist normal equations are
-  ``H = H₀ − Σ Cᵀ M⁻¹ C``, ``g = g₀ − Σ Cᵀ M⁻¹ b`` (``C = ΨᵀK``, ``M = ΨᵀGΨ``, ``b = Ψᵀy``, ``k × 6``, ``k × k``,
-  ``k``), and the projected direction of a Jacobian column is ``P h = W (h' − Ψ M⁻¹ Ψᵀ G h')``.
+* ``Φ ((6−k) × 6)`` spans the twists the contact forbids (``ΦΨ = 0``: ``[I, −[d]×]`` — the relative velocity
+  at the contact point — and, for rolling, ``[0, nᵀ]``; for sliding ``[nᵀ, 0]`` and ``[0, I]``). With the twist
+  covariance ``C = (WᵀW)⁻¹`` and ``Q = (Φ C Φᵀ)⁻¹``, ``P = W⁻ᵀ Φᵀ Q Φ W⁻¹``, so a finger adds ``Fᵀ Q F`` to the
+  object-twist normal matrix and ``Fᵀ Q φ`` to its right-hand side (``F = ΦX``: the object's forbidden motion,
+  ``φ = Φt``: the tip's, ``t = W⁻¹z`` the measured twist), and ``ρᵀ Q ρ`` (``ρ = φ − F V``) to the cost — a
+  ``(6−k)``-square instead of a 6-square problem, and no subtraction (``H`` is a sum of PSD terms, as accurate
+  as its terms; exact fits reach costs at round-off level). A Jacobian column's projected direction needs
+  only ``Φ h`` (``h = ∂Ψ/∂δ w``): ``|P h|² = (Φh)ᵀ Q (Φh)``, ``Aᵀ P h = Fᵀ Q Φh``, ``(P h)ᵀ e = (Φh)ᵀ Q ρ``.
+* the products that do not depend on the contacts are computed once per problem (:func:`prepare`): the
+  measured twists ``t`` and the covariances ``C`` (with a diagonal ``W``, the default weighting and any
+  diagonal covariance, only their diagonals ``1/w²``); with a diagonal ``W`` and rolling with twist, the
+  common case, a finger's terms are written out in closed form.
 
-The subtraction in ``H`` costs a little of ``H``'s relative accuracy, but the cost is still formed as the
-squared norm of the residual ``e = z − AV − Bw`` at the solved object twist, so an error ``δV`` enters it
-only to second order (exact fits still reach costs at round-off level, ``IdentifyOptions.zero_cost_rtol``).
-``tests/test_identify.py`` checks this kernel against the reference to 1e-9 on all contact types and
-surfaces, with masks. Surfaces the kernels do not evaluate themselves (``SURF_GIVEN``) go through
-:func:`kincontact.measure.evaluate`.
+``tests/test_identify.py`` checks these kernels against the reference to 1e-9 on all contact types and
+surfaces, full and diagonal covariances, with masks. Surfaces the kernels do not evaluate themselves
+(``SURF_GIVEN``) go through :func:`kincontact.measure.evaluate`.
 """
 
 from __future__ import annotations
@@ -25,9 +31,26 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .kernels import CT_ROLLING, CT_ROLLING_TWIST, pinv_one_kernel, scene_codes, surface_kernel
+from .kernels import (
+    CT_ROLLING,
+    CT_ROLLING_TWIST,
+    dpsi_w_kernel,
+    free_basis_kernel,
+    pinv_one_kernel,
+    scene_codes,
+    surface_kernel,
+    tangent_basis_kernel,
+)
 
-__all__ = ["Prepared", "prepare", "normal_terms_kernel", "grid_cost_kernel", "retract_kernel", "fit_stats_kernel"]
+__all__ = [
+    "Prepared",
+    "prepare",
+    "normal_terms_kernel",
+    "grid_cost_kernel",
+    "retract_kernel",
+    "fit_stats_kernel",
+    "contact_velocity_kernel",
+]
 
 # as kincontact.kernels: one compilation per function, cached on disk, numpy's error model
 _jit = njit(cache=True, error_model="numpy")
@@ -38,37 +61,28 @@ _inl = njit(cache=True, error_model="numpy", inline="always")
 class Prepared:
     """A problem's contact-independent products in the kernel's layout (float64 / int64, C-contiguous).
 
-    ``R (m,n,3,3)``, ``A, W (m,n,6,6)``, ``z (m,n,6)``, ``mask (m,n)`` (ones when none) as in
-    :class:`kincontact.measure.Problem`; ``Gw = WᵀW``, ``K = WᵀA`` ``(m,n,6,6)`` (``(1,1,6,6)`` zeros with ``diag``),
-    ``y = Wᵀz (m,n,6)``;
-    ``H0 = Σ_i mask AᵀA (m,6,6)``, ``g0 = Σ_i mask Aᵀz (m,6)``; the scene's codes; ``given``: whether a
-    surface needs :func:`kincontact.measure.evaluate` (``SURF_GIVEN``); ``diag``: every ``W`` is diagonal (the
-    default weighting, and any diagonal covariance), its diagonal ``wd (m,n,6)``, and ``r (m,n,3)`` the tip origins
-    relative to the centroid (``A = W X``, ``X = [[I, −[r]×], [0, I]]``: products with ``A`` by ``wd`` and ``r``).
+    ``R (m,n,3,3)``, ``r (m,n,3)`` (tip origins relative to the centroid), ``mask (m,n)`` (ones when none) as in
+    :class:`kincontact.measure.Problem`; ``t = W⁻¹z (m,n,6)`` the measured twists; ``diag``: every ``W`` is
+    diagonal, then ``cd (m,n,6)`` the diagonals of the covariances ``C = (WᵀW)⁻¹`` (and ``Cf`` a ``(1,1,6,6)``
+    placeholder), otherwise ``Cf (m,n,6,6)`` the covariances (and ``cd`` a ``(1,1,6)`` placeholder); the scene's
+    codes; ``given``: whether a surface needs :func:`kincontact.measure.evaluate` (``SURF_GIVEN``).
     """
 
     R: np.ndarray
-    A: np.ndarray
-    W: np.ndarray
-    z: np.ndarray
+    r: np.ndarray
+    t: np.ndarray
+    cd: np.ndarray
+    Cf: np.ndarray
     mask: np.ndarray
-    Gw: np.ndarray
-    K: np.ndarray
-    y: np.ndarray
-    H0: np.ndarray
-    g0: np.ndarray
     ctype: np.ndarray
     skind: np.ndarray
     spar: np.ndarray
     given: bool
     diag: bool
-    wd: np.ndarray
-    r: np.ndarray
 
     def args(self) -> tuple:
-        """The arrays :func:`normal_terms_kernel` takes before ``s``, in its order."""
-        return (self.R, self.A, self.W, self.z, self.mask, self.Gw, self.K, self.y, self.H0, self.g0, self.ctype, self.skind,
-                self.spar, self.diag, self.wd, self.r)
+        """The arrays :func:`normal_terms_kernel` and :func:`grid_cost_kernel` take first, in their order."""
+        return (self.R, self.r, self.t, self.cd, self.Cf, self.mask, self.ctype, self.skind, self.spar, self.diag)
 
 
 def prepare(problem) -> Prepared:
@@ -76,78 +90,69 @@ def prepare(problem) -> Prepared:
     f = np.ascontiguousarray
     m, n = problem.m, problem.n
     mask = np.ones((m, n)) if problem.mask is None else f(np.broadcast_to(problem.mask, (m, n)), dtype=float)
-    W, A, z = f(problem.W, dtype=float), f(problem.A, dtype=float), f(problem.z, dtype=float)
-    Gw, K, y, H0, g0, wd, diag = _products_kernel(W, A, z, mask)
+    t, cd, Cf, diag = _products_kernel(f(problem.W, dtype=float), f(problem.z, dtype=float))
     ct, kind, par, todo, _ = scene_codes(tuple(problem.scene.surfaces), tuple(problem.scene.contact_types))
-    return Prepared(f(problem.R, dtype=float), A, W, z, mask, Gw, K, y, H0, g0, ct, kind, par, bool(len(todo)), diag, wd,
-                    f(problem.r, dtype=float))
+    return Prepared(f(problem.R, dtype=float), f(problem.r, dtype=float), t, cd, Cf, mask, ct, kind, par, bool(len(todo)), diag)
 
 
 @_jit
-def _products_kernel(W, A, z, mask):
-    """``(G = WᵀW, K = WᵀA, y = Wᵀz, H0 = Σ mask AᵀA, g0 = Σ mask Aᵀz, diag(W), every W exactly diagonal)``
-    (:class:`Prepared`); with every ``W`` diagonal, ``G`` and ``K`` (which the diagonal path does not read) are one zero block."""
+def _products_kernel(W, z):
+    """``(t = W⁻¹z, diag(C), C = (WᵀW)⁻¹, every W exactly diagonal)`` (:class:`Prepared`); ``W⁻¹`` by Gaussian
+    elimination with partial pivoting, ``C = W⁻¹ W⁻ᵀ`` (no normal matrix is formed)."""
     m, n = W.shape[0], W.shape[1]
-    y = np.empty((m, n, 6))
-    H0 = np.zeros((m, 6, 6))
-    g0 = np.zeros((m, 6))
-    wd = np.empty((m, n, 6))
     diag = True
     for j in range(m):
         for i in range(n):
-            Wi, Ai, zi, mk = W[j, i], A[j, i], z[j, i], mask[j, i]
             for a in range(6):
-                wd[j, i, a] = Wi[a, a]
-                acc = 0.0
-                accg = 0.0
                 for q in range(6):
-                    if q != a and Wi[a, q] != 0.0:
+                    if q != a and W[j, i, a, q] != 0.0:
                         diag = False
-                    acc += Wi[q, a] * zi[q]
-                    accg += Ai[q, a] * zi[q]
-                y[j, i, a] = acc
-                g0[j, a] += mk * accg
-                for c in range(a, 6):
-                    acch = 0.0
-                    for q in range(6):
-                        acch += Ai[q, a] * Ai[q, c]
-                    H0[j, a, c] += mk * acch
-            for a in range(6):
-                for c in range(a):
-                    H0[j, a, c] = H0[j, c, a]
+    t = np.empty((m, n, 6))
     if diag:
-        return np.zeros((1, 1, 6, 6)), np.zeros((1, 1, 6, 6)), y, H0, g0, wd, diag  # read at [0, 0] only (none)
-    Gw = np.empty((m, n, 6, 6))
-    K = np.empty((m, n, 6, 6))
+        cd = np.empty((m, n, 6))
+        for j in range(m):
+            for i in range(n):
+                for a in range(6):
+                    wa = W[j, i, a, a]
+                    t[j, i, a] = z[j, i, a] / wa
+                    cd[j, i, a] = 1.0 / (wa * wa)
+        return t, cd, np.zeros((1, 1, 6, 6)), diag
+    Cf = np.empty((m, n, 6, 6))
+    Aw = np.empty((6, 12))
     for j in range(m):
         for i in range(n):
-            Wi, Ai = W[j, i], A[j, i]
+            for a in range(6):  # [W | I] -> [I | W^-1]
+                for c in range(6):
+                    Aw[a, c] = W[j, i, a, c]
+                    Aw[a, 6 + c] = 1.0 if a == c else 0.0
+            for c in range(6):
+                p = c
+                for a in range(c + 1, 6):
+                    if abs(Aw[a, c]) > abs(Aw[p, c]):
+                        p = a
+                if p != c:
+                    for q in range(12):
+                        Aw[c, q], Aw[p, q] = Aw[p, q], Aw[c, q]
+                piv = Aw[c, c]
+                for q in range(12):
+                    Aw[c, q] /= piv
+                for a in range(6):
+                    if a != c:
+                        fa = Aw[a, c]
+                        if fa != 0.0:
+                            for q in range(12):
+                                Aw[a, q] -= fa * Aw[c, q]
             for a in range(6):
+                acc = 0.0
+                for q in range(6):
+                    acc += Aw[a, 6 + q] * z[j, i, q]
+                t[j, i, a] = acc
                 for c in range(6):
                     acc = 0.0
-                    acck = 0.0
                     for q in range(6):
-                        acc += Wi[q, a] * Wi[q, c]
-                        acck += Wi[q, a] * Ai[q, c]
-                    Gw[j, i, a, c] = acc
-                    K[j, i, a, c] = acck
-    return Gw, K, y, H0, g0, wd, diag
-
-
-@_inl
-def _tangent(v, T):
-    """The tangent basis ``T (3, 2)`` of the unit ``v`` (:func:`kincontact.surfaces.tangent_basis`): ``e1 = v × ref``
-    (``ref = e_y`` if ``|v_x| > 0.8`` else ``e_x``, normalised), ``e2 = v × e1``."""
-    if abs(v[0]) > 0.8:
-        a0, a1, a2 = -v[2], 0.0, v[0]
-    else:
-        a0, a1, a2 = 0.0, v[2], -v[1]
-    nr = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-    a0, a1, a2 = a0 / nr, a1 / nr, a2 / nr
-    T[0, 0], T[1, 0], T[2, 0] = a0, a1, a2
-    T[0, 1] = v[1] * a2 - v[2] * a1
-    T[1, 1] = v[2] * a0 - v[0] * a2
-    T[2, 1] = v[0] * a1 - v[1] * a0
+                        acc += Aw[a, 6 + q] * Aw[c, 6 + q]
+                    Cf[j, i, a, c] = acc
+    return t, np.zeros((1, 1, 6)), Cf, diag
 
 
 @_jit
@@ -157,7 +162,7 @@ def retract_kernel(s, delta):
     out = np.empty((n, 3))
     T = np.empty((3, 2))
     for i in range(n):
-        _tangent(s[i], T)
+        tangent_basis_kernel(s[i], T)
         acc = 0.0
         for k in range(3):
             out[i, k] = s[i, k] + (T[k, 0] * delta[2 * i] + T[k, 1] * delta[2 * i + 1])  # measure.retract's order
@@ -169,53 +174,258 @@ def retract_kernel(s, delta):
 
 
 @_inl
-def _basis(ct, d, nw, Psi, T):
-    """The free basis ``Psi (6, k)`` (``contact.free_basis``) and, for rolling/sliding, the tangent basis ``T (3, 2)``
-    of the world normal ``nw`` (``surfaces.tangent_basis``); returns ``k``."""
-    for a in range(6):
-        for b in range(3):
-            Psi[a, b] = 0.0
-    if ct == CT_ROLLING_TWIST:
-        Psi[0, 1], Psi[0, 2] = -d[2], d[1]
-        Psi[1, 0], Psi[1, 2] = d[2], -d[0]
-        Psi[2, 0], Psi[2, 1] = -d[1], d[0]
-        Psi[3, 0] = Psi[4, 1] = Psi[5, 2] = 1.0
-        return 3
-    _tangent(nw, T)
-    for b in range(2):
-        t0, t1, t2 = T[0, b], T[1, b], T[2, b]
-        if ct == CT_ROLLING:
-            Psi[0, b] = d[1] * t2 - d[2] * t1
-            Psi[1, b] = d[2] * t0 - d[0] * t2
-            Psi[2, b] = d[0] * t1 - d[1] * t0
-            Psi[3, b], Psi[4, b], Psi[5, b] = t0, t1, t2
-        else:
-            Psi[0, b], Psi[1, b], Psi[2, b] = t0, t1, t2
-    return 2
+def _n_free(ct):
+    """Free components of a contact type (``ContactType.n_free``)."""
+    return 3 if ct == CT_ROLLING_TWIST else 2
 
 
 @_inl
-def _dpsi(ct, d, nw, T, w, dd, dn, h):
-    """``dΨ/dδ_a w (6,)`` into ``h`` for the contact's derivatives ``dd, dn (3,)`` (``measure._dpsi_w``'s formula)."""
+def _spd_inv(S, Q, nc, L):
+    """Inverse of the symmetric positive definite ``S (nc, nc)`` (``nc ≤ 4``) into ``Q`` by Cholesky (``L`` scratch)."""
+    for c in range(nc):
+        acc = S[c, c]
+        for q in range(c):
+            acc -= L[c, q] * L[c, q]
+        L[c, c] = np.sqrt(acc)
+        for a in range(c + 1, nc):
+            acc = S[a, c]
+            for q in range(c):
+                acc -= L[a, q] * L[c, q]
+            L[a, c] = acc / L[c, c]
+    for c in range(nc):  # columns of L^-1 (lower) into Q's lower triangle ...
+        for a in range(nc):
+            if a < c:
+                Q[a, c] = 0.0
+                continue
+            acc = 1.0 if a == c else 0.0
+            for q in range(c, a):
+                acc -= L[a, q] * Q[q, c]
+            Q[a, c] = acc / L[a, a]
+    for a in range(nc):  # ... then Q = L^-T L^-1 (symmetric), overwriting from the top left
+        for c in range(a, nc):
+            acc = 0.0
+            for q in range(c, nc):
+                acc += Q[q, a] * Q[q, c]
+            L[a, c] = acc
+    for a in range(nc):
+        for c in range(a, nc):
+            Q[a, c] = L[a, c]
+            Q[c, a] = L[a, c]
+
+
+@_inl
+def _finger(ct, Rm, ci, ni, cdi, Ci, ti, ri, mk, diag, d, nw, T, Phi, Q, F, phi, S, L, H, g):
+    """One finger of one sample in the constraint form (module docstring): world contact ``d`` and normal ``nw``
+    from the tip's ``ci``, ``ni``; the constraints ``Phi (nc, 6)`` (and, for rolling/sliding, the tangent basis ``T``
+    of ``nw``), ``Q = (Φ C Φᵀ)⁻¹``, ``F = Φ X``, ``phi = Φ t``; adds ``mk FᵀQF`` to ``H``'s upper triangle and
+    ``mk FᵀQφ`` to ``g``. Returns ``nc = 6 − k``. ``S``, ``L`` scratch."""
+    for a in range(3):
+        d[a] = Rm[a, 0] * ci[0] + Rm[a, 1] * ci[1] + Rm[a, 2] * ci[2]
+        nw[a] = Rm[a, 0] * ni[0] + Rm[a, 1] * ni[1] + Rm[a, 2] * ni[2]
+    d0, d1, d2 = d[0], d[1], d[2]
+    if ct == CT_ROLLING_TWIST and diag:  # closed form: Φ = [I, -[d]x], S = C_v + [d]x C_w [d]x^T
+        c0, c1, c2, c3, c4, c5 = cdi[0], cdi[1], cdi[2], cdi[3], cdi[4], cdi[5]
+        s00 = c0 + c4 * d2 * d2 + c5 * d1 * d1
+        s11 = c1 + c3 * d2 * d2 + c5 * d0 * d0
+        s22 = c2 + c3 * d1 * d1 + c4 * d0 * d0
+        s01 = -c5 * d0 * d1
+        s02 = -c4 * d0 * d2
+        s12 = -c3 * d1 * d2
+        i00 = s11 * s22 - s12 * s12
+        i01 = s02 * s12 - s01 * s22
+        i02 = s01 * s12 - s02 * s11
+        i11 = s00 * s22 - s02 * s02
+        i12 = s02 * s01 - s00 * s12
+        i22 = s00 * s11 - s01 * s01
+        det = s00 * i00 + s01 * i01 + s02 * i02
+        q00, q01, q02, q11, q12, q22 = i00 / det, i01 / det, i02 / det, i11 / det, i12 / det, i22 / det
+        Q[0, 0], Q[0, 1], Q[0, 2], Q[1, 1], Q[1, 2], Q[2, 2] = q00, q01, q02, q11, q12, q22
+        Q[1, 0], Q[2, 0], Q[2, 1] = q01, q02, q12
+        p0, p1, p2 = ri[0] + d0, ri[1] + d1, ri[2] + d2  # contact point relative to the centroid: F = [I, -[p]x]
+        for a in range(3):
+            for c in range(6):
+                Phi[a, c] = 0.0
+                F[a, c] = 0.0
+            Phi[a, a] = F[a, a] = 1.0
+        Phi[0, 4], Phi[0, 5], Phi[1, 3], Phi[1, 5], Phi[2, 3], Phi[2, 4] = d2, -d1, -d2, d0, d1, -d0
+        F[0, 4], F[0, 5], F[1, 3], F[1, 5], F[2, 3], F[2, 4] = p2, -p1, -p2, p0, p1, -p0
+        t0, t1, t2, t3, t4, t5 = ti[0], ti[1], ti[2], ti[3], ti[4], ti[5]
+        f0 = t0 + t4 * d2 - t5 * d1  # the tip's velocity at the contact point
+        f1 = t1 + t5 * d0 - t3 * d2
+        f2 = t2 + t3 * d1 - t4 * d0
+        phi[0], phi[1], phi[2] = f0, f1, f2
+        # H += mk [Q, -Q[p]x; [p]x^T... ]: with B = Q [p]x, H_vv += Q, H_vw -= B, H_ww -= [p]x B
+        b00 = q01 * p2 - q02 * p1
+        b01 = q02 * p0 - q00 * p2
+        b02 = q00 * p1 - q01 * p0
+        b10 = q11 * p2 - q12 * p1
+        b11 = q12 * p0 - q01 * p2
+        b12 = q01 * p1 - q11 * p0
+        b20 = q12 * p2 - q22 * p1
+        b21 = q22 * p0 - q02 * p2
+        b22 = q02 * p1 - q12 * p0
+        H[0, 0] += mk * q00
+        H[0, 1] += mk * q01
+        H[0, 2] += mk * q02
+        H[1, 1] += mk * q11
+        H[1, 2] += mk * q12
+        H[2, 2] += mk * q22
+        H[0, 3] -= mk * b00
+        H[0, 4] -= mk * b01
+        H[0, 5] -= mk * b02
+        H[1, 3] -= mk * b10
+        H[1, 4] -= mk * b11
+        H[1, 5] -= mk * b12
+        H[2, 3] -= mk * b20
+        H[2, 4] -= mk * b21
+        H[2, 5] -= mk * b22
+        H[3, 3] += mk * (p2 * b10 - p1 * b20)
+        H[3, 4] += mk * (p2 * b11 - p1 * b21)
+        H[3, 5] += mk * (p2 * b12 - p1 * b22)
+        H[4, 4] += mk * (p0 * b21 - p2 * b01)
+        H[4, 5] += mk * (p0 * b22 - p2 * b02)
+        H[5, 5] += mk * (p1 * b02 - p0 * b12)
+        l0 = q00 * f0 + q01 * f1 + q02 * f2
+        l1 = q01 * f0 + q11 * f1 + q12 * f2
+        l2 = q02 * f0 + q12 * f1 + q22 * f2
+        g[0] += mk * l0
+        g[1] += mk * l1
+        g[2] += mk * l2
+        g[3] += mk * (p1 * l2 - p2 * l1)
+        g[4] += mk * (p2 * l0 - p0 * l2)
+        g[5] += mk * (p0 * l1 - p1 * l0)
+        return 3
+    nc = 3
+    for a in range(4):
+        for c in range(6):
+            Phi[a, c] = 0.0
+    if ct == CT_ROLLING_TWIST or ct == CT_ROLLING:  # [I, -[d]x] (velocity at the contact point) ...
+        for a in range(3):
+            Phi[a, a] = 1.0
+        Phi[0, 4], Phi[0, 5], Phi[1, 3], Phi[1, 5], Phi[2, 3], Phi[2, 4] = d2, -d1, -d2, d0, d1, -d0
+        if ct == CT_ROLLING:  # ... and no spin about the normal
+            tangent_basis_kernel(nw, T)
+            Phi[3, 3], Phi[3, 4], Phi[3, 5] = nw[0], nw[1], nw[2]
+            nc = 4
+    else:  # sliding: no normal velocity, no rotation
+        tangent_basis_kernel(nw, T)
+        Phi[0, 0], Phi[0, 1], Phi[0, 2] = nw[0], nw[1], nw[2]
+        Phi[1, 3] = Phi[2, 4] = Phi[3, 5] = 1.0
+        nc = 4
+    for a in range(nc):  # S = Phi C Phi^T
+        for c in range(a, nc):
+            acc = 0.0
+            if diag:
+                for q in range(6):
+                    acc += Phi[a, q] * cdi[q] * Phi[c, q]
+            else:
+                for q in range(6):
+                    acc2 = 0.0
+                    for r in range(6):
+                        acc2 += Ci[q, r] * Phi[c, r]
+                    acc += Phi[a, q] * acc2
+            S[a, c] = acc
+            S[c, a] = acc
+    _spd_inv(S, Q, nc, L)
+    for a in range(nc):  # F = Phi X: (u, w) -> (u, w - u x r); phi = Phi t
+        u0, u1, u2 = Phi[a, 0], Phi[a, 1], Phi[a, 2]
+        F[a, 0], F[a, 1], F[a, 2] = u0, u1, u2
+        F[a, 3] = Phi[a, 3] - (u1 * ri[2] - u2 * ri[1])
+        F[a, 4] = Phi[a, 4] - (u2 * ri[0] - u0 * ri[2])
+        F[a, 5] = Phi[a, 5] - (u0 * ri[1] - u1 * ri[0])
+        acc = 0.0
+        for q in range(6):
+            acc += Phi[a, q] * ti[q]
+        phi[a] = acc
+    for a in range(nc):  # S <- Q F (nc x 6), reusing the scratch
+        for c in range(6):
+            acc = 0.0
+            for q in range(nc):
+                acc += Q[a, q] * F[q, c]
+            L[a, c] = acc
+    for a in range(6):
+        for c in range(a, 6):
+            acc = 0.0
+            for q in range(nc):
+                acc += F[q, a] * L[q, c]
+            H[a, c] += mk * acc
+        acc = 0.0
+        for q in range(nc):
+            acc += L[q, a] * phi[q]
+        g[a] += mk * acc
+    return nc
+
+
+@_inl
+def _residual(nc, Q, F, phi, V, rho, lam):
+    """The finger's constraint residual ``rho = φ − F V``, ``lam = Q rho``; returns ``rhoᵀ Q rho`` (unmasked)."""
+    for a in range(nc):
+        acc = phi[a]
+        for q in range(6):
+            acc -= F[a, q] * V[q]
+        rho[a] = acc
+    out = 0.0
+    for a in range(nc):
+        acc = 0.0
+        for q in range(nc):
+            acc += Q[a, q] * rho[q]
+        lam[a] = acc
+        out += rho[a] * acc
+    return out
+
+
+@_inl
+def _fitted_w(ct, nc, Phi, lam, cdi, Ci, ti, ri, V, diag, T, u, v, w):
+    """The finger's fitted contact velocities ``w (k,)`` (components in ``contact.free_basis``'s basis): the least-squares
+    fit in the ``W`` metric is ``Ψw = t' − C Φᵀ λ`` (``t' = t − X V``), read off ``Ψ``'s identity (rolling with twist)
+    or tangent rows. ``u``, ``v (6,)`` scratch."""
     for q in range(6):
-        h[q] = 0.0
+        acc = 0.0
+        for a in range(nc):
+            acc += Phi[a, q] * lam[a]
+        v[q] = acc
+    for q in range(6):
+        if diag:
+            u[q] = cdi[q] * v[q]
+        else:
+            acc = 0.0
+            for r in range(6):
+                acc += Ci[q, r] * v[r]
+            u[q] = acc
+    # Psi w = t - X V - u, X V = (V_v - r x V_w, V_w)
+    v[0] = ti[0] - V[0] + (ri[1] * V[5] - ri[2] * V[4]) - u[0]
+    v[1] = ti[1] - V[1] + (ri[2] * V[3] - ri[0] * V[5]) - u[1]
+    v[2] = ti[2] - V[2] + (ri[0] * V[4] - ri[1] * V[3]) - u[2]
+    for q in range(3, 6):
+        v[q] = ti[q] - V[q] - u[q]
     if ct == CT_ROLLING_TWIST:
-        h[0] = dd[1] * w[2] - dd[2] * w[1]
-        h[1] = dd[2] * w[0] - dd[0] * w[2]
-        h[2] = dd[0] * w[1] - dd[1] * w[0]
+        w[0], w[1], w[2] = v[3], v[4], v[5]
         return
-    tw0 = T[0, 0] * w[0] + T[0, 1] * w[1]
-    tw1 = T[1, 0] * w[0] + T[1, 1] * w[1]
-    tw2 = T[2, 0] * w[0] + T[2, 1] * w[1]
-    dot = dn[0] * tw0 + dn[1] * tw1 + dn[2] * tw2
-    e0, e1, e2 = -nw[0] * dot, -nw[1] * dot, -nw[2] * dot
-    if ct == CT_ROLLING:
-        h[0] = (dd[1] * tw2 - dd[2] * tw1) + (d[1] * e2 - d[2] * e1)
-        h[1] = (dd[2] * tw0 - dd[0] * tw2) + (d[2] * e0 - d[0] * e2)
-        h[2] = (dd[0] * tw1 - dd[1] * tw0) + (d[0] * e1 - d[1] * e0)
-        h[3], h[4], h[5] = e0, e1, e2
-    else:
-        h[0], h[1], h[2] = e0, e1, e2
+    o = 3 if ct == CT_ROLLING else 0
+    for b in range(2):
+        w[b] = T[0, b] * v[o] + T[1, b] * v[o + 1] + T[2, b] * v[o + 2]
+    w[2] = 0.0
+
+
+@_inl
+def _solve_twist(H, g, shift_rtol, L, V, rV, tmp):
+    """Symmetrise ``H`` (upper triangle given) and solve the object twist ``V = (H + εI)⁻¹ g`` with one refinement
+    step, as kincontact.measure (``ε = shift_rtol`` · mean eigenvalue); ``L`` its Cholesky factor."""
+    tr = 0.0
+    for a in range(6):
+        tr += H[a, a]
+        for c in range(a):
+            H[a, c] = H[c, a]
+    _chol_shifted(H, shift_rtol * tr / 6.0 + 1e-300, L)
+    _chol_solve(L, g, V)
+    for a in range(6):
+        acc = g[a]
+        for q in range(6):
+            acc -= H[a, q] * V[q]
+        rV[a] = acc
+    _chol_solve(L, rV, tmp)
+    for a in range(6):
+        V[a] += tmp[a]
 
 
 @_inl
@@ -318,138 +528,12 @@ def _chol_solve(L, b, x):
         x[i] = acc / L[i, i]
 
 
-@_inl
-def _finger_terms(ct, Rm, ci, ni, Gi, Ki, yi, wdi, ri, mk, diag, di, nwi, Pi, Ti, GPsi, M, Mii, Ci, bi, MiCi, Mibi, H, g):
-    """One finger of one sample: world contact ``di`` and normal ``nwi`` from the tip's ``ci``, ``ni``, the free basis
-    ``Pi`` (and tangent basis ``Ti``), ``M⁻¹`` into ``Mii``, ``C = ΨᵀK``, ``b = Ψᵀy``, ``M⁻¹C``, ``M⁻¹b``; subtracts
-    ``mk CᵀM⁻¹C`` from ``H``'s upper triangle and ``mk CᵀM⁻¹b`` from ``g``. Returns ``k``."""
-    for a in range(3):
-        di[a] = Rm[a, 0] * ci[0] + Rm[a, 1] * ci[1] + Rm[a, 2] * ci[2]
-        nwi[a] = Rm[a, 0] * ni[0] + Rm[a, 1] * ni[1] + Rm[a, 2] * ni[2]
-    k = _basis(ct, di, nwi, Pi, Ti)
-    if diag:
-        for a in range(6):
-            ga = wdi[a] * wdi[a]
-            for c in range(k):
-                GPsi[a, c] = ga * Pi[a, c]
-    else:
-        for a in range(6):  # G Psi
-            for c in range(k):
-                acc = 0.0
-                for q in range(6):
-                    acc += Gi[a, q] * Pi[q, c]
-                GPsi[a, c] = acc
-    for a in range(k):  # M = Psi^T G Psi
-        for c in range(k):
-            acc = 0.0
-            for q in range(6):
-                acc += Pi[q, a] * GPsi[q, c]
-            M[a, c] = acc
-    _inv_sym(M, Mii, k)
-    for a in range(k):  # C = Psi^T K (= (G Psi)^T X with a diagonal W), b = Psi^T y
-        if diag:
-            u0, u1, u2 = GPsi[0, a], GPsi[1, a], GPsi[2, a]
-            Ci[a, 0], Ci[a, 1], Ci[a, 2] = u0, u1, u2
-            Ci[a, 3] = ri[1] * u2 - ri[2] * u1 + GPsi[3, a]
-            Ci[a, 4] = ri[2] * u0 - ri[0] * u2 + GPsi[4, a]
-            Ci[a, 5] = ri[0] * u1 - ri[1] * u0 + GPsi[5, a]
-        else:
-            for c in range(6):
-                acc = 0.0
-                for q in range(6):
-                    acc += Pi[q, a] * Ki[q, c]
-                Ci[a, c] = acc
-        acc = 0.0
-        for q in range(6):
-            acc += Pi[q, a] * yi[q]
-        bi[a] = acc
-    for a in range(k):
-        for c in range(6):
-            acc = 0.0
-            for q in range(k):
-                acc += Mii[a, q] * Ci[q, c]
-            MiCi[a, c] = acc
-        acc = 0.0
-        for q in range(k):
-            acc += Mii[a, q] * bi[q]
-        Mibi[a] = acc
-    for a in range(6):  # H -= mk C^T M^-1 C, g -= mk C^T M^-1 b
-        for c in range(a, 6):
-            acc = 0.0
-            for q in range(k):
-                acc += Ci[q, a] * MiCi[q, c]
-            H[a, c] -= mk * acc
-        acc = 0.0
-        for q in range(k):
-            acc += Ci[q, a] * Mibi[q]
-        g[a] -= mk * acc
-    return k
-
-
-@_inl
-def _solve_twist(H, g, H0j, shift_rtol, L, V, rV, tmp):
-    """Symmetrise ``H`` (upper triangle given) and solve the object twist ``V = (H + εI)⁻¹ g`` with one refinement
-    step, as kincontact.kernels (``ε = shift_rtol`` · mean eigenvalue), plus the round-off of the subtraction in ``H``
-    (a few ulps of ``H₀``) so that a structurally singular ``H`` stays positive definite; ``L`` its Cholesky factor."""
-    tr = 0.0
-    tr0 = 0.0
-    for a in range(6):
-        tr += H[a, a]
-        tr0 += H0j[a, a]
-        for c in range(a):
-            H[a, c] = H[c, a]
-    _chol_shifted(H, shift_rtol * tr / 6.0 + 64.0 * 2.220446049250313e-16 * tr0 / 6.0 + 1e-300, L)
-    _chol_solve(L, g, V)
-    for a in range(6):
-        acc = g[a]
-        for q in range(6):
-            acc -= H[a, q] * V[q]
-        rV[a] = acc
-    _chol_solve(L, rV, tmp)
-    for a in range(6):
-        V[a] += tmp[a]
-
-
-@_inl
-def _finger_residual(k, MiCi, Mibi, Pi, V, zi, Ai, Wi, wdi, ri, mk, diag, wi, p, ei):
-    """The finger's contact velocities ``wi = M⁻¹(b − C V)`` and residual ``ei = mk (z − A V − W Ψ w)``; returns ``|ei|²``."""
-    for a in range(k):
-        acc = Mibi[a]
-        for q in range(6):
-            acc -= MiCi[a, q] * V[q]
-        wi[a] = acc
-    for a in range(6):
-        acc = 0.0
-        for q in range(k):
-            acc += Pi[a, q] * wi[q]
-        p[a] = acc
-    out = 0.0
-    if diag:  # e = mk (z - W (X V + Psi w)), X V = (v - r x w, w)
-        p[0] += V[0] - (ri[1] * V[5] - ri[2] * V[4])
-        p[1] += V[1] - (ri[2] * V[3] - ri[0] * V[5])
-        p[2] += V[2] - (ri[0] * V[4] - ri[1] * V[3])
-        for a in range(3, 6):
-            p[a] += V[a]
-        for a in range(6):
-            ei[a] = mk * (zi[a] - wdi[a] * p[a])
-            out += ei[a] * ei[a]
-    else:
-        for a in range(6):
-            acc = zi[a]
-            for q in range(6):
-                acc -= Ai[a, q] * V[q] + Wi[a, q] * p[q]
-            ei[a] = mk * acc
-            out += ei[a] * ei[a]
-    return out
-
-
 @_jit
-def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, diag, wd, rr, s, need_j, shift_rtol, exact, rank_rtol):
+def normal_terms_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, s, need_j, shift_rtol, exact, rank_rtol):
     """Cost ``(G,)`` and (with ``need_j``) ``JᵀJ (G, 2n, 2n)``, ``Jᵀe (G, 2n)`` at ray directions ``s (G, n, 3)``:
-    :func:`kincontact.measure.evaluate`'s ``cost``, ``JtJ``, ``Jte`` (built-in surfaces only; arrays of :class:`Prepared`).
-    With ``diag`` (every ``W`` diagonal, ``wd``) the products with ``W``, ``G`` and ``A = W X`` use the diagonal and
-    the tip offsets ``rr`` instead of the 6x6 matrices. Where the object-twist step is rank-deficient (fewer fingers
-    than it needs) the derivatives depend on the shift's round-off, as the reference's do; the cost does not.
+    :func:`kincontact.measure.evaluate`'s ``cost``, ``JtJ``, ``Jte`` (built-in surfaces only; arrays of :class:`Prepared`),
+    in the constraint form (module docstring). Where the object-twist step is rank-deficient (fewer fingers than it
+    needs) the derivatives depend on the shift's round-off, as the reference's do; the cost does not.
 
     With ``exact`` the object-twist step is ``evaluate(exact_rank=True)``'s (rank-revealing pseudo-inverse, eigenvalues
     below ``rank_rtol`` of the largest dropped: minimum-norm object twist, derivatives free of the shift) and the
@@ -468,16 +552,16 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
     J3 = np.empty((3, 3))
     S3 = np.empty((3, 3))
     E3 = np.empty((3, 2))
-    Psi = np.zeros((n, 6, 3))
+    Phi = np.zeros((n, 4, 6))
+    Q = np.zeros((n, 4, 4))
+    F = np.zeros((n, 4, 6))
+    phi = np.zeros((n, 4))
+    lam = np.zeros((n, 4))
     T = np.zeros((n, 3, 2))
-    GPsi = np.empty((6, 3))
-    M = np.empty((3, 3))
-    Mi = np.zeros((n, 3, 3))
-    C = np.empty((n, 3, 6))
-    MiC = np.empty((n, 3, 6))
-    b = np.empty((n, 3))
-    Mib = np.empty((n, 3))
-    kf = np.empty(n, dtype=np.int64)
+    ncf = np.empty(n, dtype=np.int64)
+    Sc = np.empty((4, 6))
+    Lc = np.empty((4, 6))
+    rho = np.empty(4)
     H = np.empty((6, 6))
     g = np.empty(6)
     L = np.zeros((6, 6))
@@ -485,17 +569,16 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
     V = np.empty(6)
     rV = np.empty(6)
     tmp = np.empty(6)
+    u6 = np.empty(6)
+    v6 = np.empty(6)
     d = np.empty((n, 3))
     nw = np.empty((n, 3))
-    w = np.empty((n, 3))
-    e = np.empty((n, 6))
+    w = np.zeros((n, 3))
     dd = np.empty(3)
     dn = np.empty(3)
     h = np.empty(6)
-    Gh = np.empty(6)
-    p = np.empty(6)
-    sv = np.empty(3)
-    Ph = np.empty((n2, 6))
+    psi = np.zeros((n2, 4))
+    mu = np.zeros((n2, 4))
     U = np.empty((n2, 6))
     t = np.empty((6, n2))
     Gx, mx = (G, m) if exact else (1, 1)
@@ -509,7 +592,7 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
     dctip_out = np.zeros((G, n, 3, 2))
     Hp = np.zeros((6, 6))
     work = np.empty((6, 6))
-    lam = np.empty(6)
+    lamE = np.empty(6)
     Qe = np.empty((6, 6))
     for gi in range(G):
         for i in range(n):
@@ -520,18 +603,19 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
                     dctip_out[gi, i, a, c] = dc_tip[i, a, c]
         for j in range(m):
             for a in range(6):
-                g[a] = g0[j, a]
+                g[a] = 0.0
                 for c in range(6):
-                    H[a, c] = H0[j, a, c]
+                    H[a, c] = 0.0
             for i in range(n):
-                jg, ig = (0, 0) if diag else (j, i)
-                kf[i] = _finger_terms(ctype[i], R[j, i], c_tip[i], n_tip[i], Gw[jg, ig], K[jg, ig], y[j, i], wd[j, i], rr[j, i], mask[j, i],
-                                      diag, d[i], nw[i], Psi[i], T[i], GPsi, M, Mi[i], C[i], b[i], MiC[i], Mib[i], H, g)
+                jd, idg = (j, i) if diag else (0, 0)
+                jf, idf = (0, 0) if diag else (j, i)
+                ncf[i] = _finger(ctype[i], R[j, i], c_tip[i], n_tip[i], cd[jd, idg], Cf[jf, idf], tw[j, i], rr[j, i], mask[j, i], diag,
+                                 d[i], nw[i], T[i], Phi[i], Q[i], F[i], phi[i], Sc, Lc, H, g)
             if exact:  # rank-revealing: minimum-norm object twist (as measure.evaluate(exact_rank=True))
                 for a in range(6):
                     for c in range(a):
                         H[a, c] = H[c, a]
-                rank_out[gi, j] = _pinv_fast(H, rank_rtol, Hp, L, colv, rV, work, lam, Qe)
+                rank_out[gi, j] = _pinv_fast(H, rank_rtol, Hp, L, colv, rV, work, lamE, Qe)
                 for a in range(6):
                     acc = 0.0
                     for q in range(6):
@@ -541,75 +625,48 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
                     for c in range(6):
                         Hp_out[gi, j, a, c] = Hp[a, c]
             else:
-                _solve_twist(H, g, H0[j], shift_rtol, L, V, rV, tmp)
+                _solve_twist(H, g, shift_rtol, L, V, rV, tmp)
             for i in range(n):
-                cost[gi] += _finger_residual(kf[i], MiC[i], Mib[i], Psi[i], V, z[j, i], A[j, i], W[j, i], wd[j, i], rr[j, i], mask[j, i],
-                                             diag, w[i], p, e[i])
+                cost[gi] += mask[j, i] * _residual(ncf[i], Q[i], F[i], phi[i], V, rho, lam[i])
+                if need_j or exact:
+                    jd, idg = (j, i) if diag else (0, 0)
+                    jf, idf = (0, 0) if diag else (j, i)
+                    _fitted_w(ctype[i], ncf[i], Phi[i], lam[i], cd[jd, idg], Cf[jf, idf], tw[j, i], rr[j, i], V, diag, T[i], u6, v6, w[i])
                 if exact:
                     for a in range(3):
-                        w_out[gi, j, i, a] = w[i, a] if a < kf[i] else 0.0
+                        w_out[gi, j, i, a] = w[i, a]
                         d_out[gi, j, i, a] = d[i, a]
                         nw_out[gi, j, i, a] = nw[i, a]
             if not need_j:
                 continue
-            # Kaufman Jacobian: column (i, a) is -(P h - P A t), P h = mk W (h' - Psi M^-1 Psi^T G h'), h' = dPsi_ia w_i,
-            # U = A^T P h (P symmetric and idempotent), t = H^+ U^T
+            # Kaufman Jacobian: column (i, a) is -(P h - P A t), h = dPsi_ia w_i; with psi = Phi h and mu = Q psi:
+            # |P h|^2 terms psi^T mu, U = A^T P h = mk F^T mu, (P h)^T e = mk psi^T lam; t = (H + eps I)^-1 U^T, or H^+ U^T
             for i in range(n):
-                k = kf[i]
+                nc = ncf[i]
                 Rm = R[j, i]
-                Gi, Wi, Ai, Pi = Gw[0, 0] if diag else Gw[j, i], W[j, i], A[j, i], Psi[i]
                 mk = mask[j, i]
                 for a in range(2):
                     col = 2 * i + a
                     for q in range(3):
                         dd[q] = Rm[q, 0] * dc_tip[i, 0, a] + Rm[q, 1] * dc_tip[i, 1, a] + Rm[q, 2] * dc_tip[i, 2, a]
                         dn[q] = Rm[q, 0] * dn_tip[i, 0, a] + Rm[q, 1] * dn_tip[i, 1, a] + Rm[q, 2] * dn_tip[i, 2, a]
-                    _dpsi(ctype[i], d[i], nw[i], T[i], w[i], dd, dn, h)
-                    if diag:
-                        for q in range(6):
-                            Gh[q] = wd[j, i, q] * wd[j, i, q] * h[q]
-                    else:
-                        for q in range(6):
-                            acc = 0.0
-                            for r in range(6):
-                                acc += Gi[q, r] * h[r]
-                            Gh[q] = acc
-                    for c in range(k):
+                    dpsi_w_kernel(ctype[i], d[i], nw[i], T[i], w[i], dd, dn, h)
+                    for q in range(nc):
                         acc = 0.0
-                        for q in range(6):
-                            acc += Pi[q, c] * Gh[q]
-                        tmp[c] = acc
-                    for c in range(k):
+                        for c in range(6):
+                            acc += Phi[i, q, c] * h[c]
+                        psi[col, q] = acc
+                    for q in range(nc):
                         acc = 0.0
-                        for q in range(k):
-                            acc += Mi[i, c, q] * tmp[q]
-                        sv[c] = acc
-                    for q in range(6):
-                        acc = h[q]
-                        for c in range(k):
-                            acc -= Pi[q, c] * sv[c]
-                        p[q] = acc
-                    if diag:  # P h = mk W p;  U = mk A^T P h = mk X^T (W P h), X^T x = (x_v, r x x_v + x_w)
-                        wdi, ri = wd[j, i], rr[j, i]
-                        for q in range(6):
-                            Ph[col, q] = mk * wdi[q] * p[q]
-                            tmp[q] = wdi[q] * Ph[col, q]
-                        U[col, 0], U[col, 1], U[col, 2] = mk * tmp[0], mk * tmp[1], mk * tmp[2]
-                        U[col, 3] = mk * (ri[1] * tmp[2] - ri[2] * tmp[1] + tmp[3])
-                        U[col, 4] = mk * (ri[2] * tmp[0] - ri[0] * tmp[2] + tmp[4])
-                        U[col, 5] = mk * (ri[0] * tmp[1] - ri[1] * tmp[0] + tmp[5])
-                    else:
-                        for q in range(6):
-                            acc = 0.0
-                            for r in range(6):
-                                acc += Wi[q, r] * p[r]
-                            Ph[col, q] = mk * acc
-                        for q in range(6):
-                            acc = 0.0
-                            for r in range(6):
-                                acc += Ai[r, q] * Ph[col, r]
-                            U[col, q] = mk * acc
-            for c in range(n2):  # t = (H + εI)⁻¹ U^T, or H⁺ U^T
+                        for r in range(nc):
+                            acc += Q[i, q, r] * psi[col, r]
+                        mu[col, q] = acc
+                    for c in range(6):
+                        acc = 0.0
+                        for q in range(nc):
+                            acc += F[i, q, c] * mu[col, q]
+                        U[col, c] = mk * acc
+            for c in range(n2):
                 if exact:
                     for a in range(6):
                         acc = 0.0
@@ -633,24 +690,100 @@ def normal_terms_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, 
                         acc += U[r, q] * t[q, c]
                     JtJg[r, c] -= acc
             for i in range(n):
+                nc = ncf[i]
+                mk = mask[j, i]
                 for a in range(2):
                     ca = 2 * i + a
                     for c in range(a, 2):
                         cb = 2 * i + c
                         acc = 0.0
-                        for q in range(6):
-                            acc += Ph[ca, q] * Ph[cb, q]
-                        JtJg[ca, cb] += acc
+                        for q in range(nc):
+                            acc += psi[ca, q] * mu[cb, q]
+                        JtJg[ca, cb] += mk * acc
                     acc = 0.0
                     for q in range(6):
-                        acc += t[q, ca] * rV[q] - Ph[ca, q] * e[i, q]
-                    Jteg[ca] += acc
+                        acc += t[q, ca] * rV[q]
+                    acc2 = 0.0
+                    for q in range(nc):
+                        acc2 += psi[ca, q] * lam[i, q]
+                    Jteg[ca] += acc - mk * acc2
         if need_j:
             JtJg = JtJ[gi]
             for r in range(n2):
                 for c in range(r):
                     JtJg[r, c] = JtJg[c, r]
     return cost, JtJ, Jte, V_out, w_out, d_out, nw_out, rank_out, Hp_out, ctip_out, dctip_out
+
+
+@_jit
+def grid_cost_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, atom_s, atom_finger, point_atoms, shift_rtol):
+    """Cost ``(P,)`` (as :func:`normal_terms_kernel`'s) at ``P`` estimates that share directions: estimate ``p`` has
+    finger ``i`` at ``atom_s[point_atoms[p, i]] (3,)`` (an atom of finger ``atom_finger[...] = i``). The per-finger
+    terms are computed once per atom and sample and summed per estimate: a landscape grid whose fingers follow
+    one axis each costs per point only the object-twist solve and the residuals."""
+    NA = atom_s.shape[0]
+    P, n = point_atoms.shape[0], point_atoms.shape[1]
+    m = R.shape[0]
+    c_at = np.empty((NA, 3))
+    n_at = np.empty((NA, 3))
+    dc = np.zeros((3, 2))
+    dnn = np.zeros((3, 2))
+    J3 = np.empty((3, 3))
+    S3 = np.empty((3, 3))
+    E3 = np.empty((3, 2))
+    for a in range(NA):
+        f = atom_finger[a]
+        surface_kernel(skind[f], spar[f], atom_s[a], c_at[a], n_at[a], dc, dnn, False, J3, S3, E3)
+    Phi = np.zeros((4, 6))
+    Q_at = np.zeros((NA, 4, 4))
+    F_at = np.zeros((NA, 4, 6))
+    phi_at = np.zeros((NA, 4))
+    nc_at = np.zeros(NA, dtype=np.int64)
+    dH = np.zeros((NA, 6, 6))
+    dg = np.zeros((NA, 6))
+    d = np.empty(3)
+    nw = np.empty(3)
+    T = np.zeros((3, 2))
+    Sc = np.empty((4, 6))
+    Lc = np.empty((4, 6))
+    rho = np.empty(4)
+    lam = np.empty(4)
+    H = np.empty((6, 6))
+    g = np.empty(6)
+    L = np.zeros((6, 6))
+    V = np.empty(6)
+    rV = np.empty(6)
+    tmp = np.empty(6)
+    cost = np.zeros(P)
+    for j in range(m):
+        for a in range(NA):
+            f = atom_finger[a]
+            for q in range(6):
+                dg[a, q] = 0.0
+                for c in range(6):
+                    dH[a, q, c] = 0.0
+            jd, fd = (j, f) if diag else (0, 0)
+            jf, ff = (0, 0) if diag else (j, f)
+            nc_at[a] = _finger(ctype[f], R[j, f], c_at[a], n_at[a], cd[jd, fd], Cf[jf, ff], tw[j, f], rr[j, f], mask[j, f], diag,
+                               d, nw, T, Phi, Q_at[a], F_at[a], phi_at[a], Sc, Lc, dH[a], dg[a])
+        for pt in range(P):
+            for q in range(6):
+                g[q] = 0.0
+                for c in range(q, 6):
+                    H[q, c] = 0.0
+            for i in range(n):
+                a = point_atoms[pt, i]
+                for q in range(6):
+                    g[q] += dg[a, q]
+                    for c in range(q, 6):
+                        H[q, c] += dH[a, q, c]
+            _solve_twist(H, g, shift_rtol, L, V, rV, tmp)
+            acc = 0.0
+            for i in range(n):
+                a = point_atoms[pt, i]
+                acc += mask[j, i] * _residual(nc_at[a], Q_at[a], F_at[a], phi_at[a], V, rho, lam)
+            cost[pt] += acc
+    return cost
 
 
 @_jit
@@ -678,7 +811,8 @@ def fit_stats_kernel(W, A, d, nw, ctype, Hp, w, want_hat):
     for j in range(m):
         H = Hp[j]
         for i in range(n):
-            k = _basis(ctype[i], d[j, i], nw[j, i], Psi, T)
+            free_basis_kernel(ctype[i], d[j, i], nw[j, i], T, Psi)
+            k = _n_free(ctype[i])
             Wi, Ai = W[j, i], A[j, i]
             for a in range(6):
                 for c in range(k):
@@ -741,74 +875,34 @@ def fit_stats_kernel(W, A, d, nw, ctype, Hp, w, want_hat):
 
 
 @_jit
-def grid_cost_kernel(R, A, W, z, mask, Gw, K, y, H0, g0, ctype, skind, spar, diag, wd, rr, atom_s, atom_finger, point_atoms, shift_rtol):
-    """Cost ``(P,)`` (as :func:`normal_terms_kernel`'s) at ``P`` estimates that share directions: estimate ``p`` has
-    finger ``i`` at ``atom_s[point_atoms[p, i]] (3,)`` (an atom of finger ``atom_finger[...] = i``). The per-finger
-    terms are computed once per atom and sample and summed per estimate: a landscape grid whose fingers follow
-    one axis each costs per point only the object-twist solve and the residuals."""
-    NA = atom_s.shape[0]
-    P, n = point_atoms.shape[0], point_atoms.shape[1]
-    m = R.shape[0]
-    c_at = np.empty((NA, 3))
-    n_at = np.empty((NA, 3))
-    dc = np.zeros((3, 2))
-    dnn = np.zeros((3, 2))
-    J3 = np.empty((3, 3))
-    S3 = np.empty((3, 3))
-    E3 = np.empty((3, 2))
-    for a in range(NA):
-        f = atom_finger[a]
-        surface_kernel(skind[f], spar[f], atom_s[a], c_at[a], n_at[a], dc, dnn, False, J3, S3, E3)
-    Psi = np.zeros((NA, 6, 3))
-    MiC = np.zeros((NA, 3, 6))
-    Mib = np.zeros((NA, 3))
-    dH = np.zeros((NA, 6, 6))
-    dg = np.zeros((NA, 6))
-    k_at = np.zeros(NA, dtype=np.int64)
-    d = np.empty(3)
-    nw = np.empty(3)
+def contact_velocity_kernel(R, d, nw, ctype, w, F):
+    """Relative twists object − finger ``(m,n,6)`` in the contact (Gauss) frames ``R F`` (``LOCAL``: velocity at the
+    contact point, then angular velocity), from the contacts ``d, nw (m,n,3)`` (world), the fitted contact velocities
+    ``w (m,n,3)`` (padded) and the tip-frame Gauss frames ``F (n,3,3)``: :func:`kincontact.identify._contact_velocities`'s
+    numbers (the model is ``z = A V + W Ψ w``, so object − tip is ``−Ψ w`` at the tip origin)."""
+    m, n = d.shape[0], d.shape[1]
+    out = np.empty((m, n, 6))
+    Psi = np.zeros((6, 3))
     T = np.zeros((3, 2))
-    GPsi = np.empty((6, 3))
-    M = np.empty((3, 3))
-    Mi = np.zeros((3, 3))
-    C = np.empty((3, 6))
-    b = np.empty(3)
-    H = np.empty((6, 6))
-    g = np.empty(6)
-    L = np.zeros((6, 6))
-    V = np.empty(6)
-    rV = np.empty(6)
-    tmp = np.empty(6)
-    w = np.empty(3)
-    p = np.empty(6)
-    e = np.empty(6)
-    cost = np.zeros(P)
+    rel = np.empty(6)
+    loc = np.empty(3)
     for j in range(m):
-        for a in range(NA):
-            f = atom_finger[a]
-            for q in range(6):
-                dg[a, q] = 0.0
-                for c in range(6):
-                    dH[a, q, c] = 0.0
-            jg, fg = (0, 0) if diag else (j, f)
-            k_at[a] = _finger_terms(ctype[f], R[j, f], c_at[a], n_at[a], Gw[jg, fg], K[jg, fg], y[j, f], wd[j, f], rr[j, f], mask[j, f],
-                                    diag, d, nw, Psi[a], T, GPsi, M, Mi, C, b, MiC[a], Mib[a], dH[a], dg[a])
-        for pt in range(P):
-            for q in range(6):
-                g[q] = g0[j, q]
-                for c in range(q, 6):
-                    H[q, c] = H0[j, q, c]
-            for i in range(n):
-                a = point_atoms[pt, i]
-                for q in range(6):
-                    g[q] += dg[a, q]
-                    for c in range(q, 6):
-                        H[q, c] += dH[a, q, c]
-            _solve_twist(H, g, H0[j], shift_rtol, L, V, rV, tmp)
-            acc = 0.0
-            for i in range(n):
-                a = point_atoms[pt, i]
-                acc += _finger_residual(k_at[a], MiC[a], Mib[a], Psi[a], V, z[j, i], A[j, i], W[j, i], wd[j, i], rr[j, i], mask[j, i],
-                                        diag, w, p, e)
-            cost[pt] += acc
-    return cost
+        for i in range(n):
+            free_basis_kernel(ctype[i], d[j, i], nw[j, i], T, Psi)
+            k = _n_free(ctype[i])
+            for a in range(6):
+                acc = 0.0
+                for c in range(k):
+                    acc -= Psi[a, c] * w[j, i, c]
+                rel[a] = acc
+            dj = d[j, i]
+            rel[0] += rel[4] * dj[2] - rel[5] * dj[1]
+            rel[1] += rel[5] * dj[0] - rel[3] * dj[2]
+            rel[2] += rel[3] * dj[1] - rel[4] * dj[0]
+            Rm, Fi = R[j, i], F[i]
+            for h in range(2):
+                for a in range(3):
+                    loc[a] = Rm[0, a] * rel[3 * h] + Rm[1, a] * rel[3 * h + 1] + Rm[2, a] * rel[3 * h + 2]
+                for a in range(3):
+                    out[j, i, 3 * h + a] = Fi[0, a] * loc[0] + Fi[1, a] * loc[1] + Fi[2, a] * loc[2]
+    return out

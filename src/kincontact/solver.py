@@ -194,6 +194,15 @@ def _finite(f, g, H) -> bool:
     return math.isfinite(f) and math.isfinite(float(g.sum())) and math.isfinite(float(H.sum()))
 
 
+def _block_norm(step: np.ndarray, block: int) -> float:
+    """The largest 2-norm over consecutive blocks of ``block`` coordinates of ``step`` (the max-norm for 1); a Python
+    loop over the few coordinates, cheaper than numpy's reductions at these sizes."""
+    st = step.tolist()
+    if block == 1:
+        return max(abs(v) for v in st)
+    return math.sqrt(max(sum(v * v for v in st[b : b + block]) for b in range(0, len(st), block)))
+
+
 def minimize(
     fun: Callable,
     x0,
@@ -247,7 +256,7 @@ def minimize(
         return LMResult(x, f, Status.GRAD_TOL, 0, g, H, (), evals)
     eye = np.eye(k)
     for it in range(opt.max_iter):
-        d = max(float(np.trace(H)) / k, _TINY)
+        d = max(float(H.trace()) / k, _TINY)
         M = H + (lam * d) * eye
         _, sol, info = _dposv(M, g)  # Cholesky (M is positive definite for λ > 0): LAPACK directly, little overhead
         if info == 0:
@@ -257,24 +266,22 @@ def minimize(
                 step = -np.linalg.solve(M, g)
             except np.linalg.LinAlgError:
                 step = -np.linalg.pinv(M) @ g
-        snorm = float(np.abs(step).max()) if block == 1 else math.sqrt(float(np.max(np.sum(step.reshape(-1, block) ** 2, axis=1))))
+        snorm = _block_norm(step, block)
         if opt.max_step is not None and snorm > opt.max_step:
             step *= opt.max_step / snorm
             snorm = opt.max_step
         x_try = step_to(x, step)
         f_try, g_try, H_try = _normal(fun, form, prior, x_try)
         evals += 1
-        pred = -(float(g @ step) + 0.5 * float(step @ H @ step))
+        pred = -(float(g @ step) + 0.5 * float(step @ (H @ step)))
         finite = _finite(f_try, g_try, H_try)
         gain = (f - f_try) / max(pred, 1e-300) if finite else float("nan")
-        ok = finite and (
-            f_try < f or (f_try <= f * (1 + 64 * _EPS) and float(np.sqrt(g_try @ g_try)) < 0.5 * gnorm)
-        )
+        ok = finite and (f_try < f or (f_try <= f * (1 + 64 * _EPS) and math.sqrt(float(g_try @ g_try)) < 0.5 * gnorm))
         log.append(IterLog(it, f, gnorm, snorm, lam, bool(ok), float(gain)))
         if ok:
             rel = abs(f - f_try) / max(f, 1e-300)
             x, f, g, H = x_try, f_try, g_try, H_try
-            gnorm = float(np.sqrt(g @ g))
+            gnorm = math.sqrt(float(g @ g))
             lam *= max(1.0 / 3.0, 1.0 - (2.0 * min(gain, 2.0) - 1.0) ** 3)
             nu = 2.0
             if f <= opt.zero_cost_rtol * ref:
