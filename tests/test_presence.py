@@ -132,3 +132,49 @@ def test_correlation_time_of_white_and_persistent_residuals():
     for j in range(1, 4000):
         e[j] = a * e[j - 1] + rng.standard_normal(6)
     assert 7.0 < correlation_time(e) < 11.0
+
+
+@pytest.mark.parametrize("contact", ["rolling_twist", "rolling", "sliding"])
+def test_compiled_presence_equals_the_reference(monkeypatch, contact):
+    """kincontact.presence_kernels (subset costs by pivoted elimination, pooled sums on a ring buffer) against
+    the reference (Presence, classify_fingers, subset_cost: eigen-decomposition pseudo-inverses) over a
+    sequence in which one finger's contact is wrong for a while (it goes out, then back in) and another is
+    wrong on single samples (left out by the per-sample test only)."""
+    from kincontact.presence import classify_fingers, subset_cost
+    from kincontact.presence_kernels import CompiledPresence, max_pooled_samples, subset_cost_kernel
+    from kincontact.surfaces import Capsule, Ellipsoid
+
+    monkeypatch.setenv("KINCONTACT_KERNELS", "numpy")
+    sc = Scene.uniform([Sphere(0.01), Ellipsoid([0.012, 0.009, 0.015]), Capsule(0.008, 0.01), Sphere(0.013)], contact)
+    m = 80
+    log, tr = synthetic_log(sc, m=m, rng=5, noise=0.01)
+    pb = Problem.from_log(log, sc)
+    s = np.repeat(tr["s"][None], m, axis=0)  # fixed contacts
+    s[25:45, 1] += 0.5
+    s[[10, 60], 2] += 0.5
+    s /= np.linalg.norm(s, axis=-1, keepdims=True)
+    nf = np.array([ct.n_free for ct in sc.contact_types])
+    span = 6.5 * float(np.median(np.diff(log.t)))
+    chi_tab = [chi2.ppf(1 - 1e-4, k) for k in range(1, 28)]
+    rho = 1e-5  # the mismatches are small against these fingers' motion
+    ref = Presence(4, span, 1e-4, rho)
+    cmp = CompiledPresence(4, span, 1e-4, rho, nf, max_pooled_samples(log.t, span))
+    seen_out = seen_bad = 0
+    for j in range(m):
+        ev = evaluate(pb.subset(slice(j, j + 1)), s[j][None], jacobian=False)
+        Hf, gf, cf = (np.ascontiguousarray(x[0, 0]) for x in (ev.Hf, ev.gf, ev.cf))  # pyright: ignore[reportOptionalSubscript]
+        energy = np.sum(pb.z[j] ** 2, axis=-1)
+        sigma2 = 1e-4 * (1.0 + 0.5 * np.sin(j))
+        b_ref, st_ref = classify_fingers(log.t[j], Hf, gf, cf, ref, nf, sigma2, energy, chi_tab, rho)
+        c_ref, r_ref = subset_cost(Hf, gf, cf, ~b_ref)
+        bad, stat, cost, rank = cmp.step(log.t[j], Hf, gf, cf, sigma2, energy)
+        assert np.array_equal(bad, b_ref) and np.array_equal(cmp.in_contact, ref.in_contact), j
+        tol = 1e-9 * cf.sum()
+        np.testing.assert_allclose(stat, st_ref, rtol=1e-9, atol=tol / sigma2)
+        np.testing.assert_allclose(cost, c_ref, rtol=1e-9, atol=tol)
+        assert rank == r_ref
+        keep = np.array([True, False, True, True])
+        np.testing.assert_allclose(subset_cost_kernel(Hf, gf, cf, keep, 1e-11)[0], subset_cost(Hf, gf, cf, keep)[0], rtol=1e-9, atol=tol)
+        seen_out += int(not ref.in_contact.all())
+        seen_bad += int((b_ref & ref.in_contact).any())
+    assert seen_out >= 5 and seen_bad >= 1  # the sequence exercises both verdicts

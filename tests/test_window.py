@@ -177,3 +177,42 @@ def test_cold_start_and_bad_input(sphere_run):
         estimate_window(short, sc, u0=tr["u"][0], options=WindowOptions(stride=0))
     with pytest.raises(InputError, match="finger count"):
         estimate_window(short.select([0, 1]), sc, u0=tr["u"][0])
+
+
+def test_compiled_presence_path_equals_the_reference(monkeypatch, sphere_run):
+    """The estimator with its per-sample consistency and presence tests compiled (kincontact.presence_kernels)
+    and with the reference (kincontact.presence) gives the same verdicts and contacts, here with a finger
+    that lifts off (left out, out of contact, back) and the robust weights and noise scale that follow
+    from the tests' costs."""
+    import kincontact.window as kw
+
+    log, sc, tr = sphere_run
+    lifted = (log.t >= 2.0) & (log.t < 2.6)
+    lg = _pushed(log, 2, lifted, 0.01 * tr["normal_world"][lifted, 2]).slice(slice(0, int(np.searchsorted(log.t, 3.2))))
+    # noisy twists: on exact data the consistent fingers' cost is round-off, which the two ways of computing
+    # it (pivoted elimination, eigen-decomposition) do not share, and the robust weights scale by it
+    rng = np.random.default_rng(0)
+    lg = FingertipLog(lg.t, lg.tip_pos, lg.tip_rot, lg.tip_lin_vel + rng.normal(scale=1e-4, size=lg.tip_lin_vel.shape),
+                      lg.tip_ang_vel + rng.normal(scale=1e-3, size=lg.tip_ang_vel.shape), lg.finger_names)
+    a = estimate_window(lg, sc, u0=tr["u"][0])
+    monkeypatch.setattr(kw, "backend", lambda: "numpy")  # the window's tests only: the rollout stays compiled
+    b = estimate_window(lg, sc, u0=tr["u"][0])
+    assert (~a.in_contact[:, 2]).sum() > 5 and (~a.consistent[:, 2]).sum() > 5  # both verdicts exercised
+    assert np.array_equal(a.in_contact, b.in_contact) and np.array_equal(a.consistent, b.consistent)
+    # the costs agree to round-off relative to the data energy (tests/test_presence.py); through the robust
+    # weights that moves where a fit stops within its step tolerance (1e-5 rad): far below a micrometre
+    np.testing.assert_allclose(a.init["robust_weight"], b.init["robust_weight"], atol=1e-4)
+    np.testing.assert_allclose(a.s, b.s, atol=1e-4)
+
+
+def test_running_median_is_numpys_median_of_the_recent_values():
+    from collections import deque
+
+    from kincontact.window import _RunningMedian
+
+    rng = np.random.default_rng(2)
+    rm, ref = _RunningMedian(7), deque(maxlen=7)
+    for x in np.r_[rng.normal(size=30), np.ones(10), rng.integers(0, 3, 20)]:  # ties too
+        rm.append(x)
+        ref.append(float(x))
+        assert len(rm) == len(ref) and rm.median() == float(np.median(ref))

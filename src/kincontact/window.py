@@ -22,7 +22,9 @@ Jacobian from the forward sensitivities that the rollout carries (:mod:`kinconta
 pass over the window gives the residual, its Jacobian and the transport map of the state to any sample,
 so the arrival cost needs no rollout of its own. Each fit's solver status is counted in
 ``init["fit_status"]``. The window slides by ``stride`` samples; each fit warm-starts from the previous
-trajectory.
+trajectory. The per-sample consistency and contact-presence tests run compiled
+(:mod:`kincontact.presence_kernels`) unless ``KINCONTACT_KERNELS=numpy`` selects the reference
+(:mod:`kincontact.presence`).
 
 The output is causal: the estimate at sample ``j`` uses samples up to ``j`` only (the last fit's end
 state, carried on through the samples since by the same kinematics). The fits use every k-th sample
@@ -34,6 +36,7 @@ Conventions: ``docs/conventions.md`` (twists ``LOCAL_WORLD_ALIGNED``, SI units).
 from __future__ import annotations
 
 import time
+from bisect import bisect_left, insort
 from collections import deque
 from dataclasses import dataclass
 
@@ -43,9 +46,11 @@ from scipy.stats import chi2
 from ._linalg import cross, normalize
 from ._validate import check_instance, check_log_and_scene, check_options
 from .errors import InputError
+from .kernels import backend
 from .logs import FingertipLog
-from .measure import Problem
+from .measure import RANK_RTOL, Problem
 from .presence import Presence, classify_fingers, subset_cost
+from .presence_kernels import MAX_FINGERS, CompiledPresence, max_pooled_samples, subset_cost_kernel
 from .result import InitInfo, ObserverResult
 from .rollout import RolloutData, Trajectory, rollout
 from .scene import Scene
@@ -278,6 +283,30 @@ class _Fitter:
         return s, kap_new, T
 
 
+class _RunningMedian:
+    """Median of the last ``size`` values added (a sorted copy kept beside them: no sort per query)."""
+
+    def __init__(self, size: int):
+        self._recent: deque = deque()
+        self._sorted: list[float] = []
+        self._size = size
+
+    def __len__(self) -> int:
+        return len(self._sorted)
+
+    def append(self, x: float) -> None:
+        x = float(x)
+        if len(self._recent) == self._size:
+            del self._sorted[bisect_left(self._sorted, self._recent.popleft())]
+        self._recent.append(x)
+        insort(self._sorted, x)
+
+    def median(self) -> float:
+        """As ``np.median`` of the values (the mean of the middle two for an even count)."""
+        v, k = self._sorted, len(self._sorted)
+        return v[k // 2] if k % 2 else (v[k // 2 - 1] + v[k // 2]) / 2
+
+
 def _robust_weight(u, c: float):
     """Robust weight of samples whose inconsistency is ``u`` times the typical one: Geman–McClure
     ``(1 + 1/c²)² / (1 + u/c²)²``, capped at 1 (samples up to the typical inconsistency keep full weight)."""
@@ -397,13 +426,20 @@ def estimate_window(
     floor_at = lambda j: max(opt.min_relative_std**2 * seen_energy[j] / ((j + 1) * n * 6), 1e-300)  # noqa: E731
     sigma2 = opt.measurement_std**2 if opt.measurement_std is not None else 1.0
     learned = None
-    typical = deque(maxlen=ROBUST_MEMORY)  # per-dof costs at the predictions (robust weights' scale)
+    typical = _RunningMedian(ROBUST_MEMORY)  # per-dof costs at the predictions (robust weights' scale)
     half_span = int(round(opt.robust_span / (2 * dec * dt_med)))  # fit samples on either side
-    robust_scale2 = lambda j: max(float(np.median(typical)) if typical else sigma2, floor_at(j))  # noqa: E731
-    chi_tab = [chi2.ppf(1 - opt.false_alarm, k) for k in range(1, 7 * n)]
+    robust_scale2 = lambda j: max(typical.median() if len(typical) else sigma2, floor_at(j))  # noqa: E731
+    chi_tab = list(chi2.ppf(1 - opt.false_alarm, np.arange(1, 7 * n)))
     n_free = np.array([ct.n_free for ct in scene.contact_types])
     check = opt.check_consistency and n >= 3
-    presence = Presence(n, opt.presence_span, opt.false_alarm, opt.min_inconsistency)
+    # the per-sample tests compiled (kincontact.presence_kernels) unless KINCONTACT_KERNELS=numpy selects the reference
+    compiled = backend() == "numba" and n <= MAX_FINGERS
+    if compiled:
+        presence = CompiledPresence(n, opt.presence_span, opt.false_alarm, opt.min_inconsistency, n_free,
+                                    max_pooled_samples(data.t, opt.presence_span))
+    else:
+        presence = Presence(n, opt.presence_span, opt.false_alarm, opt.min_inconsistency)
+    energy_all = np.sum(data.pb.z**2, axis=-1)  # (m, n) each finger's whitened twist energy
     inc_out = np.ones((m, n), dtype=bool)
     robust = opt.robust_scale is not None and n >= 3
 
@@ -489,10 +525,14 @@ def estimate_window(
         for k, j in enumerate(idx[1:], start=1):
             Hf, gf, cf = cont.Hf[k], cont.gf[k], cont.cf[k]
             bad = np.zeros(n, dtype=bool)
+            cost = None  # the consistent fingers' cost at the prediction (the compiled test gives it)
             if check:
-                energy = np.sum(data.pb.z[j] ** 2, axis=-1)
-                bad, stat = classify_fingers(data.t[j], Hf, gf, cf, presence, n_free, sigma2, energy, chi_tab,  # pyright: ignore[reportArgumentType]  # a stamp
-                                             opt.min_inconsistency)
+                energy = energy_all[j]
+                if isinstance(presence, CompiledPresence):
+                    bad, stat, cost, _ = presence.step(float(data.t[j]), Hf, gf, cf, sigma2, energy)
+                else:
+                    bad, stat = classify_fingers(data.t[j], Hf, gf, cf, presence, n_free, sigma2, energy, chi_tab,  # pyright: ignore[reportArgumentType]  # a stamp
+                                                 opt.min_inconsistency)
                 inc = presence.in_contact
                 data.mask[j] = (~bad).astype(float)
                 inc_out[j] = inc
@@ -501,7 +541,9 @@ def estimate_window(
             keep = ~bad
             dim = 6 * int(keep.sum()) - int(n_free[keep].sum()) - 6
             if (learn_sigma or robust) and dim > 0:  # the consistent fingers' cost at the prediction
-                cost = max(subset_cost(Hf, gf, cf, keep)[0], 0.0)
+                if cost is None:
+                    cost = subset_cost_kernel(Hf, gf, cf, keep, RANK_RTOL)[0] if compiled else subset_cost(Hf, gf, cf, keep)[0]
+                cost = max(cost, 0.0)
                 if robust:
                     data.weight[j] = _robust_weight(cost / (dim * robust_scale2(j)), opt.robust_scale)  # pyright: ignore[reportArgumentType]  # set when robust
                     typical.append(cost / dim)

@@ -1,0 +1,302 @@
+"""Compiled (numba) contact-presence tests: one call per sample for the per-sample consistency test, the
+pooled presence test and the consistent fingers' cost, no Python in between.
+
+:class:`CompiledPresence` is the compiled twin of :mod:`kincontact.presence`'s reference
+(:class:`~kincontact.presence.Presence`, :func:`~kincontact.presence.classify_fingers` and
+:func:`~kincontact.presence.subset_cost`), for the estimators that test every sample of a log in order
+(``tests/test_presence.py`` checks both agree to round-off). The leave-one-out and joining statistics are
+costs of finger subsets; within one sample each subset's cost is computed once (a table indexed by the
+subset's bit mask), so in the common case (every finger in contact and consistent) the presence test and
+the consistent fingers' cost cost no extra solves. A subset's cost ``c − gᵀH⁺g`` is computed by
+symmetric-pivoted elimination of ``[H | g]`` instead of the reference's eigen-decomposition: ``g`` lies in
+the range of ``H`` by construction, so every generalised inverse gives the same value (the observer's
+compiled cycle, :mod:`kincontact.observer_kernels`, computes it the same way and could use these kernels).
+The pooled evidence of the last ``span`` seconds lives in a ring buffer and is summed in the reference's
+order (oldest first), so the pooled sums are the reference's to the last bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from scipy.stats import chi2
+
+from .measure import RANK_RTOL
+
+__all__ = ["CompiledPresence", "presence_step_kernel", "subset_cost_kernel", "max_pooled_samples"]
+
+_jit = njit(cache=True, error_model="numpy")
+
+#: the subset-cost table has 2**n entries: the compiled test serves scenes of at most this many fingers
+MAX_FINGERS = 16
+
+
+@_jit
+def _subset_cost(bits, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol):
+    """Cost and numerical rank of the fingers in the bit mask ``bits`` (memoised per sample): ``c − gᵀH⁺g`` by
+    symmetric-pivoted elimination of ``[H | g]``; a pivot at or below ``rtol`` times the largest diagonal entry
+    ends it (the rank). ``H (6, 6)``, ``g (6,)``: scratch."""
+    if memo_ok[bits]:
+        return memo_c[bits], memo_r[bits]
+    n = Hf.shape[0]
+    for a in range(6):
+        g[a] = 0.0
+        for b in range(6):
+            H[a, b] = 0.0
+    c = 0.0
+    for i in range(n):
+        if (bits >> i) & 1:
+            c += cf[i]
+            for a in range(6):
+                g[a] += gf[i, a]
+                for b in range(6):
+                    H[a, b] += Hf[i, a, b]
+    top = 0.0
+    for a in range(6):
+        top = max(top, H[a, a])
+    tol = rtol * top
+    quad = 0.0
+    rank = 0
+    if top > 0.0:
+        for j in range(6):
+            piv = j
+            for i in range(j + 1, 6):
+                if H[i, i] > H[piv, piv]:
+                    piv = i
+            if not H[piv, piv] > tol:
+                break
+            if piv != j:  # symmetric swap of row/column j and piv, and of g
+                for k in range(6):
+                    x = H[j, k]
+                    H[j, k] = H[piv, k]
+                    H[piv, k] = x
+                for k in range(6):
+                    x = H[k, j]
+                    H[k, j] = H[k, piv]
+                    H[k, piv] = x
+                x = g[j]
+                g[j] = g[piv]
+                g[piv] = x
+            dj = H[j, j]
+            quad += g[j] * g[j] / dj
+            for i in range(j + 1, 6):
+                li = H[i, j] / dj
+                g[i] -= li * g[j]
+                for k in range(j + 1, 6):
+                    H[i, k] -= li * H[j, k]
+            rank += 1
+    memo_c[bits] = c - quad
+    memo_r[bits] = rank
+    memo_ok[bits] = True
+    return c - quad, rank
+
+
+@_jit
+def subset_cost_kernel(Hf, gf, cf, keep, rtol):
+    """:func:`kincontact.presence.subset_cost` compiled: ``(cost, rank)`` of the fingers ``keep (n,)`` (bool)."""
+    n = Hf.shape[0]
+    bits = 0
+    for i in range(n):
+        if keep[i]:
+            bits |= 1 << i
+    memo_c = np.empty(1 << n)
+    memo_r = np.empty(1 << n, dtype=np.int64)
+    memo_ok = np.zeros(1 << n, dtype=np.bool_)
+    return _subset_cost(bits, Hf, gf, cf, memo_c, memo_r, memo_ok, np.empty((6, 6)), np.empty(6), rtol)
+
+
+@_jit
+def _classify(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc, rtol, memo_c, memo_r, memo_ok, H, g, sig, st, thr,
+              bad, stat, a_join, dof_join):
+    """The per-sample part of :func:`kincontact.presence.classify_fingers`: the leave-one-out test among the
+    fingers ``members`` in contact (``bad``, ``stat``; :func:`kincontact.presence.leave_one_out`) and each
+    finger's joining statistic against the members this sample finds consistent (``a_join``, ``dof_join``;
+    :func:`kincontact.presence.join_statistics`). ``chi_tab[k]``: the threshold with ``max(k, 1)`` dof."""
+    n = Hf.shape[0]
+    for i in range(n):
+        bad[i] = not members[i]
+        stat[i] = 0.0
+    active = 0
+    n_in = 0
+    for i in range(n):
+        if members[i]:
+            active |= 1 << i
+            n_in += 1
+    if n_in >= 2:
+        first = True
+        while True:
+            na = 0
+            for i in range(n):
+                if (active >> i) & 1:
+                    na += 1
+            if na < 2:
+                break
+            c_all, r_all = _subset_cost(active, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
+            any_sig = False
+            for i in range(n):
+                sig[i] = False
+                if not (active >> i) & 1:
+                    continue
+                c_m, r_m = _subset_cost(active & ~(1 << i), Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
+                dof = 6 - nfree[i] - (r_all - r_m)
+                st[i] = max(c_all - c_m, 0.0) / sigma2
+                if first:
+                    stat[i] = st[i]
+                thr[i] = chi_tab[max(dof, 1)]
+                sig[i] = (st[i] > thr[i]) and (st[i] * sigma2 > min_inc * energy[i]) and (dof > 0)
+                any_sig = any_sig or sig[i]
+            first = False
+            if not any_sig:
+                break
+            if na == 2:
+                active = 0
+                break
+            worst = -1
+            best = -np.inf
+            for i in range(n):
+                if (active >> i) & 1 and sig[i] and st[i] / thr[i] > best:
+                    best = st[i] / thr[i]
+                    worst = i
+            active &= ~(1 << worst)
+        for i in range(n):
+            if members[i]:
+                bad[i] = not ((active >> i) & 1)
+    good = 0
+    for i in range(n):
+        if not bad[i]:
+            good |= 1 << i
+    for i in range(n):
+        a_join[i] = 0.0
+        dof_join[i] = 0
+        base = good & ~(1 << i)
+        cnt = 0
+        for f in range(n):
+            cnt += (base >> f) & 1
+        if cnt < 2:
+            continue
+        c0, r0 = _subset_cost(base, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
+        c1, r1 = _subset_cost(base | (1 << i), Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
+        k = 6 - nfree[i] - (r1 - r0)
+        if k > 0:
+            a_join[i] = max(c1 - c0, 0.0) / sigma2
+            dof_join[i] = k
+
+
+@_jit
+def presence_step_kernel(t, Hf, gf, cf, nfree, sigma2, energy, chi_tab, min_inc, rtol, span, in_contact, ring_t, ring_f, ring_dof,
+                         ring_i, bad, stat):
+    """One sample of :func:`kincontact.presence.classify_fingers` with its pooled test
+    (:meth:`kincontact.presence.Presence.update`) on a ring buffer, then the cost of the fingers it keeps.
+
+    ``t`` (s); ``Hf (n, 6, 6)``, ``gf (n, 6)``, ``cf (n,)`` the sample's per-finger normal-equation parts;
+    ``nfree (n,)``; ``sigma2``; ``energy (n,)`` each finger's whitened twist energy; ``chi_tab[k]`` the
+    threshold with ``max(k, 1)`` dof, at least as long as the largest pooled dof + 1; ``min_inc`` ρ; ``rtol``
+    the rank tolerance; ``span`` (s). State, updated in place: ``in_contact (n,)`` bool, ``ring_t (cap, 2)``
+    (time, σ²), ``ring_f (cap, n, 2)`` (joining statistic, energy), ``ring_dof (cap, n)``, ``ring_i`` (head,
+    count), ``cap`` at least the most samples within ``span`` plus one. Output: ``bad (n,)`` (left out of this
+    sample: out of contact or inconsistent), ``stat (n,)`` (the leave-one-out statistic for fingers in contact,
+    the joining one for the others, σ² units). Returns ``(cost, rank)`` of the fingers kept (``~bad``)."""
+    n = Hf.shape[0]
+    size = 1 << n
+    memo_c = np.empty(size)
+    memo_r = np.empty(size, dtype=np.int64)
+    memo_ok = np.zeros(size, dtype=np.bool_)
+    H = np.empty((6, 6))
+    g = np.empty(6)
+    sig = np.zeros(n, dtype=np.bool_)
+    st = np.zeros(n)
+    thr = np.zeros(n)
+    a = np.zeros(n)
+    dof = np.zeros(n, dtype=np.int64)
+    members = in_contact.copy()
+    _classify(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc, rtol, memo_c, memo_r, memo_ok, H, g, sig, st, thr,
+              bad, stat, a, dof)
+    # pooled presence test over the last `span` seconds (Presence.update)
+    cap = ring_t.shape[0]
+    head, count = ring_i[0], ring_i[1]
+    slot = (head + count) % cap
+    ring_t[slot, 0] = t
+    ring_t[slot, 1] = sigma2
+    for i in range(n):
+        ring_f[slot, i, 0] = a[i]
+        ring_f[slot, i, 1] = energy[i]
+        ring_dof[slot, i] = dof[i]
+    count += 1
+    while count > 0 and ring_t[head, 0] <= t - span:
+        head = (head + 1) % cap
+        count -= 1
+    ring_i[0], ring_i[1] = head, count
+    for i in range(n):
+        S = 0.0
+        K = 0
+        A = 0.0
+        Eg = 0.0
+        for k in range(count):
+            b = (head + k) % cap
+            S += ring_f[b, i, 0]
+            K += ring_dof[b, i]
+            A += ring_f[b, i, 0] * ring_t[b, 1]
+            Eg += ring_f[b, i, 1]
+        out = K > 0 and S > chi_tab[min(K, chi_tab.shape[0] - 1)] and A > min_inc * Eg
+        in_contact[i] = not out
+    for i in range(n):
+        if not members[i]:
+            stat[i] = a[i]
+        bad[i] = bad[i] or not in_contact[i]
+    keep = 0
+    for i in range(n):
+        if not bad[i]:
+            keep |= 1 << i
+    return _subset_cost(keep, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
+
+
+def max_pooled_samples(t: np.ndarray, span: float) -> int:
+    """The most samples of the times ``t (m,)`` (s, increasing) that one pooled test holds: within ``(t_j −
+    span, t_j]`` for some ``j``."""
+    t = np.asarray(t, dtype=float)
+    if t.size == 0:
+        return 1
+    first = np.searchsorted(t, t - span, side="right")
+    return int(np.max(np.arange(t.size) - first + 1))
+
+
+class CompiledPresence:
+    """Per-sample consistency and pooled presence test of ``n`` fingers over a log's samples in time order:
+    the compiled twin of :class:`kincontact.presence.Presence` with :func:`kincontact.presence.classify_fingers`
+    and :func:`kincontact.presence.subset_cost` (module docstring).
+
+    ``span`` (s), ``false_alarm`` α and ``min_inconsistency`` ρ as in :class:`~kincontact.presence.Presence`;
+    ``n_free (n,)`` the contact types' free components; ``max_samples`` the most samples within one ``span``
+    (:func:`max_pooled_samples` of the times the test will see).
+    """
+
+    def __init__(self, n: int, span: float, false_alarm: float, min_inconsistency: float, n_free, max_samples: int):
+        if n > MAX_FINGERS:
+            raise ValueError(f"CompiledPresence: at most {MAX_FINGERS} fingers, got {n}")
+        self.n = n
+        self.span = float(span)
+        self.rho = float(min_inconsistency)
+        self.n_free = np.ascontiguousarray(n_free, dtype=np.int64)
+        cap = int(max_samples) + 1
+        # thresholds for every dof a test can meet: one sample's (≤ 6 per finger) and the pooled sums
+        kmax = max(7 * n, 6 * cap) + 1
+        self.chi_tab = np.ascontiguousarray(chi2.ppf(1.0 - float(false_alarm), np.maximum(np.arange(kmax), 1)), dtype=float)
+        self.in_contact = np.ones(n, dtype=np.bool_)
+        self._ring_t = np.zeros((cap, 2))
+        self._ring_f = np.zeros((cap, n, 2))
+        self._ring_dof = np.zeros((cap, n), dtype=np.int64)
+        self._ring_i = np.zeros(2, dtype=np.int64)
+
+    def step(self, t: float, Hf: np.ndarray, gf: np.ndarray, cf: np.ndarray, sigma2: float, energy: np.ndarray):
+        """Test the sample at time ``t`` (s; after the previous one): ``Hf (n, 6, 6)``, ``gf (n, 6)``, ``cf (n,)``
+        its per-finger normal-equation parts (:class:`kincontact.measure.Evaluation`), ``sigma2`` the residual
+        variance, ``energy (n,)`` each finger's whitened twist energy. Returns ``(left_out (n,), statistic (n,),
+        cost, rank)``: as :func:`kincontact.presence.classify_fingers`, then the cost of the fingers not left out
+        and its rank as :func:`kincontact.presence.subset_cost`. :attr:`in_contact` is updated."""
+        bad = np.empty(self.n, dtype=np.bool_)
+        stat = np.empty(self.n)
+        cost, rank = presence_step_kernel(
+            float(t), Hf, gf, cf, self.n_free, float(sigma2), energy, self.chi_tab, self.rho, RANK_RTOL, self.span, self.in_contact,
+            self._ring_t, self._ring_f, self._ring_dof, self._ring_i, bad, stat,
+        )
+        return bad, stat, float(cost), int(rank)
