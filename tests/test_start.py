@@ -166,3 +166,25 @@ def test_a_first_window_that_misfits_determines_nothing(paper_start):
     u0, P0, info = cold_start(bad, sc, 40, np.deg2rad(10.0))
     assert info["misfit"] and not info["determined"].any() and "does not fit" in info["how"]
     np.testing.assert_allclose(np.diag(P0), StartOptions().undetermined_std**2)
+
+
+def test_probes_find_the_minimum_a_start_missed(paper_start):
+    """From a fit that sits 0.6 rad off the truth on one finger (as if every start had missed the true
+    minimum), the probes around it (one contact displaced at a time, everything refitted) find the true
+    contacts, make them the best fit and keep the probed fits for the second-minimum test."""
+    from kincontact.start import _probed, rolling_data
+    from kincontact.surfaces import tangent_basis
+
+    sim, log, sc = paper_start
+    k = 40
+    idx = np.arange(k)
+    s_true = sim.truth["s"][0]
+    E = tangent_basis(s_true)
+    s_wrong = s_true.copy()
+    s_wrong[1] = np.cos(0.6) * s_true[1] + np.sin(0.6) * E[1, :, 0]
+    fit = rolling_fit(log, sc, idx, s_wrong[None], np.array([1 / 0.035]), max_iter=0)
+    out = _probed(log, sc, idx, fit, StartOptions(), 0.0, rolling_data(log, sc, k))
+    c = np.stack([sf.point(out["s"][i]) for i, sf in enumerate(sc.surfaces)])
+    assert out["cost"] < 1e-3 * fit["cost"]
+    assert np.linalg.norm(c - sim.truth["contact_point_tip"][0], axis=-1).max() < 1e-4
+    assert len(out["costs"]) == 1 + sc.n * 4 * len(StartOptions().probe_angles)

@@ -96,6 +96,11 @@ class StartOptions:
     given twist covariance: 1) or, as the window grows, this many times the shorter window's: the model of
     every listed finger rolling on one rigid object does not hold there (a finger not touching, a contact
     lost for a moment, slip). Fits that hold give 0.02–1.1, misfits 370–9000 (tuning seeds 0–4)."""
+    probe_angles: tuple[float, ...] = (0.6, 1.2)
+    """Before a window's answer is accepted, each contact is displaced by these angles (rad of ray direction,
+    both ways along both tangent axes) and everything refitted from there: a second minimum of the cost that
+    the starts missed (on a 12 mm tip 1.2 rad is 14 mm) then counts against the answer as the starts' do.
+    Empty: no probes."""
     alt_min_distance: float = 0.05
     """Fits whose contact points differ by less than this fraction of the tip size are the same solution."""
 
@@ -336,27 +341,21 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
             fit, k, s0, s2, P, det = prev
             cut = True
             break
-        s0 = fit["s"]
-        # σ²: the cost per dof, at least the floor
-        s2 = max(raw, floor2(k))
-        P, det = _covariance(fit["JtJ"], s0, scene, s2, sizes, opt, prior_std)
         if prev is None and known and raw > opt.misfit_ratio * floor2(k):
             # the first window already misfits: its point means nothing, and more samples of a model that
             # does not hold would not help (cold_start then tries leaving each finger out)
+            s0, s2 = fit["s"], max(raw, floor2(k))
+            P = np.zeros((2 * n, 2 * n))
             misfit = True
-            det[:] = False
+            det = np.zeros(n, dtype=bool)
             for i in range(n):
                 _undetermined(P, i, opt.undetermined_std)
             break
-        # other fits that ended within what the noise explains and elsewhere: those fingers are not determined
-        tol = chi2.ppf(0.95, 2 * n + 1) * s2
-        pts = np.stack([sf.point(fit["s_all"][:, i]) for i, sf in enumerate(scene.surfaces)], axis=1)
-        best_pts = np.stack([sf.point(s0[i]) for i, sf in enumerate(scene.surfaces)])
-        for g in np.flatnonzero(fit["costs"] - fit["cost"] <= tol):
-            far = np.linalg.norm(pts[g] - best_pts, axis=-1) > opt.alt_min_distance * sizes
-            for i in np.flatnonzero(far & det):
-                det[i] = False
-                _undetermined(P, i, opt.undetermined_std)
+        s0, s2, P, det = _judge(fit, scene, max(raw, floor2(k)), sizes, opt, prior_std)
+        if (det.all() or k >= limit) and det.any() and opt.probe_angles:
+            # about to be accepted: look for minima the starts missed around it
+            fit = _probed(log, scene, idx, fit, opt, stop_tol(k), data)
+            s0, s2, P, det = _judge(fit, scene, max(fit["cost"] / fit["dof"], floor2(k)), sizes, opt, prior_std)
         if det.all() or k >= limit:
             break
         prev = (fit, k, s0, s2, P, det)
@@ -386,6 +385,47 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
     if not det.all():
         how += "; not determined there, started facing the other tips: " + ", ".join(np.array(scene.finger_names)[~det])
     return u0, P, {"how": how, "u": u0, "kappa": fit["kappa"], "window": k, "determined": det, "cost_per_dof": s2, "misfit": misfit}
+
+
+def _judge(fit: dict, scene: Scene, s2: float, sizes: np.ndarray, opt: StartOptions, max_std: float):
+    """What a window's fits determine: ``(s0, s2, P, det)`` with ``s0`` the best fit, ``P``, ``det`` as
+    :func:`_covariance` gives them at the residual scale ``s2``, and the fingers whose contact another of the
+    fits puts elsewhere at a cost within what the noise explains (a second minimum) undetermined."""
+    n = scene.n
+    s0 = fit["s"]
+    P, det = _covariance(fit["JtJ"], s0, scene, s2, sizes, opt, max_std)
+    tol = chi2.ppf(0.95, 2 * n + 1) * s2
+    pts = np.stack([sf.point(fit["s_all"][:, i]) for i, sf in enumerate(scene.surfaces)], axis=1)
+    best_pts = np.stack([sf.point(s0[i]) for i, sf in enumerate(scene.surfaces)])
+    for g in np.flatnonzero(fit["costs"] - fit["cost"] <= tol):
+        far = np.linalg.norm(pts[g] - best_pts, axis=-1) > opt.alt_min_distance * sizes
+        for i in np.flatnonzero(far & det):
+            det[i] = False
+            _undetermined(P, i, opt.undetermined_std)
+    return s0, s2, P, det
+
+
+def _probed(log: FingertipLog, scene: Scene, idx: np.ndarray, fit: dict, opt: StartOptions, cost_tol: float, data) -> dict:
+    """``fit`` with the probe fits added (``StartOptions.probe_angles``): from the best fit with one contact at
+    a time displaced by each angle both ways along both tangent axes, every contact and the curvature refitted.
+    If a probe ends lower than the best, it becomes the best (its ``s``, ``kappa``, ``cost``, ``JtJ``)."""
+    n = scene.n
+    s = fit["s"]
+    E = tangent_basis(s)
+    starts = []
+    for i in range(n):
+        for a in opt.probe_angles:
+            for d in (E[i, :, 0], -E[i, :, 0], E[i, :, 1], -E[i, :, 1]):
+                p = s.copy()
+                p[i] = np.cos(a) * s[i] + np.sin(a) * d
+                starts.append(p)
+    kap = np.full(len(starts), fit["kappa"])
+    pr = rolling_fit(log, scene, idx, np.array(starts), kap, opt, cost_tol=cost_tol, data=data)
+    out = dict(pr) if pr["cost"] < fit["cost"] else dict(fit)
+    out["s_all"] = np.concatenate([fit["s_all"], pr["s_all"]])
+    out["kappa_all"] = np.concatenate([fit["kappa_all"], pr["kappa_all"]])
+    out["costs"] = np.concatenate([fit["costs"], pr["costs"]])
+    return out
 
 
 def _facing(log: FingertipLog, scene: Scene, k: int) -> np.ndarray:
