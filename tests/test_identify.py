@@ -505,3 +505,37 @@ def test_compiled_final_evaluation_equals_the_exact_rank_reference(monkeypatch, 
     np.testing.assert_array_equal(a.rank, b.rank)
     if n == 2:
         assert np.all(a.rank == 5)
+
+
+@pytest.mark.parametrize("n, types", [(4, ("rolling", "rolling_twist", "sliding", "rolling")), (3, "rolling_twist")])
+def test_compiled_contact_velocities_and_reused_jacobian_equal_the_reference(monkeypatch, n, types):
+    """The result's contact velocities (compiled kernel; one Gauss frame per distinct surface; a contact at the apex,
+    where the frame is the identity) == the numpy code, every contact type; and the final evaluation that takes the
+    solver's JᵀJ (full rank: not recomputed) equals the one that recomputes it, while a rank-deficient object twist
+    (two fingers rolling with twist) recomputes it."""
+    from kincontact import kernels
+    from kincontact.identify import _contact_velocities, _final_evaluation  # pyright: ignore[reportPrivateUsage]  # the module's own helpers under test
+
+    sc = Scene(tuple("abcd"[:n]), [TIPS[0], TIPS[1], TIPS[0], TIPS[2]][:n], types)
+    log, tr = synthetic_log(sc, m=15, rng=n, noise=0.01)
+    pb = Problem.from_log(log, sc)
+    s = tr["s"].copy()
+    s[1] = [0.0, 0.0, 1.0]
+    monkeypatch.setenv(kernels.ENV, "numba")
+    ev, Hp = _final_evaluation(pb, s)
+    a = _contact_velocities(pb, ev, s)
+    ev2, Hp2 = _final_evaluation(pb, s, JtJ=ev.JtJ[0] * 2.0)  # a marked JᵀJ: taken as given where every rank is full
+    assert np.all(ev.rank == 6) and ev2.Jte is None and np.array_equal(ev2.JtJ[0], 2.0 * ev.JtJ[0])
+    for x, y in ((ev2.cost, ev.cost), (ev2.V, ev.V), (ev2.dc_tip, ev.dc_tip), (Hp2, Hp), (ev2.w[0], ev.w[0])):
+        assert np.abs(x - y).max() <= 1e-12 * max(np.abs(y).max(), 1e-300)
+    monkeypatch.setenv(kernels.ENV, "numpy")
+    b = _contact_velocities(pb, ev, s)
+    assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max() and np.abs(b).max() > 0
+    assert np.all(np.isfinite(a[:, 1]))
+    monkeypatch.setenv(kernels.ENV, "numba")
+    sc2 = Scene(("a", "b"), TIPS[:2], "rolling_twist")
+    log2, tr2 = synthetic_log(sc2, m=8, rng=1, noise=0.01)
+    pb2 = Problem.from_log(log2, sc2)
+    ref, _ = _final_evaluation(pb2, tr2["s"])
+    got, _ = _final_evaluation(pb2, tr2["s"], JtJ=np.zeros((4, 4)))
+    assert np.all(ref.rank == 5) and got.Jte is not None and np.array_equal(got.JtJ, ref.JtJ)

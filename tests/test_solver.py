@@ -164,3 +164,27 @@ def test_indefinite_hessian_falls_back_and_never_goes_uphill():
 
     res = minimize(fun, [1.0, -2.0], form="normal", options=LMOptions(max_iter=30))
     assert res.cost <= 0.5 * 5.0 and np.all(np.diff(res.costs) <= 0.0)
+
+
+def test_model_tol_skips_only_a_step_that_cannot_matter():
+    """``model_tol``: after a trusted accepted step, a step whose predicted decrease is below ``model_tol`` of the cost
+    is not tried (one evaluation fewer on a noisy fit, the same minimum to round-off); a zero-residual fit still goes
+    to its exact minimum."""
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 2.0, 40)
+    y = 1.5 * np.exp(-0.8 * t) + rng.normal(scale=0.02, size=t.size)
+
+    def fit(x):
+        e = np.exp(x[1] * t)
+        return x[0] * e - y, np.stack([e, x[0] * t * e], axis=1)
+
+    a = minimize(fit, [1.0, -0.5], options=LMOptions(cost_tol=1e-14))
+    b = minimize(fit, [1.0, -0.5], options=LMOptions(cost_tol=1e-14, model_tol=1e-14))
+    assert a.status.converged and b.status is Status.COST_TOL
+    assert b.evaluations == a.evaluations - 1 and b.evaluations == b.iterations + 1
+    assert abs(b.cost - a.cost) <= 1e-13 * a.cost
+    np.testing.assert_allclose(b.x, a.x, rtol=1e-7)
+    r = minimize(rosenbrock, [-1.2, 1.0], options=LMOptions(max_iter=200, model_tol=1e-14))
+    assert r.cost < 1e-20 and np.allclose(r.x, [1.0, 1.0], atol=1e-8)
+    with pytest.raises(InputError):
+        LMOptions(model_tol=-1.0)

@@ -310,20 +310,25 @@ def normal_terms(problem: Problem, s: np.ndarray, jacobian: bool = True, prepare
     return ev.cost, ev.JtJ, ev.Jte
 
 
-def _final_evaluation(problem: Problem, s: np.ndarray, prepared=None) -> tuple[Evaluation, np.ndarray]:
+def _final_evaluation(problem: Problem, s: np.ndarray, prepared=None, JtJ: np.ndarray | None = None) -> tuple[Evaluation, np.ndarray]:
     """:func:`kincontact.measure.evaluate` with ``exact_rank`` at one estimate ``s (n, 3)`` (the fields the result needs:
     cost, ``J^T J``, ``J^T e``, object twists, contact velocities, contact points and normals, ranks) and the
     object-twist normal matrices' pseudo-inverses ``(m, 6, 6)``; compiled (:mod:`kincontact.kernels_identify`) when
-    selected and every surface is built in."""
+    selected and every surface is built in. ``JtJ (2n, 2n)``: the solver's at ``s``, if known: where every sample's
+    object twist is determined (full rank) the rank-revealing step is the solver's up to the shift's round-off, so
+    the derivatives are not recomputed (``Jte`` is then None)."""
     if prepare is not None and backend is not None and backend() == "numba":
         P = prepared if prepared is not None else prepare(problem)
         if not P.given:
             s1 = np.ascontiguousarray(s[None], dtype=float)
-            out = normal_terms_kernel(*P.args(), s1, True, SHIFT_RTOL, True, RANK_RTOL)  # pyright: ignore[reportOptionalCall, reportCallIssue]
-            cost, JtJ, Jte, V, w, d, nw, rank, Hp, c_tip, dc_tip = out
+            out = normal_terms_kernel(*P.args(), s1, JtJ is None, SHIFT_RTOL, True, RANK_RTOL)  # pyright: ignore[reportOptionalCall, reportCallIssue]
+            if JtJ is not None and not np.all(out[7] == 6):
+                out = normal_terms_kernel(*P.args(), s1, True, SHIFT_RTOL, True, RANK_RTOL)  # pyright: ignore[reportOptionalCall, reportCallIssue]
+                JtJ = None
+            cost, JtJk, Jte, V, w, d, nw, rank, Hp, c_tip, dc_tip = out
             ws = [w[:, :, i, : ct.n_free] for i, ct in enumerate(problem.scene.contact_types)]
             ev = Evaluation(cost, None, V, ws, d, nw, c_tip, dc_tip, rank)  # pyright: ignore[reportArgumentType]  # no residual asked for
-            ev.JtJ, ev.Jte = JtJ, Jte
+            ev.JtJ, ev.Jte = (JtJk, Jte) if JtJ is None else (np.asarray(JtJ)[None], None)
             return ev, Hp[0]
     ev = evaluate(problem, s[None], exact_rank=True)
     return ev, pinv_sym(ev.Hf[0].sum(axis=1))[0]
@@ -339,6 +344,7 @@ def _lm_options(options: IdentifyOptions, max_iter: int) -> LMOptions:
         grad_tol=2.0 * options.grad_tol,
         zero_cost_rtol=options.zero_cost_rtol,
         max_step=options.max_step,
+        model_tol=options.cost_tol,  # the last step of a converging fit changes the cost below cost_tol: not tried
     )
 
 
@@ -367,8 +373,8 @@ def _refine(problem: Problem, s0: np.ndarray, options: IdentifyOptions, prepared
 
 
 def _candidate(res: LMResult):
-    """``(s, L, status, iterations, trace of L)`` of a solver result."""
-    return (res.x, 2.0 * res.cost, res.status, res.iterations, 2.0 * res.costs)
+    """``(s, L, status, iterations, trace of L, J^T J at s)`` of a solver result."""
+    return (res.x, 2.0 * res.cost, res.status, res.iterations, 2.0 * res.costs, res.hessian)
 
 
 def cold_start_seeds(problem: Problem, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -478,16 +484,27 @@ def _line_second_hit(surface, c, d):
     return c + 0.5 * (lo + hi) * d
 
 
+@lru_cache(maxsize=64)
+def _spread_cached(m: int, k: int) -> tuple[int, ...]:
+    return tuple(int(i) for i in np.unique(np.linspace(0, m - 1, min(m, k)).astype(int)))
+
+
+def _spread(m: int, k: int) -> np.ndarray:
+    """At most ``k`` sample indices spread evenly over ``m`` samples."""
+    return np.array(_spread_cached(m, k))
+
+
 def _u_jacobian(s: np.ndarray) -> np.ndarray:
     """``du/ds (n, 2, 3)`` of the chart (longitude, colatitude) at unit ``s``; NaN at the poles."""
     x, y, zc = s[..., 0], s[..., 1], s[..., 2]
     rxy2 = x**2 + y**2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rxy = np.sqrt(rxy2)
-        dlon = np.stack([-y / rxy2, x / rxy2, np.zeros_like(x)], axis=-1)
-        dcol = np.stack([zc * x / rxy, zc * y / rxy, -rxy], axis=-1)
-    out = np.stack([dlon, dcol], axis=-2)
-    out[rxy < 1e-9] = np.nan
+    rxy = np.sqrt(rxy2)
+    ok = rxy >= 1e-9
+    r2, r1 = np.where(ok, rxy2, 1.0), np.where(ok, rxy, 1.0)  # no division by zero at the poles (NaN there below)
+    out = np.empty(s.shape[:-1] + (2, 3))
+    out[..., 0, 0], out[..., 0, 1], out[..., 0, 2] = -y / r2, x / r2, 0.0
+    out[..., 1, 0], out[..., 1, 1], out[..., 1, 2] = zc * x / r1, zc * y / r1, -rxy
+    out[~ok] = np.nan
     return out
 
 
@@ -516,7 +533,6 @@ def identify(
         raise InputError(f"identify: expected a FingertipLog, got {type(log).__name__}")
     problem = Problem.from_log(log, scene)
     n = scene.n
-    rng = np.random.default_rng(options.seed)
     prep = prepare(problem) if prepare is not None else None
     candidates = []
     if u0 is not None:
@@ -527,7 +543,7 @@ def identify(
         cold = False
     else:
         cold = True
-        candidates = _cold_start(problem, scene, options, rng, prep)
+        candidates = _cold_start(problem, scene, options, np.random.default_rng(options.seed), prep)
     best = min(candidates, key=lambda c: c[1])
     # known symmetric alternatives, refined
     sym = _symmetric_candidates(problem, best[0])
@@ -538,7 +554,7 @@ def identify(
 
 
 def _cold_start(problem: Problem, scene: Scene, options: IdentifyOptions, rng: np.random.Generator, prep) -> list:
-    """Candidates ``(s, L, status, iterations, trace)`` of a cold start: the seeds ranked by their cost on the
+    """Candidates ``(s, L, status, iterations, trace, JᵀJ)`` of a cold start: the seeds ranked by their cost on the
     screening samples, the ``n_screen`` best distinct ones refined there, and those ending within a few times
     the best screening cost (what the noise spreads; at most ``n_refine``) refined on all samples."""
     seeds = cold_start_seeds(problem, options.n_seeds, rng)
@@ -575,8 +591,8 @@ def _distinct(s_sorted: np.ndarray, scene: Scene, min_dist: float, k: int) -> li
 def _finish(problem: Problem, log: FingertipLog, best, candidates, options: IdentifyOptions, cold: bool, prep=None) -> IdentificationResult:
     sc = problem.scene
     n, m = problem.n, problem.m
-    s, cost, status, iters, trace = best
-    ev, Hp = _final_evaluation(problem, s, prep)
+    s, cost, status, iters, trace, JtJ_s = best
+    ev, Hp = _final_evaluation(problem, s, prep, JtJ_s)
     JtJ = ev.JtJ[0]
     energy = max(problem.energy, np.finfo(float).tiny)
     resid_dim = int(np.sum(6 * n - sum(ct.n_free for ct in sc.contact_types) - ev.rank[0]))
@@ -617,29 +633,20 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     sizes = np.array([sf.size for sf in sc.surfaces])
     dc = ev.dc_tip[0]  # (n, 3, 2)
     # undetermined directions: tiny curvature, or (with noise) a point standard deviation above the bound
-    undetermined = []
-    for k in range(2 * n):
-        vec = Q[:, k].reshape(n, 2)
-        pmove = np.einsum("fia,fa->fi", dc, vec)  # point motion per unit step
-        pm = np.linalg.norm(pmove, axis=-1)
-        tiny = lam[k] <= options.null_rtol * energy
-        std = np.sqrt(sigma2 / lam[k]) * pm if lam[k] > 0 else np.full(n, np.inf)
-        loose = np.any(std > options.max_point_std * sizes)
-        if tiny or loose:
-            undetermined.append(k)
+    pmove = np.einsum("fia,fak->kfi", dc, Q.reshape(n, 2, 2 * n))  # point motion per unit step along each direction
+    pos = lam > 0
+    std = np.where(pos[:, None], np.sqrt(sigma2 / np.where(pos, lam, 1.0))[:, None] * np.linalg.norm(pmove, axis=-1), np.inf)
+    undet = (lam <= options.null_rtol * energy) | np.any(std > options.max_point_std * sizes, axis=1)
     ident = np.ones(n, dtype=bool)
     point_dirs = []
-    for k in undetermined:
+    for k in np.flatnonzero(undet):
         vec = Q[:, k].reshape(n, 2)
         w = np.sum(vec**2, axis=-1)
         ident &= ~(w > 0.05)
-        pd = np.einsum("fia,fa->fi", dc, vec)
-        point_dirs.append(pd / max(np.linalg.norm(pd), 1e-300))
+        point_dirs.append(pmove[k] / max(np.linalg.norm(pmove[k]), 1e-300))
     # covariance of the tangent steps (pseudo-inverse over determined directions)
-    det = [k for k in range(2 * n) if k not in undetermined]
-    Cd = np.zeros((2 * n, 2 * n))
-    for k in det:
-        Cd += np.outer(Q[:, k], Q[:, k]) * (sigma2 / lam[k])
+    Qd = Q[:, ~undet]
+    Cd = (Qd * (sigma2 / lam[~undet])) @ Qd.T
     point_cov = np.zeros((n, 3, 3))
     u_cov = np.zeros((n, 2, 2))
     E = tangent_basis(s)  # (n, 3, 2) tangent basis used by the steps
@@ -670,7 +677,7 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
             point_cov[i] = np.full((3, 3), np.inf)
             u_cov[i] = np.full((2, 2), np.inf)
     # per-sample constraint count and total rank
-    pick = np.unique(np.linspace(0, m - 1, min(m, 16)).astype(int))  # a sample of samples suffices
+    pick = _spread(m, 16)  # a sample of samples suffices
     per = evaluate(problem.subset(pick), s[None], full_jacobian=True).J[0].reshape(len(pick), 6 * n, 2 * n)
     sv_per = np.linalg.svd(per, compute_uv=False)
     ref = np.sqrt(energy / m)
@@ -699,7 +706,7 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     nw = ev.normal[0]
     V = ev.V[0]  # at centroid
     wo = V[:, 3:]
-    vo = V[:, :3] - np.cross(wo, problem.centroid)  # velocity of the point at the world origin
+    vo = V[:, :3] - cross(wo, problem.centroid)  # velocity of the point at the world origin
     cvel = _contact_velocities(problem, ev, s)
     return IdentificationResult(
         finger_names=sc.finger_names,

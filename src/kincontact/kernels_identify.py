@@ -514,6 +514,16 @@ def _pinv_fast(H, rank_rtol, Hp, L, col, tmp, work, lam, Q):
 
 
 @_inl
+def _chol_forward(L, b, x):
+    """``x = L⁻¹ b`` (6,), ``L`` lower triangular."""
+    for i in range(6):
+        acc = b[i]
+        for q in range(i):
+            acc -= L[i, q] * x[q]
+        x[i] = acc / L[i, i]
+
+
+@_inl
 def _chol_solve(L, b, x):
     """``x = (L Lᵀ)⁻¹ b`` (6,)."""
     for i in range(6):
@@ -538,7 +548,8 @@ def normal_terms_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, s, ne
     With ``exact`` the object-twist step is ``evaluate(exact_rank=True)``'s (rank-revealing pseudo-inverse, eigenvalues
     below ``rank_rtol`` of the largest dropped: minimum-norm object twist, derivatives free of the shift) and the
     per-sample results are returned too: ``(cost, JᵀJ, Jᵀe, V (G,m,6), w (G,m,n,3), d, nw (G,m,n,3), rank (G,m),
-    H⁺ (G,m,6,6), c_tip (G,n,3), dc_tip (G,n,3,2))``; otherwise those arrays are placeholders."""
+    H⁺ (G,m,6,6), c_tip (G,n,3), dc_tip (G,n,3,2))`` (``dc_tip`` also without ``need_j``); otherwise those arrays are
+    placeholders."""
     G, n = s.shape[0], s.shape[1]
     m = R.shape[0]
     n2 = 2 * n
@@ -596,7 +607,7 @@ def normal_terms_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, s, ne
     Qe = np.empty((6, 6))
     for gi in range(G):
         for i in range(n):
-            surface_kernel(skind[i], spar[i], s[gi, i], c_tip[i], n_tip[i], dc_tip[i], dn_tip[i], need_j, J3, S3, E3)
+            surface_kernel(skind[i], spar[i], s[gi, i], c_tip[i], n_tip[i], dc_tip[i], dn_tip[i], need_j or exact, J3, S3, E3)
             for a in range(3):
                 ctip_out[gi, i, a] = c_tip[i, a]
                 for c in range(2):
@@ -645,49 +656,71 @@ def normal_terms_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, s, ne
                 nc = ncf[i]
                 Rm = R[j, i]
                 mk = mask[j, i]
+                rt = ctype[i] == CT_ROLLING_TWIST
                 for a in range(2):
                     col = 2 * i + a
                     for q in range(3):
                         dd[q] = Rm[q, 0] * dc_tip[i, 0, a] + Rm[q, 1] * dc_tip[i, 1, a] + Rm[q, 2] * dc_tip[i, 2, a]
-                        dn[q] = Rm[q, 0] * dn_tip[i, 0, a] + Rm[q, 1] * dn_tip[i, 1, a] + Rm[q, 2] * dn_tip[i, 2, a]
-                    dpsi_w_kernel(ctype[i], d[i], nw[i], T[i], w[i], dd, dn, h)
-                    for q in range(nc):
-                        acc = 0.0
-                        for c in range(6):
-                            acc += Phi[i, q, c] * h[c]
-                        psi[col, q] = acc
+                    if rt:  # h = (dd x w, 0), Phi h = dd x w; F = [I, -[p]x], F^T mu = (mu, p x mu)
+                        wi = w[i]
+                        psi[col, 0] = dd[1] * wi[2] - dd[2] * wi[1]
+                        psi[col, 1] = dd[2] * wi[0] - dd[0] * wi[2]
+                        psi[col, 2] = dd[0] * wi[1] - dd[1] * wi[0]
+                    else:
+                        for q in range(3):
+                            dn[q] = Rm[q, 0] * dn_tip[i, 0, a] + Rm[q, 1] * dn_tip[i, 1, a] + Rm[q, 2] * dn_tip[i, 2, a]
+                        dpsi_w_kernel(ctype[i], d[i], nw[i], T[i], w[i], dd, dn, h)
+                        for q in range(nc):
+                            acc = 0.0
+                            for c in range(6):
+                                acc += Phi[i, q, c] * h[c]
+                            psi[col, q] = acc
                     for q in range(nc):
                         acc = 0.0
                         for r in range(nc):
                             acc += Q[i, q, r] * psi[col, r]
                         mu[col, q] = acc
-                    for c in range(6):
-                        acc = 0.0
-                        for q in range(nc):
-                            acc += F[i, q, c] * mu[col, q]
-                        U[col, c] = mk * acc
-            for c in range(n2):
-                if exact:
-                    for a in range(6):
-                        acc = 0.0
-                        for q in range(6):
-                            acc += Hp[a, q] * U[c, q]
-                        t[a, c] = acc
-                else:
-                    _chol_solve(L, U[c], colv)
-                    for a in range(6):
-                        t[a, c] = colv[a]
+                    if rt:
+                        m0, m1, m2 = mu[col, 0], mu[col, 1], mu[col, 2]
+                        p0, p1, p2 = rr[j, i, 0] + d[i, 0], rr[j, i, 1] + d[i, 1], rr[j, i, 2] + d[i, 2]
+                        U[col, 0], U[col, 1], U[col, 2] = mk * m0, mk * m1, mk * m2
+                        U[col, 3] = mk * (p1 * m2 - p2 * m1)
+                        U[col, 4] = mk * (p2 * m0 - p0 * m2)
+                        U[col, 5] = mk * (p0 * m1 - p1 * m0)
+                    else:
+                        for c in range(6):
+                            acc = 0.0
+                            for q in range(nc):
+                                acc += F[i, q, c] * mu[col, q]
+                            U[col, c] = mk * acc
             for a in range(6):
                 acc = g[a]
                 for q in range(6):
                     acc -= H[a, q] * V[q]
                 rV[a] = acc
+            # U (H + eps I)^-1 U^T = Y^T Y with Y = L^-1 U^T (forward substitution only), t^T rV = Y^T (L^-1 rV);
+            # exact: t = H^+ U^T
+            if exact:
+                for c in range(n2):
+                    for a in range(6):
+                        acc = 0.0
+                        for q in range(6):
+                            acc += Hp[a, q] * U[c, q]
+                        t[a, c] = acc
+                for a in range(6):
+                    tmp[a] = rV[a]
+            else:
+                for c in range(n2):
+                    _chol_forward(L, U[c], colv)
+                    for a in range(6):
+                        t[a, c] = colv[a]
+                _chol_forward(L, rV, tmp)
             JtJg, Jteg = JtJ[gi], Jte[gi]
             for r in range(n2):
                 for c in range(r, n2):
                     acc = 0.0
                     for q in range(6):
-                        acc += U[r, q] * t[q, c]
+                        acc += (U[r, q] if exact else t[q, r]) * t[q, c]
                     JtJg[r, c] -= acc
             for i in range(n):
                 nc = ncf[i]
@@ -702,7 +735,7 @@ def normal_terms_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, s, ne
                         JtJg[ca, cb] += mk * acc
                     acc = 0.0
                     for q in range(6):
-                        acc += t[q, ca] * rV[q]
+                        acc += t[q, ca] * tmp[q]
                     acc2 = 0.0
                     for q in range(nc):
                         acc2 += psi[ca, q] * lam[i, q]

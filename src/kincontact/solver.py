@@ -93,9 +93,13 @@ class LMOptions:
     """Initial damping ``λ`` (relative to the mean diagonal of ``H``)."""
     max_damping: float = 1e16
     """Stop (:attr:`Status.DAMPING_OVERFLOW`) when ``λ`` exceeds this."""
+    model_tol: float = 0.0
+    """Converged (:attr:`Status.COST_TOL`) without trying the next step when, after an accepted step whose gain ratio
+    was near one (the quadratic model is trusted), the model predicts a decrease below this fraction of the cost (a
+    step that would pass ``cost_tol`` anyway, saving its evaluation); 0 disables."""
 
     def __post_init__(self):
-        check_options(self, nonnegative=("step_tol", "cost_tol", "grad_tol", "zero_cost_rtol"))
+        check_options(self, nonnegative=("step_tol", "cost_tol", "grad_tol", "zero_cost_rtol", "model_tol"))
 
 
 @dataclass(frozen=True)
@@ -255,6 +259,7 @@ def minimize(
     if gnorm <= opt.grad_tol * ref:
         return LMResult(x, f, Status.GRAD_TOL, 0, g, H, (), evals)
     eye = np.eye(k)
+    trusted = False
     for it in range(opt.max_iter):
         d = max(float(H.trace()) / k, _TINY)
         M = H + (lam * d) * eye
@@ -270,14 +275,18 @@ def minimize(
         if opt.max_step is not None and snorm > opt.max_step:
             step *= opt.max_step / snorm
             snorm = opt.max_step
+        pred = -(float(g @ step) + 0.5 * float(step @ (H @ step)))
+        if trusted and pred < opt.model_tol * f:
+            status = Status.COST_TOL
+            break
         x_try = step_to(x, step)
         f_try, g_try, H_try = _normal(fun, form, prior, x_try)
         evals += 1
-        pred = -(float(g @ step) + 0.5 * float(step @ (H @ step)))
         finite = _finite(f_try, g_try, H_try)
         gain = (f - f_try) / max(pred, 1e-300) if finite else float("nan")
         ok = finite and (f_try < f or (f_try <= f * (1 + 64 * _EPS) and math.sqrt(float(g_try @ g_try)) < 0.5 * gnorm))
         log.append(IterLog(it, f, gnorm, snorm, lam, bool(ok), float(gain)))
+        trusted = bool(ok) and 0.5 <= gain <= 1.5
         if ok:
             rel = abs(f - f_try) / max(f, 1e-300)
             x, f, g, H = x_try, f_try, g_try, H_try
