@@ -216,3 +216,38 @@ def test_running_median_is_numpys_median_of_the_recent_values():
         rm.append(x)
         ref.append(float(x))
         assert len(rm) == len(ref) and rm.median() == float(np.median(ref))
+
+
+def test_a_finger_out_at_the_start_stays_out_of_the_first_fit(monkeypatch, sphere_run):
+    """A fourth listed finger that moves freely and never touches, which the cold start names out of contact
+    (stubbed here): it is reported out and kept out of the samples before the first presence verdict, so the
+    first fit of the three touching fingers is the one without it. Left in (no ``out_at_start``), its free
+    motion drags the others' first fit off."""
+    import kincontact.window as window
+
+    log, sc, tr = sphere_run
+    k = [0, 1, 2, 0]
+    wob = 0.05 * np.sin(2 * np.pi * 1.5 * log.t)[:, None] * np.array([1.0, 0.5, 0.2])
+    lin = log.tip_lin_vel[:, k].copy()
+    lin[:, 3] = wob
+    pos = log.tip_pos[:, k].copy()
+    pos[:, 3] += np.array([0.0, 0.0, 0.08])
+    names = ("a", "b", "c", "d")
+    log4 = FingertipLog(log.t, pos, log.tip_rot[:, k], lin, log.tip_ang_vel[:, k] * np.array([1, 1, 1, 0])[:, None], names)
+    sc4 = type(sc)(names, tuple(sc.surfaces) + (sc.surfaces[0],), "rolling_twist")
+    u0 = np.concatenate([tr["u"][0], tr["u"][0][:1]])
+    P0 = np.diag([np.deg2rad(2.0) ** 2] * 6 + [1.0, 1.0])
+
+    def start(info):
+        return lambda *a, **kw: (u0, P0, {"how": "stub", **info})
+
+    first = int(round(WindowOptions().min_samples * round(1 / (WindowOptions().fit_rate * np.median(np.diff(log.t)))))) - 1
+    span = slice(first, first + 5)
+    monkeypatch.setattr(window, "cold_start", start({"out_at_start": ["d"]}))
+    res = estimate_window(log4, sc4)
+    assert not res.in_contact[: first + 1, 3].any()
+    err = np.linalg.norm(res.contact_point_tip[:, :3] - tr["contact_point_tip"], axis=-1) * 1e3
+    monkeypatch.setattr(window, "cold_start", start({}))
+    res_in = estimate_window(log4, sc4)
+    err_in = np.linalg.norm(res_in.contact_point_tip[:, :3] - tr["contact_point_tip"], axis=-1) * 1e3
+    assert err[span].max() < 0.3 and err_in[span].max() > 3 * err[span].max()

@@ -442,6 +442,13 @@ def estimate_window(
     energy_all = np.sum(data.pb.z**2, axis=-1)  # (m, n) each finger's whitened twist energy
     inc_out = np.ones((m, n), dtype=bool)
     robust = opt.robust_scale is not None and n >= 3
+    # a finger the cold start found out of contact is kept out of the samples before the first presence
+    # verdict (the first fit's): fitted as touching, its free motion would drag the others' contacts there
+    out0 = [scene.finger_names.index(f) for f in init.get("out_at_start", None) or [] if f in scene.finger_names]
+    if out0 and check:
+        first = grid[min(opt.min_samples, len(grid)) - 1]
+        data.mask[: first + 1, out0] = 0.0
+        inc_out[: first + 1, out0] = False
 
     # arrival prior at grid position ga: mean (s̄, κ̄), information Λ in θ-coordinates about that mean
     ga = 0
