@@ -4,8 +4,9 @@ The cycle (dynamic step, consistency and presence tests, Levenberg–Marquardt c
 on synthetic rolling-contact data with twist covariances (as the joint-log pipeline gives them), compiled
 (:mod:`kincontact.observer_kernels`) and with ``KINCONTACT_KERNELS=numpy`` (the reference), each next to its
 target. ``Tracker.update`` (joint sample → kinematics → twists and covariance → cycle) is timed on the
-Allegro (Pinocchio) with the pieces of its time. Medians after a warm-up; one BLAS thread. The machine is
-shared: timings are noisy (see the load average printed).
+Allegro (Pinocchio model) with the pieces of its time: the compiled tree kinematics it uses
+(:mod:`kincontact.hands.compiled`, one numba call per sample) next to Pinocchio's calls (the reference).
+Medians after a warm-up; one BLAS thread. The machine is shared: timings are noisy (see the load average printed).
 Usage: python bench/bench_observer.py [--json FILE]
 """
 
@@ -87,12 +88,13 @@ def tracker_rows(rows: list) -> None:
     _, noise = joint_fingertip_log(hand, JointLog(t[:50], hand.joint_names, q[:50], qd[:50]))
     u0 = np.tile(np.deg2rad([0.0, 60.0]), (hand.n, 1))
     print(f"\nTracker.update on the Allegro (Pinocchio, {hand.n} fingers, {nq} joints, 1 kHz joint samples; kinematics included)")
-    print(f"{'variant':<62} {'median µs':>10} {'cpu µs':>8} {'target':>8}")
+    print(f"{'variant':<66} {'median µs':>10} {'cpu µs':>8} {'target':>8}")
     for label, opt in (("batch-equal (joint-angle noise propagated, derivatives analytic)", TrackerOptions()),
                        ("angle_noise=False (kinematics only)", TrackerOptions(angle_noise=False))):
         tr = Tracker(hand, options=opt, u0=u0, noise=noise, keep=False)
+        label = f"{label}{'' if tr.kinematics_compiled else ' [Pinocchio kinematics]'}"
         med, _, cpu = timed(lambda j, tr=tr: tr.update(float(t[j]), q[j], qd[j]), m, 20)
-        print(f"{label:<62} {med:>10.0f} {cpu:>8.0f} {TRACKER_TARGET_US:>6.0f} µs")
+        print(f"{label:<66} {med:>10.1f} {cpu:>8.1f} {TRACKER_TARGET_US:>6.0f} µs")
         rows.append({"what": f"Tracker.update allegro {label}", "median_us": med, "cpu_us": cpu, "target_us": TRACKER_TARGET_US})
     # where the time goes: the hand's kinematics calls (Pinocchio's bindings cost per call) and the cycle
     from kincontact.hands.base import Hand
@@ -104,16 +106,23 @@ def tracker_rows(rows: list) -> None:
     V1 = J1 @ qd1
     C1 = (J1 * noise.qd_var) @ np.swapaxes(J1, -1, -2) + (K1 * noise.q_var) @ np.swapaxes(K1, -1, -2)
     R1, p1 = np.ascontiguousarray(R1), np.ascontiguousarray(p1)
+    ck = hand.compiled_kinematics()
+    qv, qdv = noise.q_var, noise.qd_var
+    rows_ck = [] if ck is None else [
+        ("  compiled kinematics: poses, twists, covariance (one call)", lambda j: ck.sample(q1, qd1, qdv, qv), 400),
+        ("  compiled kinematics_with_derivatives(q, qd)", lambda j: ck.kinematics_with_derivatives(q1, qd1), 400),
+    ]
     for label, fn, reps in (
-        ("  hand.tip_poses(q) (forwardKinematics + frame placements)", lambda j: hand.tip_poses(q1), 200),
-        ("  hand.kinematics(q) (joint Jacobians + 4 frame Jacobians)", lambda j: hand.kinematics(q1), 200),
-        ("  hand.kinematics_with_derivatives(q, qd) (analytic, one pass)", lambda j: hand.kinematics_with_derivatives(q1, qd1), 200),
+        *rows_ck,
+        ("  Pinocchio: hand.tip_poses(q) (forwardKinematics + frame placements)", lambda j: hand.tip_poses(q1), 200),
+        ("  Pinocchio: hand.kinematics(q) (joint Jacobians + 4 frame Jacobians)", lambda j: hand.kinematics(q1), 200),
+        ("  Pinocchio: kinematics_with_derivatives(q, qd) (analytic)", lambda j: hand.kinematics_with_derivatives(q1, qd1), 200),
         (f"  the same by central differences ({2 * nq + 1} Jacobians; before)",
          lambda j: Hand.kinematics_with_derivatives(hand, q1, qd1), 40),
         ("  observer cycle alone (4 fingers, compiled)", lambda j: ob.update(float(t[j]), R1, p1, V1, C1, check=False), 200),
     ):
         med, _, cpu = timed(fn, reps, 10)
-        print(f"{label:<62} {med:>10.0f} {cpu:>8.0f}")
+        print(f"{label:<66} {med:>10.1f} {cpu:>8.1f}")
         rows.append({"what": label.strip(), "median_us": med, "cpu_us": cpu})
 
 

@@ -248,16 +248,26 @@ def _eval1(R, A, W, z, mask, ctype, kf, skind, spar, s, need_j, rank_rtol, shift
     ``JtJ``, ``Jte``; returns the cost. ``sc``: the scratch tuple of :func:`_scratch`."""
     (J3, S3, E3, P, PA, Bp, T, Psi, B, M, Mi, H, g, Hp, work, lam, Q, q, tmp, Ph, U, t, Jd, rV, h, hw, dd, dn) = sc
     n = s.shape[0]
-    n2 = 2 * n
     for i in range(n):
         surface_kernel(skind[i], spar[i], s[i], c_tip[i], n_tip[i], dc_tip[i], dn_tip[i], need_j, J3, S3, E3)
+    for i in range(n):
+        cf[i] = finger_kernel(R[i], W[i], A[i], z[i], mask[i], ctype[i], kf[i], c_tip[i], n_tip[i], d[i], nw[i], T[i], Psi, B, M, Mi,
+                              Bp[i], P[i], PA[i], Hf[i], gf[i], tmp)
+    return _solve1(R, A, W, z, ctype, kf, need_j, shift_rtol, dc_tip, dn_tip, d, nw, e, V, w, Hf, gf, JtJ, Jte, sc)
+
+
+@_jit
+def _solve1(R, A, W, z, ctype, kf, need_j, shift_rtol, dc_tip, dn_tip, d, nw, e, V, w, Hf, gf, JtJ, Jte, sc):
+    """The part of :func:`_eval1` after the per-finger blocks (in ``Hf``, ``gf`` and the scratch ``sc``): the object
+    twist, the residual, the cost (returned) and (with ``need_j``) the Gauss–Newton blocks."""
+    (J3, S3, E3, P, PA, Bp, T, Psi, B, M, Mi, H, g, Hp, work, lam, Q, q, tmp, Ph, U, t, Jd, rV, h, hw, dd, dn) = sc
+    n = z.shape[0]
+    n2 = 2 * n
     for a in range(6):
         g[a] = 0.0
         for b in range(6):
             H[a, b] = 0.0
     for i in range(n):
-        cf[i] = finger_kernel(R[i], W[i], A[i], z[i], mask[i], ctype[i], kf[i], c_tip[i], n_tip[i], d[i], nw[i], T[i], Psi, B, M, Mi,
-                              Bp[i], P[i], PA[i], Hf[i], gf[i], tmp)
         for a in range(6):
             g[a] += gf[i, a]
             for b in range(6):
@@ -315,13 +325,67 @@ def _eval1(R, A, W, z, mask, ctype, kf, skind, spar, s, need_j, rank_rtol, shift
 
 
 @_jit
+def _remask(mask, Hf, gf, cf, sc):
+    """The per-finger blocks of the last :func:`_eval1` (unmasked) as that evaluation with ``mask`` would give them: a
+    finger with mask 0 has a zero projector, so zero ``P``, ``P A``, ``Hf``, ``gf``, ``cf``; the others' blocks,
+    the geometry and ``Bp`` do not depend on the mask. :func:`_solve1` then completes the masked evaluation."""
+    P, PA = sc[3], sc[4]
+    for i in range(mask.shape[0]):
+        if mask[i] == 0.0:
+            cf[i] = 0.0
+            for a in range(6):
+                gf[i, a] = 0.0
+                for b in range(6):
+                    P[i, a, b] = 0.0
+                    PA[i, a, b] = 0.0
+                    Hf[i, a, b] = 0.0
+
+
+@_inl
+def _carve(buf, o, shape):
+    """A C-contiguous view of ``shape`` into the float buffer ``buf`` at offset ``o``, and the offset after it:
+    the many small arrays of one cycle come out of a few allocations (an allocation costs ~50 ns, a view ~10)."""
+    size = 1
+    for k in shape:
+        size *= k
+    return buf[o:o + size].reshape(shape), o + size
+
+
+@_jit
 def _scratch(n):
-    """Scratch arrays of :func:`_eval1` for ``n`` fingers."""
+    """Scratch arrays of :func:`_eval1` for ``n`` fingers (views into one zeroed buffer)."""
     n2 = 2 * n
-    return (np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 2)), np.empty((n, 6, 6)), np.empty((n, 6, 6)), np.zeros((n, 3, 6)),
-            np.zeros((n, 3, 2)), np.zeros((6, 3)), np.zeros((6, 3)), np.zeros((3, 3)), np.zeros((3, 3)), np.empty((6, 6)), np.empty(6),
-            np.empty((6, 6)), np.empty((6, 6)), np.empty(6), np.empty((6, 6)), np.empty(6), np.empty(6), np.empty((n2, 6)),
-            np.empty((n2, 6)), np.empty((6, n2)), np.zeros((n, 6, n2)), np.empty(6), np.empty(6), np.empty(6), np.empty(3), np.empty(3))
+    buf = np.zeros(270 + 132 * n + 12 * n * n)  # the sizes below, summed
+    o = 0
+    J3, o = _carve(buf, o, (3, 3))
+    S3, o = _carve(buf, o, (3, 3))
+    E3, o = _carve(buf, o, (3, 2))
+    P, o = _carve(buf, o, (n, 6, 6))
+    PA, o = _carve(buf, o, (n, 6, 6))
+    Bp, o = _carve(buf, o, (n, 3, 6))
+    T, o = _carve(buf, o, (n, 3, 2))
+    Psi, o = _carve(buf, o, (6, 3))
+    B, o = _carve(buf, o, (6, 3))
+    M, o = _carve(buf, o, (3, 3))
+    Mi, o = _carve(buf, o, (3, 3))
+    H, o = _carve(buf, o, (6, 6))
+    g, o = _carve(buf, o, (6,))
+    Hp, o = _carve(buf, o, (6, 6))
+    work, o = _carve(buf, o, (6, 6))
+    lam, o = _carve(buf, o, (6,))
+    Q, o = _carve(buf, o, (6, 6))
+    q, o = _carve(buf, o, (6,))
+    tmp, o = _carve(buf, o, (6,))
+    Ph, o = _carve(buf, o, (n2, 6))
+    U, o = _carve(buf, o, (n2, 6))
+    t, o = _carve(buf, o, (6, n2))
+    Jd, o = _carve(buf, o, (n, 6, n2))
+    rV, o = _carve(buf, o, (6,))
+    h, o = _carve(buf, o, (6,))
+    hw, o = _carve(buf, o, (6,))
+    dd, o = _carve(buf, o, (3,))
+    dn, o = _carve(buf, o, (3,))
+    return (J3, S3, E3, P, PA, Bp, T, Psi, B, M, Mi, H, g, Hp, work, lam, Q, q, tmp, Ph, U, t, Jd, rV, h, hw, dd, dn)
 
 
 @_jit
@@ -968,8 +1032,10 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
     if any_bad:
         for i in range(n):
             mask[i] = 0.0 if bad[i] else 1.0
-        cost0 = _eval1(R, A, W, z, mask, ctype, kf, skind, spar, s_pred, True, rank_rtol, shift_rtol, c_tip[0], n_tip[0], dc_tip[0],
-                       dn_tip[0], d[0], nw[0], e[0], V[0], w[0], Hf[0], gf[0], cf[0], JtJ[0], Jte[0], sc)
+        # the masked evaluation at the same point from the blocks just computed (the same numbers, no surfaces or fingers)
+        _remask(mask, Hf[0], gf[0], cf[0], sc)
+        cost0 = _solve1(R, A, W, z, ctype, kf, True, shift_rtol, dc_tip[0], dn_tip[0], d[0], nw[0], e[0], V[0], w[0], Hf[0], gf[0],
+                        JtJ[0], Jte[0], sc)
 
     # ---- Levenberg–Marquardt on f = cost/(2σ²) + ½|d|²_Λ: kincontact.solver.minimize, step for step ----
     Lm = np.empty((n2, n2))
@@ -1127,11 +1193,7 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
     # one flat output (OUT_LAYOUT: blocks of n·size values, then the object twist) and the two flag arrays
     fo = np.empty(25 * n + 6)
     flags = np.empty(2 * n, dtype=np.bool_)
-    c3 = np.empty(3)
-    n3 = np.empty(3)
-    dc = np.empty((3, 2))
-    dn = np.empty((3, 2))
-    J3, S3, E3 = sc[0], sc[1], sc[2]
+    dcf = dc_tip[cur]  # the point's tangent derivatives at the final point s (from its evaluation, with the Jacobian)
     for i in range(n):
         for a in range(3):
             fo[3 * i + a] = s[i, a]  # s
@@ -1140,13 +1202,12 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
             fo[11 * n + 3 * i + a] = nw_out[i, a]  # normal_world
         fo[3 * n + 2 * i] = np.arctan2(s[i, 1], s[i, 0])  # u
         fo[3 * n + 2 * i + 1] = np.arctan2(np.hypot(s[i, 0], s[i, 1]), s[i, 2])
-        surface_kernel(skind[i], spar[i], s[i], c3, n3, dc, dn, True, J3, S3, E3)
         for a in range(3):  # point_cov_tip
             for b in range(3):
                 acc = 0.0
                 for x in range(2):
                     for y in range(2):
-                        acc += dc[a, x] * P[2 * i + x, 2 * i + y] * dc[b, y]
+                        acc += dcf[i, a, x] * P[2 * i + x, 2 * i + y] * dcf[i, b, y]
                 fo[14 * n + 9 * i + 3 * a + b] = acc
         fo[23 * n + i] = stat[i]  # inconsistency
         fo[24 * n + i] = kappa[kmap[i]] if nk else kappa[0]  # curvature

@@ -32,6 +32,7 @@ there, the tracker cannot look ahead).
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -105,6 +106,7 @@ class Tracker:
         self.noise = noise
         self._fixed_noise = noise is not None
         self._noise_now = noise
+        self._vars: tuple = (None, None, None)  # (noise model, its qd and q variances) for the compiled kinematics
         self._first_done = False
         self._prev3 = None
         self.keep = bool(keep)
@@ -198,12 +200,14 @@ class Tracker:
             return None
         t = float(t)
         t_last = self._t_last
-        if not (t > t_last) or not np.isfinite(t):  # pyright: ignore[reportOperatorIssue]  # set once the observer runs
+        if not (t > t_last) or not math.isfinite(t):  # pyright: ignore[reportOperatorIssue]  # set once the observer runs
             return None
         t0 = time.perf_counter()
         noise = self._noise_now
         assert noise is not None  # set by _start
-        out = ck.sample(q, qd, noise.qd_var, noise.q_var if self.options.angle_noise else None)
+        if self._vars[0] is not noise:  # the variances of the current noise model, squared once
+            self._vars = (noise, noise.qd_var, noise.q_var if self.options.angle_noise else None)
+        out = ck.sample(q, qd, self._vars[1], self._vars[2])
         if out is None:
             return None
         self._t_last = t
