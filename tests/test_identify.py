@@ -420,11 +420,19 @@ def test_compiled_fit_statistics_equal_the_numpy_code(monkeypatch):
     compiled == numpy, all contact types, a full covariance; and a rank-deficient object twist (two fingers)."""
     from kincontact import kernels
     from kincontact.identify import _fit_operators  # pyright: ignore[reportPrivateUsage]  # the module's own helper under test
+    from kincontact.kernels_identify import prepare
 
-    for n, types in ((4, ("rolling", "rolling_twist", "sliding", "rolling")), (2, "rolling_twist")):
+    mixed = ("rolling", "rolling_twist", "sliding", "rolling")
+    for n, types, full in ((4, mixed, False), (4, mixed, True), (2, "rolling_twist", False)):
         sc = Scene(tuple("abcd"[:n]), TIPS[:n], types)
         log, tr = synthetic_log(sc, m=12, rng=n, noise=0.01)
+        if full:  # a full covariance: the kernels' general (non-diagonal W) path
+            L = np.random.default_rng(5).normal(size=(log.m, n, 6, 6)) * 0.1 + np.eye(6)
+            D = np.array([sc.L] * 3 + [1.0] * 3)
+            cov = np.einsum("...ij,...kj->...ik", L, L) * np.outer(D, D) * 1e-4
+            log = FingertipLog(log.t, log.tip_pos, log.tip_rot, log.tip_lin_vel, log.tip_ang_vel, log.finger_names, cov)
         pb = Problem.from_log(log, sc)
+        assert prepare(pb).diag is not full
         ev = evaluate(pb, tr["s"][None], exact_rank=True)
         Hp = pinv_sym(ev.Hf[0].sum(axis=1))[0]
         monkeypatch.setenv(kernels.ENV, "numba")
@@ -514,7 +522,7 @@ def test_compiled_contact_velocities_and_reused_jacobian_equal_the_reference(mon
     solver's JᵀJ (full rank: not recomputed) equals the one that recomputes it, while a rank-deficient object twist
     (two fingers rolling with twist) recomputes it."""
     from kincontact import kernels
-    from kincontact.identify import _contact_velocities, _final_evaluation  # pyright: ignore[reportPrivateUsage]  # the module's own helpers under test
+    from kincontact.identify import _contact_velocities, _final_evaluation  # pyright: ignore[reportPrivateUsage]  # own helpers
 
     sc = Scene(tuple("abcd"[:n]), [TIPS[0], TIPS[1], TIPS[0], TIPS[2]][:n], types)
     log, tr = synthetic_log(sc, m=15, rng=n, noise=0.01)

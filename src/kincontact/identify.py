@@ -598,7 +598,7 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     resid_dim = int(np.sum(6 * n - sum(ct.n_free for ct in sc.contact_types) - ev.rank[0]))
     dof = max(resid_dim - 2 * n, 1)
     known = log.twist_cov is not None
-    ops = _fit_operators(problem, ev, Hp, hat=not known)
+    ops = _fit_operators(problem, ev, Hp, hat=not known, prepared=prep)
     # what the noise explains: sigma0^2 dof (given covariance: sigma0^2 = 1; otherwise the residual-maker
     # I - X (X^T X)^+ X^T applied to the twists' high-frequency variances, per sample, over the s-fit's dof)
     if known:
@@ -747,7 +747,7 @@ def _twist_noise_variances(problem: Problem) -> np.ndarray | None:
     return np.maximum(var, floor).reshape(n, 6)
 
 
-def _fit_operators(problem: Problem, ev: Evaluation, Hp: np.ndarray, hat: bool = True):
+def _fit_operators(problem: Problem, ev: Evaluation, Hp: np.ndarray, hat: bool = True, prepared=None):
     """Per sample, of the least-squares fit of object twist and contact velocities together (whitened design
     ``X = [A | B_1 … B_n]``): the diagonal of the hat matrix ``X (XᵀX)⁺ Xᵀ`` ``(m, n, 6)``, per finger
     ``Σ_samples tr(B_i C_ii B_iᵀ)`` ``(n,)`` (``C_ii`` the contact-velocity block of ``(XᵀX)⁺``), and the whitened
@@ -759,17 +759,17 @@ def _fit_operators(problem: Problem, ev: Evaluation, Hp: np.ndarray, hat: bool =
     pseudo-inverse of the ``(6 + Σk) ×`` square ``XᵀX``. With a rank-deficient ``H`` (two fingers rolling with
     twist) ``H⁺`` makes this one generalised inverse of ``XᵀX``; the hat matrix does not depend on the choice.
     Also the fitted energies ``Σ_samples |B_i w_i|²`` ``(n,)``. Without ``hat`` (a given covariance needs no
-    noise estimate) the hat diagonal is not computed (zeros). Compiled (:func:`kincontact.kernels_identify.fit_stats_kernel`)
-    unless ``KINCONTACT_KERNELS=numpy`` selects this numpy code."""
+    noise estimate) the hat diagonal is not computed (zeros). Compiled (:func:`kincontact.kernels_identify.fit_stats_kernel`,
+    from the problem's ``prepared`` products, computed if None) unless ``KINCONTACT_KERNELS=numpy`` selects this numpy code."""
     m, n = problem.m, problem.n
     A, W = problem.A, problem.W
-    if fit_stats_kernel is not None and backend is not None and backend() == "numba":
+    if fit_stats_kernel is not None and prepare is not None and backend is not None and backend() == "numba":
         f = np.ascontiguousarray
+        P = prepared if prepared is not None else prepare(problem)
         w = np.zeros((m, n, 3))
         for i, wi in enumerate(ev.w):
             w[:, i, : wi.shape[-1]] = wi[0]
-        ct = contact_codes(list(problem.scene.contact_types))  # pyright: ignore[reportOptionalCall]
-        return fit_stats_kernel(f(W, dtype=float), f(A, dtype=float), f(ev.d[0]), f(ev.normal[0]), ct, f(Hp), w, hat)
+        return fit_stats_kernel(P.r, P.cd, P.Cf, P.Wi, P.Wf, f(ev.d[0]), f(ev.normal[0]), P.ctype, f(Hp), w, hat, P.diag)  # pyright: ignore[reportOptionalCall]
     hd = np.zeros((m, n, 6))
     noise_tr = np.empty(n)
     energy = np.empty(n)

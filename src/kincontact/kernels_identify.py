@@ -64,8 +64,10 @@ class Prepared:
     ``R (m,n,3,3)``, ``r (m,n,3)`` (tip origins relative to the centroid), ``mask (m,n)`` (ones when none) as in
     :class:`kincontact.measure.Problem`; ``t = W⁻¹z (m,n,6)`` the measured twists; ``diag``: every ``W`` is
     diagonal, then ``cd (m,n,6)`` the diagonals of the covariances ``C = (WᵀW)⁻¹`` (and ``Cf`` a ``(1,1,6,6)``
-    placeholder), otherwise ``Cf (m,n,6,6)`` the covariances (and ``cd`` a ``(1,1,6)`` placeholder); the scene's
-    codes; ``given``: whether a surface needs :func:`kincontact.measure.evaluate` (``SURF_GIVEN``).
+    placeholder), otherwise ``Cf (m,n,6,6)`` the covariances, ``Wi (m,n,6,6)`` the inverse whitenings ``W⁻¹`` (for
+    the fit statistics) and ``Wf`` the whitenings (``cd`` a ``(1,1,6)`` placeholder; ``Wi``, ``Wf`` ``(1,1,6,6)``
+    placeholders with a diagonal ``W``); the scene's codes; ``given``: whether a surface needs
+    :func:`kincontact.measure.evaluate` (``SURF_GIVEN``).
     """
 
     R: np.ndarray
@@ -79,6 +81,8 @@ class Prepared:
     spar: np.ndarray
     given: bool
     diag: bool
+    Wi: np.ndarray
+    Wf: np.ndarray
 
     def args(self) -> tuple:
         """The arrays :func:`normal_terms_kernel` and :func:`grid_cost_kernel` take first, in their order."""
@@ -90,14 +94,16 @@ def prepare(problem) -> Prepared:
     f = np.ascontiguousarray
     m, n = problem.m, problem.n
     mask = np.ones((m, n)) if problem.mask is None else f(np.broadcast_to(problem.mask, (m, n)), dtype=float)
-    t, cd, Cf, diag = _products_kernel(f(problem.W, dtype=float), f(problem.z, dtype=float))
+    W = f(problem.W, dtype=float)
+    t, cd, Cf, Wi, diag = _products_kernel(W, f(problem.z, dtype=float))
     ct, kind, par, todo, _ = scene_codes(tuple(problem.scene.surfaces), tuple(problem.scene.contact_types))
-    return Prepared(f(problem.R, dtype=float), f(problem.r, dtype=float), t, cd, Cf, mask, ct, kind, par, bool(len(todo)), diag)
+    return Prepared(f(problem.R, dtype=float), f(problem.r, dtype=float), t, cd, Cf, mask, ct, kind, par, bool(len(todo)), diag, Wi,
+                    np.zeros((1, 1, 6, 6)) if diag else W)
 
 
 @_jit
 def _products_kernel(W, z):
-    """``(t = W⁻¹z, diag(C), C = (WᵀW)⁻¹, every W exactly diagonal)`` (:class:`Prepared`); ``W⁻¹`` by Gaussian
+    """``(t = W⁻¹z, diag(C), C = (WᵀW)⁻¹, W⁻¹, every W exactly diagonal)`` (:class:`Prepared`); ``W⁻¹`` by Gaussian
     elimination with partial pivoting, ``C = W⁻¹ W⁻ᵀ`` (no normal matrix is formed)."""
     m, n = W.shape[0], W.shape[1]
     diag = True
@@ -116,8 +122,9 @@ def _products_kernel(W, z):
                     wa = W[j, i, a, a]
                     t[j, i, a] = z[j, i, a] / wa
                     cd[j, i, a] = 1.0 / (wa * wa)
-        return t, cd, np.zeros((1, 1, 6, 6)), diag
+        return t, cd, np.zeros((1, 1, 6, 6)), np.zeros((1, 1, 6, 6)), diag
     Cf = np.empty((m, n, 6, 6))
+    Wi = np.empty((m, n, 6, 6))
     Aw = np.empty((6, 12))
     for j in range(m):
         for i in range(n):
@@ -148,11 +155,12 @@ def _products_kernel(W, z):
                     acc += Aw[a, 6 + q] * z[j, i, q]
                 t[j, i, a] = acc
                 for c in range(6):
+                    Wi[j, i, a, c] = Aw[a, 6 + c]
                     acc = 0.0
                     for q in range(6):
                         acc += Aw[a, 6 + q] * Aw[c, 6 + q]
                     Cf[j, i, a, c] = acc
-    return t, np.zeros((1, 1, 6)), Cf, diag
+    return t, np.zeros((1, 1, 6)), Cf, Wi, diag
 
 
 @_jit
@@ -211,6 +219,53 @@ def _spd_inv(S, Q, nc, L):
         for c in range(a, nc):
             Q[a, c] = L[a, c]
             Q[c, a] = L[a, c]
+
+
+@_inl
+def _constraints(ct, d, nw, cdi, Ci, ri, diag, T, Phi, Q, F, S, L):
+    """The forbidden twists of one contact (module docstring): ``Phi (nc, 6)`` at the world contact ``d`` and normal
+    ``nw`` (and, for rolling/sliding, ``nw``'s tangent basis ``T``), ``Q = (Φ C Φᵀ)⁻¹`` (``C``: ``diag(cdi)`` or ``Ci``)
+    and ``F = Φ X`` (``X`` the change of reference point to the centroid, tip offset ``ri``); returns ``nc``."""
+    d0, d1, d2 = d[0], d[1], d[2]
+    nc = 3
+    for a in range(4):
+        for c in range(6):
+            Phi[a, c] = 0.0
+    if ct == CT_ROLLING_TWIST or ct == CT_ROLLING:  # [I, -[d]x] (velocity at the contact point) ...
+        for a in range(3):
+            Phi[a, a] = 1.0
+        Phi[0, 4], Phi[0, 5], Phi[1, 3], Phi[1, 5], Phi[2, 3], Phi[2, 4] = d2, -d1, -d2, d0, d1, -d0
+        if ct == CT_ROLLING:  # ... and no spin about the normal
+            tangent_basis_kernel(nw, T)
+            Phi[3, 3], Phi[3, 4], Phi[3, 5] = nw[0], nw[1], nw[2]
+            nc = 4
+    else:  # sliding: no normal velocity, no rotation
+        tangent_basis_kernel(nw, T)
+        Phi[0, 0], Phi[0, 1], Phi[0, 2] = nw[0], nw[1], nw[2]
+        Phi[1, 3] = Phi[2, 4] = Phi[3, 5] = 1.0
+        nc = 4
+    for a in range(nc):  # S = Phi C Phi^T
+        for c in range(a, nc):
+            acc = 0.0
+            if diag:
+                for q in range(6):
+                    acc += Phi[a, q] * cdi[q] * Phi[c, q]
+            else:
+                for q in range(6):
+                    acc2 = 0.0
+                    for r in range(6):
+                        acc2 += Ci[q, r] * Phi[c, r]
+                    acc += Phi[a, q] * acc2
+            S[a, c] = acc
+            S[c, a] = acc
+    _spd_inv(S, Q, nc, L)
+    for a in range(nc):  # F = Phi X: (u, w) -> (u, w - u x r)
+        u0, u1, u2 = Phi[a, 0], Phi[a, 1], Phi[a, 2]
+        F[a, 0], F[a, 1], F[a, 2] = u0, u1, u2
+        F[a, 3] = Phi[a, 3] - (u1 * ri[2] - u2 * ri[1])
+        F[a, 4] = Phi[a, 4] - (u2 * ri[0] - u0 * ri[2])
+        F[a, 5] = Phi[a, 5] - (u0 * ri[1] - u1 * ri[0])
+    return nc
 
 
 @_inl
@@ -295,44 +350,8 @@ def _finger(ct, Rm, ci, ni, cdi, Ci, ti, ri, mk, diag, d, nw, T, Phi, Q, F, phi,
         g[4] += mk * (p2 * l0 - p0 * l2)
         g[5] += mk * (p0 * l1 - p1 * l0)
         return 3
-    nc = 3
-    for a in range(4):
-        for c in range(6):
-            Phi[a, c] = 0.0
-    if ct == CT_ROLLING_TWIST or ct == CT_ROLLING:  # [I, -[d]x] (velocity at the contact point) ...
-        for a in range(3):
-            Phi[a, a] = 1.0
-        Phi[0, 4], Phi[0, 5], Phi[1, 3], Phi[1, 5], Phi[2, 3], Phi[2, 4] = d2, -d1, -d2, d0, d1, -d0
-        if ct == CT_ROLLING:  # ... and no spin about the normal
-            tangent_basis_kernel(nw, T)
-            Phi[3, 3], Phi[3, 4], Phi[3, 5] = nw[0], nw[1], nw[2]
-            nc = 4
-    else:  # sliding: no normal velocity, no rotation
-        tangent_basis_kernel(nw, T)
-        Phi[0, 0], Phi[0, 1], Phi[0, 2] = nw[0], nw[1], nw[2]
-        Phi[1, 3] = Phi[2, 4] = Phi[3, 5] = 1.0
-        nc = 4
-    for a in range(nc):  # S = Phi C Phi^T
-        for c in range(a, nc):
-            acc = 0.0
-            if diag:
-                for q in range(6):
-                    acc += Phi[a, q] * cdi[q] * Phi[c, q]
-            else:
-                for q in range(6):
-                    acc2 = 0.0
-                    for r in range(6):
-                        acc2 += Ci[q, r] * Phi[c, r]
-                    acc += Phi[a, q] * acc2
-            S[a, c] = acc
-            S[c, a] = acc
-    _spd_inv(S, Q, nc, L)
-    for a in range(nc):  # F = Phi X: (u, w) -> (u, w - u x r); phi = Phi t
-        u0, u1, u2 = Phi[a, 0], Phi[a, 1], Phi[a, 2]
-        F[a, 0], F[a, 1], F[a, 2] = u0, u1, u2
-        F[a, 3] = Phi[a, 3] - (u1 * ri[2] - u2 * ri[1])
-        F[a, 4] = Phi[a, 4] - (u2 * ri[0] - u0 * ri[2])
-        F[a, 5] = Phi[a, 5] - (u0 * ri[1] - u1 * ri[0])
+    nc = _constraints(ct, d, nw, cdi, Ci, ri, diag, T, Phi, Q, F, S, L)
+    for a in range(nc):  # phi = Phi t
         acc = 0.0
         for q in range(6):
             acc += Phi[a, q] * ti[q]
@@ -820,90 +839,127 @@ def grid_cost_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, atom_s, 
 
 
 @_jit
-def fit_stats_kernel(W, A, d, nw, ctype, Hp, w, want_hat):
+def fit_stats_kernel(rr, cd, Cf, Wi, Wf, d, nw, ctype, Hp, w, want_hat, diag):
     """Statistics of the per-sample least-squares fit of object twist and contact velocities (whitened design
     ``X = [A | B_1 … B_n]``, ``B_i = W_i Ψ_i``) at the contacts ``d, nw (m,n,3)`` (world), for
     :func:`kincontact.identify._fit_operators`: the hat matrix's diagonal ``(m,n,6)``, per finger
     ``Σ_samples tr(B_i C_ii B_iᵀ)`` and the fitted energy ``Σ_samples |B_i w_i|²`` ``(n,)``, from ``Hp (m,6,6)``
     the pseudo-inverse of the object-twist normal matrix and ``w (m,n,3)`` the fitted contact velocities (padded);
-    without ``want_hat`` the hat diagonal is left zero."""
-    m, n = W.shape[0], W.shape[1]
+    without ``want_hat`` the hat diagonal is left zero. ``rr, cd, Cf, Wi, Wf, diag``: :class:`Prepared`'s.
+
+    In the constraint form (module docstring; ``N = Φ W⁻¹``, ``P = Nᵀ Q N``, ``P A = W⁻ᵀ Φᵀ Q F``): the hat diagonal
+    is ``1 − diag(Nᵀ (Q − Q F H⁺ Fᵀ Q) N)`` and ``tr(B_i C_ii B_iᵀ) = k_i + tr(A H⁺ Aᵀ) − tr(F H⁺ Fᵀ Q)``."""
+    m, n = d.shape[0], d.shape[1]
     hat = np.zeros((m, n, 6))
     noise = np.zeros(n)
     energy = np.zeros(n)
-    Psi = np.zeros((6, 3))
+    Phi = np.zeros((4, 6))
+    Q = np.zeros((4, 4))
+    F = np.zeros((4, 6))
+    S = np.empty((4, 6))
+    L = np.empty((4, 6))
     T = np.zeros((3, 2))
-    B = np.empty((6, 3))
-    M = np.empty((3, 3))
-    Mi = np.zeros((3, 3))
-    BMi = np.empty((6, 3))
-    Rg = np.empty((6, 6))
-    Q = np.empty((6, 6))
-    PA = np.empty((6, 6))
-    QH = np.empty((6, 6))
+    Psi = np.zeros((6, 3))
+    FH = np.empty((4, 6))
+    Mf = np.empty((4, 4))
+    Nb = np.empty((4, 6))
+    x = np.empty(6)
+    pw = np.empty(6)
     for j in range(m):
         H = Hp[j]
         for i in range(n):
-            free_basis_kernel(ctype[i], d[j, i], nw[j, i], T, Psi)
-            k = _n_free(ctype[i])
-            Wi, Ai = W[j, i], A[j, i]
-            for a in range(6):
-                for c in range(k):
+            ct = ctype[i]
+            k = _n_free(ct)
+            jd, idg = (j, i) if diag else (0, 0)
+            jf, idf = (0, 0) if diag else (j, i)
+            cdi, Ci, ri = cd[jd, idg], Cf[jf, idf], rr[j, i]
+            nc = _constraints(ct, d[j, i], nw[j, i], cdi, Ci, ri, diag, T, Phi, Q, F, S, L)
+            for a in range(nc):  # F H+, M = F H+ F^T
+                for c in range(6):
                     acc = 0.0
                     for q in range(6):
-                        acc += Wi[a, q] * Psi[q, c]
-                    B[a, c] = acc
-            for a in range(k):
-                for c in range(k):
+                        acc += F[a, q] * H[q, c]
+                    FH[a, c] = acc
+            trMQ = 0.0
+            for a in range(nc):
+                for c in range(nc):
                     acc = 0.0
                     for q in range(6):
-                        acc += B[q, a] * B[q, c]
-                    M[a, c] = acc
-            _inv_sym(M, Mi, k)
-            en = 0.0
+                        acc += FH[a, q] * F[c, q]
+                    Mf[a, c] = acc
+                    trMQ += acc * Q[c, a]
+            trA = 0.0  # tr(A H+ A^T) over the rows of A = W X
+            Wm = Wf[jf, idf]
+            for q in range(6):
+                if diag:
+                    for c in range(6):
+                        x[c] = 0.0
+                    x[q] = 1.0
+                    if q == 0:  # row q < 3 of X: (e_q, -[r]x row q) = (e_q, -(e_q x r))
+                        x[4], x[5] = ri[2], -ri[1]
+                    elif q == 1:
+                        x[3], x[5] = -ri[2], ri[0]
+                    elif q == 2:
+                        x[3], x[4] = ri[1], -ri[0]
+                    sc = 1.0 / cdi[q]
+                else:
+                    for c in range(3):
+                        x[c] = Wm[q, c]
+                    x[3] = Wm[q, 3] - (Wm[q, 1] * ri[2] - Wm[q, 2] * ri[1])
+                    x[4] = Wm[q, 4] - (Wm[q, 2] * ri[0] - Wm[q, 0] * ri[2])
+                    x[5] = Wm[q, 5] - (Wm[q, 0] * ri[1] - Wm[q, 1] * ri[0])
+                    sc = 1.0
+                acc = 0.0
+                for a in range(6):
+                    acc2 = 0.0
+                    for c in range(6):
+                        acc2 += H[a, c] * x[c]
+                    acc += x[a] * acc2
+                trA += sc * acc
+            noise[i] += k + trA - trMQ
+            free_basis_kernel(ct, d[j, i], nw[j, i], T, Psi)
             for a in range(6):
                 acc = 0.0
                 for c in range(k):
-                    acc += B[a, c] * w[j, i, c]
-                    acc2 = 0.0
-                    for q in range(k):
-                        acc2 += B[a, q] * Mi[q, c]
-                    BMi[a, c] = acc2
-                en += acc * acc
-            energy[i] += en
-            for a in range(6):  # the range projector R = B M^-1 B^T = I - P
-                for c in range(6):
-                    acc = 0.0
-                    for q in range(k):
-                        acc += BMi[a, q] * B[c, q]
-                    Rg[a, c] = acc
-            for a in range(6):  # Q = R A, PA = A - Q
-                for c in range(6):
-                    acc = 0.0
-                    for q in range(6):
-                        acc += Rg[a, q] * Ai[q, c]
-                    Q[a, c] = acc
-                    PA[a, c] = Ai[a, c] - acc
+                    acc += Psi[a, c] * w[j, i, c]
+                pw[a] = acc
+            en = 0.0
             for a in range(6):
-                for c in range(6):
+                if diag:
+                    en += pw[a] * pw[a] / cdi[a]
+                else:
                     acc = 0.0
-                    for q in range(6):
-                        acc += Q[a, q] * H[q, c]
-                    QH[a, c] = acc
-            tq = 0.0
-            for a in range(6):
-                for c in range(6):
-                    tq += QH[a, c] * Q[a, c]
-            if want_hat:
-                for a in range(6):
-                    hp = 0.0
                     for c in range(6):
+                        acc += Wm[a, c] * pw[c]
+                    en += acc * acc
+            energy[i] += en
+            if want_hat:
+                for a in range(nc):  # S <- Q - Q M Q
+                    for c in range(nc):
                         acc = 0.0
-                        for q in range(6):
-                            acc += PA[a, q] * H[q, c]
-                        hp += acc * PA[a, c]
-                    hat[j, i, a] = Rg[a, a] + hp
-            noise[i] += k + tq
+                        for q in range(nc):
+                            acc2 = 0.0
+                            for r in range(nc):
+                                acc2 += Mf[q, r] * Q[r, c]
+                            acc += Q[a, q] * acc2
+                        S[a, c] = Q[a, c] - acc
+                for b in range(nc):  # N = Phi W^-1
+                    for a in range(6):
+                        if diag:
+                            Nb[b, a] = Phi[b, a] * np.sqrt(cdi[a])
+                        else:
+                            acc = 0.0
+                            for q in range(6):
+                                acc += Phi[b, q] * Wi[j, i, q, a]
+                            Nb[b, a] = acc
+                for a in range(6):
+                    acc = 0.0
+                    for b in range(nc):
+                        acc2 = 0.0
+                        for c in range(nc):
+                            acc2 += S[b, c] * Nb[c, a]
+                        acc += Nb[b, a] * acc2
+                    hat[j, i, a] = 1.0 - acc
     return hat, noise, energy
 
 
