@@ -258,7 +258,10 @@ def _constraints(ct, d, nw, cdi, Ci, ri, diag, T, Phi, Q, F, S, L):
                     acc += Phi[a, q] * acc2
             S[a, c] = acc
             S[c, a] = acc
-    _spd_inv(S, Q, nc, L)
+    if nc == 3:
+        _inv_sym(S, Q, 3)
+    else:
+        _spd_inv(S, Q, nc, L)
     for a in range(nc):  # F = Phi X: (u, w) -> (u, w - u x r)
         u0, u1, u2 = Phi[a, 0], Phi[a, 1], Phi[a, 2]
         F[a, 0], F[a, 1], F[a, 2] = u0, u1, u2
@@ -891,31 +894,29 @@ def fit_stats_kernel(rr, cd, Cf, Wi, Wf, d, nw, ctype, Hp, w, want_hat, diag):
             trA = 0.0  # tr(A H+ A^T) over the rows of A = W X
             Wm = Wf[jf, idf]
             for q in range(6):
-                if diag:
-                    for c in range(6):
-                        x[c] = 0.0
-                    x[q] = 1.0
-                    if q == 0:  # row q < 3 of X: (e_q, -[r]x row q) = (e_q, -(e_q x r))
-                        x[4], x[5] = ri[2], -ri[1]
-                    elif q == 1:
-                        x[3], x[5] = -ri[2], ri[0]
-                    elif q == 2:
-                        x[3], x[4] = ri[1], -ri[0]
-                    sc = 1.0 / cdi[q]
-                else:
-                    for c in range(3):
-                        x[c] = Wm[q, c]
-                    x[3] = Wm[q, 3] - (Wm[q, 1] * ri[2] - Wm[q, 2] * ri[1])
-                    x[4] = Wm[q, 4] - (Wm[q, 2] * ri[0] - Wm[q, 0] * ri[2])
-                    x[5] = Wm[q, 5] - (Wm[q, 0] * ri[1] - Wm[q, 1] * ri[0])
-                    sc = 1.0
+                if diag:  # row q of X: (e_q, -(e_q x r)) for q < 3, e_q otherwise
+                    acc = H[q, q]
+                    if q < 3:
+                        x[0], x[1], x[2] = 0.0, 0.0, 0.0
+                        x[q] = 1.0
+                        x3, x4, x5 = x[2] * ri[1] - x[1] * ri[2], x[0] * ri[2] - x[2] * ri[0], x[1] * ri[0] - x[0] * ri[1]
+                        acc += 2.0 * (H[q, 3] * x3 + H[q, 4] * x4 + H[q, 5] * x5)
+                        acc += H[3, 3] * x3 * x3 + H[4, 4] * x4 * x4 + H[5, 5] * x5 * x5
+                        acc += 2.0 * (H[3, 4] * x3 * x4 + H[3, 5] * x3 * x5 + H[4, 5] * x4 * x5)
+                    trA += acc / cdi[q]
+                    continue
+                for c in range(3):
+                    x[c] = Wm[q, c]
+                x[3] = Wm[q, 3] - (Wm[q, 1] * ri[2] - Wm[q, 2] * ri[1])
+                x[4] = Wm[q, 4] - (Wm[q, 2] * ri[0] - Wm[q, 0] * ri[2])
+                x[5] = Wm[q, 5] - (Wm[q, 0] * ri[1] - Wm[q, 1] * ri[0])
                 acc = 0.0
                 for a in range(6):
                     acc2 = 0.0
                     for c in range(6):
                         acc2 += H[a, c] * x[c]
                     acc += x[a] * acc2
-                trA += sc * acc
+                trA += acc
             noise[i] += k + trA - trMQ
             free_basis_kernel(ct, d[j, i], nw[j, i], T, Psi)
             for a in range(6):
@@ -943,10 +944,13 @@ def fit_stats_kernel(rr, cd, Cf, Wi, Wf, d, nw, ctype, Hp, w, want_hat, diag):
                                 acc2 += Mf[q, r] * Q[r, c]
                             acc += Q[a, q] * acc2
                         S[a, c] = Q[a, c] - acc
+                if diag:
+                    for a in range(6):
+                        x[a] = np.sqrt(cdi[a])
                 for b in range(nc):  # N = Phi W^-1
                     for a in range(6):
                         if diag:
-                            Nb[b, a] = Phi[b, a] * np.sqrt(cdi[a])
+                            Nb[b, a] = Phi[b, a] * x[a]
                         else:
                             acc = 0.0
                             for q in range(6):
