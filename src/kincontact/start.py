@@ -333,6 +333,7 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
     fit = rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt, cost_tol=stop_tol(k), data=data)
     prev = None
     misfit = cut = False
+    idx0_len = k
     while True:
         raw = fit["cost"] / fit["dof"]
         if prev is not None and raw > opt.misfit_ratio * max(prev[0]["cost"] / prev[0]["dof"], floor2(prev[1])):
@@ -355,6 +356,17 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
         if (det.all() or k >= limit) and det.any() and opt.probe_angles:
             # about to be accepted: look for minima the starts missed around it
             fit = _probed(log, scene, idx, fit, opt, stop_tol(k), data)
+            if k > idx0_len:
+                # and the first window's starts again on this window: its minima need not descend from the
+                # few fits carried through the growth
+                sc_fit = rolling_fit(log, scene, idx, np.tile(cand, (len(opt.curvatures), 1, 1)), kc, opt,
+                                     max_iter=opt.screen_iter, cost_tol=stop_tol(k), data=data)
+                keep2 = _distinct(sc_fit, scene, sizes, opt, 2 * opt.n_carry)
+                re = rolling_fit(log, scene, idx, sc_fit["s_all"][keep2], sc_fit["kappa_all"][keep2], opt, cost_tol=stop_tol(k), data=data)
+                merged = dict(re) if re["cost"] < fit["cost"] else dict(fit)
+                for key in ("s_all", "kappa_all", "costs"):
+                    merged[key] = np.concatenate([fit[key], re[key]])
+                fit = merged
             s0, s2, P, det = _judge(fit, scene, max(fit["cost"] / fit["dof"], floor2(k)), sizes, opt, prior_std)
         if det.all() or k >= limit:
             break
