@@ -30,8 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import header, machine  # noqa: E402
 
 from kincontact import _baseline  # noqa: E402
-from kincontact.identify import identify  # noqa: E402
+from kincontact.identify import identify, normal_terms  # noqa: E402
 from kincontact.kernels import ENV  # noqa: E402
+from kincontact.kernels_identify import prepare  # noqa: E402
 from kincontact.landscape import landscape  # noqa: E402
 from kincontact.measure import Problem  # noqa: E402
 from kincontact.scene import Scene  # noqa: E402
@@ -137,6 +138,28 @@ def main(argv=None):
     for m in (100, 1000):
         r = ident[m]
         print(f"  m = {m:>4}: " + ", ".join(f"{k} {v[2] * 1e6:.2f}" for k, v in r.items()))
+
+    # where the time goes (compiled, warm): building the problem, one evaluation of the normal equations (cost, JᵀJ,
+    # Jᵀe: what each solver iteration costs; iterations + 1 of them), and the rest (the result's final evaluation
+    # without derivatives, fit statistics, contact velocities, identifiability report, solver overhead)
+    print(f"\nwhere the time goes (compiled, warm, u0 5° off; min of repeats):\n{'m':>6} {'identify':>10} {'from_log':>10} "
+          f"{'1 evaluation':>13} {'per sample':>11} {'iterations':>10} {'rest':>9}")
+    parts = []
+    for m in (100, 1000):
+        log, tr = synthetic_log(sc, m=m, rng=m, noise=0.002)
+        pb = Problem.from_log(log, sc)
+        prep = prepare(pb)
+        s0 = direction_from_params(tr["u"] + np.deg2rad(5.0))[None]
+        best = lambda f, k=15: min(timed(f, 1)[0] for _ in range(k))  # noqa: E731
+        t_id = best(lambda: identify(log, sc, u0=tr["u"] + np.deg2rad(5.0)))
+        t_pb = best(lambda: Problem.from_log(log, sc))
+        t_ev = best(lambda: normal_terms(pb, s0, True, prep))
+        its = identify(log, sc, u0=tr["u"] + np.deg2rad(5.0)).iterations
+        rest = t_id - t_pb - (its + 1) * t_ev
+        parts.append({"m": m, "identify": t_id, "from_log": t_pb, "evaluation": t_ev, "iterations": its, "rest": rest})
+        print(f"{m:>6} {t_id * 1e3:7.2f} ms {t_pb * 1e3:7.2f} ms {t_ev * 1e3:10.3f} ms {t_ev / m * 1e6:8.2f} µs {its:>10} "
+              f"{rest * 1e3:6.2f} ms")
+    res_rows["breakdown"] = parts
 
     # scaling in the number of samples (compiled, warm): time per sample should be flat
     print(f"\nscaling (compiled, warm, u0 5° off):\n{'m':>6} {'median':>12} {'per sample':>14}")

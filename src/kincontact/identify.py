@@ -633,7 +633,7 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     sizes = np.array([sf.size for sf in sc.surfaces])
     dc = ev.dc_tip[0]  # (n, 3, 2)
     # undetermined directions: tiny curvature, or (with noise) a point standard deviation above the bound
-    pmove = np.einsum("fia,fak->kfi", dc, Q.reshape(n, 2, 2 * n))  # point motion per unit step along each direction
+    pmove = np.matmul(dc, Q.reshape(n, 2, 2 * n)).transpose(2, 0, 1)  # point motion (2n, n, 3) per unit step along each direction
     pos = lam > 0
     std = np.where(pos[:, None], np.sqrt(sigma2 / np.where(pos, lam, 1.0))[:, None] * np.linalg.norm(pmove, axis=-1), np.inf)
     undet = (lam <= options.null_rtol * energy) | np.any(std > options.max_point_std * sizes, axis=1)
@@ -700,9 +700,8 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     if total_rank == 0:
         notes.append("no contact direction is determined (e.g. no relative motion at the contacts, or sliding with fewer than 4 fingers)")
     # outputs of eq. 10
-    R, p = log.tip_rot, log.tip_pos
     c_tip = ev.c_tip[0]
-    cw = p + np.einsum("mfij,fj->mfi", R, c_tip)
+    cw = log.tip_pos + ev.d[0]  # d = R c_tip, the evaluation's contact points relative to the tip origins
     nw = ev.normal[0]
     V = ev.V[0]  # at centroid
     wo = V[:, 3:]
