@@ -108,19 +108,23 @@ def main() -> int:
     print(f"one rollout (compiled): {tr_s * 1e3:.2f} ms with sensitivities, {tr_v * 1e3:.2f} ms without")
 
     # ---- the estimator per log sample ---------------------------------------------------------------------
-    # the default path starts with a batch identification (kincontact.start.cold_start, not compiled); it is
-    # timed apart, and the estimator proper from its result
+    # the default path starts with a batch identification of rolling contacts (kincontact.start.cold_start: its
+    # fits run the compiled rollout, its seeds the fixed-contact identification); it is also timed alone, and
+    # the estimator proper from its result
     print(f"\nwhole estimator (estimate_window, defaults), {sc.n} Allegro fingers, 3 s logs; 'cold start': the default "
-          "call (batch identification over the first samples included); 'started': given the cold start's u0")
+          "call (batch identification over the first samples included); 'started': given the cold start's u0; "
+          "'start alone': kincontact.start.cold_start")
     print(f"{'rate':>6} {'kernels':<8} {'run':<11} {'s':>7} {'ms/sample':>10} {'x real time':>12} {'target':>8}  ok   fit status")
     for rate, (fl, scene) in logs.items():
         dt = float(np.median(np.diff(fl.t)))
         with kernels_set("numba"):
-            u0 = cold_start(fl, scene, opt.init_window, opt.prior_std)[0]
+            t_start, (u0, _, _) = median_time(lambda: cold_start(fl, scene, opt.init_window, opt.prior_std), 3)
+        print(f"{rate:>4}Hz {'numba':<8} {'start alone':<11} {t_start:>7.2f}  (fixed cost of the cold start, "
+              f"{t_start / (fl.t[-1] - fl.t[0] + dt) * 100:.0f} % of the log's duration)")
         for which in ("numba", "numpy"):
             for run, call in (("cold start", lambda: estimate_window(fl, scene)), ("started", lambda: estimate_window(fl, scene, u0=u0))):
                 if which == "numpy" and run == "cold start":
-                    continue  # the cold start is the same numpy code either way
+                    continue  # minutes with the numpy rollout; the started run compares the kernels
                 with kernels_set(which):
                     t, res = median_time(call, 3 if which == "numba" else 1)
                 per = t / fl.m

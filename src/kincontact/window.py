@@ -186,6 +186,12 @@ class _Fitter:
         self.Lc = np.linalg.cholesky(0.5 * (Lam + Lam.T)).T  # prior residual Lc θ
         self.sigma = np.sqrt(sigma2)
         self.kmap = np.zeros(n, dtype=int) if self.nk == 1 else np.arange(n)
+        # the curvatures' derivatives do not depend on θ (the fit keeps θ inside the bounds, _Fitter.fit, so the
+        # clip is inactive: derivative 1); the rollout only reads them
+        self._dk = np.zeros((n, self.D))
+        if self.nk:
+            self._dk[np.arange(n), 2 * n + self.kmap] = 1.0
+        self._rows = np.arange(n)
 
     @property
     def D(self) -> int:
@@ -199,16 +205,17 @@ class _Fitter:
         xn = np.sqrt(np.sum(x * x, axis=-1))
         s = x / xn[:, None]
         ds = np.zeros((n, 3, D))
-        for i in range(n):  # d normalise(s̄ + E δ) = (I - s sᵀ) E dδ / |s̄ + E δ|
-            ds[i, :, 2 * i : 2 * i + 2] = (self.E_ref[i] - np.outer(s[i], s[i] @ self.E_ref[i])) / xn[i]
-        dk = np.zeros((n, D))
+        # d normalise(s̄ + E δ) = (I - s sᵀ) E dδ / |s̄ + E δ|, finger i's block in columns 2i, 2i + 1
+        sE = np.einsum("fi,fia->fa", s, self.E_ref)
+        blk = (self.E_ref - s[:, :, None] * sE[:, None, :]) / xn[:, None, None]
+        r = self._rows
+        ds[r, :, 2 * r] = blk[..., 0]
+        ds[r, :, 2 * r + 1] = blk[..., 1]
         if self.nk:
             kap = np.clip(self.kappa_ref + theta[2 * n :], 0.0, self.opt.max_curvature)[self.kmap]
-            # the fit keeps θ inside the bounds (_Fitter.fit), so the clip is inactive: derivative 1
-            dk[np.arange(n), 2 * n + self.kmap] = 1.0
         else:
             kap = np.full(n, float(self.opt.object_curvature))
-        return s, kap, ds, dk
+        return s, kap, ds, self._dk
 
     def trajectory(self, theta: np.ndarray, idx: np.ndarray) -> Trajectory:
         """The rollout from ``θ`` through the samples ``idx``, with its sensitivities to ``θ``."""
