@@ -42,6 +42,7 @@ from .kernels import (
 __all__ = [
     "cycle_kernel",
     "subset_costs_kernel",
+    "top_eig_kernel",
     "CFG_SIZE",
     "STATUS_ORDER",
     "OUT_LAYOUT",
@@ -160,44 +161,78 @@ def _spd_solve(A, b, x, L, k):
 
 @_jit
 def _top_eig(A):
-    """The largest eigenvalue of the symmetric ``A (k, k)`` (entries of order one; overwritten) by cyclic Jacobi
-    sweeps until the off-diagonal part is below 1e-13 of the diagonal: the eigenvalues are then exact to
-    ~1e-26 relative (their error is quadratic in the off-diagonal part)."""
+    """The largest eigenvalue of the symmetric ``A (k, k)`` (entries of order one; overwritten): Householder
+    reduction to tridiagonal form, then bisection from its Gershgorin interval to 1e-15 of the end points. Both
+    steps are backward stable, so the value is within a few ulps of the largest eigenvalue (numpy's ``eigvalsh``,
+    which ``measure.whitening`` uses); about a third of the time of cyclic Jacobi sweeps on the dense
+    covariances of joint-angle noise."""
     k = A.shape[0]
-    for _sweep in range(60):
-        off = 0.0
-        diag = 0.0
-        for i in range(k):
-            diag += A[i, i] * A[i, i]
-            for j in range(i + 1, k):
-                off += A[i, j] * A[i, j]
-        if off <= 1e-26 * diag or off == 0.0:
+    v = np.empty(k)
+    p = np.empty(k)
+    e = np.zeros(k)  # e[i] couples i and i + 1 in the tridiagonal form
+    for c in range(k - 2):  # reflect A[c+1:, c] onto its first axis: A <- H A H on the trailing block
+        alpha = 0.0
+        for i in range(c + 1, k):
+            alpha += A[i, c] * A[i, c]
+        alpha = np.sqrt(alpha)
+        if alpha == 0.0:
+            e[c] = 0.0
+            continue
+        if A[c + 1, c] > 0.0:  # v = x - alpha e_1 without cancellation
+            alpha = -alpha
+        for i in range(c + 1, k):
+            v[i] = A[i, c]
+        v[c + 1] -= alpha
+        vn = 0.0
+        for i in range(c + 1, k):
+            vn += v[i] * v[i]
+        e[c] = alpha
+        if vn == 0.0:
+            continue
+        beta = 2.0 / vn
+        kk = 0.0
+        for i in range(c + 1, k):
+            acc = 0.0
+            for j in range(c + 1, k):
+                acc += A[i, j] * v[j]
+            p[i] = beta * acc
+            kk += v[i] * p[i]
+        kk *= 0.5 * beta
+        for i in range(c + 1, k):
+            p[i] -= kk * v[i]
+        for i in range(c + 1, k):
+            for j in range(c + 1, k):
+                A[i, j] -= v[i] * p[j] + p[i] * v[j]
+    if k >= 2:
+        e[k - 2] = A[k - 1, k - 2]
+    lo = np.inf
+    hi = -np.inf
+    for i in range(k):  # Gershgorin interval of the tridiagonal form
+        r = (abs(e[i - 1]) if i > 0 else 0.0) + (abs(e[i]) if i < k - 1 else 0.0)
+        lo = min(lo, A[i, i] - r)
+        hi = max(hi, A[i, i] + r)
+    tol = 1e-15 * max(abs(lo), abs(hi))
+    for _it in range(200):
+        if hi - lo <= tol:
             break
-        for p in range(k - 1):
-            for q in range(p + 1, k):
-                apq = A[p, q]
-                if apq == 0.0:
-                    continue
-                theta = (A[q, q] - A[p, p]) / (2.0 * apq)
-                t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                if theta < 0.0:
-                    t = -t
-                cs = 1.0 / np.sqrt(t * t + 1.0)
-                sn = t * cs
-                for r in range(k):
-                    arp, arq = A[r, p], A[r, q]
-                    A[r, p] = cs * arp - sn * arq
-                    A[r, q] = sn * arp + cs * arq
-                for r in range(k):
-                    apr, aqr = A[p, r], A[q, r]
-                    A[p, r] = cs * apr - sn * aqr
-                    A[q, r] = sn * apr + cs * aqr
-                A[p, q] = 0.0
-                A[q, p] = 0.0
-    top = A[0, 0]
-    for i in range(1, k):
-        top = max(top, A[i, i])
-    return top
+        mid = 0.5 * (lo + hi)
+        # every eigenvalue below mid <=> mid I - T positive definite <=> its leading minors are positive (their
+        # three-term recurrence: no divisions; entries of order one, so the minors neither overflow nor underflow)
+        m1 = mid - A[0, 0]
+        m0 = 1.0
+        pd = m1 > 0.0
+        for i in range(1, k):
+            if not pd:
+                break
+            m2 = (mid - A[i, i]) * m1 - e[i - 1] * e[i - 1] * m0
+            m0 = m1
+            m1 = m2
+            pd = m1 > 0.0
+        if pd:
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
 
 
 @_jit
@@ -1217,3 +1252,7 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
         fo[25 * n + a] = v_o[a]
         fo[25 * n + 3 + a] = w_o[a]
     return 0, iters, lm_status, cost / sigma2, fo, flags, sigma2
+
+
+#: the largest eigenvalue of a small symmetric matrix with entries of order one (overwritten), for the tests
+top_eig_kernel = _top_eig
