@@ -189,7 +189,21 @@ def _n_free(ct):
 
 @_inl
 def _spd_inv(S, Q, nc, L):
-    """Inverse of the symmetric positive definite ``S (nc, nc)`` (``nc ≤ 4``) into ``Q`` by Cholesky (``L`` scratch)."""
+    """Inverse of the symmetric positive definite ``S (nc, nc)`` into ``Q``: the adjugate for ``nc = 3``, otherwise
+    (``nc = 4``) by Cholesky (``L`` scratch)."""
+    if nc == 3:
+        Q[0, 0] = S[1, 1] * S[2, 2] - S[1, 2] * S[1, 2]
+        Q[0, 1] = S[0, 2] * S[1, 2] - S[0, 1] * S[2, 2]
+        Q[0, 2] = S[0, 1] * S[1, 2] - S[0, 2] * S[1, 1]
+        Q[1, 1] = S[0, 0] * S[2, 2] - S[0, 2] * S[0, 2]
+        Q[1, 2] = S[0, 2] * S[0, 1] - S[0, 0] * S[1, 2]
+        Q[2, 2] = S[0, 0] * S[1, 1] - S[0, 1] * S[0, 1]
+        det = S[0, 0] * Q[0, 0] + S[0, 1] * Q[0, 1] + S[0, 2] * Q[0, 2]
+        for a in range(3):
+            for c in range(a, 3):
+                Q[a, c] /= det
+                Q[c, a] = Q[a, c]
+        return
     for c in range(nc):
         acc = S[c, c]
         for q in range(c):
@@ -258,10 +272,7 @@ def _constraints(ct, d, nw, cdi, Ci, ri, diag, T, Phi, Q, F, S, L):
                     acc += Phi[a, q] * acc2
             S[a, c] = acc
             S[c, a] = acc
-    if nc == 3:
-        _inv_sym(S, Q, 3)
-    else:
-        _spd_inv(S, Q, nc, L)
+    _spd_inv(S, Q, nc, L)
     for a in range(nc):  # F = Phi X: (u, w) -> (u, w - u x r)
         u0, u1, u2 = Phi[a, 0], Phi[a, 1], Phi[a, 2]
         F[a, 0], F[a, 1], F[a, 2] = u0, u1, u2
@@ -448,27 +459,6 @@ def _solve_twist(H, g, shift_rtol, L, V, rV, tmp):
     _chol_solve(L, rV, tmp)
     for a in range(6):
         V[a] += tmp[a]
-
-
-@_inl
-def _inv_sym(M, Mi, k):
-    """Inverse of the symmetric 2x2 or 3x3 ``M`` into ``Mi`` (adjugate)."""
-    if k == 2:
-        det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
-        Mi[0, 0], Mi[0, 1] = M[1, 1] / det, -M[0, 1] / det
-        Mi[1, 0], Mi[1, 1] = -M[1, 0] / det, M[0, 0] / det
-        return
-    Mi[0, 0] = M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1]
-    Mi[0, 1] = M[0, 2] * M[2, 1] - M[0, 1] * M[2, 2]
-    Mi[0, 2] = M[0, 1] * M[1, 2] - M[0, 2] * M[1, 1]
-    Mi[1, 1] = M[0, 0] * M[2, 2] - M[0, 2] * M[2, 0]
-    Mi[1, 2] = M[0, 2] * M[1, 0] - M[0, 0] * M[1, 2]
-    Mi[2, 2] = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
-    det = M[0, 0] * Mi[0, 0] + M[0, 1] * Mi[0, 1] + M[0, 2] * Mi[0, 2]
-    Mi[1, 0], Mi[2, 0], Mi[2, 1] = Mi[0, 1], Mi[0, 2], Mi[1, 2]
-    for a in range(3):
-        for b in range(3):
-            Mi[a, b] /= det
 
 
 @_inl
