@@ -429,8 +429,11 @@ def _symmetric_candidates(problem: Problem, s: np.ndarray) -> list[np.ndarray]:
     sc = problem.scene
     n = problem.n
     out = []
+    mirror = n == 2 and all(ct is ContactType.ROLLING_TWIST for ct in sc.contact_types)
+    if not mirror and ContactType.SLIDING not in sc.contact_types:
+        return out
     c_tip = np.stack([sf.point(s[i]) for i, sf in enumerate(sc.surfaces)])
-    if n == 2 and all(ct is ContactType.ROLLING_TWIST for ct in sc.contact_types):
+    if mirror:
         j = problem.m // 2
         R, r = problem.R[j], problem.r[j]
         cw = r + np.einsum("fij,fj->fi", R, c_tip)
@@ -663,7 +666,7 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     best_pts = ev.c_tip[0]
     seen = [best_pts]
     for cand in sorted(candidates, key=lambda c: c[1]):
-        if cand[1] - cost > tol:
+        if cand is best or cand[1] - cost > tol:  # the best itself is seen already
             continue
         pts = np.stack([sf.point(cand[0][i]) for i, sf in enumerate(sc.surfaces)])
         if any(np.all(np.linalg.norm(pts - q, axis=-1) <= options.alt_min_distance * sizes) for q in seen):
