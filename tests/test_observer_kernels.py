@@ -26,3 +26,38 @@ def test_top_eigenvalue_equals_eigvalsh_on_hard_spectra():
         ref = np.linalg.eigvalsh(A).max()
         worst = max(worst, abs(top_eig_kernel(A.copy()) - ref) / np.abs(A).max())
     assert worst < 1e-14, worst
+
+
+def test_presence_ring_buffer_wraps_around_as_the_reference(monkeypatch):
+    """The compiled cycle's presence test pools over a ring buffer (64 samples, here ~11 in the span): after it
+    wraps around, the verdicts are still the numpy reference's (kincontact.presence)."""
+    from kincontact.observer import Observer
+    from kincontact.scene import Scene
+    from kincontact.surfaces import Ellipsoid, Sphere
+    from kincontact.synthetic import synthetic_log
+
+    sc = Scene.uniform([Sphere(0.01), Ellipsoid([0.012, 0.009, 0.015]), Sphere(0.012)], "rolling_twist")
+    log, tr = synthetic_log(sc, m=150, rng=5, noise=0.01)
+    runs = {}
+    for backend in ("numba", "numpy"):
+        monkeypatch.setenv("KINCONTACT_KERNELS", backend)
+        ob = Observer(sc, tr["u"])
+        assert ob.is_compiled == (backend == "numba")
+        out = []
+        for j in range(log.m):
+            V = log.twists[j].copy()
+            if 40 <= j < 110:
+                V[0, :3] += 0.02  # finger 0 leaves its contact for 0.7 s: the pooled test turns it out, then in
+            e = ob.update(log.t[j], log.tip_rot[j], log.tip_pos[j], V, log.twist_cov[j])
+            out.append((e.in_contact.copy(), e.consistent.copy()))
+        runs[backend] = out
+    # the verdicts agree sample by sample (the estimates themselves drift apart by ~1e-5 while a finger is left
+    # out -- its unobserved contact amplifies round-off -- as between the reference and itself with the compiled
+    # evaluations; tests/test_observer.py compares the numbers over short lifts)
+    flips = 0
+    for (ia, ca), (ib, cb) in zip(runs["numba"], runs["numpy"]):
+        assert np.array_equal(ia, ib) and np.array_equal(ca, cb)
+        flips += int(not ia[0])
+    assert 0 < flips < log.m  # finger 0 was judged out of contact for a while, not throughout
+    # (log.m - 1) * dt = 1.49 s: the 64-sample buffer holding ~11 samples has wrapped around
+    assert log.t[-1] - log.t[0] > 64 * (log.t[1] - log.t[0])

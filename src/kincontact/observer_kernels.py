@@ -606,13 +606,14 @@ def _presence_update(t, a, dof, sigma2, energy, span, rho, chi_tab, pin, ring_t,
         head = (head + 1) % cap
         count -= 1
     ring_i[0], ring_i[1] = head, count
+    first = min(count, cap - head)  # the buffer's samples in time order: [head, head + first), then from 0
     for i in range(n):
         S = 0.0
         K = 0
         A = 0.0
         Eg = 0.0
-        for k in range(count):
-            b = (head + k) % cap
+        for k in range(count):  # (no modulo per sample: an integer division each cost more than the sums)
+            b = head + k if k < first else k - first
             S += ring_f[b, i, 0]
             K += ring_dof[b, i]
             A += ring_f[b, i, 0] * ring_t[b, 1]
