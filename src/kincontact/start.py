@@ -105,20 +105,22 @@ class StartOptions:
     """Fits whose contact points differ by less than this fraction of the tip size are the same solution."""
 
 
-def _rolled(rd: RolloutData, idx: np.ndarray, s: np.ndarray, kappa: float, jacobian: bool = True):
+def _rolled(rd: RolloutData, idx: np.ndarray, s: np.ndarray, kappa: float, jacobian: bool = True, E: np.ndarray | None = None):
     """One rollout (:func:`kincontact.rollout.rollout`, compiled) of contacts ``s (n, 3)`` at sample ``idx[0]``
     with the object curvature ``kappa`` (1/m, shared): the whitened residual ``(W·6n,)`` and, with
     ``jacobian``, its exact derivative ``(W·6n, 2n+1)`` w.r.t. the tangent coordinates of each ray direction
-    about ``s`` (:func:`kincontact.measure.retract`) and the curvature (else None)."""
+    about ``s`` (:func:`kincontact.measure.retract`; ``E`` its tangent basis ``(n, 3, 2)`` if computed already)
+    and the curvature (else None)."""
     n = s.shape[0]
     kap = np.full(n, float(kappa))
     if not jacobian:
         return rollout(rd, idx, s, kap).residual.ravel(), None
     D = 2 * n + 1
-    E = tangent_basis(s)
+    E = tangent_basis(s) if E is None else E
     ds0 = np.zeros((n, 3, D))
-    for i in range(n):  # d retract(s, δ)/dδ at δ = 0 is the tangent basis
-        ds0[i, :, 2 * i : 2 * i + 2] = E[i]
+    r = np.arange(n)  # d retract(s, δ)/dδ at δ = 0 is the tangent basis: finger i's block in columns 2i, 2i + 1
+    ds0[r, :, 2 * r] = E[..., 0]
+    ds0[r, :, 2 * r + 1] = E[..., 1]
     dk = np.zeros((n, D))
     dk[:, D - 1] = 1.0
     tr = rollout(rd, idx, s, kap, ds0, dk)
@@ -172,7 +174,8 @@ def rolling_fit(
     D = 2 * n + 1
     s = S0.copy()
     kap = np.zeros(G) if kappas is None else np.clip(np.asarray(kappas, dtype=float), 0.0, opt.max_curvature)
-    rJ = [_rolled(data, idx, s[g], kap[g]) for g in range(G)]
+    E0 = tangent_basis(s)  # one batched call (per start it costs more than the start's small rollout)
+    rJ = [_rolled(data, idx, s[g], kap[g], E=E0[g]) for g in range(G)]
     r = np.stack([x[0] for x in rJ])
     J = np.stack([x[1] for x in rJ])  # pyright: ignore[reportCallIssue, reportArgumentType]  # with the Jacobian
     cost = np.sum(r**2, axis=1)
@@ -182,8 +185,10 @@ def rolling_fit(
         if not active.any():
             break
         ids = np.flatnonzero(active)
-        A = np.einsum("gki,gkj->gij", J[ids], J[ids])
-        g = np.einsum("gki,gk->gi", J[ids], r[ids])
+        Ja = J[ids]
+        Jt = np.swapaxes(Ja, 1, 2)
+        A = Jt @ Ja  # batched BLAS (einsum's loops cost more than the rollouts at these sizes)
+        g = (Jt @ r[ids][..., None])[..., 0]
         scale = np.maximum(np.trace(A, axis1=1, axis2=2) / D, np.finfo(float).tiny)
         M = A + (lam[ids] * scale)[:, None, None] * np.eye(D)
         step = -np.linalg.solve(M, g[..., None])[..., 0]
@@ -192,9 +197,10 @@ def rolling_fit(
         shrink = np.minimum(1.0, 0.3 / np.maximum(big, 1e-300))
         s_try = retract(s[ids], st * shrink[:, None, None])
         k_try = np.clip(kap[ids] + step[:, -1] * shrink, 0.0, opt.max_curvature)
+        E_try = tangent_basis(s_try)
         for q, gi in enumerate(ids):
             # the trial's Jacobian comes with its residual (one rollout); it is kept if the step is taken
-            r_q, J_q = _rolled(data, idx, s_try[q], k_try[q])
+            r_q, J_q = _rolled(data, idx, s_try[q], k_try[q], E=E_try[q])
             c_try = float(np.sum(r_q**2))
             if c_try < cost[gi]:
                 rel = (cost[gi] - c_try) / max(cost[gi], 1e-300)
