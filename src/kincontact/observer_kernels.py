@@ -242,6 +242,23 @@ def _whiten(C, L, floor, W, work, Lc):
     D = np.empty(6)
     for a in range(6):
         D[a] = L if a < 3 else 1.0
+    diagonal = True
+    for a in range(6):
+        for b in range(6):
+            if a != b and C[a, b] != 0.0:
+                diagonal = False
+    if diagonal:  # measure.whitening's own path for diagonal covariances (a common noise model), op for op
+        top = 0.0
+        for a in range(6):
+            top = max(top, C[a, a] / D[a] / D[a])
+        for a in range(6):
+            v = C[a, a] / D[a] / D[a] + floor * top
+            if not v > 0.0:
+                return False
+            for b in range(6):
+                W[a, b] = 0.0
+            W[a, a] = 1.0 / np.sqrt(v) / D[a]
+        return True
     big = 0.0
     for a in range(6):
         for b in range(6):
