@@ -242,11 +242,13 @@ def tree_kernel(q, qd, parent, kind, R0, p0, axis, C, c0, tip_joint, tip_R, tip_
 
 
 @_jit
-def sample_kernel(q, qd, qd_var, q_var, bound, parent, kind, R0, p0, axis, C, c0, tip_joint, tip_R, tip_p, R, p, V, cov, J, K, Rw, pw, aw,
-                  qf, vf):
+def sample_kernel(q, qd, qd_var, q_var, bound, parent, kind, R0, p0, axis, C, c0, tip_joint, tip_R, tip_p, cols, ncols, R, p, V, cov, J, K,
+                  Rw, pw, aw, qf, vf):
     """One tracker sample in place: tip poses ``R, p``, twists ``V (n, 6) = J qd`` and their covariance ``cov (n, 6, 6)
-    = J diag(qd_var) Jᵀ + K diag(q_var) Kᵀ`` (no angle term when ``q_var`` is empty). Returns False, computing
-    nothing, when ``q`` or ``qd`` holds a value that is not finite or not below ``bound`` in magnitude."""
+    = J diag(qd_var) Jᵀ + K diag(q_var) Kᵀ`` (no angle term when ``q_var`` is empty). ``cols[i, :ncols[i]]``: the
+    joints that move tip ``i`` (increasing; the other columns of its J and K are zero and are skipped). Returns
+    False, computing nothing, when ``q`` or ``qd`` holds a value that is not finite or not below ``bound`` in
+    magnitude."""
     nq = q.shape[0]
     for c in range(nq):
         if not (abs(q[c]) < bound and abs(qd[c]) < bound):
@@ -255,22 +257,45 @@ def sample_kernel(q, qd, qd_var, q_var, bound, parent, kind, R0, p0, axis, C, c0
     _tree_pass(q, qd, parent, kind, R0, p0, axis, C, c0, tip_joint, tip_R, tip_p, need_k, R, p, J, K, Rw, pw, aw, qf, vf)
     n = tip_joint.shape[0]
     for i in range(n):
+        nc = ncols[i]
         for r in range(6):
             acc = 0.0
-            for c in range(nq):
+            for x in range(nc):
+                c = cols[i, x]
                 acc += J[i, r, c] * qd[c]
             V[i, r] = acc
         for r in range(6):
             for s in range(r, 6):
                 acc = 0.0
-                for c in range(nq):
+                for x in range(nc):
+                    c = cols[i, x]
                     acc += J[i, r, c] * qd_var[c] * J[i, s, c]
                 if need_k:
-                    for c in range(nq):
+                    for x in range(nc):
+                        c = cols[i, x]
                         acc += K[i, r, c] * q_var[c] * K[i, s, c]
                 cov[i, r, s] = acc
                 cov[i, s, r] = acc
     return True
+
+
+def tip_columns(model: TreeModel) -> tuple[np.ndarray, np.ndarray]:
+    """``(cols (n, nq), ncols (n,))``: per fingertip the independent joints (increasing) that move it, through its
+    chain of joints and the coupling ``C``; the rest of ``cols`` is padding."""
+    n, nq = model.n, model.nq
+    cols = np.zeros((n, nq), dtype=np.int64)
+    ncols = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        used = np.zeros(nq, dtype=bool)
+        k = int(model.tip_joint[i])
+        while k >= 0:
+            if model.kind[k] != FIXED:
+                used |= model.C[k] != 0.0
+            k = int(model.parent[k])
+        idx = np.flatnonzero(used)
+        cols[i, : idx.size] = idx
+        ncols[i] = idx.size
+    return cols, ncols
 
 
 # ---- the object a tracker holds ---------------------------------------------------------------------------
@@ -285,6 +310,7 @@ class CompiledKinematics:
         self._K = np.zeros((n, 6, nq))
         self._none = np.empty(0)
         self._args = model.args()
+        self._cols = tip_columns(model)
         # the kernels, called with the model's arrays spread (typed loosely: the checker cannot count a spread tuple)
         self._tree: Any = tree_kernel
         self._sample: Any = sample_kernel
@@ -307,8 +333,8 @@ class CompiledKinematics:
         or None when ``q`` or ``qd`` holds a non-finite or implausibly large value (the caller's checks say which)."""
         n = self.model.n
         R, p, V, cov = np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 6)), np.empty((n, 6, 6))
-        ok = self._sample(q, qd, qd_var, self._none if q_var is None else q_var, MAX_MAGNITUDE, *self._args, R, p, V, cov, self._J,
-                           self._K, *self._scratch)
+        ok = self._sample(q, qd, qd_var, self._none if q_var is None else q_var, MAX_MAGNITUDE, *self._args, *self._cols, R, p, V, cov,
+                          self._J, self._K, *self._scratch)
         return (R, p, V, cov) if ok else None
 
 
