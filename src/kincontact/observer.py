@@ -22,8 +22,8 @@ Each cycle takes one sample of fingertip poses and ``LOCAL_WORLD_ALIGNED`` twist
 :class:`Observer` is the streaming interface (one sample in, one :class:`Estimate` out); :func:`observe`
 runs it over a log and returns the same numbers as arrays. The whole cycle runs compiled
 (:mod:`kincontact.observer_kernels`, one call per sample) unless ``KINCONTACT_KERNELS=numpy`` selects the
-numpy code below, the reference it is tested against; the first compile takes about a minute and is cached
-on disk (once per machine).
+numpy code below, the reference it is tested against; the first compile takes one to two minutes (2 cores) and
+is cached on disk (once per machine).
 """
 
 from __future__ import annotations

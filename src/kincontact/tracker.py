@@ -9,6 +9,13 @@ and the tip-position error, :meth:`kincontact.hands.base.Hand.kinematics_with_de
 the same noise model and start, it gives the batch observer's numbers (:func:`kincontact.observe` on the
 log's fingertip log, ``tests/test_tracker.py``; the pipeline's backward cross-check has no streaming form).
 
+Kinematics. Where the hand has compiled kinematics (:meth:`kincontact.hands.base.Hand.compiled_kinematics`:
+Pinocchio models and the built-in chains with revolute, prismatic and fixed joints; checked equal to the
+backend's at construction) a sample's poses, twists and covariance are one numba call, the sample's
+plausibility checks included; otherwise, and with ``KINCONTACT_KERNELS=numpy``, the hand's own kinematics.
+The two agree to round-off (1e-16 relative; on the chain hands, whose own ``∂(J q̇)/∂q`` is by central
+differences, to those differences' ~1e-10).
+
 Velocities. Given ``qd`` is used as it is. Without it the velocity of a sample is the batch pipeline's
 derivative (:func:`kincontact.signals.joint_velocities` without a cutoff: three-point differences exact for
 quadratics), which needs the *next* sample: the tracker then runs one sample behind -- ``update`` at
