@@ -121,6 +121,12 @@ def test_a_tracker_sample_is_the_fingertip_log_row():
         np.testing.assert_allclose(V, J @ qd, rtol=1e-12, atol=1e-14)
         C_ref = (J * qdv) @ np.swapaxes(J, -1, -2) + (0 if q_var is None else (K * q_var) @ np.swapaxes(K, -1, -2))
         np.testing.assert_allclose(C, C_ref, rtol=1e-12, atol=1e-15 * np.abs(C_ref).max())
+    # into given arrays (a tracker's reused buffers): the same numbers, in those arrays
+    bufs = (np.empty((hand.n, 3, 3)), np.empty((hand.n, 3)), np.empty((hand.n, 6)), np.empty((hand.n, 6, 6)))
+    got = ck.sample(q, qd, qdv, qv, bufs)
+    assert got is not None and all(a is b for a, b in zip(got, bufs))
+    for a, b in zip(got, ck.sample(q, qd, qdv, qv)):  # pyright: ignore[reportArgumentType]
+        np.testing.assert_array_equal(a, b)
     # a selection of fingertips gives those rows
     sub = ck.select([2, 0])
     np.testing.assert_allclose(sub.kinematics_with_derivatives(q, qd)[3], K[[2, 0]], rtol=0, atol=0)

@@ -131,6 +131,8 @@ class Tracker:
         # the hand's own (numpy kernels selected, or a model the compiled kinematics does not read)
         ck = hand.compiled_kinematics() if compiled() else None
         self._ck = None if ck is None else (ck if isinstance(self._rows, slice) else ck.select(self._rows))
+        n = scene.n
+        self._buffers = (np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 6)), np.empty((n, 6, 6)))  # one sample's kinematics
 
     # ---- public ------------------------------------------------------------------------------------
     @property
@@ -214,7 +216,8 @@ class Tracker:
         assert noise is not None  # set by _start
         if self._vars[0] is not noise:  # the variances of the current noise model, squared once
             self._vars = (noise, noise.qd_var, noise.q_var if self.options.angle_noise else None)
-        out = ck.sample(q, qd, self._vars[1], self._vars[2])
+        # the compiled cycle copies what it keeps of a sample, so the sample's arrays can be reused (the numpy one does not)
+        out = ck.sample(q, qd, self._vars[1], self._vars[2], self._buffers if self.observer.is_compiled else None)
         if out is None:
             return None
         self._t_last = t

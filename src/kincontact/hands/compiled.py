@@ -311,6 +311,9 @@ class CompiledKinematics:
         self._none = np.empty(0)
         self._args = model.args()
         self._cols = tip_columns(model)
+        # the kernel's arguments after the sample's, built once (its outputs given per call)
+        self._tail = (*self._args, *self._cols)
+        self._work = (self._J, self._K, *self._scratch)
         # the kernels, called with the model's arrays spread (typed loosely: the checker cannot count a spread tuple)
         self._tree: Any = tree_kernel
         self._sample: Any = sample_kernel
@@ -328,14 +331,17 @@ class CompiledKinematics:
         R, p, J, K = self._tree(f(q.reshape(-1, nq)), f(qd.reshape(-1, nq)), *self._args, True)
         return R.reshape(lead + (n, 3, 3)), p.reshape(lead + (n, 3)), J.reshape(lead + (n, 6, nq)), K.reshape(lead + (n, 6, nq))
 
-    def sample(self, q: np.ndarray, qd: np.ndarray, qd_var: np.ndarray, q_var: np.ndarray | None):
-        """One joint sample (float64 ``(nq,)`` arrays): ``(R (n,3,3), p (n,3), V (n,6), cov (n,6,6))`` in new arrays,
-        or None when ``q`` or ``qd`` holds a non-finite or implausibly large value (the caller's checks say which)."""
-        n = self.model.n
-        R, p, V, cov = np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 6)), np.empty((n, 6, 6))
-        ok = self._sample(q, qd, qd_var, self._none if q_var is None else q_var, MAX_MAGNITUDE, *self._args, *self._cols, R, p, V, cov,
-                          self._J, self._K, *self._scratch)
-        return (R, p, V, cov) if ok else None
+    def sample(self, q: np.ndarray, qd: np.ndarray, qd_var: np.ndarray, q_var: np.ndarray | None,
+               out: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """One joint sample (float64 ``(nq,)`` arrays): ``(R (n,3,3), p (n,3), V (n,6), cov (n,6,6))``, in new arrays or
+        in ``out`` (four such arrays, overwritten), or None when ``q`` or ``qd`` holds a non-finite or implausibly
+        large value (the caller's checks say which)."""
+        if out is None:
+            n = self.model.n
+            out = (np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 6)), np.empty((n, 6, 6)))
+        ok = self._sample(q, qd, qd_var, self._none if q_var is None else q_var, MAX_MAGNITUDE, *self._tail, *out, *self._work)
+        return out if ok else None
 
 
 # ---- models from the backends -----------------------------------------------------------------------------
