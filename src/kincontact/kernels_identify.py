@@ -235,7 +235,7 @@ def _spd_inv(S, Q, nc, L):
             Q[c, a] = L[a, c]
 
 
-@_inl
+@_jit
 def _constraints(ct, d, nw, cdi, Ci, ri, diag, T, Phi, Q, F, S, L):
     """The forbidden twists of one contact (module docstring): ``Phi (nc, 6)`` at the world contact ``d`` and normal
     ``nw`` (and, for rolling/sliding, ``nw``'s tangent basis ``T``), ``Q = (Φ C Φᵀ)⁻¹`` (``C``: ``diag(cdi)`` or ``Ci``)
@@ -283,6 +283,49 @@ def _constraints(ct, d, nw, cdi, Ci, ri, diag, T, Phi, Q, F, S, L):
 
 
 @_inl
+def _rt_diag_constraints(d, cdi, ri, Phi, Q, F):
+    """:func:`_constraints` in closed form for rolling with twist and a diagonal ``W``: ``Φ = [I, −[d]×]``,
+    ``S = C_v + [d]× C_ω [d]×ᵀ`` (its adjugate), ``F = [I, −[p]×]`` (``p = r + d``: the contact point relative to the
+    centroid); returns 3."""
+    d0, d1, d2 = d[0], d[1], d[2]
+    c0, c1, c2, c3, c4, c5 = cdi[0], cdi[1], cdi[2], cdi[3], cdi[4], cdi[5]
+    s00 = c0 + c4 * d2 * d2 + c5 * d1 * d1
+    s11 = c1 + c3 * d2 * d2 + c5 * d0 * d0
+    s22 = c2 + c3 * d1 * d1 + c4 * d0 * d0
+    s01 = -c5 * d0 * d1
+    s02 = -c4 * d0 * d2
+    s12 = -c3 * d1 * d2
+    i00 = s11 * s22 - s12 * s12
+    i01 = s02 * s12 - s01 * s22
+    i02 = s01 * s12 - s02 * s11
+    i11 = s00 * s22 - s02 * s02
+    i12 = s02 * s01 - s00 * s12
+    i22 = s00 * s11 - s01 * s01
+    det = s00 * i00 + s01 * i01 + s02 * i02
+    q00, q01, q02, q11, q12, q22 = i00 / det, i01 / det, i02 / det, i11 / det, i12 / det, i22 / det
+    Q[0, 0], Q[0, 1], Q[0, 2], Q[1, 1], Q[1, 2], Q[2, 2] = q00, q01, q02, q11, q12, q22
+    Q[1, 0], Q[2, 0], Q[2, 1] = q01, q02, q12
+    p0, p1, p2 = ri[0] + d0, ri[1] + d1, ri[2] + d2
+    for a in range(3):
+        for c in range(6):
+            Phi[a, c] = 0.0
+            F[a, c] = 0.0
+        Phi[a, a] = F[a, a] = 1.0
+    Phi[0, 4], Phi[0, 5], Phi[1, 3], Phi[1, 5], Phi[2, 3], Phi[2, 4] = d2, -d1, -d2, d0, d1, -d0
+    F[0, 4], F[0, 5], F[1, 3], F[1, 5], F[2, 3], F[2, 4] = p2, -p1, -p2, p0, p1, -p0
+    return 3
+
+
+@_inl
+def _constraint_terms(ct, d, nw, cdi, Ci, ri, diag, T, Phi, Q, F, S, L):
+    """:func:`_constraints`, in closed form (inlined) for the common case, rolling with twist and a diagonal ``W``;
+    otherwise by the general function (compiled once, called: less code in every kernel that uses it)."""
+    if ct == CT_ROLLING_TWIST and diag:
+        return _rt_diag_constraints(d, cdi, ri, Phi, Q, F)
+    return _constraints(ct, d, nw, cdi, Ci, ri, diag, T, Phi, Q, F, S, L)
+
+
+@_inl
 def _finger(ct, Rm, ci, ni, cdi, Ci, ti, ri, mk, diag, d, nw, T, Phi, Q, F, phi, S, L, H, g):
     """One finger of one sample in the constraint form (module docstring): world contact ``d`` and normal ``nw``
     from the tip's ``ci``, ``ni``; the constraints ``Phi (nc, 6)`` (and, for rolling/sliding, the tangent basis ``T``
@@ -291,33 +334,11 @@ def _finger(ct, Rm, ci, ni, cdi, Ci, ti, ri, mk, diag, d, nw, T, Phi, Q, F, phi,
     for a in range(3):
         d[a] = Rm[a, 0] * ci[0] + Rm[a, 1] * ci[1] + Rm[a, 2] * ci[2]
         nw[a] = Rm[a, 0] * ni[0] + Rm[a, 1] * ni[1] + Rm[a, 2] * ni[2]
-    d0, d1, d2 = d[0], d[1], d[2]
-    if ct == CT_ROLLING_TWIST and diag:  # closed form: Φ = [I, -[d]x], S = C_v + [d]x C_w [d]x^T
-        c0, c1, c2, c3, c4, c5 = cdi[0], cdi[1], cdi[2], cdi[3], cdi[4], cdi[5]
-        s00 = c0 + c4 * d2 * d2 + c5 * d1 * d1
-        s11 = c1 + c3 * d2 * d2 + c5 * d0 * d0
-        s22 = c2 + c3 * d1 * d1 + c4 * d0 * d0
-        s01 = -c5 * d0 * d1
-        s02 = -c4 * d0 * d2
-        s12 = -c3 * d1 * d2
-        i00 = s11 * s22 - s12 * s12
-        i01 = s02 * s12 - s01 * s22
-        i02 = s01 * s12 - s02 * s11
-        i11 = s00 * s22 - s02 * s02
-        i12 = s02 * s01 - s00 * s12
-        i22 = s00 * s11 - s01 * s01
-        det = s00 * i00 + s01 * i01 + s02 * i02
-        q00, q01, q02, q11, q12, q22 = i00 / det, i01 / det, i02 / det, i11 / det, i12 / det, i22 / det
-        Q[0, 0], Q[0, 1], Q[0, 2], Q[1, 1], Q[1, 2], Q[2, 2] = q00, q01, q02, q11, q12, q22
-        Q[1, 0], Q[2, 0], Q[2, 1] = q01, q02, q12
-        p0, p1, p2 = ri[0] + d0, ri[1] + d1, ri[2] + d2  # contact point relative to the centroid: F = [I, -[p]x]
-        for a in range(3):
-            for c in range(6):
-                Phi[a, c] = 0.0
-                F[a, c] = 0.0
-            Phi[a, a] = F[a, a] = 1.0
-        Phi[0, 4], Phi[0, 5], Phi[1, 3], Phi[1, 5], Phi[2, 3], Phi[2, 4] = d2, -d1, -d2, d0, d1, -d0
-        F[0, 4], F[0, 5], F[1, 3], F[1, 5], F[2, 3], F[2, 4] = p2, -p1, -p2, p0, p1, -p0
+    nc = _constraint_terms(ct, d, nw, cdi, Ci, ri, diag, T, Phi, Q, F, S, L)
+    if ct == CT_ROLLING_TWIST and diag:  # closed form (_rt_diag_constraints): F = [I, -[p]x]
+        d0, d1, d2 = d[0], d[1], d[2]
+        q00, q01, q02, q11, q12, q22 = Q[0, 0], Q[0, 1], Q[0, 2], Q[1, 1], Q[1, 2], Q[2, 2]
+        p0, p1, p2 = F[1, 5], F[2, 3], F[0, 4]
         t0, t1, t2, t3, t4, t5 = ti[0], ti[1], ti[2], ti[3], ti[4], ti[5]
         f0 = t0 + t4 * d2 - t5 * d1  # the tip's velocity at the contact point
         f1 = t1 + t5 * d0 - t3 * d2
@@ -364,7 +385,6 @@ def _finger(ct, Rm, ci, ni, cdi, Ci, ti, ri, mk, diag, d, nw, T, Phi, Q, F, phi,
         g[4] += mk * (p2 * l0 - p0 * l2)
         g[5] += mk * (p0 * l1 - p1 * l0)
         return 3
-    nc = _constraints(ct, d, nw, cdi, Ci, ri, diag, T, Phi, Q, F, S, L)
     for a in range(nc):  # phi = Phi t
         acc = 0.0
         for q in range(6):
@@ -866,7 +886,7 @@ def fit_stats_kernel(rr, cd, Cf, Wi, Wf, d, nw, ctype, Hp, w, want_hat, diag):
             jd, idg = (j, i) if diag else (0, 0)
             jf, idf = (0, 0) if diag else (j, i)
             cdi, Ci, ri = cd[jd, idg], Cf[jf, idf], rr[j, i]
-            nc = _constraints(ct, d[j, i], nw[j, i], cdi, Ci, ri, diag, T, Phi, Q, F, S, L)
+            nc = _constraint_terms(ct, d[j, i], nw[j, i], cdi, Ci, ri, diag, T, Phi, Q, F, S, L)
             for a in range(nc):  # F H+, M = F H+ F^T
                 for c in range(6):
                     acc = 0.0
