@@ -251,3 +251,38 @@ def test_a_finger_out_at_the_start_stays_out_of_the_first_fit(monkeypatch, spher
     res_in = estimate_window(log4, sc4)
     err_in = np.linalg.norm(res_in.contact_point_tip[:, :3] - tr["contact_point_tip"], axis=-1) * 1e3
     assert err[span].max() < 0.3 and err_in[span].max() > 3 * err[span].max()
+
+
+def test_probes_find_a_lower_minimum_and_none_at_the_truth(sphere_run):
+    """The probes refit the window's data alone from each contact displaced: at the true contacts (noise-free
+    rolling) they find no lower minimum (what they add there is the direction this segment leaves open: it
+    turns the grasp about one axis); held by a tight prior 0.6 rad off on one finger, they find the true
+    contacts as a lower minimum."""
+    from kincontact.surfaces import tangent_basis
+    from kincontact.window import _Fitter, _probe
+
+    log, sc, tr = sphere_run
+    d = _Data(log, sc)
+    opt = WindowOptions()
+    idx = np.arange(80, 141)
+    n = sc.n
+    D = 2 * n + 1
+    s_true = tr["s"][80]
+    kap = np.array([1 / 0.035])
+    sigma2 = 1e-6 * float(np.mean(d.pb.z[idx] ** 2))
+    fitter = _Fitter(d, opt, s_true, kap, np.eye(D) * 1e-4, sigma2)
+    theta, J, _, _ = fitter.fit(np.zeros(D), idx)
+    count = [0]
+    P_amb, better = _probe(fitter, theta, J, idx, opt, count)
+    assert better is None and count[0] == n * 2 * len(opt.probe_angles)
+    assert np.allclose(P_amb, P_amb.T) and np.linalg.eigvalsh(P_amb).min() > -1e-12
+    E = tangent_basis(s_true)
+    s_off = s_true.copy()
+    s_off[1] = np.cos(0.6) * s_true[1] + np.sin(0.6) * E[1, :, 0]
+    held = _Fitter(d, opt, s_off, kap, np.eye(D) * 1e8, sigma2)
+    theta, J, _, _ = held.fit(np.zeros(D), idx)
+    _, better = _probe(held, theta, J, idx, opt, [0])
+    assert better is not None
+    s_found = held.start(better)[0]
+    # back from 34° to within a few degrees (the valley this segment leaves open)
+    assert np.degrees(np.arccos(np.clip(np.sum(s_found * s_true, axis=-1), -1, 1))).max() < 5.0

@@ -126,6 +126,14 @@ class WindowOptions:
     little. None: all weights 1."""
     robust_span: float = 0.25
     """Time span (s) over which the re-weighting averages the residuals (0: each sample alone)."""
+    probe_every: float = 1.0
+    """Every this many seconds of log (0: never) the fit is probed for a second minimum the local fit cannot see:
+    each finger's contact displaced by ``probe_angles`` both ways along its least certain tangent direction,
+    everything refitted on the window's data alone. A minimum whose data cost is within the χ²(2) 95 %
+    quantile of the fit's own adds the difference to the covariance (the data do not decide between them);
+    one lower by more than that becomes the estimate."""
+    probe_angles: tuple[float, ...] = (0.6, 1.2)
+    """Displacements (rad of ray direction) of the probes."""
     presence_span: float = 0.1
     """Time span (s) over which the contact-presence test pools each finger's evidence
     (:mod:`kincontact.presence`); a finger out of contact is left out of the fits (its contact moves on
@@ -485,7 +493,12 @@ def estimate_window(
 
         it = tqdm(ends, desc="window estimator", unit="fit", leave=False, disable=None)  # none when stderr is not a terminal
     theta = np.zeros(D)
+    next_probe = data.t[0]  # the first fit with enough samples is probed, then every probe_every
+    n_probes = [0]
+    switched = 0
     prev = None  # (fitter, θ, J, grid start, grid end, information divisor τ, trajectory) of the last fit
+    amb = np.zeros((n, 2, 2))  # the last probe's ambiguity per finger (tangent coordinates at its fit's end)
+    amb_basis = np.zeros((n, 3, 2))
     statuses: dict[str, int] = {}  # how the fits ended (kincontact.solver.Status values) and how often
     for f, ge in enumerate(it):
         last_fit = f == len(ends) - 1
@@ -499,6 +512,14 @@ def estimate_window(
             sigma2 = max(learned if learned is not None else 0.0, floor_at(grid[ge]))
         fitter = _Fitter(data, opt, s_bar, kap_bar, Lam, sigma2)
         theta, J, ro, lm = fitter.fit(theta, grid[ga : ge + 1])
+        P_amb = None
+        if opt.probe_every > 0 and ge - ga + 1 >= opt.min_samples and data.t[grid[ge]] >= next_probe:
+            next_probe = data.t[grid[ge]] + opt.probe_every
+            P_amb, better = _probe(fitter, theta, J, grid[ga : ge + 1], opt, n_probes)
+            if better is not None:  # a lower minimum: the prior did not know the ambiguity, refit from there
+                fitter = _Fitter(data, opt, s_bar, kap_bar, _safe_inv(_safe_inv(Lam) + P_amb), sigma2)
+                theta, J, ro, lm = fitter.fit(better, grid[ga : ge + 1])
+                switched += 1
         iters = lm.iterations
         statuses[lm.status.value] = statuses.get(lm.status.value, 0) + 1
         Wf = ge - ga + 1
@@ -518,6 +539,10 @@ def estimate_window(
         s_e, kap_e, T_e = fitter.transport(theta, ro, Wf - 1)
         Jdat = J[: (ge - ga + 1) * n * 6]
         P_e = T_e @ _safe_inv(Jdat.T @ Jdat / tau + fitter.Lam) @ T_e.T
+        if P_amb is not None:  # a probe ran: its ambiguity holds until the next one
+            A = T_e @ P_amb @ T_e.T
+            amb = np.stack([A[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] for i in range(n)])
+            amb_basis = tangent_basis(s_e)
         kap_f = (np.clip(kap_e, 0, opt.max_curvature)[fitter.kmap] if nk else np.full(n, float(opt.object_curvature)))
         idx = np.arange(j0, j1 + 1)
         cont = data.rollout(idx, s_e, kap_f)
@@ -533,6 +558,9 @@ def estimate_window(
         for i in range(n):
             Ti = np.swapaxes(Eo[:, i], -1, -2) @ Ee[i]
             cov_out[out, i] = Ti @ P_e[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] @ np.swapaxes(Ti, -1, -2) + q_model[:, None, None] * np.eye(2)
+            if amb[i].any():  # carried to the output's tangent plane from the probe's
+                Ta = np.swapaxes(Eo[:, i], -1, -2) @ amb_basis[i]
+                cov_out[out, i] += Ta @ amb[i] @ np.swapaxes(Ta, -1, -2)
         it_out[out] = iters
         chi_out[out] = np.sum(cont.residual[: len(out)] ** 2, axis=(-2, -1)) / sigma2
         done[out] = True
@@ -607,8 +635,55 @@ def estimate_window(
             "estimated": done,
             "robust_weight": data.weight.copy(),
             "fit_status": statuses,
+            "probe_fits": n_probes[0],
+            "probe_switches": switched,
         }),
     )
+
+
+def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, opt: WindowOptions, count: list):
+    """Second minima of the window's data cost around the fit ``θ`` (``WindowOptions.probe_every``).
+
+    The fits run on the window's data alone (the arrival prior reduced to a weak one: it was built at the
+    current minimum and would hide the others). Returns ``(P_amb (D, D), better)``: the covariance to add in
+    θ-coordinates (per finger the largest outer product of the contact differences to the minima within the
+    χ²(2) 95 % quantile of the data cost; zero when none) and the θ of a minimum lower by more than that
+    quantile (None when there is none). ``count[0]`` counts the probe fits."""
+    n, D = fitter.n, fitter.D
+    weak = np.eye(D) * 1e-4
+    wf = _Fitter(fitter.data, opt, fitter.s_ref, fitter.kappa_ref, weak, fitter.sigma**2)
+    th0, _, tr0, _ = wf.fit(theta, idx)
+    c0 = float(np.sum(tr0.residual**2)) / fitter.sigma**2
+    tol = float(chi2.ppf(0.95, 2))
+    # each finger's least certain tangent direction (the data's information block)
+    Hd = J.T @ J
+    starts = []
+    for i in range(n):
+        if not np.any(fitter.data.mask[idx, i] > 0):
+            continue
+        lam, Q = np.linalg.eigh(Hd[2 * i : 2 * i + 2, 2 * i : 2 * i + 2])
+        e = Q[:, 0]
+        for a in opt.probe_angles:
+            for sgn in (1.0, -1.0):
+                t = th0.copy()
+                t[2 * i : 2 * i + 2] += sgn * a * e
+                starts.append(t)
+    P_amb = np.zeros((D, D))
+    best, best_c = None, c0 - tol
+    for t in starts:
+        th, _, tr, _ = wf.fit(t, idx)
+        count[0] += 1
+        c = float(np.sum(tr.residual**2)) / fitter.sigma**2
+        if c <= c0 + tol:
+            d = th - theta
+            for j in range(n):
+                dj = d[2 * j : 2 * j + 2]
+                blk = P_amb[2 * j : 2 * j + 2, 2 * j : 2 * j + 2]
+                if dj @ dj > np.trace(blk):
+                    P_amb[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = np.outer(dj, dj)
+        if c < best_c:
+            best, best_c = th, c
+    return P_amb, best
 
 
 def _advance_prior(prev, gs: int, grid: np.ndarray, opt: WindowOptions, nk: int):
