@@ -547,3 +547,22 @@ def test_compiled_contact_velocities_and_reused_jacobian_equal_the_reference(mon
     ref, _ = _final_evaluation(pb2, tr2["s"])
     got, _ = _final_evaluation(pb2, tr2["s"], JtJ=np.zeros((4, 4)))
     assert np.all(ref.rank == 5) and got.Jte is not None and np.array_equal(got.JtJ, ref.JtJ)
+
+
+def test_round_off_ties_are_broken_by_the_start_not_by_round_off(monkeypatch):
+    """A sliding contact and its antipode fit equally well (to round-off): the result does not let round-off choose
+    (compiled and numpy kernels give the same answer) but takes the one nearer the start (the cold start's facing
+    guess, here the true side) and reports the other as an alternative, the finger not identifiable."""
+    from kincontact import kernels
+
+    sc = Scene(tuple("abcd"), TIPS[:3] + [Sphere(0.010)], ("rolling", "rolling_twist", "sliding", "rolling"))
+    log, tr = synthetic_log(sc, m=200, rng=5, noise=0.002)
+    res = {}
+    for kern in ("numba", "numpy"):
+        monkeypatch.setenv(kernels.ENV, kern)
+        res[kern] = identify(log, sc)
+    a, b = res["numba"], res["numpy"]
+    assert a.report.alternatives and not a.identifiable[2] and a.identifiable[[0, 1, 3]].all()
+    assert abs(a.report.alternatives[0].cost - a.cost) <= 1e-12 * a.cost
+    np.testing.assert_allclose(a.contact_point_tip, b.contact_point_tip, rtol=0, atol=1e-12)
+    assert err(a, tr)[2] < 1e-3

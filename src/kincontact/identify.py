@@ -542,18 +542,30 @@ def identify(
         u0 = np.asarray(u0, dtype=float)
         if u0.shape != (n, 2) or not np.all(np.isfinite(u0)):
             raise InputError(f"u0: expected finite (n, 2) = ({n}, 2) chart parameters in rad, got {u0.shape}")
-        candidates.append(_candidate(_refine(problem, direction_from_params(u0), options, prep)))
+        start = direction_from_params(u0)
+        candidates.append(_candidate(_refine(problem, start, options, prep)))
         cold = False
     else:
         cold = True
         candidates = _cold_start(problem, scene, options, np.random.default_rng(options.seed), prep)
-    best = min(candidates, key=lambda c: c[1])
+        start = cold_start_seeds(problem, 1, np.random.default_rng(options.seed))[0]  # the facing guess (no random draw)
+    best = _best(candidates, start)
     # known symmetric alternatives, refined
     sym = _symmetric_candidates(problem, best[0])
     for cand in sym:
         candidates.append(_candidate(_refine(problem, cand, options, prep)))
-    best = min(candidates, key=lambda c: c[1])
+    best = _best(candidates, start)
     return _finish(problem, log, best, candidates, options, cold, prep)
+
+
+def _best(candidates: list, start: np.ndarray):
+    """The candidate of least cost. Costs equal to round-off (within 1e-12 of each other, relative: mirror images that
+    fit equally well, e.g. a sliding contact and its antipode) are not told apart by round-off but by the start
+    ``s (n, 3)`` (``u0``, or the cold start's facing guess): the candidate whose directions are nearest to it. The
+    others are reported as alternatives either way."""
+    lo = min(c[1] for c in candidates)
+    ties = [c for c in candidates if c[1] <= lo + 1e-12 * abs(lo)]
+    return max(ties, key=lambda c: float(np.sum(c[0] * start)))
 
 
 def _cold_start(problem: Problem, scene: Scene, options: IdentifyOptions, rng: np.random.Generator, prep) -> list:
