@@ -547,8 +547,7 @@ def identify(
         cold = False
     else:
         cold = True
-        candidates = _cold_start(problem, scene, options, np.random.default_rng(options.seed), prep)
-        start = cold_start_seeds(problem, 1, np.random.default_rng(options.seed))[0]  # the facing guess (no random draw)
+        candidates, start = _cold_start(problem, scene, options, np.random.default_rng(options.seed), prep)
     best = _best(candidates, start)
     # known symmetric alternatives, refined
     sym = _symmetric_candidates(problem, best[0])
@@ -568,10 +567,11 @@ def _best(candidates: list, start: np.ndarray):
     return max(ties, key=lambda c: float(np.sum(c[0] * start)))
 
 
-def _cold_start(problem: Problem, scene: Scene, options: IdentifyOptions, rng: np.random.Generator, prep) -> list:
+def _cold_start(problem: Problem, scene: Scene, options: IdentifyOptions, rng: np.random.Generator, prep) -> tuple[list, np.ndarray]:
     """Candidates ``(s, L, status, iterations, trace, JᵀJ)`` of a cold start: the seeds ranked by their cost on the
     screening samples, the ``n_screen`` best distinct ones refined there, and those ending within a few times
-    the best screening cost (what the noise spreads; at most ``n_refine``) refined on all samples."""
+    the best screening cost (what the noise spreads; at most ``n_refine``) refined on all samples; and the first
+    seed (the facing guess, :func:`_best`'s reference)."""
     seeds = cold_start_seeds(problem, options.n_seeds, rng)
     screen, sprep = problem, prep
     if problem.m > options.screen_samples:
@@ -582,13 +582,13 @@ def _cold_start(problem: Problem, scene: Scene, options: IdentifyOptions, rng: n
     picked = _distinct(seeds[order], scene, options.alt_min_distance, options.n_screen)
     fits = [_refine(screen, seeds[order][g], options, sprep) for g in picked]
     if screen is problem:
-        return [_candidate(f) for f in fits]
+        return [_candidate(f) for f in fits], seeds[0]
     costs = np.array([f.cost for f in fits])
     order = np.argsort(costs)
     distinct = _distinct(np.array([fits[g].x for g in order]), scene, options.alt_min_distance, len(fits))
     near = 3.0 * costs[order[0]] + options.alt_cost_rtol * screen.energy
     keep = [order[g] for g in distinct if costs[order[g]] <= near][: max(options.n_refine, 1)]
-    return [_candidate(_refine(problem, fits[g].x, options, prep)) for g in keep]
+    return [_candidate(_refine(problem, fits[g].x, options, prep)) for g in keep], seeds[0]
 
 
 def _distinct(s_sorted: np.ndarray, scene: Scene, min_dist: float, k: int) -> list[int]:
