@@ -286,3 +286,7 @@ def test_probes_find_a_lower_minimum_and_none_at_the_truth(sphere_run):
     s_found = held.start(better)[0]
     # back from 34° to within a few degrees (the valley this segment leaves open)
     assert np.degrees(np.arccos(np.clip(np.sum(s_found * s_true, axis=-1), -1, 1))).max() < 5.0
+    # probes can be switched off; their angles must be positive
+    assert WindowOptions(probe_every=0.0).probe_every == 0.0
+    with pytest.raises(InputError, match="probe_angles"):
+        WindowOptions(probe_angles=(0.6, -1.0))

@@ -151,10 +151,13 @@ class WindowOptions:
                 "min_inconsistency",
                 "robust_span",
                 "presence_span",
+                "probe_every",
             ),
             real=("object_curvature",),
             probability=("false_alarm",),
         )
+        if not all(isinstance(a, (int, float)) and np.isfinite(a) and a > 0 for a in self.probe_angles):
+            raise InputError(f"WindowOptions.probe_angles: expected positive angles in rad, got {self.probe_angles!r}")
 
 
 # ---- the window's fits ------------------------------------------------------------------------------------
@@ -517,7 +520,8 @@ def estimate_window(
             next_probe = data.t[grid[ge]] + opt.probe_every
             P_amb, better = _probe(fitter, theta, J, grid[ga : ge + 1], opt, n_probes)
             if better is not None:  # a lower minimum: the prior did not know the ambiguity, refit from there
-                fitter = _Fitter(data, opt, s_bar, kap_bar, _safe_inv(_safe_inv(Lam) + P_amb), sigma2)
+                dlt = better - theta
+                fitter = _Fitter(data, opt, s_bar, kap_bar, _safe_inv(_safe_inv(Lam) + np.outer(dlt, dlt)), sigma2)
                 theta, J, ro, lm = fitter.fit(better, grid[ga : ge + 1])
                 switched += 1
         iters = lm.iterations
@@ -654,7 +658,10 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
     wf = _Fitter(fitter.data, opt, fitter.s_ref, fitter.kappa_ref, weak, fitter.sigma**2)
     th0, _, tr0, _ = wf.fit(theta, idx)
     c0 = float(np.sum(tr0.residual**2)) / fitter.sigma**2
-    tol = float(chi2.ppf(0.95, 2))
+    # the χ²(2) quantile in units of the data's own residual variance where that exceeds σ² (noise-free data
+    # leave a model error above the floor σ²: a cost difference far below it says nothing)
+    dof = max(float(np.sum(fitter.data.mask[idx] > 0)) * 6 - D, 1.0)
+    tol = float(chi2.ppf(0.95, 2)) * max(c0 / dof, 1.0)
     # each finger's least certain tangent direction (the data's information block)
     Hd = J.T @ J
     starts = []
