@@ -130,3 +130,22 @@ def test_fresh_noise_on_the_reversed_log_follows_the_twist_covariance(run):
     assert abs(nis.mean() - 4.0) < 0.5  # χ²(4) on average
     null = np.linalg.svd(A.T)[2][-2:]  # directions the covariance says are noise-free stay so
     assert np.abs(z @ null.T).max() < 1e-12
+
+
+def test_the_backward_pass_in_a_second_process_gives_the_same_numbers(run):
+    """estimate_fingertip_log runs the backward pass in a forked process beside the forward one
+    (PipelineOptions.parallel): every array of the result equals the one of the sequential run."""
+    import multiprocessing as mp
+
+    from kincontact.pipeline import estimate_fingertip_log
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("no fork on this platform: the backward pass runs in this process")
+    sc, log, tr, _ = run
+    one = estimate_fingertip_log(log, sc, "observer", u0=tr["u"], parallel=False)
+    two = estimate_fingertip_log(log, sc, "observer", u0=tr["u"], parallel=True)
+    for f in dataclasses.fields(one):
+        a, b = getattr(one, f.name), getattr(two, f.name)
+        if isinstance(a, np.ndarray) and f.name != "cycle_time":
+            np.testing.assert_array_equal(a, b, err_msg=f.name)
+    np.testing.assert_array_equal(one.init["cross_check"]["scale"], two.init["cross_check"]["scale"])

@@ -41,8 +41,11 @@ class PipelineOptions:
     """Low-pass cutoff (Hz) for velocities derived from the angles; None: central differences."""
     cross_check: bool = True
     """Cross-check the run by a second one on the log played backwards (:mod:`kincontact.crosscheck`):
-    the covariances are calibrated by, and widened to cover, the two runs' disagreement. Twice the run
-    time; off: the estimator's own covariances."""
+    the covariances are calibrated by, and widened to cover, the two runs' disagreement. Twice the
+    computation; off: the estimator's own covariances."""
+    parallel: bool = True
+    """Run the backward pass in a second process beside the forward one (where the platform forks and the
+    machine has two cores or more): the same numbers in about half the wall-clock time."""
 
     def __post_init__(self):
         check_options(self)
@@ -81,32 +84,56 @@ def joint_fingertip_log(hand: Hand, log: JointLog, options: PipelineOptions | No
     return flog, noise
 
 
+def _run(method: str, log: FingertipLog, scene: Scene, guess=None, progress: bool = False) -> "ObserverResult":
+    """One estimator run (:func:`estimate_fingertip_log`)."""
+    if method == "window":
+        from .window import estimate_window
+
+        return estimate_window(log, scene, u0=guess, progress=progress)
+    from .observer import observe
+
+    return observe(log, scene, u0=guess, progress=progress)
+
+
+def _second_process():
+    """A one-worker process pool that forks this process, or None where that is not available (no fork, one
+    core, or this is itself a daemonic worker, which may not have children)."""
+    import multiprocessing as mp
+    import os
+
+    if (os.cpu_count() or 1) < 2 or "fork" not in mp.get_all_start_methods() or mp.current_process().daemon:
+        return None
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(1, mp_context=mp.get_context("fork"))
+
+
 def estimate_fingertip_log(
-    flog: FingertipLog, scene: Scene, method: str = "window", u0=None, progress: bool = False, cross_check: bool = True
+    flog: FingertipLog, scene: Scene, method: str = "window", u0=None, progress: bool = False, cross_check: bool = True,
+    parallel: bool = True,
 ) -> "ObserverResult":
     """Run the estimator ``method`` ("window": :func:`kincontact.estimate_window`, "observer":
     :func:`kincontact.observe`) on a fingertip log whose fingers match ``scene``; ``cross_check``: and a
-    second run on the log played backwards (:mod:`kincontact.crosscheck`)."""
+    second run on the log played backwards (:mod:`kincontact.crosscheck`), in a second process when
+    ``parallel`` and the machine allows (:attr:`PipelineOptions.parallel`; the same numbers either way)."""
     if method not in METHODS:
         raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
-
-    def run(log: FingertipLog, guess=None) -> "ObserverResult":
-        if method == "window":
-            from .window import estimate_window
-
-            return estimate_window(log, scene, u0=guess, progress=progress)
-        from .observer import observe
-
-        return observe(log, scene, u0=guess, progress=progress)
-
     if not cross_check:
-        return run(flog, u0)
+        return _run(method, flog, scene, u0, progress)
     from .crosscheck import cross_check as check
     from .crosscheck import reversed_log, reversed_result
 
-    fwd = run(flog, u0)
-    bwd = reversed_result(run(reversed_log(flog)), flog.t)
-    return check(fwd, bwd, scene)
+    back = reversed_log(flog)
+    pool = _second_process() if parallel else None
+    if pool is None:
+        fwd = _run(method, flog, scene, u0, progress)
+        bwd = _run(method, back, scene)
+    else:
+        with pool:
+            job = pool.submit(_run, method, back, scene)
+            fwd = _run(method, flog, scene, u0, progress)
+            bwd = job.result()
+    return check(fwd, reversed_result(bwd, flog.t), scene)
 
 
 def estimate_joint_log(
@@ -130,6 +157,7 @@ def estimate_joint_log(
     if fingers is not None:
         scene = scene.select(fingers)
         flog = flog.select(fingers)
-    res = estimate_fingertip_log(flog, scene, method, u0=u0, progress=progress, cross_check=(options or PipelineOptions()).cross_check)
+    opt = options or PipelineOptions()
+    res = estimate_fingertip_log(flog, scene, method, u0=u0, progress=progress, cross_check=opt.cross_check, parallel=opt.parallel)
     res.init["noise"] = noise.describe()
     return res
