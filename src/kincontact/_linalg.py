@@ -79,3 +79,11 @@ def tangent_mahalanobis2(C: np.ndarray, e: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         terms = np.where(w2 > 0, proj**2 / np.where(w2 > 0, w2, 1.0), np.where(np.abs(proj) > 0, np.inf, 0.0))
     return terms.sum(axis=-1)
+
+
+def chi2_ppf(q, k):
+    """Quantile ``q`` of the χ² distribution with ``k`` degrees of freedom (``scipy.stats.chi2.ppf``, from
+    ``scipy.special`` whose import costs a tenth of ``scipy.stats``'; arrays broadcast)."""
+    from scipy.special import chdtri
+
+    return chdtri(np.asarray(k, dtype=float), 1.0 - np.asarray(q, dtype=float))

@@ -32,9 +32,8 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
-from ._linalg import EYE2, EYE3, cross
+from ._linalg import EYE2, EYE3, chi2_ppf, cross
 from ._validate import as_array, check_instance, check_log_and_scene, check_options, check_rotations
 from .contact import CURVATURE_RCOND, ContactType, relative_curvature_pinv
 from .errors import InputError
@@ -225,7 +224,7 @@ class Observer:
         self._in_contact = np.ones(n, dtype=bool)
         self._sigma2 = None
         self._W0 = whitening(scene, 1, n, None)
-        self._chi = [chi2.ppf(1 - opt.false_alarm, k) for k in range(1, 7 * n)]
+        self._chi = [chi2_ppf(1 - opt.false_alarm, k) for k in range(1, 7 * n)]
         self._presence = Presence(n, opt.presence_span, opt.false_alarm, opt.min_inconsistency)
 
     @property
@@ -373,7 +372,7 @@ class Observer:
             st["ring_i"][:] = (0, count)
         st["ring_t"], st["ring_f"], st["ring_dof"] = rt, rf, rd
         # thresholds chi2_{1-α}(max(k, 1)) for every pooled dof the buffer can reach (≤ 6 per sample)
-        st["chi"] = chi2.ppf(1 - self.options.false_alarm, np.maximum(np.arange(6 * cap + 7), 1))
+        st["chi"] = chi2_ppf(1 - self.options.false_alarm, np.maximum(np.arange(6 * cap + 7), 1))
         # the kernel's arguments after the sample, in its order (rebuilt when the buffer grows)
         st["tail"] = (st["codes"], st["geom"], st["cfg"], st["chi"], self.s, self.P, self.kappa, st["rel"], st["flt"], st["incon"],
                       st["pin"], rt, rf, rd, st["ring_i"])

@@ -20,8 +20,8 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-from scipy.stats import chi2
 
+from ._linalg import chi2_ppf
 from .measure import pinv_sym
 
 __all__ = ["Presence", "join_statistics", "leave_one_out", "classify_fingers", "subset_cost"]
@@ -43,7 +43,7 @@ class Presence:
 
     def _threshold(self, dof: int) -> float:
         if dof not in self._thr:
-            self._thr[dof] = float(chi2.ppf(1.0 - self.alpha, max(dof, 1)))
+            self._thr[dof] = float(chi2_ppf(1.0 - self.alpha, max(dof, 1)))
         return self._thr[dof]
 
     def update(self, t: float, stat: np.ndarray, dof: np.ndarray, sigma2: float, energy: np.ndarray) -> np.ndarray:

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-from scipy.stats import chi2
 
+from ._linalg import chi2_ppf
 from .measure import RANK_RTOL
 
 __all__ = ["CompiledPresence", "presence_step_kernel", "subset_cost_kernel", "max_pooled_samples"]
@@ -280,7 +280,7 @@ class CompiledPresence:
         cap = int(max_samples) + 1
         # thresholds for every dof a test can meet: one sample's (≤ 6 per finger) and the pooled sums
         kmax = max(7 * n, 6 * cap) + 1
-        self.chi_tab = np.ascontiguousarray(chi2.ppf(1.0 - float(false_alarm), np.maximum(np.arange(kmax), 1)), dtype=float)
+        self.chi_tab = np.ascontiguousarray(chi2_ppf(1.0 - float(false_alarm), np.maximum(np.arange(kmax), 1)), dtype=float)
         self.in_contact = np.ones(n, dtype=np.bool_)
         self._ring_t = np.zeros((cap, 2))
         self._ring_f = np.zeros((cap, n, 2))

@@ -43,8 +43,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.stats import chi2
 
+from ._linalg import chi2_ppf
 from .errors import InputError
 from .identify import cold_start_seeds, identify
 from .logs import FingertipLog
@@ -412,7 +412,7 @@ def _judge(fit: dict, scene: Scene, s2: float, sizes: np.ndarray, opt: StartOpti
     n = scene.n
     s0 = fit["s"]
     P, det = _covariance(fit["JtJ"], s0, scene, s2, sizes, opt, max_std)
-    tol = chi2.ppf(0.95, 2 * n + 1) * s2
+    tol = chi2_ppf(0.95, 2 * n + 1) * s2
     pts = np.stack([sf.point(fit["s_all"][:, i]) for i, sf in enumerate(scene.surfaces)], axis=1)
     best_pts = np.stack([sf.point(s0[i]) for i, sf in enumerate(scene.surfaces)])
     for g in np.flatnonzero(fit["costs"] - fit["cost"] <= tol):

@@ -41,9 +41,8 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
-from ._linalg import cross, normalize
+from ._linalg import chi2_ppf, cross, normalize
 from ._validate import check_instance, check_log_and_scene, check_options
 from .errors import InputError
 from .kernels import backend
@@ -447,7 +446,7 @@ def estimate_window(
     typical = _RunningMedian(ROBUST_MEMORY)  # per-dof costs at the predictions (robust weights' scale)
     half_span = int(round(opt.robust_span / (2 * dec * dt_med)))  # fit samples on either side
     robust_scale2 = lambda j: max(typical.median() if len(typical) else sigma2, floor_at(j))  # noqa: E731
-    chi_tab = list(chi2.ppf(1 - opt.false_alarm, np.arange(1, 7 * n)))
+    chi_tab = list(chi2_ppf(1 - opt.false_alarm, np.arange(1, 7 * n)))
     n_free = np.array([ct.n_free for ct in scene.contact_types])
     check = opt.check_consistency and n >= 3
     # the per-sample tests compiled (kincontact.presence_kernels) unless KINCONTACT_KERNELS=numpy selects the reference
@@ -661,7 +660,7 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
     # the χ²(2) quantile in units of the data's own residual variance where that exceeds σ² (noise-free data
     # leave a model error above the floor σ²: a cost difference far below it says nothing)
     dof = max(float(np.sum(fitter.data.mask[idx] > 0)) * 6 - D, 1.0)
-    tol = float(chi2.ppf(0.95, 2)) * max(c0 / dof, 1.0)
+    tol = float(chi2_ppf(0.95, 2)) * max(c0 / dof, 1.0)
     # each finger's least certain tangent direction (the data's information block)
     Hd = J.T @ J
     starts = []

@@ -18,8 +18,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import chi2
 
+from .._linalg import chi2_ppf
 from ..errors import InputError
 
 __all__ = ["run_demo", "evaluate_run", "PAPER"]
@@ -41,7 +41,7 @@ def evaluate_run(res, truth, t, t_from: float) -> dict:
     en = np.linalg.norm(e, axis=-1)
     # inside the 95 % ellipsoid of the (rank-2, tangent) point covariance
     d2 = np.einsum("mfi,mfij,mfj->mf", e, np.linalg.pinv(res.point_cov_tip, rcond=1e-9, hermitian=True), e)
-    inside = d2 <= chi2.ppf(0.95, 2)
+    inside = d2 <= chi2_ppf(0.95, 2)
     return {
         "lat_median_deg": np.median(np.abs(du[after, :, 1]), axis=0),
         "lat_max_deg": np.abs(du[after, :, 1]).max(axis=0),
