@@ -362,6 +362,10 @@ def fake_hand_observer(monkeypatch):
     fake_module(monkeypatch, "window", estimate_window=estimate_window)
     fake_module(monkeypatch, "crosscheck", cross_check=cross_check, reversed_log=lambda log, rng=None: ("reversed", log),
                 reversed_result=lambda res, t: res)
+    # the backward run in this process, where the fakes can count it (a forked one would count in its own copy)
+    import kincontact.pipeline as pipeline
+
+    monkeypatch.setattr(pipeline, "_second_process", lambda: None)
     return seen
 
 
