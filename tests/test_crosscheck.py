@@ -132,20 +132,43 @@ def test_fresh_noise_on_the_reversed_log_follows_the_twist_covariance(run):
     assert np.abs(z @ null.T).max() < 1e-12
 
 
-def test_the_backward_pass_in_a_second_process_gives_the_same_numbers(run):
+def test_the_backward_pass_in_a_second_process_gives_the_same_numbers(run, monkeypatch):
     """estimate_fingertip_log runs the backward pass in a forked process beside the forward one
-    (PipelineOptions.parallel): every array of the result equals the one of the sequential run."""
+    (PipelineOptions.parallel): every array of the result equals the one of the sequential run. With other
+    threads running it stays in one process (a fork would copy their held locks)."""
     import multiprocessing as mp
 
     from kincontact.pipeline import estimate_fingertip_log
 
     if "fork" not in mp.get_all_start_methods():
         pytest.skip("no fork on this platform: the backward pass runs in this process")
+    import threading
+
+    import kincontact.pipeline as pipeline
+
     sc, log, tr, _ = run
     one = estimate_fingertip_log(log, sc, "observer", u0=tr["u"], parallel=False)
+    # the test runner's own threads would make the pipeline stay in one process: the fork path is what is tested
+    monkeypatch.setattr(threading, "active_count", lambda: 1)
+    assert pipeline._second_process() is not None
     two = estimate_fingertip_log(log, sc, "observer", u0=tr["u"], parallel=True)
     for f in dataclasses.fields(one):
         a, b = getattr(one, f.name), getattr(two, f.name)
         if isinstance(a, np.ndarray) and f.name != "cycle_time":
             np.testing.assert_array_equal(a, b, err_msg=f.name)
     np.testing.assert_array_equal(one.init["cross_check"]["scale"], two.init["cross_check"]["scale"])
+
+
+def test_no_second_process_while_other_threads_run():
+    import threading
+
+    import kincontact.pipeline as pipeline
+
+    stop = threading.Event()
+    th = threading.Thread(target=stop.wait)
+    th.start()
+    try:
+        assert pipeline._second_process() is None
+    finally:
+        stop.set()
+        th.join()

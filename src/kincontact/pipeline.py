@@ -44,8 +44,8 @@ class PipelineOptions:
     the covariances are calibrated by, and widened to cover, the two runs' disagreement. Twice the
     computation; off: the estimator's own covariances."""
     parallel: bool = True
-    """Run the backward pass in a second process beside the forward one (where the platform forks and the
-    machine has two cores or more): the same numbers in about half the wall-clock time."""
+    """Run the backward pass in a second process beside the forward one (where the platform forks, the
+    machine has two cores or more and no other thread runs): the same numbers in about half the wall-clock time."""
 
     def __post_init__(self):
         check_options(self)
@@ -96,12 +96,16 @@ def _run(method: str, log: FingertipLog, scene: Scene, guess=None, progress: boo
 
 
 def _second_process():
-    """A one-worker process pool that forks this process, or None where that is not available (no fork, one
-    core, or this is itself a daemonic worker, which may not have children)."""
+    """A one-worker process pool that forks this process, or None where that is not available or not safe: no
+    fork, one core, a daemonic worker (which may not have children), or other threads running (a lock one of
+    them holds at the fork would stay held in the child: e.g. a ROS node's executor)."""
     import multiprocessing as mp
     import os
+    import threading
 
     if (os.cpu_count() or 1) < 2 or "fork" not in mp.get_all_start_methods() or mp.current_process().daemon:
+        return None
+    if threading.active_count() > 1:
         return None
     from concurrent.futures import ProcessPoolExecutor
 
