@@ -38,6 +38,7 @@ from .kernels import (
     surface_kernel,
     tangent_basis_kernel,
 )
+from .presence_kernels import classify_kernel, pooled_presence_kernel
 
 __all__ = [
     "cycle_kernel",
@@ -441,152 +442,6 @@ def _scratch(n):
 
 
 @_jit
-def _subset_cost(bits, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol):
-    """``presence.subset_cost`` of the fingers in the bit mask ``bits`` (memoised per cycle): ``(cost, rank)``.
-
-    ``c − gᵀH⁺g`` by symmetric-pivoted elimination of ``[H | g]``: a pivot at or below ``rtol`` times the
-    largest diagonal entry ends it (the numerical rank). ``g`` lies in the range of ``H`` by construction, so
-    every generalised inverse gives the reference's (eigen-decomposition) value; the elimination costs a
-    tenth of the Jacobi sweeps. ``H (6, 6)``, ``g (6,)``: scratch.
-    """
-    if memo_ok[bits]:
-        return memo_c[bits], memo_r[bits]
-    n = Hf.shape[0]
-    for a in range(6):
-        g[a] = 0.0
-        for b in range(6):
-            H[a, b] = 0.0
-    c = 0.0
-    for i in range(n):
-        if (bits >> i) & 1:
-            c += cf[i]
-            for a in range(6):
-                g[a] += gf[i, a]
-                for b in range(6):
-                    H[a, b] += Hf[i, a, b]
-    top = 0.0
-    for a in range(6):
-        top = max(top, H[a, a])
-    tol = rtol * top
-    quad = 0.0
-    rank = 0
-    if top > 0.0:
-        for j in range(6):
-            piv = j
-            for i in range(j + 1, 6):
-                if H[i, i] > H[piv, piv]:
-                    piv = i
-            if not H[piv, piv] > tol:
-                break
-            if piv != j:  # symmetric swap of row/column j and piv, and of g
-                for k in range(6):
-                    x = H[j, k]
-                    H[j, k] = H[piv, k]
-                    H[piv, k] = x
-                for k in range(6):
-                    x = H[k, j]
-                    H[k, j] = H[k, piv]
-                    H[k, piv] = x
-                x = g[j]
-                g[j] = g[piv]
-                g[piv] = x
-            dj = H[j, j]
-            quad += g[j] * g[j] / dj
-            for i in range(j + 1, 6):
-                li = H[i, j] / dj
-                g[i] -= li * g[j]
-                for k in range(j + 1, 6):
-                    H[i, k] -= li * H[j, k]
-            rank += 1
-    memo_c[bits] = c - quad
-    memo_r[bits] = rank
-    memo_ok[bits] = True
-    return c - quad, rank
-
-
-@_jit
-def _classify(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc, rtol, memo_c, memo_r, memo_ok, bad, stat, a_join, dof_join):
-    """``presence.classify_fingers`` without the pooling: the per-sample leave-one-out test among the fingers
-    ``members`` in contact (``bad``, ``stat``) and each finger's joining statistic against the members this
-    sample finds consistent (``a_join``, ``dof_join``)."""
-    n = Hf.shape[0]
-    H = np.empty((6, 6))
-    g = np.empty(6)
-    for i in range(n):
-        bad[i] = not members[i]
-        stat[i] = 0.0
-    active = 0
-    n_in = 0
-    for i in range(n):
-        if members[i]:
-            active |= 1 << i
-            n_in += 1
-    if n_in >= 2:
-        sig = np.zeros(n, dtype=np.bool_)
-        st = np.zeros(n)
-        thr = np.zeros(n)
-        first = True
-        while True:
-            na = 0
-            ksum = 0
-            for i in range(n):
-                if (active >> i) & 1:
-                    na += 1
-                    ksum += nfree[i]
-            if na < 2:
-                break
-            c_all, r_all = _subset_cost(active, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
-            any_sig = False
-            for i in range(n):
-                sig[i] = False
-                if not (active >> i) & 1:
-                    continue
-                c_m, r_m = _subset_cost(active & ~(1 << i), Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
-                dof = 6 - nfree[i] - (r_all - r_m)
-                st[i] = max(c_all - c_m, 0.0) / sigma2
-                if first:
-                    stat[i] = st[i]
-                thr[i] = chi_tab[max(dof, 1)]
-                sig[i] = (st[i] > thr[i]) and (st[i] * sigma2 > min_inc * energy[i]) and (dof > 0)
-                any_sig = any_sig or sig[i]
-            first = False
-            if not any_sig:
-                break
-            if na == 2:
-                active = 0
-                break
-            worst = -1
-            best = -np.inf
-            for i in range(n):
-                if (active >> i) & 1 and sig[i] and st[i] / thr[i] > best:
-                    best = st[i] / thr[i]
-                    worst = i
-            active &= ~(1 << worst)
-        for i in range(n):
-            if members[i]:
-                bad[i] = not ((active >> i) & 1)
-    good = 0
-    for i in range(n):
-        if not bad[i]:
-            good |= 1 << i
-    for i in range(n):
-        a_join[i] = 0.0
-        dof_join[i] = 0
-        base = good & ~(1 << i)
-        cnt = 0
-        for f in range(n):
-            cnt += (base >> f) & 1
-        if cnt < 2:
-            continue
-        c0, r0 = _subset_cost(base, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
-        c1, r1 = _subset_cost(base | (1 << i), Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
-        k = 6 - nfree[i] - (r1 - r0)
-        if k > 0:
-            a_join[i] = max(c1 - c0, 0.0) / sigma2
-            dof_join[i] = k
-
-
-@_jit
 def subset_costs_kernel(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc, rtol):
     """The compiled per-sample part of :func:`kincontact.presence.classify_fingers` (for the equality test):
     ``(left out by the leave-one-out test (n,), its statistics (n,), joining statistics (n,), their dof (n,))``.
@@ -600,43 +455,9 @@ def subset_costs_kernel(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min
     stat = np.zeros(n)
     a = np.zeros(n)
     dof = np.zeros(n, dtype=np.int64)
-    _classify(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc, rtol, memo_c, memo_r, memo_ok, bad, stat, a, dof)
+    classify_kernel(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc, rtol, memo_c, memo_r, memo_ok, np.empty((6, 6)),
+                    np.empty(6), np.zeros(n, dtype=np.bool_), np.zeros(n), np.zeros(n), bad, stat, a, dof)
     return bad, stat, a, dof
-
-
-@_jit
-def _presence_update(t, a, dof, sigma2, energy, span, rho, chi_tab, pin, ring_t, ring_f, ring_dof, ring_i):
-    """``presence.Presence.update`` on a ring buffer (``ring_t (cap, 2)``: time, σ²; ``ring_f (cap, n, 2)``: statistic,
-    energy; ``ring_dof (cap, n)``; ``ring_i``: head, count). The caller guarantees room for one more sample."""
-    cap = ring_t.shape[0]
-    n = a.shape[0]
-    head, count = ring_i[0], ring_i[1]
-    slot = (head + count) % cap
-    ring_t[slot, 0] = t
-    ring_t[slot, 1] = sigma2
-    for i in range(n):
-        ring_f[slot, i, 0] = a[i]
-        ring_f[slot, i, 1] = energy[i]
-        ring_dof[slot, i] = dof[i]
-    count += 1
-    while count > 0 and ring_t[head, 0] <= t - span:
-        head = (head + 1) % cap
-        count -= 1
-    ring_i[0], ring_i[1] = head, count
-    first = min(count, cap - head)  # the buffer's samples in time order: [head, head + first), then from 0
-    for i in range(n):
-        S = 0.0
-        K = 0
-        A = 0.0
-        Eg = 0.0
-        for k in range(count):  # (no modulo per sample: an integer division each cost more than the sums)
-            b = head + k if k < first else k - first
-            S += ring_f[b, i, 0]
-            K += ring_dof[b, i]
-            A += ring_f[b, i, 0] * ring_t[b, 1]
-            Eg += ring_f[b, i, 1]
-        out = K > 0 and S > chi_tab[min(K, chi_tab.shape[0] - 1)] and A > rho * Eg
-        pin[i] = 0.0 if out else 1.0
 
 
 @_jit
@@ -1073,9 +894,10 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
     stat = np.zeros(n)
     a_join = np.zeros(n)
     dof_join = np.zeros(n, dtype=np.int64)
-    _classify(Hf[0], gf[0], cf[0], members, nfree, sigma2, energy_f, chi_tab, cfg[C_MIN_INC], rank_rtol, memo_c, memo_r, memo_ok, bad, stat,
-              a_join, dof_join)
-    _presence_update(t, a_join, dof_join, sigma2, energy_f, cfg[C_SPAN], cfg[C_MIN_INC], chi_tab, pin, ring_t, ring_f, ring_dof, ring_i)
+    classify_kernel(Hf[0], gf[0], cf[0], members, nfree, sigma2, energy_f, chi_tab, cfg[C_MIN_INC], rank_rtol, memo_c, memo_r, memo_ok,
+                    np.empty((6, 6)), np.empty(6), np.zeros(n, dtype=np.bool_), np.zeros(n), np.zeros(n), bad, stat, a_join, dof_join)
+    pooled_presence_kernel(t, a_join, dof_join, sigma2, energy_f, cfg[C_SPAN], cfg[C_MIN_INC], chi_tab, pin, ring_t, ring_f, ring_dof,
+                           ring_i)
     any_bad = False
     for i in range(n):
         if not members[i]:

@@ -9,8 +9,8 @@ costs of finger subsets; within one sample each subset's cost is computed once (
 subset's bit mask), so in the common case (every finger in contact and consistent) the presence test and
 the consistent fingers' cost cost no extra solves. A subset's cost ``c − gᵀH⁺g`` is computed by
 symmetric-pivoted elimination of ``[H | g]`` instead of the reference's eigen-decomposition: ``g`` lies in
-the range of ``H`` by construction, so every generalised inverse gives the same value (the observer's
-compiled cycle, :mod:`kincontact.observer_kernels`, computes it the same way and could use these kernels).
+the range of ``H`` by construction, so every generalised inverse gives the same value. The observer's
+compiled cycle (:mod:`kincontact.observer_kernels`) uses the same kernels.
 The pooled evidence of the last ``span`` seconds lives in a ring buffer and is summed in the reference's
 order (oldest first), so the pooled sums are the reference's to the last bit.
 """
@@ -23,7 +23,15 @@ from numba import njit
 from ._linalg import chi2_ppf
 from .measure import RANK_RTOL
 
-__all__ = ["CompiledPresence", "presence_step_kernel", "subset_cost_kernel", "max_pooled_samples"]
+__all__ = [
+    "CompiledPresence",
+    "presence_step_kernel",
+    "subset_cost_kernel",
+    "subset_cost_memo",
+    "classify_kernel",
+    "pooled_presence_kernel",
+    "max_pooled_samples",
+]
 
 _jit = njit(cache=True, error_model="numpy")
 
@@ -32,7 +40,7 @@ MAX_FINGERS = 16
 
 
 @_jit
-def _subset_cost(bits, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol):
+def subset_cost_memo(bits, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol):
     """Cost and numerical rank of the fingers in the bit mask ``bits`` (memoised per sample): ``c − gᵀH⁺g`` by
     symmetric-pivoted elimination of ``[H | g]``; a pivot at or below ``rtol`` times the largest diagonal entry
     ends it (the rank). ``H (6, 6)``, ``g (6,)``: scratch."""
@@ -102,11 +110,11 @@ def subset_cost_kernel(Hf, gf, cf, keep, rtol):
     memo_c = np.empty(1 << n)
     memo_r = np.empty(1 << n, dtype=np.int64)
     memo_ok = np.zeros(1 << n, dtype=np.bool_)
-    return _subset_cost(bits, Hf, gf, cf, memo_c, memo_r, memo_ok, np.empty((6, 6)), np.empty(6), rtol)
+    return subset_cost_memo(bits, Hf, gf, cf, memo_c, memo_r, memo_ok, np.empty((6, 6)), np.empty(6), rtol)
 
 
 @_jit
-def _classify(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc, rtol, memo_c, memo_r, memo_ok, H, g, sig, st, thr,
+def classify_kernel(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc, rtol, memo_c, memo_r, memo_ok, H, g, sig, st, thr,
               bad, stat, a_join, dof_join):
     """The per-sample part of :func:`kincontact.presence.classify_fingers`: the leave-one-out test among the
     fingers ``members`` in contact (``bad``, ``stat``; :func:`kincontact.presence.leave_one_out`) and each
@@ -131,13 +139,13 @@ def _classify(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc, rtol
                     na += 1
             if na < 2:
                 break
-            c_all, r_all = _subset_cost(active, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
+            c_all, r_all = subset_cost_memo(active, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
             any_sig = False
             for i in range(n):
                 sig[i] = False
                 if not (active >> i) & 1:
                     continue
-                c_m, r_m = _subset_cost(active & ~(1 << i), Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
+                c_m, r_m = subset_cost_memo(active & ~(1 << i), Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
                 dof = 6 - nfree[i] - (r_all - r_m)
                 st[i] = max(c_all - c_m, 0.0) / sigma2
                 if first:
@@ -174,12 +182,50 @@ def _classify(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc, rtol
             cnt += (base >> f) & 1
         if cnt < 2:
             continue
-        c0, r0 = _subset_cost(base, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
-        c1, r1 = _subset_cost(base | (1 << i), Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
+        c0, r0 = subset_cost_memo(base, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
+        c1, r1 = subset_cost_memo(base | (1 << i), Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
         k = 6 - nfree[i] - (r1 - r0)
         if k > 0:
             a_join[i] = max(c1 - c0, 0.0) / sigma2
             dof_join[i] = k
+
+
+@_jit
+def pooled_presence_kernel(t, a, dof, sigma2, energy, span, rho, chi_tab, pin, ring_t, ring_f, ring_dof, ring_i):
+    """:meth:`kincontact.presence.Presence.update` on a ring buffer: the sample at ``t`` (s) with joining
+    statistics ``a (n,)``, their dof ``dof (n,)``, ``sigma2`` and energies ``energy (n,)`` added, the samples
+    older than ``span`` dropped, and ``pin (n,)`` set to 1.0 for the fingers in contact, 0.0 for the others.
+    ``ring_t (cap, 2)``: time, σ²; ``ring_f (cap, n, 2)``: statistic, energy; ``ring_dof (cap, n)``; ``ring_i``:
+    head, count. The caller guarantees room for one more sample."""
+    cap = ring_t.shape[0]
+    n = a.shape[0]
+    head, count = ring_i[0], ring_i[1]
+    slot = (head + count) % cap
+    ring_t[slot, 0] = t
+    ring_t[slot, 1] = sigma2
+    for i in range(n):
+        ring_f[slot, i, 0] = a[i]
+        ring_f[slot, i, 1] = energy[i]
+        ring_dof[slot, i] = dof[i]
+    count += 1
+    while count > 0 and ring_t[head, 0] <= t - span:
+        head = (head + 1) % cap
+        count -= 1
+    ring_i[0], ring_i[1] = head, count
+    first = min(count, cap - head)  # the buffer's samples in time order: [head, head + first), then from 0
+    for i in range(n):
+        S = 0.0
+        K = 0
+        A = 0.0
+        Eg = 0.0
+        for k in range(count):  # (no modulo per sample: an integer division each cost more than the sums)
+            b = head + k if k < first else k - first
+            S += ring_f[b, i, 0]
+            K += ring_dof[b, i]
+            A += ring_f[b, i, 0] * ring_t[b, 1]
+            Eg += ring_f[b, i, 1]
+        out = K > 0 and S > chi_tab[min(K, chi_tab.shape[0] - 1)] and A > rho * Eg
+        pin[i] = 0.0 if out else 1.0
 
 
 @_jit
@@ -209,36 +255,13 @@ def presence_step_kernel(t, Hf, gf, cf, nfree, sigma2, energy, chi_tab, min_inc,
     a = np.zeros(n)
     dof = np.zeros(n, dtype=np.int64)
     members = in_contact.copy()
-    _classify(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc, rtol, memo_c, memo_r, memo_ok, H, g, sig, st, thr,
+    classify_kernel(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc, rtol, memo_c, memo_r, memo_ok, H, g, sig, st, thr,
               bad, stat, a, dof)
     # pooled presence test over the last `span` seconds (Presence.update)
-    cap = ring_t.shape[0]
-    head, count = ring_i[0], ring_i[1]
-    slot = (head + count) % cap
-    ring_t[slot, 0] = t
-    ring_t[slot, 1] = sigma2
+    pin = np.empty(n)
+    pooled_presence_kernel(t, a, dof, sigma2, energy, span, min_inc, chi_tab, pin, ring_t, ring_f, ring_dof, ring_i)
     for i in range(n):
-        ring_f[slot, i, 0] = a[i]
-        ring_f[slot, i, 1] = energy[i]
-        ring_dof[slot, i] = dof[i]
-    count += 1
-    while count > 0 and ring_t[head, 0] <= t - span:
-        head = (head + 1) % cap
-        count -= 1
-    ring_i[0], ring_i[1] = head, count
-    for i in range(n):
-        S = 0.0
-        K = 0
-        A = 0.0
-        Eg = 0.0
-        for k in range(count):
-            b = (head + k) % cap
-            S += ring_f[b, i, 0]
-            K += ring_dof[b, i]
-            A += ring_f[b, i, 0] * ring_t[b, 1]
-            Eg += ring_f[b, i, 1]
-        out = K > 0 and S > chi_tab[min(K, chi_tab.shape[0] - 1)] and A > min_inc * Eg
-        in_contact[i] = not out
+        in_contact[i] = pin[i] != 0.0
     for i in range(n):
         if not members[i]:
             stat[i] = a[i]
@@ -247,7 +270,7 @@ def presence_step_kernel(t, Hf, gf, cf, nfree, sigma2, energy, chi_tab, min_inc,
     for i in range(n):
         if not bad[i]:
             keep |= 1 << i
-    return _subset_cost(keep, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
+    return subset_cost_memo(keep, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
 
 
 def max_pooled_samples(t: np.ndarray, span: float) -> int:
