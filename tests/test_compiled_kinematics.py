@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from urdf_models import two_fingers
 
 import kincontact as kc
 from kincontact.hands.base import Hand
@@ -15,33 +16,8 @@ from kincontact.hands.compiled import CHECK_RTOL, TreeModel, matches, tree_model
 from kincontact.rotations import rpy_to_matrix
 from kincontact.surfaces import Sphere
 
-INERTIAL = '<inertial><mass value="0.1"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>'
-LIMIT = '<limit lower="-2" upper="2" effort="1" velocity="1"/>'
-
-
-def _joint(name, kind, parent, child, origin, axis, extra=""):
-    lim = "" if kind == "continuous" else LIMIT
-    return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
-            f'<origin {origin}/><axis xyz="{axis}"/>{lim}{extra}</joint>')
-
-
-def _link(name, collision=""):
-    return f'<link name="{name}">{INERTIAL}{collision}</link>'
-
-
-# two fingers: a revolute, a continuous and a mimic-coupled joint (unaligned axis); a prismatic and a revolute joint
-URDF = "".join([
-    '<robot name="t">',
-    _link("base"), _link("l1"), _link("l2"), _link("m1"),
-    _link("l3", '<collision><origin xyz="0.001 0.002 0.03" rpy="0.1 0.2 0.3"/><geometry><sphere radius="0.01"/></geometry></collision>'),
-    _link("m2", '<collision><origin xyz="0 0 0.02"/><geometry><sphere radius="0.008"/></geometry></collision>'),
-    _joint("j1", "revolute", "base", "l1", 'xyz="0 0.02 0.01" rpy="0.3 0 0.1"', "0 0 1"),
-    _joint("j2", "continuous", "l1", "l2", 'xyz="0 0 0.04"', "0 1 0"),
-    _joint("j3", "revolute", "l2", "l3", 'xyz="0 0 0.03"', "0 0.6 0.8", '<mimic joint="j2" multiplier="0.7" offset="0.1"/>'),
-    _joint("k1", "prismatic", "base", "m1", 'xyz="0 -0.02 0.01"', "1 0 0"),
-    _joint("k2", "revolute", "m1", "m2", 'xyz="0 0 0.03"', "1 0 0"),
-    "</robot>",
-])
+# two fingers; the mimic-coupled joint on an unaligned axis
+URDF = two_fingers("0 0.6 0.8")
 
 
 def _samples(nq: int, m: int, seed: int):
