@@ -331,15 +331,18 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
     def stop_tol(k):
         return opt.cost_rtol * floor2(k)
 
-    # all starts a few iterations, then the best distinct ones to convergence
-    fit = rolling_fit(
-        log, scene, idx, np.tile(cand, (len(opt.curvatures), 1, 1)), kc, opt, max_iter=opt.screen_iter, cost_tol=stop_tol(k), data=data
-    )
-    keep = _distinct(fit, scene, sizes, opt, 2 * opt.n_carry)
-    fit = rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt, cost_tol=stop_tol(k), data=data)
+    def search(idx, k):
+        """All starts a few iterations on the samples ``idx``, then the best distinct ones to convergence."""
+        fit = rolling_fit(
+            log, scene, idx, np.tile(cand, (len(opt.curvatures), 1, 1)), kc, opt, max_iter=opt.screen_iter, cost_tol=stop_tol(k), data=data
+        )
+        keep = _distinct(fit, scene, sizes, opt, 2 * opt.n_carry)
+        return rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt, cost_tol=stop_tol(k), data=data)
+
+    k_first = k
+    fit = search(idx, k)
     prev = None
     misfit = cut = False
-    idx0_len = k
     while True:
         raw = fit["cost"] / fit["dof"]
         if prev is not None and raw > opt.misfit_ratio * max(prev[0]["cost"] / prev[0]["dof"], floor2(prev[1])):
@@ -352,27 +355,18 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
             # the first window already misfits: its point means nothing, and more samples of a model that
             # does not hold would not help (cold_start then tries leaving each finger out)
             s0, s2 = fit["s"], max(raw, floor2(k))
-            P = np.zeros((2 * n, 2 * n))
+            P = np.eye(2 * n) * opt.undetermined_std**2
             misfit = True
             det = np.zeros(n, dtype=bool)
-            for i in range(n):
-                _undetermined(P, i, opt.undetermined_std)
             break
         s0, s2, P, det = _judge(fit, scene, max(raw, floor2(k)), sizes, opt, prior_std)
         if (det.all() or k >= limit) and det.any() and opt.probe_angles:
             # about to be accepted: look for minima the starts missed around it
             fit = _probed(log, scene, idx, fit, opt, stop_tol(k), data)
-            if k > idx0_len:
+            if k > k_first:
                 # and the first window's starts again on this window: its minima need not descend from the
                 # few fits carried through the growth
-                sc_fit = rolling_fit(log, scene, idx, np.tile(cand, (len(opt.curvatures), 1, 1)), kc, opt,
-                                     max_iter=opt.screen_iter, cost_tol=stop_tol(k), data=data)
-                keep2 = _distinct(sc_fit, scene, sizes, opt, 2 * opt.n_carry)
-                re = rolling_fit(log, scene, idx, sc_fit["s_all"][keep2], sc_fit["kappa_all"][keep2], opt, cost_tol=stop_tol(k), data=data)
-                merged = dict(re) if re["cost"] < fit["cost"] else dict(fit)
-                for key in ("s_all", "kappa_all", "costs"):
-                    merged[key] = np.concatenate([fit[key], re[key]])
-                fit = merged
+                fit = _merged(fit, search(idx, k))
             s0, s2, P, det = _judge(fit, scene, max(fit["cost"] / fit["dof"], floor2(k)), sizes, opt, prior_std)
         if det.all() or k >= limit:
             break
@@ -438,11 +432,15 @@ def _probed(log: FingertipLog, scene: Scene, idx: np.ndarray, fit: dict, opt: St
                 p[i] = np.cos(a) * s[i] + np.sin(a) * d
                 starts.append(p)
     kap = np.full(len(starts), fit["kappa"])
-    pr = rolling_fit(log, scene, idx, np.array(starts), kap, opt, cost_tol=cost_tol, data=data)
-    out = dict(pr) if pr["cost"] < fit["cost"] else dict(fit)
-    out["s_all"] = np.concatenate([fit["s_all"], pr["s_all"]])
-    out["kappa_all"] = np.concatenate([fit["kappa_all"], pr["kappa_all"]])
-    out["costs"] = np.concatenate([fit["costs"], pr["costs"]])
+    return _merged(fit, rolling_fit(log, scene, idx, np.array(starts), kap, opt, cost_tol=cost_tol, data=data))
+
+
+def _merged(fit: dict, other: dict) -> dict:
+    """Two :func:`rolling_fit` results on the same samples as one: the lower best (its ``s``, ``kappa``, ``cost``,
+    ``JtJ``) and every fit of both (``s_all``, ``kappa_all``, ``costs``: ``fit``'s first)."""
+    out = dict(other) if other["cost"] < fit["cost"] else dict(fit)
+    for key in ("s_all", "kappa_all", "costs"):
+        out[key] = np.concatenate([fit[key], other[key]])
     return out
 
 
