@@ -272,16 +272,15 @@ def test_probes_find_a_lower_minimum_and_none_at_the_truth(sphere_run):
     sigma2 = 1e-6 * float(np.mean(d.pb.z[idx] ** 2))
     fitter = _Fitter(d, opt, s_true, kap, np.eye(D) * 1e-4, sigma2)
     theta, J, _, _ = fitter.fit(np.zeros(D), idx)
-    count = [0]
-    P_amb, better = _probe(fitter, theta, J, idx, opt, count)
-    assert better is None and count[0] == n * 2 * len(opt.probe_angles)
+    P_amb, better, fits = _probe(fitter, theta, J, idx, opt)
+    assert better is None and fits == n * 2 * len(opt.probe_angles)
     assert np.allclose(P_amb, P_amb.T) and np.linalg.eigvalsh(P_amb).min() > -1e-12
     E = tangent_basis(s_true)
     s_off = s_true.copy()
     s_off[1] = np.cos(0.6) * s_true[1] + np.sin(0.6) * E[1, :, 0]
     held = _Fitter(d, opt, s_off, kap, np.eye(D) * 1e8, sigma2)
     theta, J, _, _ = held.fit(np.zeros(D), idx)
-    _, better = _probe(held, theta, J, idx, opt, [0])
+    _, better, _ = _probe(held, theta, J, idx, opt)
     assert better is not None
     s_found = held.start(better)[0]
     # back from 34° to within a few degrees (the valley this segment leaves open)

@@ -496,7 +496,7 @@ def estimate_window(
         it = tqdm(ends, desc="window estimator", unit="fit", leave=False, disable=None)  # none when stderr is not a terminal
     theta = np.zeros(D)
     next_probe = data.t[0]  # the first fit with enough samples is probed, then every probe_every
-    n_probes = [0]
+    n_probes = 0
     switched = 0
     prev = None  # (fitter, θ, J, grid start, grid end, information divisor τ, trajectory) of the last fit
     amb = np.zeros((n, 2, 2))  # the last probe's ambiguity per finger (tangent coordinates at its fit's end)
@@ -517,7 +517,8 @@ def estimate_window(
         P_amb = None
         if opt.probe_every > 0 and ge - ga + 1 >= opt.min_samples and data.t[grid[ge]] >= next_probe:
             next_probe = data.t[grid[ge]] + opt.probe_every
-            P_amb, better = _probe(fitter, theta, J, grid[ga : ge + 1], opt, n_probes)
+            P_amb, better, fits = _probe(fitter, theta, J, grid[ga : ge + 1], opt)
+            n_probes += fits
             if better is not None:  # a lower minimum: the prior did not know the ambiguity, refit from there
                 dlt = better - theta
                 fitter = _Fitter(data, opt, s_bar, kap_bar, _safe_inv(_safe_inv(Lam) + np.outer(dlt, dlt)), sigma2)
@@ -638,20 +639,20 @@ def estimate_window(
             "estimated": done,
             "robust_weight": data.weight.copy(),
             "fit_status": statuses,
-            "probe_fits": n_probes[0],
+            "probe_fits": n_probes,
             "probe_switches": switched,
         }),
     )
 
 
-def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, opt: WindowOptions, count: list):
+def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, opt: WindowOptions):
     """Second minima of the window's data cost around the fit ``θ`` (``WindowOptions.probe_every``).
 
     The fits run on the window's data alone (the arrival prior reduced to a weak one: it was built at the
-    current minimum and would hide the others). Returns ``(P_amb (D, D), better)``: the covariance to add in
+    current minimum and would hide the others). Returns ``(P_amb (D, D), better, fits)``: the covariance to add in
     θ-coordinates (per finger the largest outer product of the contact differences to the minima within the
     χ²(2) 95 % quantile of the data cost; zero when none) and the θ of a minimum lower by more than that
-    quantile (None when there is none). ``count[0]`` counts the probe fits."""
+    quantile (None when there is none), and the number of probe fits run."""
     n, D = fitter.n, fitter.D
     weak = np.eye(D) * 1e-4
     wf = _Fitter(fitter.data, opt, fitter.s_ref, fitter.kappa_ref, weak, fitter.sigma**2)
@@ -661,14 +662,13 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
     # leave a model error above the floor σ²: a cost difference far below it says nothing)
     dof = max(float(np.sum(fitter.data.mask[idx] > 0)) * 6 - D, 1.0)
     tol = float(chi2_ppf(0.95, 2)) * max(c0 / dof, 1.0)
-    # each finger's least certain tangent direction (the data's information block)
+    # each finger's least certain tangent direction (its block of the fit's Gauss-Newton information)
     Hd = J.T @ J
     starts = []
     for i in range(n):
         if not np.any(fitter.data.mask[idx, i] > 0):
             continue
-        lam, Q = np.linalg.eigh(Hd[2 * i : 2 * i + 2, 2 * i : 2 * i + 2])
-        e = Q[:, 0]
+        e = np.linalg.eigh(Hd[2 * i : 2 * i + 2, 2 * i : 2 * i + 2])[1][:, 0]
         for a in opt.probe_angles:
             for sgn in (1.0, -1.0):
                 t = th0.copy()
@@ -678,7 +678,6 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
     best, best_c = None, c0 - tol
     for t in starts:
         th, _, tr, _ = wf.fit(t, idx)
-        count[0] += 1
         c = float(np.sum(tr.residual**2)) / fitter.sigma**2
         if c <= c0 + tol:
             d = th - theta
@@ -689,7 +688,7 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
                     P_amb[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = np.outer(dj, dj)
         if c < best_c:
             best, best_c = th, c
-    return P_amb, best
+    return P_amb, best, len(starts)
 
 
 def _advance_prior(prev, gs: int, grid: np.ndarray, opt: WindowOptions, nk: int):
