@@ -558,11 +558,7 @@ def _chol_forward(L, b, x):
 @_inl
 def _chol_solve(L, b, x):
     """``x = (L Lᵀ)⁻¹ b`` (6,)."""
-    for i in range(6):
-        acc = b[i]
-        for q in range(i):
-            acc -= L[i, q] * x[q]
-        x[i] = acc / L[i, i]
+    _chol_forward(L, b, x)
     for i in range(5, -1, -1):
         acc = x[i]
         for q in range(i + 1, 6):
