@@ -72,6 +72,12 @@ def test_bad_input(paper_start):
         cold_start(log, sc.select([0, 1]), 40)
     with pytest.raises(InputError, match="FingertipLog"):
         cold_start(None, sc, 40)
+    # options: each field by its type; angles positive, curvatures non-negative; no probes is allowed
+    for kw, field in (({"misfit_ratio": -1.0}, "misfit_ratio"), ({"probe_angles": (0.6, -1.0)}, "probe_angles"),
+                      ({"curvatures": (0.0, "x")}, "curvatures"), ({"n_seeds": 0}, "n_seeds")):
+        with pytest.raises(InputError, match=field):
+            StartOptions(**kw)
+    assert StartOptions(probe_angles=()).probe_angles == ()
 
 
 def test_a_listed_finger_that_does_not_touch_is_left_out_of_the_start(monkeypatch, paper_start):

@@ -45,6 +45,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ._linalg import chi2_ppf
+from ._validate import check_options
 from .errors import InputError
 from .identify import cold_start_seeds, identify
 from .logs import FingertipLog
@@ -103,6 +104,17 @@ class StartOptions:
     Empty: no probes."""
     alt_min_distance: float = 0.05
     """Fits whose contact points differ by less than this fraction of the tip size are the same solution."""
+
+    def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
+        check_options(self, nonnegative=("min_relative_std", "cost_rtol", "alt_min_distance"))
+        for name in ("probe_angles", "curvatures"):
+            v = getattr(self, name)
+            low_ok = name == "curvatures"  # a curvature may be 0 (a plane), an angle may not
+            if not isinstance(v, tuple) or not all(
+                isinstance(a, (int, float)) and np.isfinite(a) and (a >= 0 if low_ok else a > 0) for a in v
+            ):
+                what = "non-negative curvatures (1/m)" if low_ok else "positive angles (rad)"
+                raise InputError(f"StartOptions.{name}: expected a tuple of {what}, got {v!r}")
 
 
 def _rolled(rd: RolloutData, idx: np.ndarray, s: np.ndarray, kappa: float, jacobian: bool = True, E: np.ndarray | None = None):
