@@ -500,11 +500,11 @@ def test_compiled_final_evaluation_equals_the_exact_rank_reference(monkeypatch, 
     pb = Problem.from_log(log, sc)
     s = retract(tr["s"][None], np.random.default_rng(n).normal(scale=0.2, size=(1, n, 2)))[0]
     monkeypatch.setenv(kernels.ENV, "numba")
-    a, Ha = _final_evaluation(pb, s)
+    a, Ha, wa = _final_evaluation(pb, s)
     monkeypatch.setenv(kernels.ENV, "numpy")
-    b, Hb = _final_evaluation(pb, s)
+    b, Hb, wb = _final_evaluation(pb, s)
     flat = types == "sliding"
-    pairs = [(a.cost, b.cost), (a.V, b.V), (a.d, b.d), (a.normal, b.normal), (a.c_tip, b.c_tip), (a.dc_tip, b.dc_tip), (Ha, Hb)]
+    pairs = [(a.cost, b.cost), (a.V, b.V), (a.d, b.d), (a.normal, b.normal), (a.c_tip, b.c_tip), (a.dc_tip, b.dc_tip), (Ha, Hb), (wa, wb)]
     pairs += list(zip([w[0] for w in a.w], [w[0] for w in b.w]))
     if not flat:
         pairs += [(a.JtJ, b.JtJ), (a.Jte, b.Jte)]
@@ -530,9 +530,9 @@ def test_compiled_contact_velocities_and_reused_jacobian_equal_the_reference(mon
     s = tr["s"].copy()
     s[1] = [0.0, 0.0, 1.0]
     monkeypatch.setenv(kernels.ENV, "numba")
-    ev, Hp = _final_evaluation(pb, s)
+    ev, Hp, _ = _final_evaluation(pb, s)
     a = _contact_velocities(pb, ev, s)
-    ev2, Hp2 = _final_evaluation(pb, s, JtJ=ev.JtJ[0] * 2.0)  # a marked JᵀJ: taken as given where every rank is full
+    ev2, Hp2, _ = _final_evaluation(pb, s, JtJ=ev.JtJ[0] * 2.0)  # a marked JᵀJ: taken as given where every rank is full
     assert np.all(ev.rank == 6) and ev2.Jte is None and np.array_equal(ev2.JtJ[0], 2.0 * ev.JtJ[0])
     for x, y in ((ev2.cost, ev.cost), (ev2.V, ev.V), (ev2.dc_tip, ev.dc_tip), (Hp2, Hp), (ev2.w[0], ev.w[0])):
         assert np.abs(x - y).max() <= 1e-12 * max(np.abs(y).max(), 1e-300)
@@ -544,9 +544,57 @@ def test_compiled_contact_velocities_and_reused_jacobian_equal_the_reference(mon
     sc2 = Scene(("a", "b"), TIPS[:2], "rolling_twist")
     log2, tr2 = synthetic_log(sc2, m=8, rng=1, noise=0.01)
     pb2 = Problem.from_log(log2, sc2)
-    ref, _ = _final_evaluation(pb2, tr2["s"])
-    got, _ = _final_evaluation(pb2, tr2["s"], JtJ=np.zeros((4, 4)))
+    ref, _, _ = _final_evaluation(pb2, tr2["s"])
+    got, _, _ = _final_evaluation(pb2, tr2["s"], JtJ=np.zeros((4, 4)))
     assert np.all(ref.rank == 5) and got.Jte is not None and np.array_equal(got.JtJ, ref.JtJ)
+
+
+MIXED4 = ("rolling", "rolling_twist", "sliding", "rolling")
+
+
+@pytest.mark.parametrize("n, types, full", [(4, MIXED4, False), (4, MIXED4, True), (2, "rolling_twist", False), (3, "rolling", False)])
+def test_compiled_sample_singular_values_and_covariances_equal_the_numpy_code(monkeypatch, n, types, full):
+    """The identifiability report's per-sample singular values (compiled: the samples' Jacobians from the final
+    evaluation, pivoted QR and Jacobi) == the numpy code's (measure.evaluate's full Jacobian, LAPACK's SVD), relative to
+    the largest, small ones included; all contact types, a full covariance, a rank-deficient object twist (two
+    fingers); the early stop keeps the largest count above a tolerance. And the contact covariances (compiled) == the
+    numpy code, a contact at the pole (chart covariance NaN) included."""
+    from kincontact import kernels
+    from kincontact.identify import _covariances, _final_evaluation, _sample_singular_values  # pyright: ignore[reportPrivateUsage]  # own helpers
+    from kincontact.kernels_identify import prepare
+
+    sc = Scene(tuple("abcd"[:n]), TIPS[:n], types)
+    log, tr = synthetic_log(sc, m=12, rng=n + 3, noise=0.01)
+    if full:  # a full covariance: the kernels' general (non-diagonal W) path
+        L = np.random.default_rng(6).normal(size=(log.m, n, 6, 6)) * 0.1 + np.eye(6)
+        D = np.array([sc.L] * 3 + [1.0] * 3)
+        cov = np.einsum("...ij,...kj->...ik", L, L) * np.outer(D, D) * 1e-4
+        log = FingertipLog(log.t, log.tip_pos, log.tip_rot, log.tip_lin_vel, log.tip_ang_vel, log.finger_names, cov)
+    pb = Problem.from_log(log, sc)
+    prep = prepare(pb)
+    assert prep.diag is not full
+    s = retract(tr["s"][None], np.random.default_rng(n).normal(scale=0.1, size=(1, n, 2)))[0]
+    pick = np.array([0, 3, 7, 11])
+    out = {}
+    for kern in ("numba", "numpy"):
+        monkeypatch.setenv(kernels.ENV, kern)
+        ev, Hp, w = _final_evaluation(pb, s, prep)
+        sv = _sample_singular_values(pb, ev, Hp, w, s, pick, prep)
+        C = np.random.default_rng(1).normal(size=(2 * n, 2 * n))
+        s_pole = s.copy()
+        s_pole[0] = [0.0, 0.0, 1.0]
+        out[kern] = (sv, *_covariances(s_pole, ev.dc_tip[0], C @ C.T, prep))
+        if kern == "numba":  # stopping early keeps the largest count above the tolerance
+            tol = 1e-7 * np.sqrt(pb.energy / pb.m)
+            early = _sample_singular_values(pb, ev, Hp, w, s, pick, prep, tol)
+            assert np.max(np.sum(early > tol, axis=-1)) == np.max(np.sum(sv > tol, axis=-1))
+    (a, pa, ua), (b, pb_, ub) = out["numba"], out["numpy"]
+    assert a.shape == b.shape == (4, 2 * n)
+    assert np.abs(a - b).max() <= 1e-9 * b.max()
+    assert np.abs(pa - pb_).max() <= 1e-12 * np.abs(pb_).max()
+    np.testing.assert_array_equal(np.isnan(ua), np.isnan(ub))
+    assert np.isnan(ua[0]).all() and not np.isnan(ua[1:]).any()
+    assert np.abs(ua[1:] - ub[1:]).max() <= 1e-12 * np.abs(ub[1:]).max()
 
 
 def test_round_off_ties_are_broken_by_the_start_not_by_round_off(monkeypatch):

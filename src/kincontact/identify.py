@@ -61,12 +61,23 @@ from .solver import STATUS_MESSAGES, LMOptions, LMResult, Status, minimize
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
 
 try:  # numba is a core dependency; without it the numpy reference (measure.evaluate) serves
-    from .kernels import backend, contact_codes
-    from .kernels_identify import Prepared, contact_velocity_kernel, fit_stats_kernel, normal_terms_kernel, prepare, retract_kernel
+    from .kernels import SURF_GIVEN, backend
+    from .kernels_identify import (
+        Prepared,
+        contact_velocity_kernel,
+        covariance_kernel,
+        fit_stats_kernel,
+        normal_terms_kernel,
+        prepare,
+        retract_kernel,
+        sample_sv_kernel,
+    )
 except ModuleNotFoundError as _exc:  # pragma: no cover - exercised only on installs without numba
     if _exc.name not in ("numba", "llvmlite"):
         raise
-    backend = contact_codes = prepare = normal_terms_kernel = retract_kernel = fit_stats_kernel = contact_velocity_kernel = Prepared = None  # pyright: ignore[reportConstantRedefinition]
+    SURF_GIVEN = 0
+    backend = prepare = normal_terms_kernel = retract_kernel = fit_stats_kernel = contact_velocity_kernel = Prepared = None  # pyright: ignore[reportConstantRedefinition]
+    covariance_kernel = sample_sv_kernel = None  # pyright: ignore[reportConstantRedefinition]
 
 __all__ = [
     "Outcome",
@@ -310,10 +321,13 @@ def normal_terms(problem: Problem, s: np.ndarray, jacobian: bool = True, prepare
     return ev.cost, ev.JtJ, ev.Jte
 
 
-def _final_evaluation(problem: Problem, s: np.ndarray, prepared=None, JtJ: np.ndarray | None = None) -> tuple[Evaluation, np.ndarray]:
+def _final_evaluation(
+    problem: Problem, s: np.ndarray, prepared=None, JtJ: np.ndarray | None = None
+) -> tuple[Evaluation, np.ndarray, np.ndarray]:
     """:func:`kincontact.measure.evaluate` with ``exact_rank`` at one estimate ``s (n, 3)`` (the fields the result needs:
-    cost, ``J^T J``, ``J^T e``, object twists, contact velocities, contact points and normals, ranks) and the
-    object-twist normal matrices' pseudo-inverses ``(m, 6, 6)``; compiled (:mod:`kincontact.kernels_identify`) when
+    cost, ``J^T J``, ``J^T e``, object twists, contact velocities, contact points and normals, ranks), the
+    object-twist normal matrices' pseudo-inverses ``(m, 6, 6)`` and the contact velocities in the kernels' padded
+    layout ``(m, n, 3)`` (zeros beyond each finger's free components); compiled (:mod:`kincontact.kernels_identify`) when
     selected and every surface is built in. ``JtJ (2n, 2n)``: the solver's at ``s``, if known: where every sample's
     object twist is determined (full rank) the rank-revealing step is the solver's up to the shift's round-off, so
     the derivatives are not recomputed (``Jte`` is then None)."""
@@ -329,9 +343,12 @@ def _final_evaluation(problem: Problem, s: np.ndarray, prepared=None, JtJ: np.nd
             ws = [w[:, :, i, : ct.n_free] for i, ct in enumerate(problem.scene.contact_types)]
             ev = Evaluation(cost, None, V, ws, d, nw, c_tip, dc_tip, rank)  # pyright: ignore[reportArgumentType]  # no residual asked for
             ev.JtJ, ev.Jte = (JtJk, Jte) if JtJ is None else (np.asarray(JtJ)[None], None)
-            return ev, Hp[0]
+            return ev, Hp[0], w[0]
     ev = evaluate(problem, s[None], exact_rank=True)
-    return ev, pinv_sym(ev.Hf[0].sum(axis=1))[0]
+    w = np.zeros((problem.m, problem.n, 3))
+    for i, wi in enumerate(ev.w):
+        w[:, i, : wi.shape[-1]] = wi[0]
+    return ev, pinv_sym(ev.Hf[0].sum(axis=1))[0], w
 
 
 @lru_cache(maxsize=32)
@@ -607,13 +624,13 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     sc = problem.scene
     n, m = problem.n, problem.m
     s, cost, status, iters, trace, JtJ_s = best
-    ev, Hp = _final_evaluation(problem, s, prep, JtJ_s)
+    ev, Hp, wpad = _final_evaluation(problem, s, prep, JtJ_s)
     JtJ = ev.JtJ[0]
     energy = max(problem.energy, np.finfo(float).tiny)
-    resid_dim = int(np.sum(6 * n - sum(ct.n_free for ct in sc.contact_types) - ev.rank[0]))
+    resid_dim = int((6 * n - sum(ct.n_free for ct in sc.contact_types)) * m - int(np.sum(ev.rank[0])))
     dof = max(resid_dim - 2 * n, 1)
     known = log.twist_cov is not None
-    ops = _fit_operators(problem, ev, Hp, hat=not known, prepared=prep)
+    ops = _fit_operators(problem, ev, Hp, hat=not known, prepared=prep, w=wpad)
     # what the noise explains: sigma0^2 dof (given covariance: sigma0^2 = 1; otherwise the residual-maker
     # I - X (X^T X)^+ X^T applied to the twists' high-frequency variances, per sample, over the s-fit's dof)
     if known:
@@ -662,15 +679,7 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     # covariance of the tangent steps (pseudo-inverse over determined directions)
     Qd = Q[:, ~undet]
     Cd = (Qd * (sigma2 / lam[~undet])) @ Qd.T
-    point_cov = np.zeros((n, 3, 3))
-    u_cov = np.zeros((n, 2, 2))
-    E = tangent_basis(s)  # (n, 3, 2) tangent basis used by the steps
-    du = _u_jacobian(s)  # (n, 2, 3)
-    for i in range(n):
-        Ci = Cd[2 * i : 2 * i + 2, 2 * i : 2 * i + 2]
-        point_cov[i] = dc[i] @ Ci @ dc[i].T
-        Ju = du[i] @ E[i]
-        u_cov[i] = Ju @ Ci @ Ju.T
+    point_cov, u_cov = _covariances(s, dc, Cd, prep)
     # alternatives
     alts = []
     noisy = known or cost > 10 * options.zero_cost_rtol * energy  # sigma2 is 1 with a given covariance
@@ -692,11 +701,9 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
             point_cov[i] = np.full((3, 3), np.inf)
             u_cov[i] = np.full((2, 2), np.inf)
     # per-sample constraint count and total rank
-    pick = _spread(m, 16)  # a sample of samples suffices
-    per = evaluate(problem.subset(pick), s[None], full_jacobian=True).J[0].reshape(len(pick), 6 * n, 2 * n)
-    sv_per = np.linalg.svd(per, compute_uv=False)
-    ref = np.sqrt(energy / m)
-    cps = int(np.max(np.sum(sv_per > 1e-7 * max(ref, 1e-300), axis=-1)))
+    tol_sv = 1e-7 * max(float(np.sqrt(energy / m)), 1e-300)
+    sv_per = _sample_singular_values(problem, ev, Hp, wpad, s, _spread(m, 16), prep, tol_sv)  # a sample of samples suffices
+    cps = int(np.max(np.sum(sv_per > tol_sv, axis=-1)))
     total_rank = int(np.sum(lam > options.null_rtol * energy))
     notes = []
     outcome = Outcome.IDENTIFIED
@@ -721,7 +728,7 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     V = ev.V[0]  # at centroid
     wo = V[:, 3:]
     vo = V[:, :3] - cross(wo, problem.centroid)  # velocity of the point at the world origin
-    cvel = _contact_velocities(problem, ev, s)
+    cvel = _contact_velocities(problem, ev, s, wpad, prep)
     return IdentificationResult(
         finger_names=sc.finger_names,
         u=params_from_direction(s),
@@ -748,6 +755,58 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     )
 
 
+def _compiled(prepared) -> bool:
+    """Whether the compiled post-processing serves: numba selected and every surface built in (``prepared``: the
+    problem's :class:`kincontact.kernels_identify.Prepared`, None without numba)."""
+    return prepared is not None and backend is not None and backend() == "numba" and not prepared.given
+
+
+def _covariances(s: np.ndarray, dc: np.ndarray, C: np.ndarray, prepared=None) -> tuple[np.ndarray, np.ndarray]:
+    """The contact points' covariances ``(n, 3, 3)`` (m², tip coordinates) and the chart parameters' ``(n, 2, 2)`` (rad²;
+    NaN at the poles) from ``C (2n, 2n)``, the tangent steps' (its diagonal 2x2 blocks), at ray directions ``s (n, 3)``
+    with the points' derivatives along the steps ``dc (n, 3, 2)``. Compiled (:func:`kincontact.kernels_identify.covariance_kernel`)
+    unless ``KINCONTACT_KERNELS=numpy`` selects this numpy code."""
+    if covariance_kernel is not None and _compiled(prepared):
+        f = np.ascontiguousarray
+        return covariance_kernel(f(s, dtype=float), f(dc, dtype=float), f(C, dtype=float))
+    n = s.shape[0]
+    point_cov = np.zeros((n, 3, 3))
+    u_cov = np.zeros((n, 2, 2))
+    E = tangent_basis(s)  # (n, 3, 2) tangent basis used by the steps
+    du = _u_jacobian(s)  # (n, 2, 3)
+    for i in range(n):
+        Ci = C[2 * i : 2 * i + 2, 2 * i : 2 * i + 2]
+        point_cov[i] = dc[i] @ Ci @ dc[i].T
+        Ju = du[i] @ E[i]
+        u_cov[i] = Ju @ Ci @ Ju.T
+    return point_cov, u_cov
+
+
+def _sample_singular_values(
+    problem: Problem, ev: Evaluation, Hp: np.ndarray, w: np.ndarray, s: np.ndarray, pick: np.ndarray, prepared=None, tol: float = -1.0
+) -> np.ndarray:
+    """Singular values ``(k, 2n)`` (decreasing) of the whitened residual's Jacobian of each sample ``pick (k,)`` alone at
+    ray directions ``s (n, 3)`` (:func:`kincontact.measure.evaluate`'s ``J``; ``ev``, ``Hp``, ``w``: :func:`_final_evaluation`'s
+    at ``s``). Compiled (:func:`kincontact.kernels_identify.sample_sv_kernel`: from the final evaluation, no new evaluation)
+    unless ``KINCONTACT_KERNELS=numpy`` selects this numpy code or a surface is not built in. Both take the rank-revealing
+    object-twist step (``exact_rank``). With a ``tol`` ≥ 0 the
+    compiled code stops at the first sample with as many singular values above it as any sample can have (``2n``, or
+    the residual's dimension ``6n − Σk − rank(H)``), and the rows of the samples not done are zeros: the largest count
+    above ``tol`` is the same."""
+    n = problem.n
+    if sample_sv_kernel is not None and _compiled(prepared):
+        P = prepared
+        f = np.ascontiguousarray
+        ks = sum(ct.n_free for ct in problem.scene.contact_types)
+        bound = min(2 * n, 6 * n - ks - int(np.min(ev.rank[0][pick]))) if tol >= 0 else 2 * n + 1  # pyright: ignore[reportOptionalSubscript]
+        return sample_sv_kernel(P.R, P.r, P.cd, P.Cf, P.Wi, P.mask, P.ctype, P.skind, P.spar, P.diag,  # pyright: ignore[reportOptionalMemberAccess]
+                                f(s, dtype=float), f(ev.d[0]), f(ev.normal[0]), w, f(Hp), f(pick, dtype=np.int64), float(tol), bound)[0]
+    # the rank-revealing object-twist step, as the final evaluation's: the shifted one leaves the shift's round-off in
+    # the derivatives where the step is rank-deficient (two fingers rolling with twist), above the rank test's tolerance
+    per = evaluate(problem.subset(pick), s[None], full_jacobian=True, exact_rank=True).J[0].reshape(len(pick), 6 * n, 2 * n)  # pyright: ignore[reportOptionalMemberAccess]
+    return np.linalg.svd(per, compute_uv=False)
+
+
 def _twist_noise_variances(problem: Problem) -> np.ndarray | None:
     """White-noise variances ``(n, 6)`` of the whitened twist components from their high-frequency content
     (:func:`kincontact.noise.hf_noise_std`); None with too few samples. Floored at 1e-12 of the mean
@@ -761,7 +820,7 @@ def _twist_noise_variances(problem: Problem) -> np.ndarray | None:
     return np.maximum(var, floor).reshape(n, 6)
 
 
-def _fit_operators(problem: Problem, ev: Evaluation, Hp: np.ndarray, hat: bool = True, prepared=None):
+def _fit_operators(problem: Problem, ev: Evaluation, Hp: np.ndarray, hat: bool = True, prepared=None, w: np.ndarray | None = None):
     """Per sample, of the least-squares fit of object twist and contact velocities together (whitened design
     ``X = [A | B_1 … B_n]``): the diagonal of the hat matrix ``X (XᵀX)⁺ Xᵀ`` ``(m, n, 6)``, per finger
     ``Σ_samples tr(B_i C_ii B_iᵀ)`` ``(n,)`` (``C_ii`` the contact-velocity block of ``(XᵀX)⁺``), and the whitened
@@ -774,15 +833,14 @@ def _fit_operators(problem: Problem, ev: Evaluation, Hp: np.ndarray, hat: bool =
     twist) ``H⁺`` makes this one generalised inverse of ``XᵀX``; the hat matrix does not depend on the choice.
     Also the fitted energies ``Σ_samples |B_i w_i|²`` ``(n,)``. Without ``hat`` (a given covariance needs no
     noise estimate) the hat diagonal is not computed (zeros). Compiled (:func:`kincontact.kernels_identify.fit_stats_kernel`,
-    from the problem's ``prepared`` products, computed if None) unless ``KINCONTACT_KERNELS=numpy`` selects this numpy code."""
+    from the problem's ``prepared`` products, computed if None, and ``w (m, n, 3)`` the contact velocities padded as
+    :func:`_final_evaluation` returns them, gathered from ``ev`` if None) unless ``KINCONTACT_KERNELS=numpy`` selects this numpy code."""
     m, n = problem.m, problem.n
     A, W = problem.A, problem.W
     if fit_stats_kernel is not None and prepare is not None and backend is not None and backend() == "numba":
         f = np.ascontiguousarray
         P = prepared if prepared is not None else prepare(problem)
-        w = np.zeros((m, n, 3))
-        for i, wi in enumerate(ev.w):
-            w[:, i, : wi.shape[-1]] = wi[0]
+        w = _padded(ev, m, n) if w is None else w
         return fit_stats_kernel(P.r, P.cd, P.Cf, P.Wi, P.Wf, f(ev.d[0]), f(ev.normal[0]), P.ctype, f(Hp), w, hat, P.diag)  # pyright: ignore[reportOptionalCall]
     hd = np.zeros((m, n, 6))
     noise_tr = np.empty(n)
@@ -811,35 +869,55 @@ def _motion_above_noise(problem: Problem, ev: Evaluation, ops, sigma2: float, fa
     m, n = problem.m, problem.n
     snr = np.zeros(n)
     keep = np.zeros(n)
-    for i, ct in enumerate(problem.scene.contact_types):
+    ks = np.array([ct.n_free * m for ct in problem.scene.contact_types])
+    quantile = 2.0 * gammainccinv(0.5 * ks, false_alarm) / ks  # chi2(k).isf(false_alarm) / k, one ufunc call for all fingers
+    for i in range(n):
         energy = float(energies[i])
         noise = sigma2 * float(noise_tr[i])
-        k = ct.n_free * m
         snr[i] = energy / max(noise, np.finfo(float).tiny)
-        if noise <= 0 or energy > 2.0 * gammainccinv(0.5 * k, false_alarm) / k * noise:  # chi2(k).isf(false_alarm)
+        if noise <= 0 or energy > quantile[i] * noise:
             keep[i] = max(energy - noise, 0.0) / max(energy, np.finfo(float).tiny)
     return snr, keep
 
 
-def _contact_velocities(problem: Problem, ev: Evaluation, s: np.ndarray) -> np.ndarray:
-    """Relative twist object − finger in each contact (Gauss) frame, ``LOCAL`` (v, ω), ``(m, n, 6)``."""
+def _padded(ev: Evaluation, m: int, n: int) -> np.ndarray:
+    """The evaluation's contact velocities in the kernels' padded layout ``(m, n, 3)``."""
+    w = np.zeros((m, n, 3))
+    for i, wi in enumerate(ev.w):
+        w[:, i, : wi.shape[-1]] = wi[0]
+    return w
+
+
+def _gauss_frames(scene: Scene, s: np.ndarray, which) -> np.ndarray:
+    """The Gauss frames ``(n, 3, 3)`` (tip coordinates) of the fingers ``which`` at ray directions ``s (n, 3)``, the
+    identity elsewhere and at the apex, where the frame is undefined: one call per distinct surface (numpy's per-call
+    overhead, not the work, is the cost)."""
+    n = s.shape[0]
+    u = params_from_direction(s)
+    F = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    todo = [i for i in which if np.hypot(s[i, 0], s[i, 1]) > 1e-9]
+    while todo:
+        idx = [i for i in todo if scene.surfaces[i] is scene.surfaces[todo[0]]]
+        F[idx] = scene.surfaces[todo[0]].gauss_frame(u[idx])
+        todo = [i for i in todo if i not in idx]
+    return F
+
+
+def _contact_velocities(problem: Problem, ev: Evaluation, s: np.ndarray, w: np.ndarray | None = None, prepared=None) -> np.ndarray:
+    """Relative twist object − finger in each contact (Gauss) frame, ``LOCAL`` (v, ω), ``(m, n, 6)``. Compiled
+    (:func:`kincontact.kernels_identify.contact_velocity_kernel`, which computes the built-in surfaces' frames; ``w``:
+    the contact velocities padded as :func:`_final_evaluation` returns them, gathered from ``ev`` if None) unless
+    ``KINCONTACT_KERNELS=numpy`` selects this numpy code."""
     sc = problem.scene
     m, n = problem.m, problem.n
-    u = params_from_direction(s)
-    # the Gauss frames (n, 3, 3): one call per distinct surface (numpy's per-call overhead, not the work, is the cost)
-    F = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()  # the identity at the apex, where the frame is undefined
-    todo = [i for i in range(n) if np.hypot(s[i, 0], s[i, 1]) > 1e-9]
-    while todo:
-        idx = [i for i in todo if sc.surfaces[i] is sc.surfaces[todo[0]]]
-        F[idx] = sc.surfaces[todo[0]].gauss_frame(u[idx])
-        todo = [i for i in todo if i not in idx]
     if contact_velocity_kernel is not None and backend is not None and backend() == "numba":
-        w = np.zeros((m, n, 3))
-        for i, wi in enumerate(ev.w):
-            w[:, i, : wi.shape[-1]] = wi[0]
-        ct = contact_codes(list(sc.contact_types))  # pyright: ignore[reportOptionalCall]
+        P = prepared if prepared is not None else prepare(problem)  # pyright: ignore[reportOptionalCall]
+        given = [i for i in range(n) if P.skind[i] == SURF_GIVEN]
+        F = _gauss_frames(sc, s, given) if given else np.zeros((n, 3, 3))  # the kernel computes the built-in surfaces' frames
         f = np.ascontiguousarray
-        return contact_velocity_kernel(f(problem.R, dtype=float), f(ev.d[0]), f(ev.normal[0]), ct, w, F)
+        w = _padded(ev, m, n) if w is None else w
+        return contact_velocity_kernel(P.R, f(ev.d[0]), f(ev.normal[0]), P.ctype, w, f(s, dtype=float), P.skind, P.spar, F)
+    F = _gauss_frames(sc, s, range(n))
     rel = np.empty((m, n, 6))
     for ct, idx in problem.groups:
         Psi = free_basis(ct, ev.d[0][:, idx], ev.normal[0][:, idx])  # (m, g, 6, k)

@@ -34,6 +34,7 @@ from numba import njit
 from .kernels import (
     CT_ROLLING,
     CT_ROLLING_TWIST,
+    SURF_GIVEN,
     dpsi_w_kernel,
     free_basis_kernel,
     pinv_one_kernel,
@@ -50,6 +51,8 @@ __all__ = [
     "retract_kernel",
     "fit_stats_kernel",
     "contact_velocity_kernel",
+    "sample_sv_kernel",
+    "covariance_kernel",
 ]
 
 # as kincontact.kernels: one compilation per function, cached on disk, numpy's error model
@@ -973,18 +976,65 @@ def fit_stats_kernel(rr, cd, Cf, Wi, Wf, d, nw, ctype, Hp, w, want_hat, diag):
     return hat, noise, energy
 
 
+@_inl
+def _gauss_frame(kind, par, s, F, c, nt, dc, dn, J3, S3, E3, E):
+    """``Surface.gauss_frame`` of a built-in surface at unit ray direction ``s (3,)`` into ``F (3, 3)`` (columns x, y, z
+    in tip coordinates; the identity at the apex, where the frame is undefined): ``x`` along ``∂f/∂u1 = (df/ds)
+    (−s_y, s_x, 0)`` (the longitude's derivative; ``df/ds`` on that tangent vector is ``dc Eᵀ``, ``dc`` the point's
+    derivative along the tangent basis ``E``) without its normal part, ``z`` the outward normal, ``y = z × x``.
+    The others scratch."""
+    for a in range(3):
+        for b in range(3):
+            F[a, b] = 1.0 if a == b else 0.0
+    if not np.hypot(s[0], s[1]) > 1e-9:
+        return
+    surface_kernel(kind, par, s, c, nt, dc, dn, True, J3, S3, E3)
+    tangent_basis_kernel(s, E)
+    e0 = -s[1] * E[0, 0] + s[0] * E[1, 0]  # Eᵀ (−s_y, s_x, 0)
+    e1 = -s[1] * E[0, 1] + s[0] * E[1, 1]
+    f0 = dc[0, 0] * e0 + dc[0, 1] * e1
+    f1 = dc[1, 0] * e0 + dc[1, 1] * e1
+    f2 = dc[2, 0] * e0 + dc[2, 1] * e1
+    z0, z1, z2 = nt[0], nt[1], nt[2]
+    dot = f0 * z0 + f1 * z1 + f2 * z2
+    x0, x1, x2 = f0 - dot * z0, f1 - dot * z1, f2 - dot * z2
+    nr = np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    x0, x1, x2 = x0 / nr, x1 / nr, x2 / nr
+    F[0, 0], F[1, 0], F[2, 0] = x0, x1, x2
+    F[0, 1], F[1, 1], F[2, 1] = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
+    F[0, 2], F[1, 2], F[2, 2] = z0, z1, z2
+
+
 @_jit
-def contact_velocity_kernel(R, d, nw, ctype, w, F):
+def contact_velocity_kernel(R, d, nw, ctype, w, s, skind, spar, F_given):
     """Relative twists object − finger ``(m,n,6)`` in the contact (Gauss) frames ``R F`` (``LOCAL``: velocity at the
     contact point, then angular velocity), from the contacts ``d, nw (m,n,3)`` (world), the fitted contact velocities
-    ``w (m,n,3)`` (padded) and the tip-frame Gauss frames ``F (n,3,3)``: :func:`kincontact.identify._contact_velocities`'s
-    numbers (the model is ``z = A V + W Ψ w``, so object − tip is ``−Ψ w`` at the tip origin)."""
+    ``w (m,n,3)`` (padded) and the Gauss frames ``F`` at the ray directions ``s (n,3)`` (tip coordinates; computed
+    here for the built-in surfaces, ``skind``, ``spar``: :class:`Prepared`'s; ``F_given (n,3,3)`` for ``SURF_GIVEN``
+    ones): :func:`kincontact.identify._contact_velocities`'s numbers (the model is ``z = A V + W Ψ w``, so object −
+    tip is ``−Ψ w`` at the tip origin)."""
     m, n = d.shape[0], d.shape[1]
     out = np.empty((m, n, 6))
     Psi = np.zeros((6, 3))
     T = np.zeros((3, 2))
     rel = np.empty(6)
     loc = np.empty(3)
+    F = np.empty((n, 3, 3))
+    c3 = np.empty(3)
+    n3 = np.empty(3)
+    dc = np.zeros((3, 2))
+    dn = np.zeros((3, 2))
+    J3 = np.empty((3, 3))
+    S3 = np.empty((3, 3))
+    E3 = np.empty((3, 2))
+    E = np.empty((3, 2))
+    for i in range(n):
+        if skind[i] == SURF_GIVEN:
+            for a in range(3):
+                for b in range(3):
+                    F[i, a, b] = F_given[i, a, b]
+        else:
+            _gauss_frame(skind[i], spar[i], s[i], F[i], c3, n3, dc, dn, J3, S3, E3, E)
     for j in range(m):
         for i in range(n):
             free_basis_kernel(ctype[i], d[j, i], nw[j, i], T, Psi)
@@ -1005,3 +1055,248 @@ def contact_velocity_kernel(R, d, nw, ctype, w, F):
                 for a in range(3):
                     out[j, i, 3 * h + a] = Fi[0, a] * loc[0] + Fi[1, a] * loc[1] + Fi[2, a] * loc[2]
     return out
+
+
+@_inl
+def _singular_values(At, sv, R, nrm):
+    """Singular values of the ``(r, c)`` matrix whose transpose is ``At (c, r)`` (``r ≥ c``; overwritten), decreasing,
+    into ``sv (c,)``; ``R (c, c)``, ``nrm (c,)`` scratch. Householder QR with column pivoting, then one-sided Jacobi
+    (Hestenes) rotations of ``R``'s rows, i.e. of ``Rᵀ``'s columns, until they are orthogonal to round-off (the
+    pivoted QR makes that converge in a few sweeps; the singular values are as accurate as LAPACK's, relative to the
+    largest, also the small ones a rank test counts)."""
+    c, r = At.shape[0], At.shape[1]
+    for q in range(c):
+        acc = 0.0
+        for k in range(r):
+            acc += At[q, k] * At[q, k]
+        nrm[q] = acc
+    for kk in range(c):
+        p = kk
+        for q in range(kk + 1, c):
+            if nrm[q] > nrm[p]:
+                p = q
+        if p != kk:
+            for k in range(r):
+                At[kk, k], At[p, k] = At[p, k], At[kk, k]
+            nrm[kk], nrm[p] = nrm[p], nrm[kk]
+        xn = 0.0
+        for k in range(kk, r):
+            xn += At[kk, k] * At[kk, k]
+        xn = np.sqrt(xn)
+        if xn > 0.0:
+            alpha = -xn if At[kk, kk] >= 0.0 else xn
+            At[kk, kk] -= alpha  # the Householder vector v = x - alpha e1 in At[kk, kk:]
+            vv = 0.0
+            for k in range(kk, r):
+                vv += At[kk, k] * At[kk, k]
+            for q in range(kk + 1, c):
+                acc = 0.0
+                for k in range(kk, r):
+                    acc += At[kk, k] * At[q, k]
+                fac = 2.0 * acc / vv
+                for k in range(kk, r):
+                    At[q, k] -= fac * At[kk, k]
+            At[kk, kk] = alpha
+        for q in range(kk + 1, c):
+            acc = 0.0
+            for k in range(kk + 1, r):
+                acc += At[q, k] * At[q, k]
+            nrm[q] = acc
+    for i in range(c):  # R (upper triangular) row by row: R[i, q] = At[q, i]
+        for q in range(c):
+            R[i, q] = At[q, i] if q >= i else 0.0
+    for _sweep in range(60):
+        rotated = False
+        for p in range(c - 1):
+            for q in range(p + 1, c):
+                al = 0.0
+                be = 0.0
+                ga = 0.0
+                for k in range(c):
+                    al += R[p, k] * R[p, k]
+                    be += R[q, k] * R[q, k]
+                    ga += R[p, k] * R[q, k]
+                if ga == 0.0 or abs(ga) <= 1e-15 * np.sqrt(al * be):
+                    continue
+                rotated = True
+                zeta = (be - al) / (2.0 * ga)
+                tn = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + np.sqrt(1.0 + zeta * zeta))
+                cs = 1.0 / np.sqrt(1.0 + tn * tn)
+                sn = cs * tn
+                for k in range(c):
+                    a_, b_ = R[p, k], R[q, k]
+                    R[p, k] = cs * a_ - sn * b_
+                    R[q, k] = sn * a_ + cs * b_
+        if not rotated:
+            break
+    for q in range(c):
+        acc = 0.0
+        for k in range(c):
+            acc += R[q, k] * R[q, k]
+        sv[q] = np.sqrt(acc)
+    sv.sort()
+    for q in range(c // 2):
+        sv[q], sv[c - 1 - q] = sv[c - 1 - q], sv[q]
+
+
+@_jit
+def sample_sv_kernel(R, rr, cd, Cf, Wi, mask, ctype, skind, spar, diag, s, d, nw, w, Hp, pick, tol, bound):
+    """Singular values ``(k, 2n)`` (decreasing) of single samples' Jacobians of the whitened residual (``(6n, 2n)``
+    each, :func:`kincontact.measure.evaluate`'s ``J`` of the samples ``pick (k,)``) at the ray directions ``s (n,3)``,
+    from the exact evaluation's ``d, nw (m,n,3)``, ``w (m,n,3)`` (padded) and ``Hp (m,6,6)`` (:func:`normal_terms_kernel`
+    with ``exact``; built-in surfaces only; the other arrays :class:`Prepared`'s), and how many samples were done: the
+    samples are taken in order until one has ``bound`` singular values above ``tol`` (a rank no sample can exceed:
+    the rest cannot raise the largest rank; the rows not done are zeros).
+
+    In the constraint form (module docstring): column ``(i, a)`` is ``−(P h − P A t)``, on finger ``k``'s rows
+    ``mk W⁻ᵀ Φᵀ (Q F t − δ_ik μ)`` with ``μ = Q Φ h``, ``t = H⁺ Uᵀ``, ``U = mk Fᵀ μ`` (the object twist's step is the
+    rank-revealing one, ``evaluate(exact_rank=True)``'s). The singular values by :func:`_singular_values`."""
+    n = s.shape[0]
+    n2 = 2 * n
+    k = pick.shape[0]
+    c_tip = np.empty((n, 3))
+    n_tip = np.empty((n, 3))
+    dc_tip = np.zeros((n, 3, 2))
+    dn_tip = np.zeros((n, 3, 2))
+    J3 = np.empty((3, 3))
+    S3 = np.empty((3, 3))
+    E3 = np.empty((3, 2))
+    for i in range(n):
+        surface_kernel(skind[i], spar[i], s[i], c_tip[i], n_tip[i], dc_tip[i], dn_tip[i], True, J3, S3, E3)
+    Phi = np.zeros((n, 4, 6))
+    Q = np.zeros((n, 4, 4))
+    F = np.zeros((n, 4, 6))
+    T = np.zeros((n, 3, 2))
+    ncf = np.empty(n, dtype=np.int64)
+    Sc = np.empty((4, 6))
+    Lc = np.empty((4, 6))
+    dd = np.empty(3)
+    dn = np.empty(3)
+    h = np.empty(6)
+    mu = np.zeros((n2, 4))
+    U = np.empty((n2, 6))
+    t = np.empty((6, n2))
+    x = np.empty(4)
+    y = np.empty(6)
+    Ft = np.empty(4)
+    Jt = np.empty((n2, 6 * n))  # the sample's Jacobian, transposed (a column per row)
+    Rs = np.empty((n2, n2))
+    nrm = np.empty(n2)
+    sv = np.zeros((k, n2))
+    for g in range(k):
+        j = pick[g]
+        for i in range(n):
+            jd, idg = (j, i) if diag else (0, 0)
+            jf, idf = (0, 0) if diag else (j, i)
+            ncf[i] = _constraint_terms(ctype[i], d[j, i], nw[j, i], cd[jd, idg], Cf[jf, idf], rr[j, i], diag, T[i], Phi[i], Q[i], F[i],
+                                       Sc, Lc)
+        for i in range(n):
+            nc = ncf[i]
+            Rm = R[j, i]
+            mk = mask[j, i]
+            for a in range(2):
+                col = 2 * i + a
+                for q in range(3):
+                    dd[q] = Rm[q, 0] * dc_tip[i, 0, a] + Rm[q, 1] * dc_tip[i, 1, a] + Rm[q, 2] * dc_tip[i, 2, a]
+                    dn[q] = Rm[q, 0] * dn_tip[i, 0, a] + Rm[q, 1] * dn_tip[i, 1, a] + Rm[q, 2] * dn_tip[i, 2, a]
+                dpsi_w_kernel(ctype[i], d[j, i], nw[j, i], T[i], w[j, i], dd, dn, h)
+                for q in range(nc):  # psi = Phi h, mu = Q psi
+                    acc = 0.0
+                    for c in range(6):
+                        acc += Phi[i, q, c] * h[c]
+                    x[q] = acc
+                for q in range(nc):
+                    acc = 0.0
+                    for r in range(nc):
+                        acc += Q[i, q, r] * x[r]
+                    mu[col, q] = acc
+                for c in range(6):
+                    acc = 0.0
+                    for q in range(nc):
+                        acc += F[i, q, c] * mu[col, q]
+                    U[col, c] = mk * acc
+        for c in range(n2):  # t = H+ U^T
+            for a in range(6):
+                acc = 0.0
+                for q in range(6):
+                    acc += Hp[j, a, q] * U[c, q]
+                t[a, c] = acc
+        for f in range(n):
+            nc = ncf[f]
+            mk = mask[j, f]
+            for c in range(n2):
+                for q in range(nc):  # F t
+                    acc = 0.0
+                    for r in range(6):
+                        acc += F[f, q, r] * t[r, c]
+                    Ft[q] = acc
+                for q in range(nc):  # x = Q F t - delta mu
+                    acc = 0.0
+                    for r in range(nc):
+                        acc += Q[f, q, r] * Ft[r]
+                    x[q] = acc - (mu[c, q] if c // 2 == f else 0.0)
+                for a in range(6):  # y = Phi^T x
+                    acc = 0.0
+                    for q in range(nc):
+                        acc += Phi[f, q, a] * x[q]
+                    y[a] = acc
+                for a in range(6):  # rows: mk W^-T y
+                    if diag:
+                        Jt[c, 6 * f + a] = mk * np.sqrt(cd[j, f, a]) * y[a]
+                    else:
+                        acc = 0.0
+                        for q in range(6):
+                            acc += Wi[j, f, q, a] * y[q]
+                        Jt[c, 6 * f + a] = mk * acc
+        _singular_values(Jt, sv[g], Rs, nrm)
+        above = 0
+        for q in range(n2):
+            if sv[g, q] > tol:
+                above += 1
+        if above >= bound:
+            return sv, g + 1
+    return sv, k
+
+
+@_jit
+def covariance_kernel(s, dc, C):
+    """The contacts' covariances from ``C (2n, 2n)``, the tangent steps' (only the diagonal 2x2 blocks are read): the
+    contact points' ``dc Cᵢ dcᵀ (n,3,3)`` (``dc (n,3,2)`` the points' derivatives, tip coordinates) and the chart
+    parameters' ``Ju Cᵢ Juᵀ (n,2,2)`` with ``Ju = (du/ds) E`` (``E`` the steps' tangent basis at ``s (n,3)``; NaN at the
+    poles, as :func:`kincontact.identify._u_jacobian`)."""
+    n = s.shape[0]
+    pc = np.empty((n, 3, 3))
+    uc = np.empty((n, 2, 2))
+    E = np.empty((3, 2))
+    du = np.empty((2, 3))
+    Ju = np.empty((2, 2))
+    M = np.empty((3, 2))
+    for i in range(n):
+        c00, c01, c10, c11 = C[2 * i, 2 * i], C[2 * i, 2 * i + 1], C[2 * i + 1, 2 * i], C[2 * i + 1, 2 * i + 1]
+        for a in range(3):  # (dc C_i) dc^T
+            M[a, 0] = dc[i, a, 0] * c00 + dc[i, a, 1] * c10
+            M[a, 1] = dc[i, a, 0] * c01 + dc[i, a, 1] * c11
+        for a in range(3):
+            for b in range(3):
+                pc[i, a, b] = M[a, 0] * dc[i, b, 0] + M[a, 1] * dc[i, b, 1]
+        x, yy, zc = s[i, 0], s[i, 1], s[i, 2]
+        rxy2 = x * x + yy * yy
+        rxy = np.sqrt(rxy2)
+        if rxy >= 1e-9:
+            du[0, 0], du[0, 1], du[0, 2] = -yy / rxy2, x / rxy2, 0.0
+            du[1, 0], du[1, 1], du[1, 2] = zc * x / rxy, zc * yy / rxy, -rxy
+        else:
+            for a in range(2):
+                for b in range(3):
+                    du[a, b] = np.nan
+        tangent_basis_kernel(s[i], E)
+        for a in range(2):
+            for b in range(2):
+                Ju[a, b] = du[a, 0] * E[0, b] + du[a, 1] * E[1, b] + du[a, 2] * E[2, b]
+        for a in range(2):  # (Ju C_i) Ju^T
+            M[a, 0] = Ju[a, 0] * c00 + Ju[a, 1] * c10
+            M[a, 1] = Ju[a, 0] * c01 + Ju[a, 1] * c11
+        for a in range(2):
+            for b in range(2):
+                uc[i, a, b] = M[a, 0] * Ju[b, 0] + M[a, 1] * Ju[b, 1]
+    return pc, uc
