@@ -71,13 +71,16 @@ try:  # numba is a core dependency; without it the numpy reference (measure.eval
         prepare,
         retract_kernel,
         sample_sv_kernel,
+        solver_terms_kernel,
     )
 except ModuleNotFoundError as _exc:  # pragma: no cover - exercised only on installs without numba
     if _exc.name not in ("numba", "llvmlite"):
         raise
     SURF_GIVEN = 0
     backend = prepare = normal_terms_kernel = retract_kernel = fit_stats_kernel = contact_velocity_kernel = Prepared = None  # pyright: ignore[reportConstantRedefinition]
-    covariance_kernel = sample_sv_kernel = None  # pyright: ignore[reportConstantRedefinition]
+    covariance_kernel = sample_sv_kernel = solver_terms_kernel = None  # pyright: ignore[reportConstantRedefinition]
+
+_TINY = float(np.finfo(float).tiny)
 
 __all__ = [
     "Outcome",
@@ -375,7 +378,7 @@ def _refine(problem: Problem, s0: np.ndarray, options: IdentifyOptions, prepared
 
     def fun(s):
         if args is not None:  # the kernel directly: the wrapper's per-call checks are a tenth of a small problem's time
-            c, JtJ, Jte = normal_terms_kernel(*args, s[None], True, SHIFT_RTOL, False, RANK_RTOL)[:3]  # pyright: ignore[reportOptionalCall, reportCallIssue]
+            c, JtJ, Jte = solver_terms_kernel(*args, s[None], SHIFT_RTOL, RANK_RTOL)  # pyright: ignore[reportOptionalCall, reportCallIssue]
         else:
             c, JtJ, Jte = normal_terms(problem, s[None], True, prep)
         return 0.5 * c[0], Jte[0], JtJ[0]
@@ -386,7 +389,7 @@ def _refine(problem: Problem, s0: np.ndarray, options: IdentifyOptions, prepared
         return retract(s[None], d.reshape(1, n, 2))[0]
 
     opt = _lm_options(options, options.max_iter if max_iter is None else max_iter)
-    return minimize(fun, s0, form="normal", retract=step, options=opt, scale=0.5 * max(problem.energy, np.finfo(float).tiny), block=2)
+    return minimize(fun, s0, form="normal", retract=step, options=opt, scale=0.5 * max(problem.energy, _TINY), block=2)
 
 
 def _candidate(res: LMResult):
@@ -548,7 +551,7 @@ def identify(
     ``diag(L² I, I)``, ``docs/conventions.md``). ``u0 (n, 2)``: optional initial chart parameters (rad);
     without it a cold start is made. Returns an :class:`IdentificationResult`.
     """
-    options = options or IdentifyOptions()
+    options = options or _DEFAULTS
     if not isinstance(log, FingertipLog):
         raise InputError(f"identify: expected a FingertipLog, got {type(log).__name__}")
     problem = Problem.from_log(log, scene)
@@ -572,6 +575,9 @@ def identify(
         candidates.append(_candidate(_refine(problem, cand, options, prep)))
     best = _best(candidates, start)
     return _finish(problem, log, best, candidates, options, cold, prep)
+
+
+_DEFAULTS = IdentifyOptions()  # immutable: checked once, not at every call
 
 
 def _best(candidates: list, start: np.ndarray):
@@ -626,7 +632,7 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     s, cost, status, iters, trace, JtJ_s = best
     ev, Hp, wpad = _final_evaluation(problem, s, prep, JtJ_s)
     JtJ = ev.JtJ[0]
-    energy = max(problem.energy, np.finfo(float).tiny)
+    energy = max(problem.energy, _TINY)
     resid_dim = int((6 * n - sum(ct.n_free for ct in sc.contact_types)) * m - int(np.sum(ev.rank[0])))
     dof = max(resid_dim - 2 * n, 1)
     known = log.twist_cov is not None
@@ -815,7 +821,7 @@ def _twist_noise_variances(problem: Problem) -> np.ndarray | None:
     est = hf_noise_std(problem.z.reshape(m, -1)) if m >= 12 else np.full(6 * n, np.nan)
     if not np.any(np.isfinite(est)):
         return None
-    floor = max(1e-12 * problem.energy / max(problem.z.size, 1), np.finfo(float).tiny)
+    floor = max(1e-12 * problem.energy / max(problem.z.size, 1), _TINY)
     var = np.where(np.isfinite(est), est**2, np.nanmean(est**2))
     return np.maximum(var, floor).reshape(n, 6)
 
@@ -874,9 +880,9 @@ def _motion_above_noise(problem: Problem, ev: Evaluation, ops, sigma2: float, fa
     for i in range(n):
         energy = float(energies[i])
         noise = sigma2 * float(noise_tr[i])
-        snr[i] = energy / max(noise, np.finfo(float).tiny)
+        snr[i] = energy / max(noise, _TINY)
         if noise <= 0 or energy > quantile[i] * noise:
-            keep[i] = max(energy - noise, 0.0) / max(energy, np.finfo(float).tiny)
+            keep[i] = max(energy - noise, 0.0) / max(energy, _TINY)
     return snr, keep
 
 

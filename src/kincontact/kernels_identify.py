@@ -47,6 +47,7 @@ __all__ = [
     "Prepared",
     "prepare",
     "normal_terms_kernel",
+    "solver_terms_kernel",
     "grid_cost_kernel",
     "retract_kernel",
     "fit_stats_kernel",
@@ -777,6 +778,14 @@ def normal_terms_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, s, ne
                 for c in range(r):
                     JtJg[r, c] = JtJg[c, r]
     return cost, JtJ, Jte, V_out, w_out, d_out, nw_out, rank_out, Hp_out, ctip_out, dctip_out
+
+
+@_jit
+def solver_terms_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, s, shift_rtol, rank_rtol):
+    """:func:`normal_terms_kernel` with derivatives, not ``exact`` (a solver iteration's evaluation): ``(cost, JᵀJ, Jᵀe)``
+    only (each array handed back to Python costs a microsecond; the solver makes a few evaluations per fit)."""
+    out = normal_terms_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, s, True, shift_rtol, False, rank_rtol)
+    return out[0], out[1], out[2]
 
 
 @_jit
