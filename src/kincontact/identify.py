@@ -71,14 +71,13 @@ try:  # numba is a core dependency; without it the numpy reference (measure.eval
         prepare,
         retract_kernel,
         sample_sv_kernel,
-        solver_terms_kernel,
     )
 except ModuleNotFoundError as _exc:  # pragma: no cover - exercised only on installs without numba
     if _exc.name not in ("numba", "llvmlite"):
         raise
     SURF_GIVEN = 0
     backend = prepare = normal_terms_kernel = retract_kernel = fit_stats_kernel = contact_velocity_kernel = Prepared = None  # pyright: ignore[reportConstantRedefinition]
-    covariance_kernel = sample_sv_kernel = solver_terms_kernel = None  # pyright: ignore[reportConstantRedefinition]
+    covariance_kernel = sample_sv_kernel = None  # pyright: ignore[reportConstantRedefinition]
 
 _TINY = float(np.finfo(float).tiny)
 
@@ -378,7 +377,7 @@ def _refine(problem: Problem, s0: np.ndarray, options: IdentifyOptions, prepared
 
     def fun(s):
         if args is not None:  # the kernel directly: the wrapper's per-call checks are a tenth of a small problem's time
-            c, JtJ, Jte = solver_terms_kernel(*args, s[None], SHIFT_RTOL, RANK_RTOL)  # pyright: ignore[reportOptionalCall, reportCallIssue]
+            c, JtJ, Jte = normal_terms_kernel(*args, s[None], True, SHIFT_RTOL, False, RANK_RTOL)[:3]  # pyright: ignore[reportOptionalCall, reportCallIssue]
         else:
             c, JtJ, Jte = normal_terms(problem, s[None], True, prep)
         return 0.5 * c[0], Jte[0], JtJ[0]

@@ -47,7 +47,6 @@ __all__ = [
     "Prepared",
     "prepare",
     "normal_terms_kernel",
-    "solver_terms_kernel",
     "grid_cost_kernel",
     "retract_kernel",
     "fit_stats_kernel",
@@ -781,14 +780,6 @@ def normal_terms_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, s, ne
 
 
 @_jit
-def solver_terms_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, s, shift_rtol, rank_rtol):
-    """:func:`normal_terms_kernel` with derivatives, not ``exact`` (a solver iteration's evaluation): ``(cost, JᵀJ, Jᵀe)``
-    only (each array handed back to Python costs a microsecond; the solver makes a few evaluations per fit)."""
-    out = normal_terms_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, s, True, shift_rtol, False, rank_rtol)
-    return out[0], out[1], out[2]
-
-
-@_jit
 def grid_cost_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, atom_s, atom_finger, point_atoms, shift_rtol):
     """Cost ``(P,)`` (as :func:`normal_terms_kernel`'s) at ``P`` estimates that share directions: estimate ``p`` has
     finger ``i`` at ``atom_s[point_atoms[p, i]] (3,)`` (an atom of finger ``atom_finger[...] = i``). The per-finger
@@ -986,18 +977,18 @@ def fit_stats_kernel(rr, cd, Cf, Wi, Wf, d, nw, ctype, Hp, w, want_hat, diag):
 
 
 @_inl
-def _gauss_frame(kind, par, s, F, c, nt, dc, dn, J3, S3, E3, E):
+def _gauss_frame(kind, par, s, F, c, nt, dc, dn, J3, S3, E3, E, need_j):
     """``Surface.gauss_frame`` of a built-in surface at unit ray direction ``s (3,)`` into ``F (3, 3)`` (columns x, y, z
     in tip coordinates; the identity at the apex, where the frame is undefined): ``x`` along ``∂f/∂u1 = (df/ds)
     (−s_y, s_x, 0)`` (the longitude's derivative; ``df/ds`` on that tangent vector is ``dc Eᵀ``, ``dc`` the point's
     derivative along the tangent basis ``E``) without its normal part, ``z`` the outward normal, ``y = z × x``.
-    The others scratch."""
+    ``need_j``: True (a run-time value, see :func:`sample_sv_kernel`); the others scratch."""
     for a in range(3):
         for b in range(3):
             F[a, b] = 1.0 if a == b else 0.0
     if not np.hypot(s[0], s[1]) > 1e-9:
         return
-    surface_kernel(kind, par, s, c, nt, dc, dn, True, J3, S3, E3)
+    surface_kernel(kind, par, s, c, nt, dc, dn, need_j, J3, S3, E3)
     tangent_basis_kernel(s, E)
     e0 = -s[1] * E[0, 0] + s[0] * E[1, 0]  # Eᵀ (−s_y, s_x, 0)
     e1 = -s[1] * E[0, 1] + s[0] * E[1, 1]
@@ -1037,13 +1028,14 @@ def contact_velocity_kernel(R, d, nw, ctype, w, s, skind, spar, F_given):
     S3 = np.empty((3, 3))
     E3 = np.empty((3, 2))
     E = np.empty((3, 2))
+    need_j = n > 0  # True, as a run-time value (see sample_sv_kernel)
     for i in range(n):
         if skind[i] == SURF_GIVEN:
             for a in range(3):
                 for b in range(3):
                     F[i, a, b] = F_given[i, a, b]
         else:
-            _gauss_frame(skind[i], spar[i], s[i], F[i], c3, n3, dc, dn, J3, S3, E3, E)
+            _gauss_frame(skind[i], spar[i], s[i], F[i], c3, n3, dc, dn, J3, S3, E3, E, need_j)
     for j in range(m):
         for i in range(n):
             free_basis_kernel(ctype[i], d[j, i], nw[j, i], T, Psi)
@@ -1143,9 +1135,13 @@ def _singular_values(At, sv, R, nrm):
         for k in range(c):
             acc += R[q, k] * R[q, k]
         sv[q] = np.sqrt(acc)
-    sv.sort()
-    for q in range(c // 2):
-        sv[q], sv[c - 1 - q] = sv[c - 1 - q], sv[q]
+    for q in range(1, c):  # decreasing, by insertion (a few values; numba's sort would compile a quicksort)
+        v = sv[q]
+        p = q - 1
+        while p >= 0 and sv[p] < v:
+            sv[p + 1] = sv[p]
+            p -= 1
+        sv[p + 1] = v
 
 
 @_jit
@@ -1170,8 +1166,9 @@ def sample_sv_kernel(R, rr, cd, Cf, Wi, mask, ctype, skind, spar, diag, s, d, nw
     J3 = np.empty((3, 3))
     S3 = np.empty((3, 3))
     E3 = np.empty((3, 2))
+    need_j = n > 0  # True, as a run-time value: a literal would compile another specialisation of the surface kernel
     for i in range(n):
-        surface_kernel(skind[i], spar[i], s[i], c_tip[i], n_tip[i], dc_tip[i], dn_tip[i], True, J3, S3, E3)
+        surface_kernel(skind[i], spar[i], s[i], c_tip[i], n_tip[i], dc_tip[i], dn_tip[i], need_j, J3, S3, E3)
     Phi = np.zeros((n, 4, 6))
     Q = np.zeros((n, 4, 4))
     F = np.zeros((n, 4, 6))
