@@ -553,14 +553,15 @@ MIXED4 = ("rolling", "rolling_twist", "sliding", "rolling")
 
 
 @pytest.mark.parametrize("n, types, full", [(4, MIXED4, False), (4, MIXED4, True), (2, "rolling_twist", False), (3, "rolling", False)])
-def test_compiled_sample_singular_values_and_covariances_equal_the_numpy_code(monkeypatch, n, types, full):
+def test_compiled_sample_singular_values_and_determined_directions_equal_the_numpy_code(monkeypatch, n, types, full):
     """The identifiability report's per-sample singular values (compiled: the samples' Jacobians from the final
     evaluation, pivoted QR and Jacobi) == the numpy code's (measure.evaluate's full Jacobian, LAPACK's SVD), relative to
     the largest, small ones included; all contact types, a full covariance, a rank-deficient object twist (two
-    fingers); the early stop keeps the largest count above a tolerance. And the contact covariances (compiled) == the
-    numpy code, a contact at the pole (chart covariance NaN) included."""
+    fingers); the early stop keeps the largest count above a tolerance. And what a spectrum determines (compiled)
+    == the numpy code: a null direction, one too weak for the point bound, the contacts they move, the covariances
+    over the rest, a contact at the pole (chart covariance NaN) included."""
     from kincontact import kernels
-    from kincontact.identify import _covariances, _final_evaluation, _sample_singular_values  # pyright: ignore[reportPrivateUsage]  # own helpers
+    from kincontact.identify import _determined, _final_evaluation, _sample_singular_values  # pyright: ignore[reportPrivateUsage]  # own helpers
     from kincontact.kernels_identify import prepare
 
     sc = Scene(tuple("abcd"[:n]), TIPS[:n], types)
@@ -579,18 +580,26 @@ def test_compiled_sample_singular_values_and_covariances_equal_the_numpy_code(mo
     for kern in ("numba", "numpy"):
         monkeypatch.setenv(kernels.ENV, kern)
         ev, Hp, w = _final_evaluation(pb, s, prep)
-        sv = _sample_singular_values(pb, ev, Hp, w, s, pick, prep)
-        C = np.random.default_rng(1).normal(size=(2 * n, 2 * n))
+        sv, _ = _sample_singular_values(pb, ev, Hp, w, s, pick, prep)
+        Q = np.linalg.qr(np.random.default_rng(1).normal(size=(2 * n, 2 * n)))[0]
+        lam = np.geomspace(1.0, 1e-6, 2 * n)
+        lam[-1] = 1e-14  # null
         s_pole = s.copy()
         s_pole[0] = [0.0, 0.0, 1.0]
-        out[kern] = (sv, *_covariances(s_pole, ev.dc_tip[0], C @ C.T, prep))
+        sizes = np.array([sf.size for sf in sc.surfaces])
+        # sigma2 such that the second-smallest curvature's point motion crosses the bound, the others not
+        pn = np.linalg.norm(np.einsum("nij,njk->nik", ev.dc_tip[0], Q.reshape(n, 2, 2 * n)), axis=1)  # (n, 2n)
+        sigma2 = (0.25 * sizes.min() / pn[:, -2].max()) ** 2 * lam[-2] * 1.5
+        out[kern] = (sv, *_determined(Q, lam, sigma2, ev.dc_tip[0], sizes, 1e-12, 0.25, s_pole, prep))
         if kern == "numba":  # stopping early keeps the largest count above the tolerance
             tol = 1e-7 * np.sqrt(pb.energy / pb.m)
-            early = _sample_singular_values(pb, ev, Hp, w, s, pick, prep, tol)
-            assert np.max(np.sum(early > tol, axis=-1)) == np.max(np.sum(sv > tol, axis=-1))
-    (a, pa, ua), (b, pb_, ub) = out["numba"], out["numpy"]
+            early, most = _sample_singular_values(pb, ev, Hp, w, s, pick, prep, tol)
+            assert most == np.max(np.sum(early > tol, axis=-1)) == np.max(np.sum(sv > tol, axis=-1)) > 0
+    (a, ia, da, pa, ua), (b, ib, db, pb_, ub) = out["numba"], out["numpy"]
     assert a.shape == b.shape == (4, 2 * n)
     assert np.abs(a - b).max() <= 1e-9 * b.max()
+    np.testing.assert_array_equal(ia, ib)
+    assert da.shape == db.shape and da.shape[0] >= 2 and np.abs(da - db).max() <= 1e-12
     assert np.abs(pa - pb_).max() <= 1e-12 * np.abs(pb_).max()
     np.testing.assert_array_equal(np.isnan(ua), np.isnan(ub))
     assert np.isnan(ua[0]).all() and not np.isnan(ua[1:]).any()

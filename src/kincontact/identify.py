@@ -65,7 +65,7 @@ try:  # numba is a core dependency; without it the numpy reference (measure.eval
     from .kernels_identify import (
         Prepared,
         contact_velocity_kernel,
-        covariance_kernel,
+        determined_kernel,
         fit_stats_kernel,
         normal_terms_kernel,
         prepare,
@@ -77,7 +77,7 @@ except ModuleNotFoundError as _exc:  # pragma: no cover - exercised only on inst
         raise
     SURF_GIVEN = 0
     backend = prepare = normal_terms_kernel = retract_kernel = fit_stats_kernel = contact_velocity_kernel = Prepared = None  # pyright: ignore[reportConstantRedefinition]
-    covariance_kernel = sample_sv_kernel = None  # pyright: ignore[reportConstantRedefinition]
+    determined_kernel = sample_sv_kernel = None  # pyright: ignore[reportConstantRedefinition]
 
 _TINY = float(np.finfo(float).tiny)
 
@@ -669,22 +669,7 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
     sv = np.sqrt(np.maximum(lam, 0.0))
     sizes = np.array([sf.size for sf in sc.surfaces])
     dc = ev.dc_tip[0]  # (n, 3, 2)
-    # undetermined directions: tiny curvature, or (with noise) a point standard deviation above the bound
-    pmove = np.matmul(dc, Q.reshape(n, 2, 2 * n)).transpose(2, 0, 1)  # point motion (2n, n, 3) per unit step along each direction
-    pos = lam > 0
-    std = np.where(pos[:, None], np.sqrt(sigma2 / np.where(pos, lam, 1.0))[:, None] * np.linalg.norm(pmove, axis=-1), np.inf)
-    undet = (lam <= options.null_rtol * energy) | np.any(std > options.max_point_std * sizes, axis=1)
-    ident = np.ones(n, dtype=bool)
-    point_dirs = []
-    for k in np.flatnonzero(undet):
-        vec = Q[:, k].reshape(n, 2)
-        w = np.sum(vec**2, axis=-1)
-        ident &= ~(w > 0.05)
-        point_dirs.append(pmove[k] / max(np.linalg.norm(pmove[k]), 1e-300))
-    # covariance of the tangent steps (pseudo-inverse over determined directions)
-    Qd = Q[:, ~undet]
-    Cd = (Qd * (sigma2 / lam[~undet])) @ Qd.T
-    point_cov, u_cov = _covariances(s, dc, Cd, prep)
+    ident, point_dirs, point_cov, u_cov = _determined(Q, lam, sigma2, dc, sizes, options.null_rtol * energy, options.max_point_std, s, prep)
     # alternatives
     alts = []
     noisy = known or cost > 10 * options.zero_cost_rtol * energy  # sigma2 is 1 with a given covariance
@@ -707,12 +692,11 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
             u_cov[i] = np.full((2, 2), np.inf)
     # per-sample constraint count and total rank
     tol_sv = 1e-7 * max(float(np.sqrt(energy / m)), 1e-300)
-    sv_per = _sample_singular_values(problem, ev, Hp, wpad, s, _spread(m, 16), prep, tol_sv)  # a sample of samples suffices
-    cps = int(np.max(np.sum(sv_per > tol_sv, axis=-1)))
+    cps = _sample_singular_values(problem, ev, Hp, wpad, s, _spread(m, 16), prep, tol_sv)[1]  # a sample of samples suffices
     total_rank = int(np.sum(lam > options.null_rtol * energy))
     notes = []
     outcome = Outcome.IDENTIFIED
-    for i in np.flatnonzero(keep == 0.0):
+    for i in (i for i in range(n) if keep[i] == 0.0):
         notes.append(f"{sc.finger_names[i]}: no relative motion above the noise at this contact")
     if misfit:
         ident[:] = False
@@ -754,7 +738,7 @@ def _finish(problem: Problem, log: FingertipLog, best, candidates, options: Iden
         message=f"{OUTCOME_MESSAGES[outcome]}; {STATUS_MESSAGES[status]}" + (" (cold start)" if cold else ""),
         iterations=int(iters),
         report=IdentifiabilityReport(
-            sv, Q, np.array(point_dirs).reshape(-1, n, 3), tuple(alts), cps, total_rank, ident, tuple(notes), fit_ratio, noise_src, snr
+            sv, Q, point_dirs, tuple(alts), cps, total_rank, ident, tuple(notes), fit_ratio, noise_src, snr
         ),
         trace=np.asarray(trace),
     )
@@ -766,14 +750,48 @@ def _compiled(prepared) -> bool:
     return prepared is not None and backend is not None and backend() == "numba" and not prepared.given
 
 
-def _covariances(s: np.ndarray, dc: np.ndarray, C: np.ndarray, prepared=None) -> tuple[np.ndarray, np.ndarray]:
+def _determined(
+    Q: np.ndarray, lam: np.ndarray, sigma2: float, dc: np.ndarray, sizes: np.ndarray, null_thr: float, max_std: float, s: np.ndarray,
+    prepared=None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What the information ``Q diag(lam) Qᵀ`` (``lam (2n,)`` decreasing, ``Q (2n, 2n)`` its eigenvectors) determines
+    about the contacts, at ray directions ``s (n, 3)`` with the points' derivatives along the tangent steps
+    ``dc (n, 3, 2)`` and the variance scale ``sigma2``: a direction is undetermined when its curvature is at most
+    ``null_thr`` or, with noise, the standard deviation of a contact point along it exceeds ``max_std`` times the
+    tip's size (``sizes (n,)``); a contact is identifiable unless an undetermined direction moves it. Returns
+    ``(identifiable (n,), the undetermined directions' point motions (k, n, 3)`` (unit each), ``point covariances
+    (n, 3, 3)`` m², ``chart covariances (n, 2, 2)`` rad² (NaN at the poles)) from the pseudo-inverse over the
+    determined directions. Compiled (:func:`kincontact.kernels_identify.determined_kernel`) unless
+    ``KINCONTACT_KERNELS=numpy`` selects this numpy code."""
+    n = s.shape[0]
+    if determined_kernel is not None and _compiled(prepared):
+        f = np.ascontiguousarray
+        _, ident, point_dirs, point_cov, u_cov = determined_kernel(
+            f(Q), f(lam), float(sigma2), f(dc, dtype=float), f(sizes, dtype=float), float(null_thr), float(max_std), f(s, dtype=float)
+        )
+        return ident, point_dirs, point_cov, u_cov
+    # undetermined directions: tiny curvature, or (with noise) a point standard deviation above the bound
+    pmove = np.matmul(dc, Q.reshape(n, 2, 2 * n)).transpose(2, 0, 1)  # point motion (2n, n, 3) per unit step along each direction
+    pos = lam > 0
+    std = np.where(pos[:, None], np.sqrt(sigma2 / np.where(pos, lam, 1.0))[:, None] * np.linalg.norm(pmove, axis=-1), np.inf)
+    undet = (lam <= null_thr) | np.any(std > max_std * sizes, axis=1)
+    ident = np.ones(n, dtype=bool)
+    point_dirs = []
+    for k in np.flatnonzero(undet):
+        vec = Q[:, k].reshape(n, 2)
+        w = np.sum(vec**2, axis=-1)
+        ident &= ~(w > 0.05)
+        point_dirs.append(pmove[k] / max(np.linalg.norm(pmove[k]), 1e-300))
+    # covariance of the tangent steps (pseudo-inverse over determined directions)
+    Qd = Q[:, ~undet]
+    Cd = (Qd * (sigma2 / lam[~undet])) @ Qd.T
+    return ident, np.array(point_dirs).reshape(-1, n, 3), *_covariances(s, dc, Cd)
+
+
+def _covariances(s: np.ndarray, dc: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The contact points' covariances ``(n, 3, 3)`` (m², tip coordinates) and the chart parameters' ``(n, 2, 2)`` (rad²;
     NaN at the poles) from ``C (2n, 2n)``, the tangent steps' (its diagonal 2x2 blocks), at ray directions ``s (n, 3)``
-    with the points' derivatives along the steps ``dc (n, 3, 2)``. Compiled (:func:`kincontact.kernels_identify.covariance_kernel`)
-    unless ``KINCONTACT_KERNELS=numpy`` selects this numpy code."""
-    if covariance_kernel is not None and _compiled(prepared):
-        f = np.ascontiguousarray
-        return covariance_kernel(f(s, dtype=float), f(dc, dtype=float), f(C, dtype=float))
+    with the points' derivatives along the steps ``dc (n, 3, 2)`` (the numpy code of :func:`_determined`)."""
     n = s.shape[0]
     point_cov = np.zeros((n, 3, 3))
     u_cov = np.zeros((n, 2, 2))
@@ -789,27 +807,29 @@ def _covariances(s: np.ndarray, dc: np.ndarray, C: np.ndarray, prepared=None) ->
 
 def _sample_singular_values(
     problem: Problem, ev: Evaluation, Hp: np.ndarray, w: np.ndarray, s: np.ndarray, pick: np.ndarray, prepared=None, tol: float = -1.0
-) -> np.ndarray:
+) -> tuple[np.ndarray, int]:
     """Singular values ``(k, 2n)`` (decreasing) of the whitened residual's Jacobian of each sample ``pick (k,)`` alone at
     ray directions ``s (n, 3)`` (:func:`kincontact.measure.evaluate`'s ``J``; ``ev``, ``Hp``, ``w``: :func:`_final_evaluation`'s
-    at ``s``). Compiled (:func:`kincontact.kernels_identify.sample_sv_kernel`: from the final evaluation, no new evaluation)
-    unless ``KINCONTACT_KERNELS=numpy`` selects this numpy code or a surface is not built in. Both take the rank-revealing
-    object-twist step (``exact_rank``). With a ``tol`` ≥ 0 the
-    compiled code stops at the first sample with as many singular values above it as any sample can have (``2n``, or
-    the residual's dimension ``6n − Σk − rank(H)``), and the rows of the samples not done are zeros: the largest count
-    above ``tol`` is the same."""
+    at ``s``), and the largest number of them above ``tol`` in a sample (the constraints per sample). Compiled
+    (:func:`kincontact.kernels_identify.sample_sv_kernel`: from the final evaluation, no new evaluation) unless
+    ``KINCONTACT_KERNELS=numpy`` selects this numpy code or a surface is not built in. Both take the rank-revealing
+    object-twist step (``exact_rank``). With a ``tol`` ≥ 0 the compiled code stops at the first sample with as many
+    singular values above it as any sample can have (``2n``, or the residual's dimension ``6n − Σk − rank(H)``), and
+    the rows of the samples not done are zeros: the largest count is the same."""
     n = problem.n
     if sample_sv_kernel is not None and _compiled(prepared):
         P = prepared
         f = np.ascontiguousarray
         ks = sum(ct.n_free for ct in problem.scene.contact_types)
         bound = min(2 * n, 6 * n - ks - int(np.min(ev.rank[0][pick]))) if tol >= 0 else 2 * n + 1  # pyright: ignore[reportOptionalSubscript]
-        return sample_sv_kernel(P.R, P.r, P.cd, P.Cf, P.Wi, P.mask, P.ctype, P.skind, P.spar, P.diag,  # pyright: ignore[reportOptionalMemberAccess]
-                                f(s, dtype=float), f(ev.d[0]), f(ev.normal[0]), w, f(Hp), f(pick, dtype=np.int64), float(tol), bound)[0]
+        sv, _, most = sample_sv_kernel(P.R, P.r, P.cd, P.Cf, P.Wi, P.mask, P.ctype, P.skind, P.spar, P.diag,  # pyright: ignore[reportOptionalMemberAccess]
+                                       f(s, dtype=float), f(ev.d[0]), f(ev.normal[0]), w, f(Hp), f(pick, dtype=np.int64), float(tol), bound)
+        return sv, int(most)
     # the rank-revealing object-twist step, as the final evaluation's: the shifted one leaves the shift's round-off in
     # the derivatives where the step is rank-deficient (two fingers rolling with twist), above the rank test's tolerance
     per = evaluate(problem.subset(pick), s[None], full_jacobian=True, exact_rank=True).J[0].reshape(len(pick), 6 * n, 2 * n)  # pyright: ignore[reportOptionalMemberAccess]
-    return np.linalg.svd(per, compute_uv=False)
+    sv = np.linalg.svd(per, compute_uv=False)
+    return sv, int(np.max(np.sum(sv > tol, axis=-1)))
 
 
 def _twist_noise_variances(problem: Problem) -> np.ndarray | None:
@@ -874,8 +894,7 @@ def _motion_above_noise(problem: Problem, ev: Evaluation, ops, sigma2: float, fa
     m, n = problem.m, problem.n
     snr = np.zeros(n)
     keep = np.zeros(n)
-    ks = np.array([ct.n_free * m for ct in problem.scene.contact_types])
-    quantile = 2.0 * gammainccinv(0.5 * ks, false_alarm) / ks  # chi2(k).isf(false_alarm) / k, one ufunc call for all fingers
+    quantile = _chi2_quantiles(tuple(ct.n_free * m for ct in problem.scene.contact_types), false_alarm)
     for i in range(n):
         energy = float(energies[i])
         noise = sigma2 * float(noise_tr[i])
@@ -906,6 +925,15 @@ def _gauss_frames(scene: Scene, s: np.ndarray, which) -> np.ndarray:
         F[idx] = scene.surfaces[todo[0]].gauss_frame(u[idx])
         todo = [i for i in todo if i not in idx]
     return F
+
+
+@lru_cache(maxsize=64)
+def _chi2_quantiles(ks: tuple[int, ...], false_alarm: float) -> np.ndarray:
+    """``chi2(k).isf(false_alarm) / k`` for each ``k`` of ``ks`` (one ufunc call, once per sample count and contact types)."""
+    k = np.array(ks, dtype=float)
+    out = 2.0 * gammainccinv(0.5 * k, false_alarm) / k
+    out.flags.writeable = False
+    return out
 
 
 def _contact_velocities(problem: Problem, ev: Evaluation, s: np.ndarray, w: np.ndarray | None = None, prepared=None) -> np.ndarray:

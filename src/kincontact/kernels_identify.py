@@ -52,7 +52,7 @@ __all__ = [
     "fit_stats_kernel",
     "contact_velocity_kernel",
     "sample_sv_kernel",
-    "covariance_kernel",
+    "determined_kernel",
 ]
 
 # as kincontact.kernels: one compilation per function, cached on disk, numpy's error model
@@ -1149,9 +1149,9 @@ def sample_sv_kernel(R, rr, cd, Cf, Wi, mask, ctype, skind, spar, diag, s, d, nw
     """Singular values ``(k, 2n)`` (decreasing) of single samples' Jacobians of the whitened residual (``(6n, 2n)``
     each, :func:`kincontact.measure.evaluate`'s ``J`` of the samples ``pick (k,)``) at the ray directions ``s (n,3)``,
     from the exact evaluation's ``d, nw (m,n,3)``, ``w (m,n,3)`` (padded) and ``Hp (m,6,6)`` (:func:`normal_terms_kernel`
-    with ``exact``; built-in surfaces only; the other arrays :class:`Prepared`'s), and how many samples were done: the
-    samples are taken in order until one has ``bound`` singular values above ``tol`` (a rank no sample can exceed:
-    the rest cannot raise the largest rank; the rows not done are zeros).
+    with ``exact``; built-in surfaces only; the other arrays :class:`Prepared`'s), how many samples were done and the
+    largest number of singular values above ``tol`` among them: the samples are taken in order until one has ``bound``
+    above it (a rank no sample can exceed: the rest cannot raise the largest; the rows not done are zeros).
 
     In the constraint form (module docstring): column ``(i, a)`` is ``−(P h − P A t)``, on finger ``k``'s rows
     ``mk W⁻ᵀ Φᵀ (Q F t − δ_ik μ)`` with ``μ = Q Φ h``, ``t = H⁺ Uᵀ``, ``U = mk Fᵀ μ`` (the object twist's step is the
@@ -1189,6 +1189,7 @@ def sample_sv_kernel(R, rr, cd, Cf, Wi, mask, ctype, skind, spar, diag, s, d, nw
     Rs = np.empty((n2, n2))
     nrm = np.empty(n2)
     sv = np.zeros((k, n2))
+    most = 0
     for g in range(k):
         j = pick[g]
         for i in range(n):
@@ -1259,13 +1260,14 @@ def sample_sv_kernel(R, rr, cd, Cf, Wi, mask, ctype, skind, spar, diag, s, d, nw
         for q in range(n2):
             if sv[g, q] > tol:
                 above += 1
+        most = max(most, above)
         if above >= bound:
-            return sv, g + 1
-    return sv, k
+            return sv, g + 1, most
+    return sv, k, most
 
 
-@_jit
-def covariance_kernel(s, dc, C):
+@_inl
+def _covariances(s, dc, C):
     """The contacts' covariances from ``C (2n, 2n)``, the tangent steps' (only the diagonal 2x2 blocks are read): the
     contact points' ``dc Cᵢ dcᵀ (n,3,3)`` (``dc (n,3,2)`` the points' derivatives, tip coordinates) and the chart
     parameters' ``Ju Cᵢ Juᵀ (n,2,2)`` with ``Ju = (du/ds) E`` (``E`` the steps' tangent basis at ``s (n,3)``; NaN at the
@@ -1306,3 +1308,57 @@ def covariance_kernel(s, dc, C):
             for b in range(2):
                 uc[i, a, b] = M[a, 0] * Ju[b, 0] + M[a, 1] * Ju[b, 1]
     return pc, uc
+
+
+@_jit
+def determined_kernel(Q, lam, sigma2, dc, sizes, null_thr, max_std, s):
+    """What the information ``JᵀJ = Q diag(lam) Qᵀ`` (``Q (2n, 2n)``, ``lam (2n,)`` decreasing) determines, for
+    :func:`kincontact.identify._determined`: direction ``k`` is undetermined when ``lam_k ≤ null_thr`` or, for some
+    contact ``i``, the point's standard deviation along it, ``√(σ²/lam_k) |dc_i Q_ik|`` (``dc (n,3,2)`` the points'
+    derivatives), exceeds ``max_std · sizes_i`` (always when ``lam_k ≤ 0``); a contact is not identifiable when an
+    undetermined direction moves it (``|Q_ik|² > 0.05``). Returns ``(undetermined (2n,), identifiable (n,), the
+    undetermined directions' point motions (k, n, 3)`` (each unit overall), and the contacts' covariances
+    (:func:`_covariances`) from the pseudo-inverse ``σ² Σ_determined Q_k Q_kᵀ / lam_k`` at the ray directions ``s (n, 3)``."""
+    n2 = Q.shape[0]
+    n = n2 // 2
+    undet = np.zeros(n2, dtype=np.bool_)
+    ident = np.ones(n, dtype=np.bool_)
+    dirs = np.zeros((n2, n, 3))
+    pm = np.empty((n, 3))
+    nd = 0
+    for k in range(n2):
+        lk = lam[k]
+        und = lk <= null_thr
+        for i in range(n):
+            nrm2 = 0.0
+            for a in range(3):
+                pm[i, a] = dc[i, a, 0] * Q[2 * i, k] + dc[i, a, 1] * Q[2 * i + 1, k]
+                nrm2 += pm[i, a] * pm[i, a]
+            std = np.sqrt(sigma2 / lk) * np.sqrt(nrm2) if lk > 0 else np.inf
+            if std > max_std * sizes[i]:
+                und = True
+        if not und:
+            continue
+        undet[k] = True
+        tot = 0.0
+        for i in range(n):
+            if Q[2 * i, k] ** 2 + Q[2 * i + 1, k] ** 2 > 0.05:
+                ident[i] = False
+            for a in range(3):
+                tot += pm[i, a] * pm[i, a]
+        tot = max(np.sqrt(tot), 1e-300)
+        for i in range(n):
+            for a in range(3):
+                dirs[nd, i, a] = pm[i, a] / tot
+        nd += 1
+    C = np.zeros((n2, n2))
+    for k in range(n2):
+        if undet[k]:
+            continue
+        f = sigma2 / lam[k]
+        for a in range(n2):
+            qa = Q[a, k] * f
+            for b in range(n2):
+                C[a, b] += qa * Q[b, k]
+    pc, uc = _covariances(s, dc, C)
+    return undet, ident, dirs[:nd], pc, uc
