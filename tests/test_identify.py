@@ -606,6 +606,19 @@ def test_compiled_sample_singular_values_and_determined_directions_equal_the_num
     assert np.abs(ua[1:] - ub[1:]).max() <= 1e-12 * np.abs(ub[1:]).max()
 
 
+def test_compiled_high_frequency_noise_equals_noise_hf_noise_std():
+    """The goodness-of-fit test's noise estimate without a given covariance (compiled) gives noise.hf_noise_std's
+    numbers exactly: too few samples for the highest orders, a smooth signal plus noise, a column with a NaN."""
+    from kincontact.kernels_identify import hf_noise_kernel
+    from kincontact.noise import hf_noise_std
+
+    rng = np.random.default_rng(3)
+    for m in (9, 11, 12, 40, 301):
+        x = np.cumsum(rng.normal(size=(m, 7)), axis=0) * 0.01 + rng.normal(size=(m, 7)) * 1e-3
+        x[m // 2, 3] = np.nan
+        np.testing.assert_array_equal(hf_noise_kernel(x, np.array([2, 3, 4])), hf_noise_std(x))
+
+
 def test_round_off_ties_are_broken_by_the_start_not_by_round_off(monkeypatch):
     """A sliding contact and its antipode fit equally well (to round-off): the result does not let round-off choose
     (compiled and numpy kernels give the same answer) but takes the one nearer the start (the cold start's facing

@@ -67,6 +67,7 @@ try:  # numba is a core dependency; without it the numpy reference (measure.eval
         contact_velocity_kernel,
         determined_kernel,
         fit_stats_kernel,
+        hf_noise_kernel,
         normal_terms_kernel,
         prepare,
         retract_kernel,
@@ -77,7 +78,7 @@ except ModuleNotFoundError as _exc:  # pragma: no cover - exercised only on inst
         raise
     SURF_GIVEN = 0
     backend = prepare = normal_terms_kernel = retract_kernel = fit_stats_kernel = contact_velocity_kernel = Prepared = None  # pyright: ignore[reportConstantRedefinition]
-    determined_kernel = sample_sv_kernel = None  # pyright: ignore[reportConstantRedefinition]
+    determined_kernel = sample_sv_kernel = hf_noise_kernel = None  # pyright: ignore[reportConstantRedefinition]
 
 _TINY = float(np.finfo(float).tiny)
 
@@ -576,6 +577,7 @@ def identify(
     return _finish(problem, log, best, candidates, options, cold, prep)
 
 
+_HF_ORDERS = np.array([2, 3, 4])  # noise.hf_noise_std's difference orders
 _DEFAULTS = IdentifyOptions()  # immutable: checked once, not at every call
 
 
@@ -834,10 +836,16 @@ def _sample_singular_values(
 
 def _twist_noise_variances(problem: Problem) -> np.ndarray | None:
     """White-noise variances ``(n, 6)`` of the whitened twist components from their high-frequency content
-    (:func:`kincontact.noise.hf_noise_std`); None with too few samples. Floored at 1e-12 of the mean
+    (:func:`kincontact.noise.hf_noise_std`; compiled, :func:`kincontact.kernels_identify.hf_noise_kernel`, unless
+    ``KINCONTACT_KERNELS=numpy`` selects the numpy code); None with too few samples. Floored at 1e-12 of the mean
     whitened energy per component (round-off)."""
     m, n = problem.m, problem.n
-    est = hf_noise_std(problem.z.reshape(m, -1)) if m >= 12 else np.full(6 * n, np.nan)
+    if m < 12:
+        est = np.full(6 * n, np.nan)
+    elif hf_noise_kernel is not None and backend is not None and backend() == "numba":
+        est = hf_noise_kernel(np.ascontiguousarray(problem.z.reshape(m, -1), dtype=float), _HF_ORDERS)
+    else:
+        est = hf_noise_std(problem.z.reshape(m, -1))
     if not np.any(np.isfinite(est)):
         return None
     floor = max(1e-12 * problem.energy / max(problem.z.size, 1), _TINY)

@@ -53,6 +53,7 @@ __all__ = [
     "contact_velocity_kernel",
     "sample_sv_kernel",
     "determined_kernel",
+    "hf_noise_kernel",
 ]
 
 # as kincontact.kernels: one compilation per function, cached on disk, numpy's error model
@@ -1362,3 +1363,41 @@ def determined_kernel(Q, lam, sigma2, dc, sizes, null_thr, max_std, s):
                 C[a, b] += qa * Q[b, k]
     pc, uc = _covariances(s, dc, C)
     return undet, ident, dirs[:nd], pc, uc
+
+
+@_jit
+def hf_noise_kernel(x, orders):
+    """:func:`kincontact.noise.hf_noise_std` of the columns of ``x (m, c)`` (uniformly sampled): per column the
+    smallest over the difference orders ``k`` of ``orders`` (with ``m ≥ k + 8``) of ``1.4826 · MAD(Δᵏx) / √C(2k, k)``;
+    NaN where no order applies or the value is not finite. The differences are taken as ``numpy.diff``'s, one order
+    at a time, and the medians as ``numpy.median``'s, so the numbers are the same."""
+    m, c = x.shape[0], x.shape[1]
+    best = np.full(c, np.inf)
+    d = np.empty(m)
+    dev = np.empty(m)
+    for k in orders:
+        if m < k + 8:
+            continue
+        binom = 1.0
+        for q in range(k):  # C(2k, k), exact in floating point at these orders
+            binom = binom * (2 * k - q) / (q + 1)
+        scale = np.sqrt(binom)
+        L = m - k
+        for col in range(c):
+            for j in range(m):
+                d[j] = x[j, col]
+            for _ in range(k):
+                for j in range(m - 1):
+                    d[j] = d[j + 1] - d[j]
+            med = np.median(d[:L])
+            for j in range(L):
+                dev[j] = abs(d[j] - med)
+            v = 1.4826 * np.median(dev[:L]) / scale
+            if np.isnan(v) or np.isnan(best[col]):  # as numpy.minimum
+                best[col] = np.nan
+            elif v < best[col]:
+                best[col] = v
+    for col in range(c):
+        if not np.isfinite(best[col]):
+            best[col] = np.nan
+    return best
