@@ -19,6 +19,12 @@ The reference eliminates each finger's contact velocities ``w`` with the project
   diagonal covariance, only their diagonals ``1/w²``); with a diagonal ``W`` and rolling with twist, the
   common case, a finger's terms are written out in closed form.
 
+The result's post-processing is compiled here too, each against :mod:`kincontact.identify`'s numpy code: the fit
+statistics (:func:`fit_stats_kernel`), the contact velocities in the Gauss frames (:func:`contact_velocity_kernel`),
+the per-sample rank test (:func:`sample_sv_kernel`), what the information determines with the contacts' covariances
+(:func:`determined_kernel`) and the noise estimate of a log without covariance (:func:`hf_noise_kernel`): at
+m = 100 the numpy code of these small steps took about 1 ms of a 2.5 ms warm fit, mostly per-call overhead.
+
 ``tests/test_identify.py`` checks these kernels against the reference to 1e-9 on all contact types and
 surfaces, full and diagonal covariances, with masks. Surfaces the kernels do not evaluate themselves
 (``SURF_GIVEN``) go through :func:`kincontact.measure.evaluate`.
