@@ -802,9 +802,10 @@ def grid_cost_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, atom_s, 
     J3 = np.empty((3, 3))
     S3 = np.empty((3, 3))
     E3 = np.empty((3, 2))
+    need_j = NA < 0  # False, as a run-time value: a literal would compile another specialisation of the surface kernel
     for a in range(NA):
         f = atom_finger[a]
-        surface_kernel(skind[f], spar[f], atom_s[a], c_at[a], n_at[a], dc, dnn, False, J3, S3, E3)
+        surface_kernel(skind[f], spar[f], atom_s[a], c_at[a], n_at[a], dc, dnn, need_j, J3, S3, E3)
     Phi = np.zeros((4, 6))
     Q_at = np.zeros((NA, 4, 4))
     F_at = np.zeros((NA, 4, 6))
