@@ -61,3 +61,38 @@ def test_presence_ring_buffer_wraps_around_as_the_reference(monkeypatch):
     assert 0 < flips < log.m  # finger 0 was judged out of contact for a while, not throughout
     # (log.m - 1) * dt = 1.49 s: the 64-sample buffer holding ~11 samples has wrapped around
     assert log.t[-1] - log.t[0] > 64 * (log.t[1] - log.t[0])
+
+
+def test_presence_ring_buffer_grows_as_the_reference(monkeypatch):
+    """More samples in the presence span than the ring buffer holds (64): the compiled cycle says so when the
+    buffer is full and the observer grows it before the next cycle, keeping its contents; the verdicts and the
+    estimates stay the numpy reference's."""
+    from kincontact.observer import Observer, ObserverOptions
+    from kincontact.scene import Scene
+    from kincontact.surfaces import Ellipsoid, Sphere
+    from kincontact.synthetic import synthetic_log
+
+    sc = Scene.uniform([Sphere(0.01), Ellipsoid([0.012, 0.009, 0.015]), Sphere(0.012)], "rolling_twist")
+    log, tr = synthetic_log(sc, m=160, rng=6, noise=0.01)
+    opt = ObserverOptions(presence_span=200 * float(log.t[1] - log.t[0]))  # every sample of the log within the span
+    runs = {}
+    for backend in ("numba", "numpy"):
+        monkeypatch.setenv("KINCONTACT_KERNELS", backend)
+        ob = Observer(sc, tr["u"], options=opt)
+        out = []
+        for j in range(log.m):
+            V = log.twists[j].copy()
+            if 100 <= j < 140:
+                V[0, :3] += 0.02  # finger 0 leaves its contact after the buffer has grown
+            e = ob.update(log.t[j], log.tip_rot[j], log.tip_pos[j], V, log.twist_cov[j])
+            out.append((e.in_contact.copy(), e.consistent.copy(), e.s.copy()))
+        runs[backend] = out
+        if backend == "numba":
+            assert ob._kernel is not None and ob._kernel["ring_t"].shape[0] >= log.m  # noqa: SLF001  # grown twice
+    flips = 0
+    for j, ((ia, ca, sa), (ib, cb, sb)) in enumerate(zip(runs["numba"], runs["numpy"])):
+        assert np.array_equal(ia, ib) and np.array_equal(ca, cb), j
+        if j < 100:  # while every finger is in (see the test above for why not after)
+            np.testing.assert_allclose(sa, sb, atol=1e-9)
+        flips += int(not ca[0])
+    assert flips > 0

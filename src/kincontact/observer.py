@@ -236,9 +236,8 @@ class Observer:
     def update(self, t: float, R: np.ndarray, p: np.ndarray, twists: np.ndarray, twist_cov=None, *, check: bool = True) -> Estimate:
         """One cycle with the sample at time ``t`` (s): ``R (n,3,3)`` world ← tip, ``p (n,3)`` m, ``twists (n,6)``
         ``LOCAL_WORLD_ALIGNED`` (v, ω); optional ``twist_cov (n,6,6)``. Returns the :class:`Estimate` at ``t``."""
-        sc, opt = self.scene, self.options
-        n = sc.n
         if check:
+            n = self.scene.n
             R = as_array(R, "tip_rot", (n, 3, 3))
             check_rotations(R, "tip_rot")
             p = as_array(p, "tip_pos", (n, 3))
@@ -249,6 +248,8 @@ class Observer:
             raise InputError(f"observer: time must increase (got {t} after {self._t})")
         if self._kernel is not None:
             return self._update_compiled(float(t), R, p, twists, twist_cov)
+        sc, opt = self.scene, self.options
+        n = sc.n
         if self._t is not None:
             self._predict(t - self._t)
         self._t = float(t)
@@ -352,11 +353,14 @@ class Observer:
             "nocov": np.zeros((n, 6, 6)),
             "status": [Status(v) for v in ok.STATUS_ORDER],
             "layout": {},
+            "work": ok.work_arrays(n, self.P.shape[0]),
         }
         o = 0
         for name, k, shape in ok.OUT_LAYOUT:
             st["layout"][name] = (o, o + n * k, (n, *shape))
             o += n * k
+        # what every cycle reads, as attributes (a dict look-up each costs more than the attribute)
+        self._n, self._layout, self._status, self._nocov = n, st["layout"], st["status"], st["nocov"]
         self._ring(st, 64)
         return st
 
@@ -374,24 +378,32 @@ class Observer:
         # thresholds chi2_{1-α}(max(k, 1)) for every pooled dof the buffer can reach (≤ 6 per sample)
         st["chi"] = chi2_ppf(1 - self.options.false_alarm, np.maximum(np.arange(6 * cap + 7), 1))
         # the kernel's arguments after the sample, in its order (rebuilt when the buffer grows)
-        st["tail"] = (st["codes"], st["geom"], st["cfg"], st["chi"], self.s, self.P, self.kappa, st["rel"], st["flt"], st["incon"],
-                      st["pin"], rt, rf, rd, st["ring_i"])
+        self._tail = (st["codes"], st["geom"], st["cfg"], st["chi"], self.s, self.P, self.kappa, st["rel"], st["flt"], st["incon"],
+                      st["pin"], rt, rf, rd, st["ring_i"], *st["work"])
 
     def _update_compiled(self, t: float, R, p, twists, twist_cov) -> Estimate:
-        st = self._kernel
-        assert st is not None
-        if st["ring_i"][1] >= st["ring_t"].shape[0]:
-            self._ring(st, 2 * st["ring_t"].shape[0])
         f = np.ascontiguousarray
-        has_cov = twist_cov is not None
-        out = self._cycle(t, f(R, dtype=float), f(p, dtype=float), f(twists, dtype=float),
-                          f(twist_cov, dtype=float) if has_cov else st["nocov"], has_cov, *st["tail"])
+        return self.update_arrays(t, f(R, dtype=float), f(p, dtype=float), f(twists, dtype=float),
+                                  None if twist_cov is None else f(twist_cov, dtype=float))
+
+    def update_arrays(self, t: float, R: np.ndarray, p: np.ndarray, twists: np.ndarray, twist_cov: np.ndarray | None) -> Estimate:
+        """The compiled cycle on a sample given as it needs it (float64 C-contiguous arrays of the shapes of
+        :meth:`update`, ``t`` a float after the last cycle's), with nothing checked or converted: for a caller that
+        builds the sample itself, e.g. :class:`kincontact.tracker.Tracker`. Only when :attr:`is_compiled`."""
+        if twist_cov is None:
+            out = self._cycle(t, R, p, twists, self._nocov, False, *self._tail)
+        else:
+            out = self._cycle(t, R, p, twists, twist_cov, True, *self._tail)
         if out[0]:
-            raise InputError("twist_cov: covariance matrices must be symmetric positive semidefinite")
+            if out[0] == 1:
+                raise InputError("twist_cov: covariance matrices must be symmetric positive semidefinite")
+            st = self._kernel
+            assert st is not None
+            self._ring(st, 2 * st["ring_t"].shape[0])  # full: room for the next cycle's sample
         self._t = t
         e = object.__new__(_PackedEstimate)
-        e.__dict__.update(_vals=out[4], _flags=out[5], _n=self.scene.n, _layout=st["layout"], t=t, iterations=out[1], chi2=out[3],
-                          status=st["status"][out[2]], sigma2=out[6])
+        e.__dict__.update(_vals=out[4], _flags=out[5], _n=self._n, _layout=self._layout, t=t, iterations=out[1], chi2=out[3],
+                          status=self._status[out[2]], sigma2=out[6])
         return e
 
     @staticmethod

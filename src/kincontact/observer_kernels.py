@@ -34,8 +34,8 @@ from .kernels import (
     CT_SLIDING,
     finger_kernel,
     sample_jacobian_kernel,
-    shifted_inv_kernel,
-    surface_kernel,
+    shifted_inv_cols_kernel,
+    surface_ws_kernel,
     tangent_basis_kernel,
 )
 from .presence_kernels import classify_kernel, pooled_presence_kernel
@@ -48,6 +48,7 @@ __all__ = [
     "STATUS_ORDER",
     "OUT_LAYOUT",
     "MAX_FINGERS",
+    "work_arrays",
 ]
 
 _jit = njit(cache=True, error_model="numpy")
@@ -138,17 +139,31 @@ def _chol_solve(L, b, x, k):
 
 
 @_jit
-def _spd_inv(A, out, L, col, k):
+def _spd_inv(A, out, L, k):
     """Inverse of the symmetric positive definite ``A[:k, :k]`` into ``out``; LU (numpy) when Cholesky fails."""
     if not _chol(A, L, k):
         out[:k, :k] = np.linalg.inv(A[:k, :k])
         return
-    for c in range(k):
-        for i in range(k):
-            col[i] = 1.0 if i == c else 0.0
-        _chol_solve(L, col, col, k)
-        for i in range(k):
-            out[i, c] = col[i]
+    _chol_inv(L, out, k)
+
+
+@_inl
+def _chol_inv(L, out, k):
+    """``out = (L Lᵀ)⁻¹``: :func:`_chol_solve` of every unit vector, the same operations per entry, but the columns
+    solved side by side (in place: forward ``L⁻¹`` into ``out``, then the backward sweep over it), so that their
+    chains of divisions overlap instead of running one after the other (~1.6x faster at 6x6)."""
+    for i in range(k):
+        for c in range(k):
+            acc = 1.0 if i == c else 0.0
+            for q in range(i):
+                acc -= L[i, q] * out[q, c]
+            out[i, c] = acc / L[i, i]
+    for i in range(k - 1, -1, -1):
+        for c in range(k):
+            acc = out[i, c]
+            for q in range(i + 1, k):
+                acc -= L[q, i] * out[q, c]
+            out[i, c] = acc / L[i, i]
 
 
 @_jit
@@ -162,15 +177,21 @@ def _spd_solve(A, b, x, L, k):
 
 @_jit
 def _top_eig(A):
+    """:func:`_top_eig_ws` with its own scratch."""
+    k = A.shape[0]
+    return _top_eig_ws(A, np.empty(k), np.empty(k), np.empty(k))
+
+
+@_jit
+def _top_eig_ws(A, v, p, e):
     """The largest eigenvalue of the symmetric ``A (k, k)`` (entries of order one; overwritten): Householder
     reduction to tridiagonal form, then bisection from its Gershgorin interval to 1e-15 of the end points. Both
     steps are backward stable, so the value is within a few ulps of the largest eigenvalue (numpy's ``eigvalsh``,
     which ``measure.whitening`` uses); about a third of the time of cyclic Jacobi sweeps on the dense
-    covariances of joint-angle noise."""
+    covariances of joint-angle noise. ``v, p, e (k,)``: scratch."""
     k = A.shape[0]
-    v = np.empty(k)
-    p = np.empty(k)
-    e = np.zeros(k)  # e[i] couples i and i + 1 in the tridiagonal form
+    for i in range(k):
+        e[i] = 0.0  # e[i] couples i and i + 1 in the tridiagonal form
     for c in range(k - 2):  # reflect A[c+1:, c] onto its first axis: A <- H A H on the trailing block
         alpha = 0.0
         for i in range(c + 1, k):
@@ -237,10 +258,12 @@ def _top_eig(A):
 
 
 @_jit
-def _whiten(C, L, floor, W, work, Lc):
+def _whiten(C, L, floor, W, ws):
     """``measure.whitening`` of one finger: ``W (6, 6)`` from the twist covariance ``C (6, 6)``; False if ``C`` is
-    not positive semidefinite. ``L``: the scene's length scale; ``floor``: ``measure.COV_FLOOR``."""
-    D = np.empty(6)
+    not positive semidefinite. ``L``: the scene's length scale; ``floor``: ``measure.COV_FLOOR``; ``ws (4, 6, 6)``
+    scratch."""
+    work, Lc, Cn = ws[0], ws[1], ws[2]
+    D = ws[3, 0]
     for a in range(6):
         D[a] = L if a < 3 else 1.0
     diagonal = True
@@ -265,7 +288,6 @@ def _whiten(C, L, floor, W, work, Lc):
         for b in range(6):
             work[a, b] = C[a, b] / D[a] / D[b]
             big = max(big, abs(work[a, b]))
-    Cn = np.empty((6, 6))
     for a in range(6):
         for b in range(6):
             Cn[a, b] = work[a, b]
@@ -275,14 +297,15 @@ def _whiten(C, L, floor, W, work, Lc):
         for a in range(6):
             for b in range(6):
                 work[a, b] = math.ldexp(work[a, b], -e)
-        top = math.ldexp(_top_eig(work), e)
+        top = math.ldexp(_top_eig_ws(work, ws[3, 1], ws[3, 2], ws[3, 3]), e)
     for a in range(6):
         Cn[a, a] += floor * top
     if not _chol(Cn, Lc, 6):
         return False
-    # W = Lc⁻¹ / D (column scaling): forward substitution for each unit vector
-    for c in range(6):
-        for i in range(6):
+    # W = Lc⁻¹ / D (column scaling): forward substitution for each unit vector, the columns side by side (their
+    # chains of divisions overlap; the same operations per entry)
+    for i in range(6):
+        for c in range(6):
             acc = 1.0 if i == c else 0.0
             for q in range(c, i):
                 acc -= Lc[i, q] * W[q, c]
@@ -299,10 +322,10 @@ def _eval1(R, A, W, z, mask, ctype, kf, skind, spar, s, need_j, rank_rtol, shift
     """``measure.evaluate`` of one sample at ``s (n, 3)`` (the default object-twist solve: shifted inverse with one
     refinement). Fills the geometry, residual ``e``, object twist ``V``, per-finger parts and (with ``need_j``)
     ``JtJ``, ``Jte``; returns the cost. ``sc``: the scratch tuple of :func:`_scratch`."""
-    (J3, S3, E3, P, PA, Bp, T, Psi, B, M, Mi, H, g, Hp, work, lam, Q, q, tmp, Ph, U, t, Jd, rV, h, hw, dd, dn) = sc
+    (J3, S3, E3, P, PA, Bp, T, Psi, B, M, Mi, H, g, Hp, work, lam, Q, q, tmp, Ph, U, t, Jd, rV, h, hw, dd, dn, ws3) = sc
     n = s.shape[0]
     for i in range(n):
-        surface_kernel(skind[i], spar[i], s[i], c_tip[i], n_tip[i], dc_tip[i], dn_tip[i], need_j, J3, S3, E3)
+        surface_ws_kernel(skind[i], spar[i], s[i], c_tip[i], n_tip[i], dc_tip[i], dn_tip[i], need_j, J3, S3, E3, ws3)
     for i in range(n):
         cf[i] = finger_kernel(R[i], W[i], A[i], z[i], mask[i], ctype[i], kf[i], c_tip[i], n_tip[i], d[i], nw[i], T[i], Psi, B, M, Mi,
                               Bp[i], P[i], PA[i], Hf[i], gf[i], tmp)
@@ -313,7 +336,7 @@ def _eval1(R, A, W, z, mask, ctype, kf, skind, spar, s, need_j, rank_rtol, shift
 def _solve1(R, A, W, z, ctype, kf, need_j, shift_rtol, dc_tip, dn_tip, d, nw, e, V, w, Hf, gf, JtJ, Jte, sc):
     """The part of :func:`_eval1` after the per-finger blocks (in ``Hf``, ``gf`` and the scratch ``sc``): the object
     twist, the residual, the cost (returned) and (with ``need_j``) the Gauss–Newton blocks."""
-    (J3, S3, E3, P, PA, Bp, T, Psi, B, M, Mi, H, g, Hp, work, lam, Q, q, tmp, Ph, U, t, Jd, rV, h, hw, dd, dn) = sc
+    (J3, S3, E3, P, PA, Bp, T, Psi, B, M, Mi, H, g, Hp, work, lam, Q, q, tmp, Ph, U, t, Jd, rV, h, hw, dd, dn, ws3) = sc
     n = z.shape[0]
     n2 = 2 * n
     for a in range(6):
@@ -325,7 +348,7 @@ def _solve1(R, A, W, z, ctype, kf, need_j, shift_rtol, dc_tip, dn_tip, d, nw, e,
             g[a] += gf[i, a]
             for b in range(6):
                 H[a, b] += Hf[i, a, b]
-    shifted_inv_kernel(H, shift_rtol, Hp, work, lam, Q)
+    shifted_inv_cols_kernel(H, shift_rtol, Hp, work, lam, Q)
     for a in range(6):
         acc = 0.0
         for b in range(6):
@@ -404,11 +427,16 @@ def _carve(buf, o, shape):
     return buf[o:o + size].reshape(shape), o + size
 
 
+@_inl
+def _scratch_size(n):
+    """The length of the buffer :func:`_scratch` carves for ``n`` fingers (the sizes there, summed)."""
+    return 306 + 132 * n + 12 * n * n
+
+
 @_jit
-def _scratch(n):
-    """Scratch arrays of :func:`_eval1` for ``n`` fingers (views into one zeroed buffer)."""
+def _scratch(buf, n):
+    """Scratch arrays of :func:`_eval1` for ``n`` fingers: views into ``buf`` (:func:`_scratch_size`)."""
     n2 = 2 * n
-    buf = np.zeros(270 + 132 * n + 12 * n * n)  # the sizes below, summed
     o = 0
     J3, o = _carve(buf, o, (3, 3))
     S3, o = _carve(buf, o, (3, 3))
@@ -438,7 +466,8 @@ def _scratch(n):
     hw, o = _carve(buf, o, (6,))
     dd, o = _carve(buf, o, (3,))
     dn, o = _carve(buf, o, (3,))
-    return (J3, S3, E3, P, PA, Bp, T, Psi, B, M, Mi, H, g, Hp, work, lam, Q, q, tmp, Ph, U, t, Jd, rV, h, hw, dd, dn)
+    ws3, o = _carve(buf, o, (4, 3, 3))
+    return (J3, S3, E3, P, PA, Bp, T, Psi, B, M, Mi, H, g, Hp, work, lam, Q, q, tmp, Ph, U, t, Jd, rV, h, hw, dd, dn, ws3)
 
 
 @_jit
@@ -460,35 +489,47 @@ def subset_costs_kernel(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min
     return bad, stat, a, dof
 
 
+@_inl
+def _predict_size(n, N):
+    """The length of the scratch buffer of :func:`_predict` (the sizes it carves, summed)."""
+    return 164 + 10 * n + N * N
+
+
 @_jit
-def _predict(dt, s, P, kappa, rel, incon, ctype, skind, spar, sizes, kmap, nk, cfg):
-    """``Observer._predict``: the dynamic step over ``dt`` seconds, in place on ``s``, ``P``."""
+def _predict(dt, s, P, kappa, rel, incon, ctype, skind, spar, sizes, kmap, nk, cfg, buf):
+    """``Observer._predict``: the dynamic step over ``dt`` seconds, in place on ``s``, ``P``. ``buf``: scratch
+    (:func:`_predict_size`)."""
     n = s.shape[0]
     n2 = 2 * n
     N = P.shape[0]
-    c = np.empty(3)
-    nrm = np.empty(3)
-    dc = np.empty((3, 2))
-    dn = np.empty((3, 2))
-    J3 = np.empty((3, 3))
-    S = np.empty((3, 3))
-    E3 = np.empty((3, 2))
-    Pt = np.empty((3, 3))
-    Ainv = np.empty((3, 3))
-    Tn = np.empty((3, 2))
-    Eo = np.empty((3, 2))
-    En = np.empty((3, 2))
-    Hm = np.empty((3, 3))
-    Fb = np.empty((n, 2, 2))
-    dk = np.zeros((n, 2))
-    q = np.empty(n)
-    s_new = np.empty((n, 3))
+    o = 0
+    c, o = _carve(buf, o, (3,))
+    nrm, o = _carve(buf, o, (3,))
+    dc, o = _carve(buf, o, (3, 2))
+    dn, o = _carve(buf, o, (3, 2))
+    J3, o = _carve(buf, o, (3, 3))
+    S, o = _carve(buf, o, (3, 3))
+    E3, o = _carve(buf, o, (3, 2))
+    Pt, o = _carve(buf, o, (3, 3))
+    Ainv, o = _carve(buf, o, (3, 3))
+    Tn, o = _carve(buf, o, (3, 2))
+    Eo, o = _carve(buf, o, (3, 2))
+    En, o = _carve(buf, o, (3, 2))
+    Hm, o = _carve(buf, o, (3, 3))
+    Fb, o = _carve(buf, o, (n, 2, 2))
+    dk, o = _carve(buf, o, (n, 2))
+    q, o = _carve(buf, o, (n,))
+    s_new, o = _carve(buf, o, (n, 3))
+    v11, o = _carve(buf, o, (11, 3))
+    w_tip, vr, v_tip, rhs, un = v11[0], v11[1], v11[2], v11[3], v11[4]
+    tmp, cdot, cn, vt, dcdk, dsdk = v11[5], v11[6], v11[7], v11[8], v11[9], v11[10]
+    K, o = _carve(buf, o, (2, 2))
+    Kp, o = _carve(buf, o, (2, 2))
+    ws3, o = _carve(buf, o, (4, 3, 3))
+    FP, o = _carve(buf, o, (N, N))
     rcond = cfg[C_CURV_RCOND]
-    w_tip, vr, v_tip, rhs, un = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    tmp, cdot, cn, vt, dcdk, dsdk = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    K, Kp = np.empty((2, 2)), np.empty((2, 2))
     for i in range(n):
-        surface_kernel(skind[i], spar[i], s[i], c, nrm, dc, dn, True, J3, S, E3)
+        surface_ws_kernel(skind[i], spar[i], s[i], c, nrm, dc, dn, True, J3, S, E3, ws3)
         kf = kappa[kmap[i]] if nk else kappa[0]
         for a in range(3):
             for b in range(3):
@@ -569,7 +610,6 @@ def _predict(dt, s, P, kappa, rel, incon, ctype, skind, spar, sizes, kmap, nk, c
         x = cfg[C_RATE_UNC] * rate * dt / sizes[i]
         q[i] = cfg[C_PROCESS] ** 2 * dt + x * x + (1.0 - ic) * (10 * cfg[C_PROCESS]) ** 2 * dt
     # P <- F P F^T + Q with F = [blockdiag(F_i), dk columns; 0, I]
-    FP = np.empty((N, N))
     for i in range(n):
         for a in range(2):
             r = 2 * i + a
@@ -602,12 +642,12 @@ def _predict(dt, s, P, kappa, rel, incon, ctype, skind, spar, sizes, kmap, nk, c
 
 
 @_jit
-def _chi_terms(cost, JtJ, Jte, sigma2, Lam, s_x, s_pred, E_pred, Tb, dvec, H, g, LT):
+def _chi_terms(cost, JtJ, Jte, sigma2, Lam, s_x, s_pred, E_pred, Tb, dvec, H, g, LT, Es, Ld):
     """The normal equations ``(f, g, H)`` of ``f = cost/(2σ²) + ½ dᵀΛd`` at ``s_x`` (solver.Prior with the local
-    coordinates ``d = E_predᵀ (s − s_pred)``, ``D = T = blockdiag(E_predᵀ E(s))``); fills ``Tb``, ``dvec``."""
+    coordinates ``d = E_predᵀ (s − s_pred)``, ``D = T = blockdiag(E_predᵀ E(s))``); fills ``Tb``, ``dvec``.
+    ``LT (2n, 2n)``, ``Es (3, 2)``, ``Ld (2n,)``: scratch."""
     n = s_x.shape[0]
     n2 = 2 * n
-    Es = np.empty((3, 2))
     for i in range(n):
         tangent_basis_kernel(s_x[i], Es)
         for a in range(2):
@@ -617,7 +657,6 @@ def _chi_terms(cost, JtJ, Jte, sigma2, Lam, s_x, s_pred, E_pred, Tb, dvec, H, g,
             dvec[2 * i + a] = acc
             for b in range(2):
                 Tb[i, a, b] = E_pred[i, 0, a] * Es[0, b] + E_pred[i, 1, a] * Es[1, b] + E_pred[i, 2, a] * Es[2, b]
-    Ld = np.empty(n2)
     fp = 0.0
     for r in range(n2):
         acc = 0.0
@@ -650,10 +689,11 @@ def _all_finite(f, g, H, k):
 
 @_jit
 def _lm_cycle(R, A, W, z, mask, ctype, kf, skind, spar, rank_rtol, shift_rtol, c_tip, n_tip, dc_tip, dn_tip, d, nw, e, V, w, Hf, gf,
-              cf, JtJ, Jte, sc, sigma2, Lam, s_pred, E_pred, Tb, dvec, Hs, gs, fs, s_x, costs, cfg, out):
+              cf, JtJ, Jte, sc, sigma2, Lam, s_pred, E_pred, Tb, dvec, Hs, gs, fs, s_x, costs, cfg, out, M, Lc, step, rhs, Es, LT, Ld):
     """:func:`kincontact.solver.minimize` (form "normal", the prior of :func:`_chi_terms`, block 2, default scale) from
     the evaluation in slot 0; two slots (current, trial) of every per-point array. Returns the status code and
-    writes ``out = (slot of the final point, iterations)``."""
+    writes ``out = (slot of the final point, iterations)``. ``M, Lc, LT (2n, 2n)``, ``step, rhs, Ld (2n,)``, ``Es (3, 2)``:
+    scratch."""
     n = s_pred.shape[0]
     n2 = 2 * n
     costs[1] = 0.0
@@ -675,12 +715,6 @@ def _lm_cycle(R, A, W, z, mask, ctype, kf, skind, spar, rank_rtol, shift_rtol, c
     if gnorm <= cfg[C_GRAD_TOL] * ref:
         return LM_GRAD_TOL
     status = LM_MAX_ITER
-    M = np.empty((n2, n2))
-    Lc = np.empty((n2, n2))
-    step = np.empty(n2)
-    rhs = np.empty(n2)
-    Es = np.empty((3, 2))
-    LT = np.empty((n2, n2))
     max_iter = int(cfg[C_MAX_ITER])
     it = 0
     while it < max_iter:
@@ -716,7 +750,7 @@ def _lm_cycle(R, A, W, z, mask, ctype, kf, skind, spar, rank_rtol, shift_rtol, c
                 st[i, k] /= nn
         costs[t_] = _eval1(R, A, W, z, mask, ctype, kf, skind, spar, st, True, rank_rtol, shift_rtol, c_tip[t_], n_tip[t_], dc_tip[t_],
                            dn_tip[t_], d[t_], nw[t_], e[t_], V[t_], w[t_], Hf[t_], gf[t_], cf[t_], JtJ[t_], Jte[t_], sc)
-        f_try = _chi_terms(costs[t_], JtJ[t_], Jte[t_], sigma2, Lam, st, s_pred, E_pred, Tb[t_], dvec[t_], Hs[t_], gs[t_], LT)
+        f_try = _chi_terms(costs[t_], JtJ[t_], Jte[t_], sigma2, Lam, st, s_pred, E_pred, Tb[t_], dvec[t_], Hs[t_], gs[t_], LT, Es, Ld)
         fs[t_] = f_try
         gstep = 0.0
         sHs = 0.0
@@ -769,7 +803,105 @@ def _lm_cycle(R, A, W, z, mask, ctype, kf, skind, spar, rank_rtol, shift_rtol, c
 
 
 @_jit
-def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kappa, rel, flt, incon, pin, ring_t, ring_f, ring_dof, ring_i):
+def _views(wk, iwk, bwk, n, N):
+    """The cycle's work arrays for ``n`` fingers and ``N`` states: views into the float, int64 and bool buffers of
+    :func:`work_arrays` (made once per observer; an allocation in the cycle costs ~50 ns, and there were a
+    hundred), and the lengths used of each. Entries no cycle writes stay zero; what a cycle accumulates into,
+    :func:`cycle_kernel` zeroes itself."""
+    n2 = 2 * n
+    nkk = N - n2
+    size = 1 << n
+    o = 0
+    W, o = _carve(wk, o, (n, 6, 6))
+    A, o = _carve(wk, o, (n, 6, 6))
+    z, o = _carve(wk, o, (n, 6))
+    energy_f, o = _carve(wk, o, (n,))
+    cen, o = _carve(wk, o, (3,))
+    X, o = _carve(wk, o, (6, 6))
+    wsw, o = _carve(wk, o, (4, 6, 6))
+    sbuf, o = _carve(wk, o, (_scratch_size(n),))
+    pbuf, o = _carve(wk, o, (_predict_size(n, N),))
+    mask, o = _carve(wk, o, (n,))
+    c_tip, o = _carve(wk, o, (2, n, 3))
+    n_tip, o = _carve(wk, o, (2, n, 3))
+    dc_tip, o = _carve(wk, o, (2, n, 3, 2))
+    dn_tip, o = _carve(wk, o, (2, n, 3, 2))
+    d, o = _carve(wk, o, (2, n, 3))
+    nw, o = _carve(wk, o, (2, n, 3))
+    e, o = _carve(wk, o, (2, n, 6))
+    V, o = _carve(wk, o, (2, 6))
+    w, o = _carve(wk, o, (2, n, 3))
+    Hf, o = _carve(wk, o, (2, n, 6, 6))
+    gf, o = _carve(wk, o, (2, n, 6))
+    cf, o = _carve(wk, o, (2, n))
+    JtJ, o = _carve(wk, o, (2, n2, n2))
+    Jte, o = _carve(wk, o, (2, n2))
+    costs, o = _carve(wk, o, (2,))
+    s_pred, o = _carve(wk, o, (n, 3))
+    Pp, o = _carve(wk, o, (n2, n2))
+    memo_c, o = _carve(wk, o, (size,))
+    stat, o = _carve(wk, o, (n,))
+    a_join, o = _carve(wk, o, (n,))
+    Hc, o = _carve(wk, o, (6, 6))
+    gc, o = _carve(wk, o, (6,))
+    st, o = _carve(wk, o, (n,))
+    thr, o = _carve(wk, o, (n,))
+    Lm, o = _carve(wk, o, (n2, n2))
+    E_pred, o = _carve(wk, o, (n, 3, 2))
+    Lam, o = _carve(wk, o, (n2, n2))
+    Tb, o = _carve(wk, o, (2, n, 2, 2))
+    dvec, o = _carve(wk, o, (2, n2))
+    Hs, o = _carve(wk, o, (2, n2, n2))
+    gs, o = _carve(wk, o, (2, n2))
+    fs, o = _carve(wk, o, (2,))
+    s_x, o = _carve(wk, o, (2, n, 3))
+    Pdd, o = _carve(wk, o, (n2, n2))
+    K, o = _carve(wk, o, (nkk, n2))
+    TP, o = _carve(wk, o, (n2, n2))
+    Ppc, o = _carve(wk, o, (n2, n2))
+    KP, o = _carve(wk, o, (nkk, n2))
+    Pkk, o = _carve(wk, o, (nkk, nkk))
+    Pkd, o = _carve(wk, o, (nkk, n2))
+    v_o, o = _carve(wk, o, (3,))
+    cw, o = _carve(wk, o, (n, 3))
+    M, o = _carve(wk, o, (n2, n2))
+    Lc, o = _carve(wk, o, (n2, n2))
+    LT, o = _carve(wk, o, (n2, n2))
+    step, o = _carve(wk, o, (n2,))
+    rhs, o = _carve(wk, o, (n2,))
+    Ld, o = _carve(wk, o, (n2,))
+    Es, o = _carve(wk, o, (3, 2))
+    oi = 0
+    kf, oi = _carve(iwk, oi, (n,))
+    memo_r, oi = _carve(iwk, oi, (size,))
+    dof_join, oi = _carve(iwk, oi, (n,))
+    lm_out, oi = _carve(iwk, oi, (2,))
+    ob = 0
+    memo_ok, ob = _carve(bwk, ob, (size,))
+    members, ob = _carve(bwk, ob, (n,))
+    bad, ob = _carve(bwk, ob, (n,))
+    sig, ob = _carve(bwk, ob, (n,))
+    return ((W, A, z, energy_f, cen, X, wsw, sbuf, pbuf, mask, c_tip, n_tip, dc_tip, dn_tip, d, nw, e, V, w, Hf, gf, cf, JtJ, Jte, costs,
+             s_pred, Pp, memo_c, stat, a_join, Hc, gc, st, thr, Lm, E_pred, Lam, Tb, dvec, Hs, gs, fs, s_x, Pdd, K, TP, Ppc, KP, Pkk, Pkd,
+             v_o, cw, M, Lc, LT, step, rhs, Ld, Es), (kf, memo_r, dof_join, lm_out), (memo_ok, members, bad, sig), (o, oi, ob))
+
+
+@_jit
+def _work_sizes(n, N):
+    """The lengths of the three buffers :func:`_views` carves (run on buffers long enough for any carve)."""
+    big = 40 * N * N + 1000 * n + 2 * (1 << n) + 4000
+    return _views(np.empty(big), np.empty(big, dtype=np.int64), np.empty(big, dtype=np.bool_), n, N)[3]
+
+
+def work_arrays(n: int, N: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The work buffers of :func:`cycle_kernel` for ``n`` fingers and ``N`` states (float64, int64, bool; zeroed)."""
+    of, oi, ob = _work_sizes(n, N)
+    return np.zeros(of), np.zeros(oi, dtype=np.int64), np.zeros(ob, dtype=np.bool_)
+
+
+@_jit
+def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kappa, rel, flt, incon, pin, ring_t, ring_f, ring_dof, ring_i,
+                 wk, iwk, bwk):
     """One observer cycle with the sample at time ``t`` (s), in place on the state (module docstring).
 
     Sample: ``R (n,3,3)`` world ← tip, ``p (n,3)`` m, ``tw (n,6)`` ``LOCAL_WORLD_ALIGNED`` twists, ``cov (n,6,6)``
@@ -778,11 +910,13 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
     ``cfg (CFG_SIZE,)``, ``chi_tab[k]`` the chi-square threshold with ``max(k, 1)`` dof. State: ``s (n,3)``,
     ``P (N,N)``, ``kappa``, ``rel (n, 15)`` (relative twist ω, v and tip rotation of the last cycle), ``flt``
     (previous time, σ² (NaN: none yet), whether ``rel`` is set, whether a time is set), ``incon (n,)`` (1: the
-    finger took part in the last estimate), ``pin (n,)`` presence verdict, the presence ring buffer.
+    finger took part in the last estimate), ``pin (n,)`` presence verdict, the presence ring buffer. ``wk, iwk, bwk``:
+    the work buffers (:func:`work_arrays`).
 
     Returns ``(status, iterations, lm status, χ², values, flags, σ²)``: ``values`` the estimate's arrays one
-    after the other (:data:`OUT_LAYOUT`), ``flags (2n,)`` consistent, in contact; ``status`` 1: the twist covariance
-    is not positive semidefinite (nothing after the dynamic step was done).
+    after the other (:data:`OUT_LAYOUT`), ``flags (2n,)`` consistent, in contact; ``status`` 0: done, 1: the twist
+    covariance is not positive semidefinite (nothing after the dynamic step was done), 2: done, and the presence
+    ring buffer is full (the caller grows it before the next cycle).
     """
     n = s.shape[0]
     n2 = 2 * n
@@ -791,39 +925,42 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
     ctype, skind, nfree, kmap = codes[0], codes[1], codes[2], codes[3]
     spar = geom[:, :3]
     sizes = geom[:, 3]
+    fv, iv, bv, _sizes = _views(wk, iwk, bwk, n, N)
+    (W, A, z, energy_f, cen, X, wsw, sbuf, pbuf, mask, c_tip, n_tip, dc_tip, dn_tip, d, nw, e, V, w, Hf, gf, cf, JtJ, Jte, costs,
+     s_pred, Pp, memo_c, stat, a_join, Hc, gc, st, thr, Lm, E_pred, Lam, Tb, dvec, Hs, gs, fs, s_x, Pdd, K, TP, Ppc, KP, Pkk, Pkd, v_o,
+     cw, M, Lc, LT, step, rhs, Ld, Es) = fv
+    kf, memo_r, dof_join, lm_out = iv
+    memo_ok, members, bad, sig = bv
     if flt[3] != 0.0:
         dt = t - flt[0]
         if flt[2] != 0.0 and dt > 0:
-            _predict(dt, s, P, kappa, rel, incon, ctype, skind, spar, sizes, kmap, nk, cfg)
+            _predict(dt, s, P, kappa, rel, incon, ctype, skind, spar, sizes, kmap, nk, cfg, pbuf)
     flt[0] = t
     flt[3] = 1.0
 
     # the sample's problem (measure.Problem.build): whitening, centroid, A = W X, z = W V
-    W = np.zeros((n, 6, 6))
     L = cfg[C_L]
     if has_cov:
-        work = np.empty((6, 6))
-        Lc = np.empty((6, 6))
         for i in range(n):
-            if not _whiten(cov[i], L, cfg[C_COV_FLOOR], W[i], work, Lc):
+            if not _whiten(cov[i], L, cfg[C_COV_FLOOR], W[i], wsw):
                 return 1, 0, 0, 0.0, np.zeros(25 * n + 6), np.zeros(2 * n, dtype=np.bool_), 0.0
     else:
         for i in range(n):
             for a in range(6):
+                for b in range(6):
+                    W[i, a, b] = 0.0
                 W[i, a, a] = 1.0 / L if a < 3 else 1.0
-    cen = np.zeros(3)
+    for a in range(3):
+        cen[a] = 0.0
     for i in range(n):
         for a in range(3):
             cen[a] += p[i, a]
     for a in range(3):
         cen[a] /= n
-    A = np.empty((n, 6, 6))
-    z = np.empty((n, 6))
-    energy_f = np.zeros(n)
     energy = 0.0
-    X = np.zeros((6, 6))
     for a in range(6):
-        X[a, a] = 1.0
+        for b in range(6):
+            X[a, b] = 1.0 if a == b else 0.0
     for i in range(n):
         r0, r1, r2 = p[i, 0] - cen[0], p[i, 1] - cen[1], p[i, 2] - cen[2]
         X[0, 4], X[0, 5] = r2, -r1  # -skew(r)
@@ -839,7 +976,9 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
             for k in range(6):
                 acc += W[i, a, k] * tw[i, k]
             z[i, a] = acc
-            energy_f[i] += acc * acc
+        energy_f[i] = 0.0
+        for a in range(6):
+            energy_f[i] += z[i, a] * z[i, a]
         energy += energy_f[i]
 
     # σ² (Observer._noise)
@@ -851,51 +990,28 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
         floor = max(cfg[C_MIN_REL_STD] ** 2 * energy / (6 * n), 1e-300)
         sigma2 = floor if np.isnan(flt[1]) else max(flt[1], floor)
 
-    kf = np.empty(n, dtype=np.int64)
     for i in range(n):
         kf[i] = 3 if ctype[i] == CT_ROLLING_TWIST else 2
     rank_rtol, shift_rtol = cfg[C_RANK_RTOL], cfg[C_SHIFT_RTOL]
-    sc = _scratch(n)
-    mask = np.ones(n)
-    # two evaluation slots: the current point (with Jacobian) and a trial point
-    c_tip = np.empty((2, n, 3))
-    n_tip = np.empty((2, n, 3))
-    dc_tip = np.zeros((2, n, 3, 2))
-    dn_tip = np.zeros((2, n, 3, 2))
-    d = np.empty((2, n, 3))
-    nw = np.empty((2, n, 3))
-    e = np.empty((2, n, 6))
-    V = np.empty((2, 6))
-    w = np.zeros((2, n, 3))
-    Hf = np.empty((2, n, 6, 6))
-    gf = np.empty((2, n, 6))
-    cf = np.empty((2, n))
-    JtJ = np.zeros((2, n2, n2))
-    Jte = np.zeros((2, n2))
-    costs = np.zeros(2)
-    lm_out = np.zeros(2, dtype=np.int64)
-
-    s_pred = s.copy()
-    Pp = np.empty((n2, n2))
+    sc = _scratch(sbuf, n)
+    for i in range(n):
+        mask[i] = 1.0
+    # two evaluation slots (c_tip, ..., Jte: the current point (with Jacobian) and a trial point)
+    for i in range(n):
+        for k in range(3):
+            s_pred[i, k] = s[i, k]
     for r in range(n2):
         for c in range(n2):
             Pp[r, c] = P[r, c]
     # consistency is judged at the prediction, before the data can pull the estimate
     cost0 = _eval1(R, A, W, z, mask, ctype, kf, skind, spar, s_pred, True, rank_rtol, shift_rtol, c_tip[0], n_tip[0], dc_tip[0],
                    dn_tip[0], d[0], nw[0], e[0], V[0], w[0], Hf[0], gf[0], cf[0], JtJ[0], Jte[0], sc)
-    size = 1 << n
-    memo_c = np.empty(size)
-    memo_r = np.empty(size, dtype=np.int64)
-    memo_ok = np.zeros(size, dtype=np.bool_)
-    members = np.empty(n, dtype=np.bool_)
+    for b in range(1 << n):
+        memo_ok[b] = False
     for i in range(n):
         members[i] = pin[i] != 0.0
-    bad = np.zeros(n, dtype=np.bool_)
-    stat = np.zeros(n)
-    a_join = np.zeros(n)
-    dof_join = np.zeros(n, dtype=np.int64)
     classify_kernel(Hf[0], gf[0], cf[0], members, nfree, sigma2, energy_f, chi_tab, cfg[C_MIN_INC], rank_rtol, memo_c, memo_r, memo_ok,
-                    np.empty((6, 6)), np.empty(6), np.zeros(n, dtype=np.bool_), np.zeros(n), np.zeros(n), bad, stat, a_join, dof_join)
+                    Hc, gc, sig, st, thr, bad, stat, a_join, dof_join)
     pooled_presence_kernel(t, a_join, dof_join, sigma2, energy_f, cfg[C_SPAN], cfg[C_MIN_INC], chi_tab, pin, ring_t, ring_f, ring_dof,
                            ring_i)
     any_bad = False
@@ -913,37 +1029,29 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
                         JtJ[0], Jte[0], sc)
 
     # ---- Levenberg–Marquardt on f = cost/(2σ²) + ½|d|²_Λ: kincontact.solver.minimize, step for step ----
-    Lm = np.empty((n2, n2))
-    col = np.empty(n2)
-    E_pred = np.empty((n, 3, 2))
     for i in range(n):
         tangent_basis_kernel(s_pred[i], E_pred[i])
-    Lam = np.empty((n2, n2))
-    _spd_inv(Pp, Lam, Lm, col, n2)
-    cur = 0  # the slot holding the current point's evaluation
-    Tb = np.zeros((2, n, 2, 2))  # T = blockdiag(E_predᵀ E(s)) per slot
-    dvec = np.zeros((2, n2))  # d = E_predᵀ (s - s_pred) per slot
-    Hs = np.empty((2, n2, n2))
-    gs = np.empty((2, n2))
-    fs = np.empty(2)
-    s_x = np.empty((2, n, 3))
-    s_x[0] = s_pred
+    _spd_inv(Pp, Lam, Lm, n2)
+    cur = 0  # the slot holding the current point's evaluation; per slot Tb: T = blockdiag(E_predᵀ E(s)), dvec: d = E_predᵀ (s - s_pred)
+    for i in range(n):
+        for k in range(3):
+            s_x[0, i, k] = s_pred[i, k]
     costs[0] = cost0
-    fs[0] = _chi_terms(cost0, JtJ[0], Jte[0], sigma2, Lam, s_x[0], s_pred, E_pred, Tb[0], dvec[0], Hs[0], gs[0], Lm)
+    fs[0] = _chi_terms(cost0, JtJ[0], Jte[0], sigma2, Lam, s_x[0], s_pred, E_pred, Tb[0], dvec[0], Hs[0], gs[0], Lm, Es, Ld)
     lm_status = _lm_cycle(R, A, W, z, mask, ctype, kf, skind, spar, rank_rtol, shift_rtol, c_tip, n_tip, dc_tip, dn_tip, d, nw, e, V,
-                          w, Hf, gf, cf, JtJ, Jte, sc, sigma2, Lam, s_pred, E_pred, Tb, dvec, Hs, gs, fs, s_x, costs, cfg, lm_out)
+                          w, Hf, gf, cf, JtJ, Jte, sc, sigma2, Lam, s_pred, E_pred, Tb, dvec, Hs, gs, fs, s_x, costs, cfg, lm_out, M, Lc,
+                          step, rhs, Es, LT, Ld)
     cur = lm_out[0]
     iters = lm_out[1]
     cost = costs[cur]
     s_cur = s_x[cur]
     # posterior covariance of δ: the inverse of the final point's Gauss–Newton Hessian
-    Pdd = np.empty((n2, n2))
     if lm_status == LM_NON_FINITE:  # nothing learnt from this sample
         for r in range(n2):
             for c in range(n2):
                 Pdd[r, c] = Pp[r, c]
     else:
-        _spd_inv(Hs[cur], Pdd, Lm, col, n2)
+        _spd_inv(Hs[cur], Pdd, Lm, n2)
     for r in range(n2):
         for c in range(r + 1, n2):
             avg = 0.5 * (Pdd[r, c] + Pdd[c, r])
@@ -955,7 +1063,6 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
     # ---- posterior with the curvature states (Observer._posterior) ----
     if nk:
         nkk = N - n2
-        K = np.empty((nkk, n2))
         for r in range(nkk):
             for c in range(n2):
                 acc = 0.0
@@ -968,24 +1075,20 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
                 acc += K[r, c] * dv[c]
             kappa[r] = min(max(kappa[r] + acc, 0.0), cfg[C_KAPPA_MAX])
         # T Pdd Tᵀ
-        TP = np.empty((n2, n2))
         for i in range(n):
             for a in range(2):
                 for c in range(n2):
                     TP[2 * i + a, c] = Tf[i, a, 0] * Pdd[2 * i, c] + Tf[i, a, 1] * Pdd[2 * i + 1, c]
-        Ppc = np.empty((n2, n2))
         for r in range(n2):
             for i in range(n):
                 for a in range(2):
                     Ppc[r, 2 * i + a] = TP[r, 2 * i] * Tf[i, a, 0] + TP[r, 2 * i + 1] * Tf[i, a, 1]
-        KP = np.empty((nkk, n2))
         for r in range(nkk):
             for c in range(n2):
                 acc = 0.0
                 for k in range(n2):
                     acc += K[r, k] * Ppc[k, c]
                 KP[r, c] = acc
-        Pkk = np.empty((nkk, nkk))
         for r in range(nkk):
             for c in range(nkk):
                 a1 = 0.0
@@ -995,7 +1098,6 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
                     a2 += KP[r, k] * K[c, k]
                 Pkk[r, c] = P[n2 + r, n2 + c] - a1 + a2
         # Pkd_new = K Ppc inv(T)ᵀ, inv(T) block by block
-        Pkd = np.empty((nkk, n2))
         for i in range(n):
             t00, t01, t10, t11 = Tf[i, 0, 0], Tf[i, 0, 1], Tf[i, 1, 0], Tf[i, 1, 1]
             det = t00 * t11 - t01 * t10
@@ -1038,14 +1140,12 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
 
     # ---- output (eq. 10) and what the next dynamic step needs ----
     Vc = V[cur]
-    w_o = Vc[3:].copy()
-    v_o = np.empty(3)
+    w_o = Vc[3:]
     v_o[0] = Vc[0] - (w_o[1] * cen[2] - w_o[2] * cen[1])
     v_o[1] = Vc[1] - (w_o[2] * cen[0] - w_o[0] * cen[2])
     v_o[2] = Vc[2] - (w_o[0] * cen[1] - w_o[1] * cen[0])
-    ct_out = c_tip[cur].copy()
-    nw_out = nw[cur].copy()
-    cw = np.empty((n, 3))
+    ct_out = c_tip[cur]
+    nw_out = nw[cur]
     for i in range(n):
         for a in range(3):
             cw[i, a] = p[i, a] + R[i, a, 0] * ct_out[i, 0] + R[i, a, 1] * ct_out[i, 1] + R[i, a, 2] * ct_out[i, 2]
@@ -1091,7 +1191,8 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
     for a in range(3):
         fo[25 * n + a] = v_o[a]
         fo[25 * n + 3 + a] = w_o[a]
-    return 0, iters, lm_status, cost / sigma2, fo, flags, sigma2
+    full = 2 if ring_i[1] >= ring_t.shape[0] else 0
+    return full, iters, lm_status, cost / sigma2, fo, flags, sigma2
 
 
 #: the largest eigenvalue of a small symmetric matrix with entries of order one (overwritten), for the tests
