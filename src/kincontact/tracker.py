@@ -58,6 +58,8 @@ from .start import cold_start
 
 __all__ = ["Tracker", "TrackerOptions"]
 
+_F64 = np.dtype(np.float64)  # a float64 vector's dtype is this object: the fast path tests identity
+
 
 @dataclass(frozen=True)
 class TrackerOptions:
@@ -133,6 +135,7 @@ class Tracker:
         self._ck = None if ck is None else (ck if isinstance(self._rows, slice) else ck.select(self._rows))
         n = scene.n
         self._buffers = (np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 6)), np.empty((n, 6, 6)))  # one sample's kinematics
+        self._fast = None  # (kinematics into _buffers, joint-vector shape, the compiled cycle), see _fast_path
 
     # ---- public ------------------------------------------------------------------------------------
     @property
@@ -199,32 +202,50 @@ class Tracker:
 
     # ---- pieces ------------------------------------------------------------------------------------
     def _update_fast(self, t, q, qd) -> Estimate | None:
-        """:meth:`update` in the steady state of a stream with measured velocities and compiled kinematics: the
-        sample's checks happen in the kinematics kernel (one call), the rest as :meth:`update` and :meth:`_step`.
-        None when this sample takes the general path (anything else, a noise update due, or a value to refuse)."""
-        ck, nq = self._ck, self.hand.nq
-        if (ck is None or self.observer is None or self._derived is not False or qd is None or type(q) is not np.ndarray
-                or type(qd) is not np.ndarray or q.dtype != np.float64 or qd.dtype != np.float64 or q.shape != (nq,)
-                or qd.shape != (nq,) or (not self._fixed_noise and self._since_noise + 1 >= self.options.noise_every)):
+        """:meth:`update` in the steady state of a stream with measured velocities, compiled kinematics and the
+        compiled cycle: the sample's checks happen in the kinematics kernel, then the cycle; two compiled calls
+        and nothing else per sample. None when this sample takes the general path (anything else, a noise update
+        due, or a value to refuse)."""
+        fast = self._fast
+        if fast is None:
+            fast = self._fast_path()
+            if fast is None:
+                return None
+        if (self._derived is not False or type(q) is not np.ndarray or type(qd) is not np.ndarray or q.dtype is not _F64
+                or qd.dtype is not _F64 or q.shape != fast[1] or qd.shape != fast[1]
+                or (not self._fixed_noise and self._since_noise + 1 >= self.options.noise_every)):
             return None
         t = float(t)
-        t_last = self._t_last
-        if not (t > t_last) or not math.isfinite(t):  # pyright: ignore[reportOperatorIssue]  # set once the observer runs
+        if not (t > self._t_last) or not math.isfinite(t):  # pyright: ignore[reportOperatorIssue]  # set once the observer runs
             return None
         t0 = time.perf_counter()
         noise = self._noise_now
-        assert noise is not None  # set by _start
         if self._vars[0] is not noise:  # the variances of the current noise model, squared once
+            assert noise is not None  # set by _start
             self._vars = (noise, noise.qd_var, noise.q_var if self.options.angle_noise else None)
-        # the compiled cycle copies what it keeps of a sample, so the sample's arrays can be reused (the numpy one does not)
-        out = ck.sample(q, qd, self._vars[1], self._vars[2], self._buffers if self.observer.is_compiled else None)
-        if out is None:
+        # the compiled cycle copies what it keeps of a sample, so the sample's arrays are reused
+        if not fast[0](q, qd, self._vars[1], self._vars[2]):
             return None
         self._t_last = t
         self._raw.append((t, q, qd))
         if not self._fixed_noise:
             self._since_noise += 1
-        return self._cycle(t, *out, t0)
+        est = fast[2](t, *self._buffers)
+        if self.keep:
+            self.estimates.append(est)
+            self.cycle_time.append(time.perf_counter() - t0)
+        if not self._fixed_noise:
+            self.noise = self._noise_now
+        return est
+
+    def _fast_path(self):
+        """``(kinematics into the sample buffers, joint-vector shape, the observer's compiled cycle on them)`` once the
+        observer runs compiled and the kinematics are compiled, else None (kept None until then)."""
+        obs, ck = self.observer, self._ck
+        if ck is None or obs is None or not obs.is_compiled:
+            return None
+        self._fast = (ck.sampler(self._buffers), (self.hand.nq,), obs.update_arrays)
+        return self._fast
 
     def _differentiate(self, t: float, q: np.ndarray) -> list:
         """The samples whose derivative the new sample completes (np.gradient's formulas, edge order 2)."""

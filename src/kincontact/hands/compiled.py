@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import weakref
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from numba import njit
@@ -330,6 +330,17 @@ class CompiledKinematics:
         f = np.ascontiguousarray
         R, p, J, K = self._tree(f(q.reshape(-1, nq)), f(qd.reshape(-1, nq)), *self._args, True)
         return R.reshape(lead + (n, 3, 3)), p.reshape(lead + (n, 3)), J.reshape(lead + (n, 6, nq)), K.reshape(lead + (n, 6, nq))
+
+    def sampler(self, out: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]) -> Callable[..., bool]:
+        """A function ``(q, qd, qd_var, q_var) -> bool`` doing :meth:`sample` into ``out`` (four arrays of its shapes)
+        with the kernel's arguments built once: True when ``out`` holds the sample, False for a value :meth:`sample`
+        refuses. For a caller that samples at every cycle (a tracker: ~1 µs less per call)."""
+        kernel, tail, none = self._sample, (MAX_MAGNITUDE, *self._tail, *out, *self._work), self._none
+
+        def step(q: np.ndarray, qd: np.ndarray, qd_var: np.ndarray, q_var: np.ndarray | None) -> bool:
+            return kernel(q, qd, qd_var, none if q_var is None else q_var, *tail)
+
+        return step
 
     def sample(self, q: np.ndarray, qd: np.ndarray, qd_var: np.ndarray, q_var: np.ndarray | None,
                out: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
