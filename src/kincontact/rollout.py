@@ -20,7 +20,10 @@ One pass thus gives the window's residual, its exact Jacobian and the transport 
 sample. ``tests/test_rollout.py`` checks the sensitivities against central differences.
 
 :func:`rollout` runs the compiled kernel (:func:`rollout_kernel`, numba) unless ``KINCONTACT_KERNELS=numpy``
-selects the numpy reference here (:func:`rollout_numpy`); both agree to round-off. The kernel evaluates the
+selects the numpy reference here (:func:`rollout_numpy`); both agree to round-off. The kernel organises the same
+derivatives for fewer operations per parameter: the free basis's derivative enters the object twist's only
+through a 6x6 map of the contact's and normal's derivatives built once per sample and finger, and the relative
+curvature's derivative through its 2x2 projection. The kernel evaluates the
 built-in surfaces (sphere, ellipsoid, capsule) itself; a scene with any other surface runs the reference
 (whose shape-operator derivative is then a central difference along the surface).
 
@@ -428,7 +431,7 @@ def _k_grad_hess(kind, par, p, g, Hs):
                 Hs[a, b] /= gg
 
 
-@_jit
+@_inl
 def _k_geometry(kind, par, s, c, nt, Jp, Sf, g, Hs, ndir, ds, dc, dnt, dSf):
     """Contact point ``c``, normal ``nt``, point Jacobian ``Jp``, shape operator ``Sf`` of a built-in surface at
     the ray direction ``s`` (tip coordinates), and along the ``ndir`` ray steps ``ds (3, D)`` their derivatives
@@ -479,17 +482,26 @@ def _k_geometry(kind, par, s, c, nt, Jp, Sf, g, Hs, ndir, ds, dc, dnt, dSf):
     dP = np.empty((3, 3))
     dn = np.empty(3)
     du = np.empty(3)
+    # the loops over the directions innermost (contiguous in memory)
+    for a in range(3):
+        j0, j1, j2 = Jp[a, 0], Jp[a, 1], Jp[a, 2]
+        for d in range(ndir):
+            dc[a, d] = j0 * ds[0, d] + j1 * ds[1, d] + j2 * ds[2, d]
+    for a in range(3):
+        s0, s1, s2 = Sf[a, 0], Sf[a, 1], Sf[a, 2]
+        for d in range(ndir):
+            dnt[a, d] = s0 * dc[0, d] + s1 * dc[1, d] + s2 * dc[2, d]
+    if kind == SURF_SPHERE:  # S = (I - n n^T) / r, n = p / r
+        r2 = rho * rho
+        for a in range(3):
+            for b in range(3):
+                na, nb = nt[a], nt[b]
+                for d in range(ndir):
+                    dSf[a, b, d] = -(dc[a, d] * nb + na * dc[b, d]) / r2
+        return
     for d in range(ndir):
         for a in range(3):
-            dc[a, d] = Jp[a, 0] * ds[0, d] + Jp[a, 1] * ds[1, d] + Jp[a, 2] * ds[2, d]
-        for a in range(3):
-            dnt[a, d] = Sf[a, 0] * dc[0, d] + Sf[a, 1] * dc[1, d] + Sf[a, 2] * dc[2, d]
             dp[a] = dc[a, d]
-        if kind == SURF_SPHERE:  # S = (I - n n^T) / r, n = p / r
-            for a in range(3):
-                for b in range(3):
-                    dSf[a, b, d] = -(dp[a] * nt[b] + nt[a] * dp[b]) / (rho * rho)
-            continue
         # S = P Hs P / |g|: dS = (dP Hs P + P dHs P + P Hs dP) / |g| - S d|g| / |g|
         if kind == SURF_ELLIPSOID:
             y0, y1, y2 = c[0] / par[0], c[1] / par[1], c[2] / par[2]
@@ -624,8 +636,13 @@ def rollout_kernel(
     q = np.empty((n, 6))
     e = np.empty((n, 6))
     wv = np.zeros((n, 3))
-    dPsi = np.zeros((6, 3))
-    dB = np.zeros((n, 6, 3, D))
+    hv = np.empty(6)
+    Mg = np.zeros((6, 6))
+    Um = np.zeros((3, 6))
+    Gm = np.zeros((6, 6))
+    Km = np.zeros((6, 6))
+    AK = np.zeros((6, 6))
+    xv = np.empty(6)
     dPq = np.empty((n, 6, D))
     acc6 = np.empty((6, D))
     dV = np.empty((6, D))
@@ -638,17 +655,16 @@ def rollout_kernel(
     dcprev = np.zeros((n, 3, D))
     dt_prev = 0.0
     T2 = np.empty((3, 2))
-    dT2 = np.empty((3, 2, D))
     Mc = np.empty((3, 3))
     Pt = np.empty((3, 3))
     wr = np.empty(3)
     vr = np.empty(3)
     rhs = np.empty(3)
-    drhs = np.empty((3, D))
-    dM = np.empty((3, 3))
-    dKq = np.empty((2, 2))
+    nMT = np.empty(2)
+    TMn = np.empty(2)
+    nT = np.empty(2)
+    TPT = np.empty((2, 2))
     Kp = np.empty((2, 2))
-    dKp = np.empty((2, 2))
     y = np.empty(2)
     for k in range(Wn):
         j = idx[k]
@@ -766,36 +782,6 @@ def rollout_kernel(
                 g[a] += acc
                 cfv += zj[i, a] * acc2
             cfo[k, i] = cfv
-            if D:  # derivative of the whitened free basis, dB = W dPsi
-                for d in range(D):
-                    for a in range(6):
-                        for b in range(3):
-                            dPsi[a, b] = 0.0
-                    if ct == CT_ROLLING_TWIST:
-                        d0, d1, d2 = ddw[i, 0, d], ddw[i, 1, d], ddw[i, 2, d]
-                        dPsi[0, 1], dPsi[0, 2] = -d2, d1
-                        dPsi[1, 0], dPsi[1, 2] = d2, -d0
-                        dPsi[2, 0], dPsi[2, 1] = -d1, d0
-                    else:
-                        for b in range(2):
-                            # dT = -n (dn . T_b): the tangent basis kept orthonormal to first order
-                            dot = dnw[i, 0, d] * T[i, 0, b] + dnw[i, 1, d] * T[i, 1, b] + dnw[i, 2, d] * T[i, 2, b]
-                            e0, e1, e2 = -nw[i, 0] * dot, -nw[i, 1] * dot, -nw[i, 2] * dot
-                            if ct == CT_ROLLING:
-                                t0, t1, t2 = T[i, 0, b], T[i, 1, b], T[i, 2, b]
-                                d0, d1, d2 = ddw[i, 0, d], ddw[i, 1, d], ddw[i, 2, d]
-                                dPsi[0, b] = (d1 * t2 - d2 * t1) + (di[1] * e2 - di[2] * e1)
-                                dPsi[1, b] = (d2 * t0 - d0 * t2) + (di[2] * e0 - di[0] * e2)
-                                dPsi[2, b] = (d0 * t1 - d1 * t0) + (di[0] * e1 - di[1] * e0)
-                                dPsi[3, b], dPsi[4, b], dPsi[5, b] = e0, e1, e2
-                            else:
-                                dPsi[0, b], dPsi[1, b], dPsi[2, b] = e0, e1, e2
-                    for a in range(6):
-                        for b in range(kk):
-                            acc = 0.0
-                            for r in range(6):
-                                acc += Wj[i, a, r] * dPsi[r, b]
-                            dB[i, a, b, d] = acc
         # object twist: shifted inverse with one refinement step (as measure.evaluate)
         tr = 0.0
         for a in range(6):
@@ -835,33 +821,101 @@ def rollout_kernel(
                     acc += Bp[i, a, b] * q[i, b]
                 wv[i, a] = acc
         if D:  # exact variable-projection derivative: dP q = -P dB w - Bp^T dB^T e; dV = Hp sum A^T dP q
+            # dB = W dPsi is linear in x = (dd, dn) (the world contact's and normal's derivatives): per finger
+            # dB w = W Mg x and dB^T e = U x with Mg (6, 6), U (k, 6) from the free basis's form, so that
+            # dP q = -K x with K = P W Mg + Bp^T U, built once per sample (kincontact.contact.free_basis)
             for a in range(6):
                 for d in range(D):
                     acc6[a, d] = 0.0
             for i in range(n):
+                ct = ctype[i]
                 kk = kf[i]
+                di = dw[i]
+                ni = nw[i]
+                for a in range(6):
+                    acc = 0.0
+                    for r in range(6):
+                        acc += Wj[i, r, a] * e[i, r]
+                    hv[a] = acc  # W^T e
+                for a in range(6):
+                    for b in range(6):
+                        Mg[a, b] = 0.0
+                    for b in range(3):
+                        Um[b, a] = 0.0
+                if ct == CT_ROLLING_TWIST:  # dPsi[:3, b] = dd x e_b: dPsi w = -[w]x dd, h . dPsi[:, b] = (e_b x h) . dd
+                    w0, w1, w2 = wv[i, 0], wv[i, 1], wv[i, 2]
+                    Mg[0, 1], Mg[0, 2] = w2, -w1
+                    Mg[1, 0], Mg[1, 2] = -w2, w0
+                    Mg[2, 0], Mg[2, 1] = w1, -w0
+                    h0, h1, h2 = hv[0], hv[1], hv[2]
+                    Um[0, 1], Um[0, 2] = -h2, h1
+                    Um[1, 0], Um[1, 2] = h2, -h0
+                    Um[2, 0], Um[2, 1] = -h1, h0
+                    c0, c1, nr = 0, 3, 3
+                else:  # dT_b = -n (T_b . dn); rolling: dPsi[:, b] = (dd x T_b + d x dT_b, dT_b); sliding: (dT_b, 0)
+                    tw0 = wv[i, 0] * T[i, 0, 0] + wv[i, 1] * T[i, 0, 1]
+                    tw1 = wv[i, 0] * T[i, 1, 0] + wv[i, 1] * T[i, 1, 1]
+                    tw2 = wv[i, 0] * T[i, 2, 0] + wv[i, 1] * T[i, 2, 1]
+                    tw = (tw0, tw1, tw2)
+                    if ct == CT_ROLLING:
+                        dn0 = di[1] * ni[2] - di[2] * ni[1]
+                        dn1 = di[2] * ni[0] - di[0] * ni[2]
+                        dn2 = di[0] * ni[1] - di[1] * ni[0]
+                        dxn = (dn0, dn1, dn2)
+                        Mg[0, 1], Mg[0, 2] = tw2, -tw1  # dd x Tw = -[Tw]x dd
+                        Mg[1, 0], Mg[1, 2] = -tw2, tw0
+                        Mg[2, 0], Mg[2, 1] = tw1, -tw0
+                        for a in range(3):
+                            for b in range(3):
+                                Mg[a, 3 + b] = -dxn[a] * tw[b]
+                                Mg[3 + a, 3 + b] = -ni[a] * tw[b]
+                        cc = (hv[0] * dn0 + hv[1] * dn1 + hv[2] * dn2) + (hv[3] * ni[0] + hv[4] * ni[1] + hv[5] * ni[2])
+                        for b in range(2):
+                            t0, t1, t2 = T[i, 0, b], T[i, 1, b], T[i, 2, b]
+                            Um[b, 0] = t1 * hv[2] - t2 * hv[1]  # (T_b x h) . dd
+                            Um[b, 1] = t2 * hv[0] - t0 * hv[2]
+                            Um[b, 2] = t0 * hv[1] - t1 * hv[0]
+                            Um[b, 3], Um[b, 4], Um[b, 5] = -cc * t0, -cc * t1, -cc * t2
+                        c0, c1, nr = 0, 6, 6
+                    else:
+                        for a in range(3):
+                            for b in range(3):
+                                Mg[a, 3 + b] = -ni[a] * tw[b]
+                        cc = hv[0] * ni[0] + hv[1] * ni[1] + hv[2] * ni[2]
+                        for b in range(2):
+                            Um[b, 3], Um[b, 4], Um[b, 5] = -cc * T[i, 0, b], -cc * T[i, 1, b], -cc * T[i, 2, b]
+                        c0, c1, nr = 3, 6, 3
+                for a in range(6):  # G = W Mg (rows of Mg below nr are zero)
+                    for b in range(c0, c1):
+                        acc = 0.0
+                        for r in range(nr):
+                            acc += Wj[i, a, r] * Mg[r, b]
+                        Gm[a, b] = acc
+                for a in range(6):  # K = P G + Bp^T U
+                    for b in range(c0, c1):
+                        acc = 0.0
+                        for r in range(6):
+                            acc += P[i, a, r] * Gm[r, b]
+                        for r in range(kk):
+                            acc += Bp[i, r, a] * Um[r, b]
+                        Km[a, b] = acc
+                for a in range(6):  # A^T K: the finger's part of the object twist's derivative
+                    for b in range(c0, c1):
+                        acc = 0.0
+                        for r in range(6):
+                            acc += Aj[i, r, a] * Km[r, b]
+                        AK[a, b] = acc
                 for d in range(D):
-                    for a in range(6):
-                        tmp[a] = 0.0
-                        for b in range(kk):
-                            tmp[a] += dB[i, a, b, d] * wv[i, b]
-                    for b in range(kk):  # reuse wr[:kk] for dB^T e
-                        acc = 0.0
-                        for a in range(6):
-                            acc += dB[i, a, b, d] * e[i, a]
-                        wr[b] = acc
+                    for b in range(6):
+                        xv[b] = ddw[i, b, d] if b < 3 else dnw[i, b - 3, d]
                     for a in range(6):
                         acc = 0.0
-                        for b in range(6):
-                            acc -= P[i, a, b] * tmp[b]
-                        for b in range(kk):
-                            acc -= Bp[i, b, a] * wr[b]
+                        acc2 = 0.0
+                        for b in range(c0, c1):
+                            acc -= Km[a, b] * xv[b]
+                            acc2 -= AK[a, b] * xv[b]
                         dPq[i, a, d] = acc
-                    for a in range(6):
-                        acc = 0.0
-                        for b in range(6):
-                            acc += Aj[i, b, a] * dPq[i, b, d]
-                        acc6[a, d] += acc
+                        acc6[a, d] += acc2
             for a in range(6):
                 for d in range(D):
                     acc = 0.0
@@ -938,6 +992,25 @@ def rollout_kernel(
             ky1 = Kp[1, 0] * y[0] + Kp[1, 1] * y[1]
             for a in range(3):
                 cdot[i, a] = T2[a, 0] * ky0 + T2[a, 1] * ky1
+            # d-independent parts of dKq = dT2^T M T2 + T2^T dM T2 + T2^T M dT2 with dT2 = -n (dn^T T2) and
+            # dM = dS + dk Pt - kap (dn n^T + n dn^T): n^T M T2, T2^T M n, T2^T Pt T2 and n^T T2 (zero in exact
+            # arithmetic, kept: the sums are the full ones)
+            for b in range(2):
+                acc = 0.0
+                acc2 = 0.0
+                for r in range(3):
+                    acc += ni[r] * (Mc[r, 0] * T2[0, b] + Mc[r, 1] * T2[1, b] + Mc[r, 2] * T2[2, b])
+                    acc2 += (T2[0, b] * Mc[0, r] + T2[1, b] * Mc[1, r] + T2[2, b] * Mc[2, r]) * ni[r]
+                nMT[b] = acc
+                TMn[b] = acc2
+                nT[b] = ni[0] * T2[0, b] + ni[1] * T2[1, b] + ni[2] * T2[2, b]
+                for c2 in range(2):
+                    acc = 0.0
+                    for r in range(3):
+                        acc += T2[r, b] * (Pt[r, 0] * T2[0, c2] + Pt[r, 1] * T2[1, c2] + Pt[r, 2] * T2[2, c2])
+                    TPT[b, c2] = acc
+            nrhs = ni[0] * rhs[0] + ni[1] * rhs[1] + ni[2] * rhs[2]
+            ndv = ni[0] * vr[0] + ni[1] * vr[1] + ni[2] * vr[2]
             for d in range(D):
                 dn0, dn1, dn2 = dnt[i, 0, d], dnt[i, 1, d], dnt[i, 2, d]
                 # relative twist's derivative (world), then tip axes
@@ -951,42 +1024,43 @@ def rollout_kernel(
                 dvr1 = (Rm[0, 1] * dvw0 + Rm[1, 1] * dvw1 + Rm[2, 1] * dvw2) * sl
                 dvr2 = (Rm[0, 2] * dvw0 + Rm[1, 2] * dvw1 + Rm[2, 2] * dvw2) * sl
                 dk = dkappa[i, d]
-                ndv = ni[0] * vr[0] + ni[1] * vr[1] + ni[2] * vr[2]
                 dnv = dn0 * vr[0] + dn1 * vr[1] + dn2 * vr[2]
                 ndvr = ni[0] * dvr0 + ni[1] * dvr1 + ni[2] * dvr2
                 # d(Pt v) = dPt v + Pt dv, dPt = -(dn n^T + n dn^T)
                 dpv0 = -(dn0 * ndv + ni[0] * dnv) + dvr0 - ni[0] * ndvr
                 dpv1 = -(dn1 * ndv + ni[1] * dnv) + dvr1 - ni[1] * ndvr
                 dpv2 = -(dn2 * ndv + ni[2] * dnv) + dvr2 - ni[2] * ndvr
-                drhs[0, d] = (dwr1 * ni[2] - dwr2 * ni[1]) + (wr[1] * dn2 - wr[2] * dn1) + dk * pv0 + kap * dpv0
-                drhs[1, d] = (dwr2 * ni[0] - dwr0 * ni[2]) + (wr[2] * dn0 - wr[0] * dn2) + dk * pv1 + kap * dpv1
-                drhs[2, d] = (dwr0 * ni[1] - dwr1 * ni[0]) + (wr[0] * dn1 - wr[1] * dn0) + dk * pv2 + kap * dpv2
-                for b in range(2):
-                    dot = dn0 * T2[0, b] + dn1 * T2[1, b] + dn2 * T2[2, b]
-                    for a in range(3):
-                        dT2[a, b, d] = -ni[a] * dot
-                dn3 = (dn0, dn1, dn2)
-                for a in range(3):
-                    for b in range(3):
-                        dM[a, b] = dSf[i, a, b, d] + dk * Pt[a, b] - kap * (dn3[a] * ni[b] + ni[a] * dn3[b])
-                for a in range(2):
-                    for b in range(2):
-                        acc = 0.0
-                        for r in range(3):
-                            for q2 in range(3):
-                                acc += (dT2[r, a, d] * Mc[r, q2] * T2[q2, b] + T2[r, a] * dM[r, q2] * T2[q2, b]
-                                        + T2[r, a] * Mc[r, q2] * dT2[q2, b, d])
-                        dKq[a, b] = acc
-                da, dbb, dd2 = dKq[0, 0], 0.5 * (dKq[0, 1] + dKq[1, 0]), dKq[1, 1]
+                dr0 = (dwr1 * ni[2] - dwr2 * ni[1]) + (wr[1] * dn2 - wr[2] * dn1) + dk * pv0 + kap * dpv0
+                dr1 = (dwr2 * ni[0] - dwr0 * ni[2]) + (wr[2] * dn0 - wr[0] * dn2) + dk * pv1 + kap * dpv1
+                dr2 = (dwr0 * ni[1] - dwr1 * ni[0]) + (wr[0] * dn1 - wr[1] * dn0) + dk * pv2 + kap * dpv2
+                # dT2[:, b] = -n (dn . T2[:, b])
+                dot0 = dn0 * T2[0, 0] + dn1 * T2[1, 0] + dn2 * T2[2, 0]
+                dot1 = dn0 * T2[0, 1] + dn1 * T2[1, 1] + dn2 * T2[2, 1]
+                # T2^T dS T2
+                x00 = dSf[i, 0, 0, d] * T2[0, 0] + dSf[i, 0, 1, d] * T2[1, 0] + dSf[i, 0, 2, d] * T2[2, 0]
+                x10 = dSf[i, 1, 0, d] * T2[0, 0] + dSf[i, 1, 1, d] * T2[1, 0] + dSf[i, 1, 2, d] * T2[2, 0]
+                x20 = dSf[i, 2, 0, d] * T2[0, 0] + dSf[i, 2, 1, d] * T2[1, 0] + dSf[i, 2, 2, d] * T2[2, 0]
+                x01 = dSf[i, 0, 0, d] * T2[0, 1] + dSf[i, 0, 1, d] * T2[1, 1] + dSf[i, 0, 2, d] * T2[2, 1]
+                x11 = dSf[i, 1, 0, d] * T2[0, 1] + dSf[i, 1, 1, d] * T2[1, 1] + dSf[i, 1, 2, d] * T2[2, 1]
+                x21 = dSf[i, 2, 0, d] * T2[0, 1] + dSf[i, 2, 1, d] * T2[1, 1] + dSf[i, 2, 2, d] * T2[2, 1]
+                s00 = T2[0, 0] * x00 + T2[1, 0] * x10 + T2[2, 0] * x20
+                s01 = T2[0, 0] * x01 + T2[1, 0] * x11 + T2[2, 0] * x21
+                s10 = T2[0, 1] * x00 + T2[1, 1] * x10 + T2[2, 1] * x20
+                s11 = T2[0, 1] * x01 + T2[1, 1] * x11 + T2[2, 1] * x21
+                da = -dot0 * nMT[0] - TMn[0] * dot0 + s00 + dk * TPT[0, 0] - kap * (dot0 * nT[0] + nT[0] * dot0)
+                dq01 = -dot0 * nMT[1] - TMn[0] * dot1 + s01 + dk * TPT[0, 1] - kap * (dot0 * nT[1] + nT[0] * dot1)
+                dq10 = -dot1 * nMT[0] - TMn[1] * dot0 + s10 + dk * TPT[1, 0] - kap * (dot1 * nT[0] + nT[1] * dot0)
+                dd2 = -dot1 * nMT[1] - TMn[1] * dot1 + s11 + dk * TPT[1, 1] - kap * (dot1 * nT[1] + nT[1] * dot1)
+                dbb = 0.5 * (dq01 + dq10)
                 if kind2 == 2:  # dKp = -Kp dK Kp
                     m00 = da * Kp[0, 0] + dbb * Kp[1, 0]
                     m01 = da * Kp[0, 1] + dbb * Kp[1, 1]
                     m10 = dbb * Kp[0, 0] + dd2 * Kp[1, 0]
                     m11 = dbb * Kp[0, 1] + dd2 * Kp[1, 1]
-                    dKp[0, 0] = -(Kp[0, 0] * m00 + Kp[0, 1] * m10)
-                    dKp[0, 1] = -(Kp[0, 0] * m01 + Kp[0, 1] * m11)
-                    dKp[1, 0] = -(Kp[1, 0] * m00 + Kp[1, 1] * m10)
-                    dKp[1, 1] = -(Kp[1, 0] * m01 + Kp[1, 1] * m11)
+                    p00 = -(Kp[0, 0] * m00 + Kp[0, 1] * m10)
+                    p01 = -(Kp[0, 0] * m01 + Kp[0, 1] * m11)
+                    p10 = -(Kp[1, 0] * m00 + Kp[1, 1] * m10)
+                    p11 = -(Kp[1, 0] * m01 + Kp[1, 1] * m11)
                 elif kind2 == 1:
                     dmean = 0.5 * (da + dd2)
                     drad = (0.25 * (ka - kd) * (da - dd2) + kb * dbb) / rad
@@ -997,21 +1071,20 @@ def rollout_kernel(
                     dp00 = (da - dsmall) / gap - pr00 * dgap / gap
                     dp01 = dbb / gap - pr01 * dgap / gap
                     dp11 = (dd2 - dsmall) / gap - pr11 * dgap / gap
-                    dKp[0, 0] = dp00 / big - Kp[0, 0] * dbig / big
-                    dKp[0, 1] = dp01 / big - Kp[0, 1] * dbig / big
-                    dKp[1, 0] = dKp[0, 1]
-                    dKp[1, 1] = dp11 / big - Kp[1, 1] * dbig / big
+                    p00 = dp00 / big - Kp[0, 0] * dbig / big
+                    p01 = dp01 / big - Kp[0, 1] * dbig / big
+                    p10 = p01
+                    p11 = dp11 / big - Kp[1, 1] * dbig / big
                 else:
-                    dKp[0, 0] = dKp[0, 1] = dKp[1, 0] = dKp[1, 1] = 0.0
+                    p00 = p01 = p10 = p11 = 0.0
                 # dcdot = dT2 Kp y + T2 dKp y + T2 Kp dT2^T rhs + T2 Kp T2^T drhs
-                dy0 = dT2[0, 0, d] * rhs[0] + dT2[1, 0, d] * rhs[1] + dT2[2, 0, d] * rhs[2]
-                dy1 = dT2[0, 1, d] * rhs[0] + dT2[1, 1, d] * rhs[1] + dT2[2, 1, d] * rhs[2]
-                dy0 += T2[0, 0] * drhs[0, d] + T2[1, 0] * drhs[1, d] + T2[2, 0] * drhs[2, d]
-                dy1 += T2[0, 1] * drhs[0, d] + T2[1, 1] * drhs[1, d] + T2[2, 1] * drhs[2, d]
-                z0 = dKp[0, 0] * y[0] + dKp[0, 1] * y[1] + Kp[0, 0] * dy0 + Kp[0, 1] * dy1
-                z1 = dKp[1, 0] * y[0] + dKp[1, 1] * y[1] + Kp[1, 0] * dy0 + Kp[1, 1] * dy1
+                dy0 = -dot0 * nrhs + (T2[0, 0] * dr0 + T2[1, 0] * dr1 + T2[2, 0] * dr2)
+                dy1 = -dot1 * nrhs + (T2[0, 1] * dr0 + T2[1, 1] * dr1 + T2[2, 1] * dr2)
+                z0 = p00 * y[0] + p01 * y[1] + Kp[0, 0] * dy0 + Kp[0, 1] * dy1
+                z1 = p10 * y[0] + p11 * y[1] + Kp[1, 0] * dy0 + Kp[1, 1] * dy1
+                nk = dot0 * ky0 + dot1 * ky1
                 for a in range(3):
-                    dcdot[i, a, d] = dT2[a, 0, d] * ky0 + dT2[a, 1, d] * ky1 + T2[a, 0] * z0 + T2[a, 1] * z1
+                    dcdot[i, a, d] = -ni[a] * nk + T2[a, 0] * z0 + T2[a, 1] * z1
         # Adams–Bashforth 2 (Euler on the first step), then back onto the unit sphere of ray directions
         bb = 0.5 * dt / dt_prev if k > 0 else 0.0
         for i in range(n):
