@@ -188,3 +188,30 @@ def test_model_tol_skips_only_a_step_that_cannot_matter():
     assert r.cost < 1e-20 and np.allclose(r.x, [1.0, 1.0], atol=1e-8)
     with pytest.raises(InputError):
         LMOptions(model_tol=-1.0)
+
+
+@pytest.mark.parametrize("prior", [None, Prior(np.array([0.5, 0.5]), np.eye(2) * 0.1)])
+def test_cost_only_last_trial_ends_where_the_full_evaluation_does(prior):
+    # the last trial max_iter allows evaluated by `cost` alone: the same points (no cost ties on Rosenbrock), `fun`
+    # called once less, the result's derivatives those of the point the last trial started from
+    for max_iter in (1, 3, 6):
+        opts = LMOptions(max_iter=max_iter)
+        full = minimize(rosenbrock, [-1.2, 1.0], options=opts, prior=prior)
+        calls = []
+
+        def fun(x):
+            calls.append(x)
+            return rosenbrock(x)
+
+        def cost(x):
+            r, _ = rosenbrock(x)
+            return 0.5 * float(r @ r)
+
+        lean = minimize(fun, [-1.2, 1.0], options=opts, prior=prior, cost=cost)
+        np.testing.assert_array_equal(lean.x, full.x)
+        assert lean.cost == full.cost and lean.status is full.status and lean.iterations == full.iterations
+        assert [it.accepted for it in lean.log] == [it.accepted for it in full.log]
+        assert lean.evaluations == full.evaluations
+        assert len(calls) == full.evaluations - (full.iterations == max_iter)
+        if full.iterations == max_iter:  # the gradient of the point the last trial started from
+            assert np.linalg.norm(lean.gradient) == pytest.approx(full.log[-1].grad_norm, rel=1e-12)

@@ -161,7 +161,7 @@ class LMResult:
     """Gauss–Newton ``H`` at ``x`` (``JᵀJ`` + the prior's information): the inverse is the covariance scale."""
     log: tuple[IterLog, ...] = field(default=())
     evaluations: int = 0
-    """Number of calls of ``fun``."""
+    """Number of calls of ``fun`` (and of ``cost``, see :func:`minimize`)."""
 
     @property
     def message(self) -> str:
@@ -217,6 +217,7 @@ def minimize(
     options: LMOptions | None = None,
     scale: float | None = None,
     block: int = 1,
+    cost: Callable[[np.ndarray], float] | None = None,
 ) -> LMResult:
     """Levenberg–Marquardt from ``x0`` (module docstring).
 
@@ -226,7 +227,11 @@ def minimize(
     finite is rejected like one that does not decrease the cost. ``scale``: the cost the relative
     tolerances refer to (default ``f(x0)``); ``block``: the step is measured (``step_tol``, ``max_step``) by
     its largest 2-norm over consecutive blocks of this many coordinates (e.g. 2 for a tangent step per
-    contact). Returns an :class:`LMResult`; a non-finite start gives :attr:`Status.NON_FINITE` at ``x0``.
+    contact). ``cost``: the cost ``f(x)`` alone (without the prior), cheaper than ``fun``, for the last trial that
+    ``max_iter`` allows, whose derivatives nothing would use: that trial is accepted if it lowers the cost (the
+    round-off tie rule needs its gradient) and the result's ``gradient`` and ``hessian`` are then those of the point
+    the trial started from. Returns an :class:`LMResult`; a non-finite start gives
+    :attr:`Status.NON_FINITE` at ``x0``.
     """
     opt = options or LMOptions()
     if form not in ("residual", "normal"):
@@ -280,11 +285,17 @@ def minimize(
             status = Status.COST_TOL
             break
         x_try = step_to(x, step)
-        f_try, g_try, H_try = _normal(fun, form, prior, x_try)
+        if cost is not None and it == opt.max_iter - 1:  # the last trial: its derivatives would not be used
+            f_try = float(cost(x_try)) + (prior.terms(x_try)[0] if prior is not None else 0.0)
+            g_try, H_try = g, H
+            finite = math.isfinite(f_try)
+            ok = finite and f_try < f
+        else:
+            f_try, g_try, H_try = _normal(fun, form, prior, x_try)
+            finite = _finite(f_try, g_try, H_try)
+            ok = finite and (f_try < f or (f_try <= f * (1 + 64 * _EPS) and math.sqrt(float(g_try @ g_try)) < 0.5 * gnorm))
         evals += 1
-        finite = _finite(f_try, g_try, H_try)
         gain = (f - f_try) / max(pred, 1e-300) if finite else float("nan")
-        ok = finite and (f_try < f or (f_try <= f * (1 + 64 * _EPS) and math.sqrt(float(g_try @ g_try)) < 0.5 * gnorm))
         log.append(IterLog(it, f, gnorm, snorm, lam, bool(ok), float(gain)))
         trusted = bool(ok) and 0.5 <= gain <= 1.5
         if ok:
