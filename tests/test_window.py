@@ -289,3 +289,32 @@ def test_probes_find_a_lower_minimum_and_none_at_the_truth(sphere_run):
     assert WindowOptions(probe_every=0.0).probe_every == 0.0
     with pytest.raises(InputError, match="probe_angles"):
         WindowOptions(probe_angles=(0.6, -1.0))
+
+
+def test_fit_without_the_final_jacobian_and_the_normal_equations(sphere_run):
+    """A fit that needs only θ and the residual (the probes') rolls the last trial out without sensitivities and
+    ends at the same θ with the same residual; the normal equations the solver gets are those of the residual
+    and Jacobian that the fit returns (``JᵀJ``, ``Jᵀr``, ``½ |r|²``)."""
+    from kincontact.window import _Fitter
+
+    log, sc, tr = sphere_run
+    d = _Data(log, sc)
+    opt = WindowOptions()
+    idx = np.arange(80, 141)
+    n = sc.n
+    D = 2 * n + 1
+    s_ref = tr["s"][80] + 0.03  # off the truth: the fit takes all its iterations
+    s_ref /= np.linalg.norm(s_ref, axis=-1, keepdims=True)
+    fitter = _Fitter(d, opt, s_ref, np.array([20.0]), np.eye(D) * 1e-4, 1e-6 * float(np.mean(d.pb.z[idx] ** 2)))
+    theta, J, ro, lm = fitter.fit(np.zeros(D), idx)
+    theta2, J2, ro2, lm2 = fitter.fit(np.zeros(D), idx, jacobian=False)
+    assert lm.iterations == opt.max_iter and lm.status is Status.MAX_ITER
+    np.testing.assert_array_equal(theta2, theta)
+    np.testing.assert_array_equal(ro2.residual, ro.residual)
+    assert lm2.cost == lm.cost and (J2 is None) == lm.log[-1].accepted
+    r, J1 = fitter.residual_jacobian(theta, ro)
+    np.testing.assert_array_equal(J1, J)
+    f, g, H = fitter.normal(theta, ro)
+    assert f == pytest.approx(0.5 * r @ r, rel=1e-12)
+    np.testing.assert_allclose(g, J.T @ r, rtol=1e-10, atol=1e-10 * np.abs(J.T @ r).max())
+    np.testing.assert_allclose(H, J.T @ J, rtol=1e-10, atol=1e-12 * np.abs(H).max())

@@ -202,6 +202,10 @@ class _Fitter:
         if self.nk:
             self._dk[np.arange(n), 2 * n + self.kmap] = 1.0
         self._rows = np.arange(n)
+        # per-evaluation constants (a fit evaluates a few times; numpy calls dominate at these sizes)
+        self._E0 = np.ascontiguousarray(self.E_ref[..., 0])
+        self._E1 = np.ascontiguousarray(self.E_ref[..., 1])
+        self._LtL = self.Lc.T @ self.Lc  # the prior's information as the residual Lc θ carries it
 
     @property
     def D(self) -> int:
@@ -211,16 +215,16 @@ class _Fitter:
         """``θ (D,)`` → contacts ``s0 (n, 3)``, curvatures per contact ``(n,)`` and their derivatives
         ``(n, 3, D)``, ``(n, D)`` (the rollout's sensitivities at the window's first sample)."""
         n, D = self.n, self.D
-        x = self.s_ref + np.einsum("fia,fa->fi", self.E_ref, theta[: 2 * n].reshape(n, 2))
-        xn = np.sqrt(np.sum(x * x, axis=-1))
-        s = x / xn[:, None]
+        d0, d1 = theta[0 : 2 * n : 2, None], theta[1 : 2 * n : 2, None]
+        E0, E1 = self._E0, self._E1
+        x = self.s_ref + (E0 * d0 + E1 * d1)
+        xn = np.sqrt((x * x).sum(axis=1))[:, None]
+        s = x / xn
         ds = np.zeros((n, 3, D))
         # d normalise(s̄ + E δ) = (I - s sᵀ) E dδ / |s̄ + E δ|, finger i's block in columns 2i, 2i + 1
-        sE = np.einsum("fi,fia->fa", s, self.E_ref)
-        blk = (self.E_ref - s[:, :, None] * sE[:, None, :]) / xn[:, None, None]
         r = self._rows
-        ds[r, :, 2 * r] = blk[..., 0]
-        ds[r, :, 2 * r + 1] = blk[..., 1]
+        ds[r, :, 2 * r] = (E0 - s * (s * E0).sum(axis=1)[:, None]) / xn
+        ds[r, :, 2 * r + 1] = (E1 - s * (s * E1).sum(axis=1)[:, None]) / xn
         if self.nk:
             kap = np.clip(self.kappa_ref + theta[2 * n :], 0.0, self.opt.max_curvature)[self.kmap]
         else:
@@ -238,39 +242,65 @@ class _Fitter:
         J = np.concatenate([tr.dresidual.reshape(-1, D) / self.sigma, self.Lc])  # pyright: ignore[reportOptionalMemberAccess]  # with sensitivities
         return r, J
 
-    def fit(self, theta0: np.ndarray, idx: np.ndarray):
+    def cost(self, theta: np.ndarray, tr: Trajectory) -> float:
+        """``½ |r|²`` of :meth:`residual_jacobian`'s residual (the rollout ``tr`` from ``θ``; sensitivities not needed)."""
+        rd = tr.residual.ravel()
+        pr = self.Lc @ theta
+        return 0.5 * (float(rd @ rd) / (self.sigma * self.sigma) + float(pr @ pr))
+
+    def normal(self, theta: np.ndarray, tr: Trajectory):
+        """The cost ``½ |r|²`` of :meth:`residual_jacobian`'s residual, its gradient ``Jᵀr`` and Gauss–Newton
+        Hessian ``JᵀJ`` w.r.t. ``θ``, without forming ``J`` (data and prior parts summed)."""
+        rd = tr.residual.ravel()
+        Jd = tr.dresidual.reshape(rd.size, -1)  # pyright: ignore[reportOptionalMemberAccess]  # with sensitivities
+        w = 1.0 / (self.sigma * self.sigma)
+        f = self.cost(theta, tr)
+        g = (Jd.T @ rd) * w + self._LtL @ theta
+        H = (Jd.T @ Jd) * w + self._LtL
+        return f, g, H
+
+    def fit(self, theta0: np.ndarray, idx: np.ndarray, jacobian: bool = True):
         """Levenberg–Marquardt (:func:`kincontact.solver.minimize`, one trial rollout per iteration) from ``θ0``;
-        returns ``(θ, J, trajectory at θ, solver result)`` with ``J`` the exact Jacobian at ``θ``.
+        returns ``(θ, J, trajectory at θ, solver result)`` with ``J`` the exact Jacobian at ``θ``. ``jacobian=False``
+        (a caller that needs only ``θ`` and the residual): the last trial that ``max_iter`` allows rolls out without
+        sensitivities (``minimize(cost=)``), and ``J`` is None when it is the answer.
 
         The solver works in ``x = θ ⊘ c``, ``c`` the Jacobian's column norms at ``θ0`` (Jacobi scaling): its damping
         ``λ`` (relative to the mean diagonal) then acts on every direction alike, as Marquardt's ``λ diag(JᵀJ)``
         does, so that the weakly observed directions are not stalled by the well observed ones. Its step
-        tolerance is the one of ``opt.step_tol`` (rad, curvature over its prior std) in these coordinates."""
+        tolerance is the one of ``opt.step_tol`` (rad, curvature over its prior std) in these coordinates. The
+        solver gets the normal equations (:meth:`normal`): ``J`` is formed once, at the end."""
         opt = self.opt
         n, D = self.n, self.D
         seen: dict[bytes, tuple] = {}
 
         def evaluate(theta):
             tr = self.trajectory(theta, idx)
-            r, J = self.residual_jacobian(theta, tr)
-            return r, J, tr
+            return (theta, *self.normal(theta, tr), tr)
 
-        r0, J0, tr0 = evaluate(theta0)
-        col = np.sqrt(np.sum(J0 * J0, axis=0))
+        hit0 = evaluate(theta0)
+        col = np.sqrt(np.maximum(np.diag(hit0[3]), 0.0))  # the column norms of J
         col = np.where(col > 0, col, 1.0)
         sc = 1.0 / col
+        scc = np.outer(sc, sc)
         x0 = theta0 / sc
-        seen[x0.tobytes()] = (theta0, r0, J0, tr0)
+        seen[x0.tobytes()] = hit0
         lo = (0.0 - self.kappa_ref) / sc[2 * n :]
         hi = (opt.max_curvature - self.kappa_ref) / sc[2 * n :]
 
         def fun(x):
             hit = seen.get(x.tobytes())
             if hit is None:
-                theta = x * sc
-                hit = (theta, *evaluate(theta))
+                hit = evaluate(x * sc)
                 seen[x.tobytes()] = hit
-            return hit[1], hit[2] * sc
+            return hit[1], hit[2] * sc, hit[3] * scc
+
+        def cost(x):  # the cost alone (a rollout without sensitivities), for the last trial
+            theta = x * sc
+            tr = self.data.rollout(idx, *self.start(theta)[:2])
+            f = self.cost(theta, tr)
+            seen[x.tobytes()] = (theta, f, None, None, tr)
+            return f
 
         def step(x, d):  # keep the curvature inside its bounds
             y = x + d
@@ -283,8 +313,9 @@ class _Fitter:
         unit[2 * n :] = max(opt.curvature_std, 1e-9)
         tol = opt.step_tol * float(np.min(unit / sc))
         lm = LMOptions(max_iter=opt.max_iter, step_tol=tol, cost_tol=opt.cost_tol, damping_init=DAMPING_INIT)
-        res = minimize(fun, x0, retract=step, options=lm)
-        theta, _, J, tr = seen[np.asarray(res.x, dtype=float).tobytes()]
+        res = minimize(fun, x0, form="normal", retract=step, options=lm, cost=None if jacobian else cost)
+        theta, *_, tr = seen[np.asarray(res.x, dtype=float).tobytes()]
+        J = self.residual_jacobian(theta, tr)[1] if tr.dresidual is not None else None
         return theta, J, tr, res
 
     def transport(self, theta: np.ndarray, tr: Trajectory, k: int):
@@ -517,7 +548,7 @@ def estimate_window(
         P_amb = None
         if opt.probe_every > 0 and ge - ga + 1 >= opt.min_samples and data.t[grid[ge]] >= next_probe:
             next_probe = data.t[grid[ge]] + opt.probe_every
-            P_amb, better, fits = _probe(fitter, theta, J, grid[ga : ge + 1], opt)
+            P_amb, better, fits = _probe(fitter, theta, J, grid[ga : ge + 1], opt)  # pyright: ignore[reportArgumentType]  # J: fitted with the Jacobian
             n_probes += fits
             if better is not None:  # a lower minimum: the prior did not know the ambiguity, refit from there
                 dlt = better - theta
@@ -656,7 +687,7 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
     n, D = fitter.n, fitter.D
     weak = np.eye(D) * 1e-4
     wf = _Fitter(fitter.data, opt, fitter.s_ref, fitter.kappa_ref, weak, fitter.sigma**2)
-    th0, _, tr0, _ = wf.fit(theta, idx)
+    th0, _, tr0, _ = wf.fit(theta, idx, jacobian=False)  # only θ and the residual of the probe fits are used
     c0 = float(np.sum(tr0.residual**2)) / fitter.sigma**2
     # the χ²(2) quantile in units of the data's own residual variance where that exceeds σ² (noise-free data
     # leave a model error above the floor σ²: a cost difference far below it says nothing)
@@ -677,7 +708,7 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
     P_amb = np.zeros((D, D))
     best, best_c = None, c0 - tol
     for t in starts:
-        th, _, tr, _ = wf.fit(t, idx)
+        th, _, tr, _ = wf.fit(t, idx, jacobian=False)
         c = float(np.sum(tr.residual**2)) / fitter.sigma**2
         if c <= c0 + tol:
             d = th - theta
