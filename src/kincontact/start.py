@@ -334,10 +334,14 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
     cand = np.array(starts + [seeds[g] for g in order[: max(opt.n_refine - len(starts), 2)]])
     kc = np.repeat(np.asarray(opt.curvatures, dtype=float), len(cand))
 
+    floors: dict[int, float] = {}  # floor2 by window (asked several times per window; a problem per call)
+
     def floor2(k):
         """σ² floor: min_relative_std of the RMS whitened twist of the first k samples (a given covariance: 1)."""
-        f = opt.min_relative_std**2 * Problem.from_log(log.slice(slice(0, k)), scene).energy / (k * 6 * n)
-        return max(f, 1.0) if known else f
+        if k not in floors:
+            f = opt.min_relative_std**2 * Problem.from_log(log.slice(slice(0, k)), scene).energy / (k * 6 * n)
+            floors[k] = max(f, 1.0) if known else f
+        return floors[k]
 
     # a cost change far below one noise variance changes nothing that matters
     def stop_tol(k):
