@@ -4,7 +4,9 @@ Prints, each next to its target (issue 10): one window fit (61 fit samples = 1.5
 started 2° off), the whole estimator per log sample on a 200 Hz and a 1 kHz log (MuJoCo simulations of the
 validation's base scene, 3 s), and the scaling of the rollout with sensitivities (the fit's cost) in the
 number of samples and of fingers; the machine and its load. Medians over repeats, one BLAS thread. The machine
-may be shared: timings under load are noisy (the load average is printed).
+may be shared: timings under load are noisy (the load average is printed), so the process CPU time is printed
+beside the wall-clock time (waiting for a core does not count in it); "ok" says "cpu" when only the CPU time
+meets the target.
 
 Usage: python bench/bench_window.py
 """
@@ -53,12 +55,21 @@ def kernels_set(which: str):
 
 
 def median_time(fn, repeats: int) -> tuple[float, object]:
-    out, ts = None, []
+    """Median wall-clock time of ``fn()`` over ``repeats`` calls and its last result."""
+    t, _, out = median_times(fn, repeats)
+    return t, out
+
+
+def median_times(fn, repeats: int) -> tuple[float, float, object]:
+    """Median wall-clock and process CPU times of ``fn()`` over ``repeats`` calls (the CPU time is what a shared,
+    loaded machine distorts least: waiting for a core does not count) and its last result."""
+    out, ts, cs = None, [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
+        cs.append(time.process_time() - c0)
         ts.append(time.perf_counter() - t0)
-    return float(np.median(ts)), out
+    return float(np.median(ts)), float(np.median(cs)), out
 
 
 def allegro_log(rate: float, duration: float = 3.0):
@@ -96,12 +107,12 @@ def main() -> int:
     fitter, idx, D = fitter_for(flog, sc, ref.s, 100, 61, opt)
     print(f"\none window fit: {len(idx)} fit samples ({(idx[-1] - idx[0]) / 200:.1f} s), {sc.n} fingers, {D} unknowns, 2 deg off, "
           f"default options (at most {opt.max_iter} iterations, one trial rollout each)")
-    print(f"{'kernels':<10} {'median ms':>10} {'target':>8}  {'ok':<4} iterations, status")
+    print(f"{'kernels':<10} {'median ms':>10} {'cpu ms':>8} {'target':>8}  {'ok':<4} iterations, status")
     for which, reps in (("numba", 21), ("numpy", 3)):
         with kernels_set(which):
-            t, (_, _, _, lm) = median_time(lambda: fitter.fit(np.zeros(D), idx), reps)
-        ok = "yes" if t * 1e3 <= FIT_TARGET_MS else "no"
-        print(f"{which:<10} {t * 1e3:>10.2f} {'<= ' + str(FIT_TARGET_MS):>8}  {ok:<4} {lm.iterations}, {lm.status.value}")
+            t, c, (_, _, _, lm) = median_times(lambda: fitter.fit(np.zeros(D), idx), reps)
+        ok = "yes" if t * 1e3 <= FIT_TARGET_MS else ("cpu" if c * 1e3 <= FIT_TARGET_MS else "no")
+        print(f"{which:<10} {t * 1e3:>10.2f} {c * 1e3:>8.2f} {'<= ' + str(FIT_TARGET_MS):>8}  {ok:<4} {lm.iterations}, {lm.status.value}")
     with kernels_set("numba"):
         tr_s, _ = median_time(lambda: fitter.trajectory(np.zeros(D), idx), 21)
         tr_v, _ = median_time(lambda: fitter.data.rollout(idx, fitter.s_ref, np.full(sc.n, 20.0)), 21)
@@ -114,7 +125,8 @@ def main() -> int:
     print(f"\nwhole estimator (estimate_window, defaults), {sc.n} Allegro fingers, 3 s logs; 'cold start': the default "
           "call (batch identification over the first samples included); 'started': given the cold start's u0; "
           "'start alone': kincontact.start.cold_start")
-    print(f"{'rate':>6} {'kernels':<8} {'run':<11} {'s':>7} {'ms/sample':>10} {'x real time':>12} {'target':>8}  ok   fit status")
+    print(f"{'rate':>6} {'kernels':<8} {'run':<11} {'s':>7} {'cpu s':>7} {'ms/sample':>10} {'x real time':>12} {'x (cpu)':>8} "
+          f"{'target':>8}  ok   fit status")
     for rate, (fl, scene) in logs.items():
         dt = float(np.median(np.diff(fl.t)))
         with kernels_set("numba"):
@@ -126,12 +138,12 @@ def main() -> int:
                 if which == "numpy" and run == "cold start":
                     continue  # minutes with the numpy rollout; the started run compares the kernels
                 with kernels_set(which):
-                    t, res = median_time(call, 3 if which == "numba" else 1)
+                    t, c, res = median_times(call, 3 if which == "numba" else 1)
                 per = t / fl.m
-                x = dt / per
-                ok = "yes" if x >= RT_TARGET[rate] else "no"
-                print(f"{rate:>4}Hz {which:<8} {run:<11} {t:>7.2f} {per * 1e3:>10.3f} {x:>11.1f}x {'>= ' + str(RT_TARGET[rate]) + 'x':>8}  "
-                      f"{ok:<4} {res.init['fit_status']}")
+                x, xc = dt / per, dt * fl.m / c
+                ok = "yes" if x >= RT_TARGET[rate] else ("cpu" if xc >= RT_TARGET[rate] else "no")
+                print(f"{rate:>4}Hz {which:<8} {run:<11} {t:>7.2f} {c:>7.2f} {per * 1e3:>10.3f} {x:>11.1f}x {xc:>7.1f}x "
+                      f"{'>= ' + str(RT_TARGET[rate]) + 'x':>8}  {ok:<4} {res.init['fit_status']}")
 
     # ---- scaling of the rollout with sensitivities --------------------------------------------------------
     print("\nrollout with sensitivities (compiled), the fit's unit of work: time against samples W and fingers n")

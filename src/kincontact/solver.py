@@ -203,7 +203,10 @@ def _block_norm(step: np.ndarray, block: int) -> float:
     loop over the few coordinates, cheaper than numpy's reductions at these sizes."""
     st = step.tolist()
     if block == 1:
-        return max(abs(v) for v in st)
+        return max(max(st), -min(st))
+    if block == 2:
+        sq = [v * v for v in st]
+        return math.sqrt(max(map(float.__add__, sq[0::2], sq[1::2])))
     return math.sqrt(max(sum(v * v for v in st[b : b + block]) for b in range(0, len(st), block)))
 
 

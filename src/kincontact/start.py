@@ -129,10 +129,12 @@ def _rolled(rd: RolloutData, idx: np.ndarray, s: np.ndarray, kappa: float, jacob
         return rollout(rd, idx, s, kap).residual.ravel(), None
     D = 2 * n + 1
     E = tangent_basis(s) if E is None else E
+    # d retract(s, δ)/dδ at δ = 0 is the tangent basis: finger i's block in columns 2i, 2i + 1 (the (3, 2) blocks
+    # written as one (n, 3, n, 2) array's diagonal)
     ds0 = np.zeros((n, 3, D))
-    r = np.arange(n)  # d retract(s, δ)/dδ at δ = 0 is the tangent basis: finger i's block in columns 2i, 2i + 1
-    ds0[r, :, 2 * r] = E[..., 0]
-    ds0[r, :, 2 * r + 1] = E[..., 1]
+    blocks = ds0[:, :, : 2 * n].reshape(n, 3, n, 2)
+    for i in range(n):
+        blocks[i, :, i] = E[i]
     dk = np.zeros((n, D))
     dk[:, D - 1] = 1.0
     tr = rollout(rd, idx, s, kap, ds0, dk)
