@@ -432,10 +432,10 @@ def _k_grad_hess(kind, par, p, g, Hs):
 
 
 @_inl
-def _k_geometry(kind, par, s, c, nt, Jp, Sf, g, Hs, ndir, ds, dc, dnt, dSf):
+def _k_geometry(kind, par, s, c, nt, Jp, Sf, g, Hs, ndir, ds, dc, dnt, dSf, wk):
     """Contact point ``c``, normal ``nt``, point Jacobian ``Jp``, shape operator ``Sf`` of a built-in surface at
     the ray direction ``s`` (tip coordinates), and along the ``ndir`` ray steps ``ds (3, D)`` their derivatives
-    ``dc, dnt (3, D)``, ``dSf (3, 3, D)``. ``g (3,)``, ``Hs (3, 3)`` scratch."""
+    ``dc, dnt (3, D)``, ``dSf (3, 3, D)``. ``g (3,)``, ``Hs (3, 3)``, ``wk (5, 3, 3)`` scratch (no allocation per call)."""
     if kind == SURF_SPHERE:
         rho = par[0]
     elif kind == SURF_ELLIPSOID:
@@ -459,7 +459,7 @@ def _k_geometry(kind, par, s, c, nt, Jp, Sf, g, Hs, ndir, ds, dc, dnt, dSf):
     for a in range(3):
         for b in range(3):
             Jp[a, b] = rho * ((1.0 if a == b else 0.0) - s[a] * g[b] / gs)
-    P = np.empty((3, 3))
+    P = wk[0]
     for a in range(3):
         for b in range(3):
             P[a, b] = (1.0 if a == b else 0.0) - nt[a] * nt[b]
@@ -468,7 +468,7 @@ def _k_geometry(kind, par, s, c, nt, Jp, Sf, g, Hs, ndir, ds, dc, dnt, dSf):
             for b in range(3):
                 Sf[a, b] = P[a, b] / rho
     else:
-        HP = np.empty((3, 3))
+        HP = wk[1]
         for a in range(3):
             for b in range(3):
                 HP[a, b] = Hs[a, 0] * P[0, b] + Hs[a, 1] * P[1, b] + Hs[a, 2] * P[2, b]
@@ -477,11 +477,11 @@ def _k_geometry(kind, par, s, c, nt, Jp, Sf, g, Hs, ndir, ds, dc, dnt, dSf):
                 Sf[a, b] = (P[a, 0] * HP[0, b] + P[a, 1] * HP[1, b] + P[a, 2] * HP[2, b]) / gn
     if ndir == 0:
         return
-    dp = np.empty(3)
-    dH = np.empty((3, 3))
-    dP = np.empty((3, 3))
-    dn = np.empty(3)
-    du = np.empty(3)
+    dH = wk[2]
+    dP = wk[3]
+    dp = wk[4, 0]
+    dn = wk[4, 1]
+    du = wk[4, 2]
     # the loops over the directions innermost (contiguous in memory)
     for a in range(3):
         j0, j1, j2 = Jp[a, 0], Jp[a, 1], Jp[a, 2]
@@ -614,6 +614,7 @@ def rollout_kernel(
     dnt = np.zeros((n, 3, D))
     dSf = np.zeros((n, 3, 3, D))
     g3 = np.empty(3)
+    gwk = np.empty((5, 3, 3))
     H3 = np.empty((3, 3))
     dw = np.empty((n, 3))
     nw = np.empty((n, 3))
@@ -682,7 +683,7 @@ def rollout_kernel(
                     Aj[i, a, b] = A[j, i, a, b] * sw
         # geometry (tip coordinates), world contact and normal, with sensitivities
         for i in range(n):
-            _k_geometry(skind[i], spar[i], s[i], c[i], nt[i], Jp[i], Sf[i], g3, H3, D, ds[i], dc[i], dnt[i], dSf[i])
+            _k_geometry(skind[i], spar[i], s[i], c[i], nt[i], Jp[i], Sf[i], g3, H3, D, ds[i], dc[i], dnt[i], dSf[i], gwk)
             Rm = R[j, i]
             for a in range(3):
                 dw[i, a] = Rm[a, 0] * c[i, 0] + Rm[a, 1] * c[i, 1] + Rm[a, 2] * c[i, 2]
