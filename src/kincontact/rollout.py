@@ -643,7 +643,6 @@ def rollout_kernel(
     Gm = np.zeros((6, 6))
     Km = np.zeros((6, 6))
     AK = np.zeros((6, 6))
-    xv = np.empty(6)
     dPq = np.empty((n, 6, D))
     acc6 = np.empty((6, D))
     dV = np.empty((6, D))
@@ -907,14 +906,18 @@ def rollout_kernel(
                             acc += Aj[i, r, a] * Km[r, b]
                         AK[a, b] = acc
                 for d in range(D):
-                    for b in range(6):
-                        xv[b] = ddw[i, b, d] if b < 3 else dnw[i, b - 3, d]
+                    x0, x1, x2 = ddw[i, 0, d], ddw[i, 1, d], ddw[i, 2, d]
+                    x3, x4, x5 = dnw[i, 0, d], dnw[i, 1, d], dnw[i, 2, d]
                     for a in range(6):
-                        acc = 0.0
-                        acc2 = 0.0
-                        for b in range(c0, c1):
-                            acc -= Km[a, b] * xv[b]
-                            acc2 -= AK[a, b] * xv[b]
+                        if c1 == 3:  # rolling with twist: the contact's derivative only
+                            acc = -(Km[a, 0] * x0 + Km[a, 1] * x1 + Km[a, 2] * x2)
+                            acc2 = -(AK[a, 0] * x0 + AK[a, 1] * x1 + AK[a, 2] * x2)
+                        elif c0 == 3:  # sliding: the normal's only
+                            acc = -(Km[a, 3] * x3 + Km[a, 4] * x4 + Km[a, 5] * x5)
+                            acc2 = -(AK[a, 3] * x3 + AK[a, 4] * x4 + AK[a, 5] * x5)
+                        else:
+                            acc = -(Km[a, 0] * x0 + Km[a, 1] * x1 + Km[a, 2] * x2 + Km[a, 3] * x3 + Km[a, 4] * x4 + Km[a, 5] * x5)
+                            acc2 = -(AK[a, 0] * x0 + AK[a, 1] * x1 + AK[a, 2] * x2 + AK[a, 3] * x3 + AK[a, 4] * x4 + AK[a, 5] * x5)
                         dPq[i, a, d] = acc
                         acc6[a, d] += acc2
             for a in range(6):
