@@ -129,10 +129,12 @@ def _rolled(rd: RolloutData, idx: np.ndarray, s: np.ndarray, kappa: float, jacob
         return rollout(rd, idx, s, kap).residual.ravel(), None
     D = 2 * n + 1
     E = tangent_basis(s) if E is None else E
+    # d retract(s, δ)/dδ at δ = 0 is the tangent basis: finger i's block in columns 2i, 2i + 1 (the (3, 2) blocks
+    # written as one (n, 3, n, 2) array's diagonal)
     ds0 = np.zeros((n, 3, D))
-    r = np.arange(n)  # d retract(s, δ)/dδ at δ = 0 is the tangent basis: finger i's block in columns 2i, 2i + 1
-    ds0[r, :, 2 * r] = E[..., 0]
-    ds0[r, :, 2 * r + 1] = E[..., 1]
+    blocks = ds0[:, :, : 2 * n].reshape(n, 3, n, 2)
+    for i in range(n):
+        blocks[i, :, i] = E[i]
     dk = np.zeros((n, D))
     dk[:, D - 1] = 1.0
     tr = rollout(rd, idx, s, kap, ds0, dk)
@@ -334,10 +336,14 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
     cand = np.array(starts + [seeds[g] for g in order[: max(opt.n_refine - len(starts), 2)]])
     kc = np.repeat(np.asarray(opt.curvatures, dtype=float), len(cand))
 
+    floors: dict[int, float] = {}  # floor2 by window (asked several times per window; a problem per call)
+
     def floor2(k):
         """σ² floor: min_relative_std of the RMS whitened twist of the first k samples (a given covariance: 1)."""
-        f = opt.min_relative_std**2 * Problem.from_log(log.slice(slice(0, k)), scene).energy / (k * 6 * n)
-        return max(f, 1.0) if known else f
+        if k not in floors:
+            f = opt.min_relative_std**2 * Problem.from_log(log.slice(slice(0, k)), scene).energy / (k * 6 * n)
+            floors[k] = max(f, 1.0) if known else f
+        return floors[k]
 
     # a cost change far below one noise variance changes nothing that matters
     def stop_tol(k):
