@@ -3,6 +3,7 @@ lifted fingers, slip bursts, bad input."""
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
 from kincontact.errors import InputError
 from kincontact.logs import FingertipLog
@@ -285,6 +286,16 @@ def test_probes_find_a_lower_minimum_and_none_at_the_truth(sphere_run):
     s_found = held.start(better)[0]
     # back from 34° to within a few degrees (the valley this segment leaves open)
     assert np.degrees(np.arccos(np.clip(np.sum(s_found * s_true, axis=-1), -1, 1))).max() < 5.0
+    # residuals correlated over tau samples carry 1/tau of the information: a cost difference that would
+    # decide between the minima for white residuals is within the tolerance, the data do not decide
+    # (no switch; the difference is reported as ambiguity instead)
+    weak = _Fitter(d, opt, s_off, kap, np.eye(D) * 1e-4, sigma2)  # the probes' data-only fits
+    c_at = lambda th: float(np.sum(weak.fit(th, idx)[2].residual ** 2)) / sigma2  # noqa: E731
+    c0, c1 = c_at(theta), c_at(better)
+    white_tol = chi2.ppf(0.95, 2) * max(c0 / (idx.size * n * 6 - D), 1.0)
+    assert c0 - c1 > white_tol
+    P_tau, better_tau, _ = _probe(held, theta, J, idx, opt, tau=2.0 * (c0 - c1) / white_tol)
+    assert better_tau is None and np.trace(P_tau[2:4, 2:4]) > 0.3**2
     # probes can be switched off; their angles must be positive
     assert WindowOptions(probe_every=0.0).probe_every == 0.0
     with pytest.raises(InputError, match="probe_angles"):

@@ -517,7 +517,8 @@ def estimate_window(
         P_amb = None
         if opt.probe_every > 0 and ge - ga + 1 >= opt.min_samples and data.t[grid[ge]] >= next_probe:
             next_probe = data.t[grid[ge]] + opt.probe_every
-            P_amb, better, fits = _probe(fitter, theta, J, grid[ga : ge + 1], opt)
+            tau_fit = correlation_time(ro.residual.reshape(ge - ga + 1, n * 6))
+            P_amb, better, fits = _probe(fitter, theta, J, grid[ga : ge + 1], opt, tau_fit)
             n_probes += fits
             if better is not None:  # a lower minimum: the prior did not know the ambiguity, refit from there
                 dlt = better - theta
@@ -645,14 +646,16 @@ def estimate_window(
     )
 
 
-def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, opt: WindowOptions):
+def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, opt: WindowOptions, tau: float = 1.0):
     """Second minima of the window's data cost around the fit ``θ`` (``WindowOptions.probe_every``).
 
     The fits run on the window's data alone (the arrival prior reduced to a weak one: it was built at the
     current minimum and would hide the others). Returns ``(P_amb (D, D), better, fits)``: the covariance to add in
     θ-coordinates (per finger the largest outer product of the contact differences to the minima within the
     χ²(2) 95 % quantile of the data cost; zero when none) and the θ of a minimum lower by more than that
-    quantile (None when there is none), and the number of probe fits run."""
+    quantile (None when there is none), and the number of probe fits run. ``tau``: the fit's residual
+    correlation time in samples (:func:`correlation_time`): cost differences count ``1/τ`` as much, as the
+    data's information does in the reported covariance."""
     n, D = fitter.n, fitter.D
     weak = np.eye(D) * 1e-4
     wf = _Fitter(fitter.data, opt, fitter.s_ref, fitter.kappa_ref, weak, fitter.sigma**2)
@@ -661,7 +664,8 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
     # the χ²(2) quantile in units of the data's own residual variance where that exceeds σ² (noise-free data
     # leave a model error above the floor σ²: a cost difference far below it says nothing)
     dof = max(float(np.sum(fitter.data.mask[idx] > 0)) * 6 - D, 1.0)
-    tol = float(chi2_ppf(0.95, 2)) * max(c0 / dof, 1.0)
+    # and residuals correlated over τ samples carry the information of 1/τ as many (the covariance's rule)
+    tol = float(chi2_ppf(0.95, 2)) * max(c0 / dof, 1.0) * max(tau, 1.0)
     # each finger's least certain tangent direction (its block of the fit's Gauss-Newton information)
     Hd = J.T @ J
     starts = []
