@@ -41,19 +41,37 @@ def test_join_statistic_is_the_cost_increase_when_the_finger_joins():
 def test_pooled_test_rarely_fires_on_noise_and_fires_on_a_persistent_mismatch():
     rng = np.random.default_rng(0)
     n, dt = 2, 0.005
-    p = Presence(n, span=0.1, false_alarm=1e-4, min_inconsistency=0.05)
+    p = Presence(n, span=0.1, false_alarm=1e-4, ratio=5.0, min_inconsistency=0.05)
     out = []
     for j in range(4000):
-        stat = np.array([chi2.rvs(3, random_state=rng), 3.0 * chi2.rvs(3, random_state=rng)])  # finger 1: 3x the noise
-        out.append(~p.update(j * dt, stat, np.array([3, 3]), 1.0, np.array([1.0, 1.0])))
+        stat = np.array([chi2.rvs(3, random_state=rng), 10.0 * chi2.rvs(3, random_state=rng)])  # finger 1: 10x the noise
+        out.append(~p.update(j * dt, stat, np.array([3, 3]), 1.0, np.array([1.0, 1.0]), 1.0))
     out = np.array(out)
     assert out[:, 0].mean() < 1e-3
     assert out[20:, 1].mean() > 0.99
-    # a big but tiny-relative mismatch (model error far below the finger's own motion) does not count
-    p = Presence(1, span=0.1, false_alarm=1e-4, min_inconsistency=0.05)
+    # a significant mismatch at the level the consistent fingers show (a model error all share) does not
+    # count; the same against consistent fingers at the noise level does
+    for scale, expect_in in ((10.0, True), (1.0, False)):
+        p = Presence(1, span=0.1, false_alarm=1e-4, ratio=5.0, min_inconsistency=0.05)
+        for j in range(100):
+            inc = p.update(j * dt, np.array([30.0]), np.array([3]), 1.0, np.array([1.0]), scale)
+        assert inc[0] == expect_in
+    # without a scale of its own a sample takes the previous one's
+    p = Presence(1, span=0.1, false_alarm=1e-4, ratio=5.0, min_inconsistency=0.05)
+    p.update(0.0, np.array([30.0]), np.array([3]), 1.0, np.array([1.0]), 10.0)
+    assert p.update(dt, np.array([30.0]), np.array([3]), 1.0, np.array([1.0]), float("nan"))[0]
+    # a big mismatch but a tiny part of the finger's own motion (its own model error) does not count
+    p = Presence(1, span=0.1, false_alarm=1e-4, ratio=5.0, min_inconsistency=0.05)
     for j in range(100):
-        inc = p.update(j * dt, np.array([30.0]), np.array([3]), 1e-6, np.array([1.0]))
+        inc = p.update(j * dt, np.array([30.0]), np.array([3]), 1e-6, np.array([1.0]), 1.0)
     assert inc[0]
+    # reinstated, a finger's old evidence is dropped: it stays in until new evidence says otherwise
+    p = Presence(2, span=0.1, false_alarm=1e-4, ratio=5.0, min_inconsistency=0.05)
+    for j in range(20):
+        inc = p.update(j * dt, np.array([3.0, 300.0]), np.array([3, 3]), 1.0, np.array([1.0, 1.0]), 1.0)
+    assert not inc[1]
+    p.reinstate(1)
+    assert p.update(20 * dt, np.array([3.0, 3.0]), np.array([3, 3]), 1.0, np.array([1.0, 1.0]), 1.0).all()
 
 
 @pytest.fixture(scope="module")
@@ -157,8 +175,9 @@ def test_compiled_presence_equals_the_reference(monkeypatch, contact):
     span = 6.5 * float(np.median(np.diff(log.t)))
     chi_tab = [chi2.ppf(1 - 1e-4, k) for k in range(1, 28)]
     rho = 1e-5  # the mismatches are small against these fingers' motion
-    ref = Presence(4, span, 1e-4, rho)
-    cmp = CompiledPresence(4, span, 1e-4, rho, nf, max_pooled_samples(log.t, span))
+    ratio = 5.0
+    ref = Presence(4, span, 1e-4, ratio, rho)
+    cmp = CompiledPresence(4, span, 1e-4, rho, nf, max_pooled_samples(log.t, span), ratio)
     seen_out = seen_bad = 0
     for j in range(m):
         ev = evaluate(pb.subset(slice(j, j + 1)), s[j][None], jacobian=False)
@@ -175,6 +194,9 @@ def test_compiled_presence_equals_the_reference(monkeypatch, contact):
         assert rank == r_ref
         keep = np.array([True, False, True, True])
         np.testing.assert_allclose(subset_cost_kernel(Hf, gf, cf, keep, 1e-11)[0], subset_cost(Hf, gf, cf, keep)[0], rtol=1e-9, atol=tol)
+        if j == 50:  # reinstating drops the same evidence in both
+            ref.reinstate(1)
+            cmp.reinstate(1)
         seen_out += int(not ref.in_contact.all())
         seen_bad += int((b_ref & ref.in_contact).any())
     assert seen_out >= 5 and seen_bad >= 1  # the sequence exercises both verdicts

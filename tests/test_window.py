@@ -300,3 +300,51 @@ def test_probes_find_a_lower_minimum_and_none_at_the_truth(sphere_run):
     assert WindowOptions(probe_every=0.0).probe_every == 0.0
     with pytest.raises(InputError, match="probe_angles"):
         WindowOptions(probe_angles=(0.6, -1.0))
+
+
+def test_a_finger_out_of_contact_is_refitted_back_in_where_it_touches_and_not_where_it_does_not(sphere_run):
+    """Out of contact, a finger is tested at the contact it had: a wrong one would keep it out for good. The
+    re-acquisition refits it as touching over the window's last ``reacquire_every`` s: a touching finger whose
+    estimate is 0.5 rad off comes back, its contact moved toward the truth; a tip held still beside the thumb
+    does not."""
+    from kincontact.logs import FingertipLog
+    from kincontact.scene import Scene
+    from kincontact.surfaces import tangent_basis
+    from kincontact.window import _Fitter, _reacquire
+
+    log, sc, tr = sphere_run
+    p4 = log.tip_pos[:, :1] + np.array([0.0, 0.03, 0.0])
+    z = np.zeros_like(p4)
+    big = FingertipLog(log.t, np.concatenate([log.tip_pos, p4], axis=1), np.concatenate([log.tip_rot, log.tip_rot[:, :1]], axis=1),
+                       np.concatenate([log.tip_lin_vel, z], axis=1), np.concatenate([log.tip_ang_vel, z], axis=1),
+                       tuple(log.finger_names) + ("idle",))
+    sc4 = Scene(tuple(sc.finger_names) + ("idle",), tuple(sc.surfaces) + (sc.surfaces[0],), "rolling_twist")
+    d = _Data(big, sc4)
+    opt = WindowOptions(presence_ratio=5.0, reacquire_every=0.2)
+    idx = np.arange(80, 141)
+    D = 9
+    n_free = np.array([ct.n_free for ct in sc4.contact_types])
+    s_true = np.concatenate([tr["s"][80], tr["s"][80][:1]])
+    E = tangent_basis(s_true)
+    s_ref = s_true.copy()
+    s_ref[1] = np.cos(0.5) * s_true[1] + np.sin(0.5) * E[1, :, 0]  # finger 1's estimate 29° off
+    kap = np.array([1 / 0.035])
+    sigma2 = 1e-6 * float(np.mean(d.pb.z[idx, :3] ** 2))
+    Lam = np.eye(D) * 1e2
+    for out, touches in ((1, True), (3, False)):
+        d.mask[:] = 1.0
+        d.mask[:, [1, 3]] = 0.0  # both out of contact as far as the fit knows
+        if out == 3:
+            d.mask[:, 1] = 1.0
+        ref = s_true if out == 3 else s_ref
+        fitter = _Fitter(d, opt, ref, kap, Lam, sigma2)
+        theta, _, ro, _ = fitter.fit(np.zeros(D), idx)
+        found = _reacquire(fitter, theta, ro.residual, idx, out, opt, n_free)
+        assert (found is not None) == touches
+        if touches:
+            trial, th = found[0], found[1]
+            s_found = trial.start(th)[0][out]
+            # one refit of the window's few last samples: most of the way back (the fits that follow refine it)
+            assert np.degrees(np.arccos(np.clip(s_found @ s_true[out], -1, 1))) < 0.6 * np.degrees(0.5)
+        else:  # and the data's mask is as it was
+            assert not d.mask[idx, 3].any()

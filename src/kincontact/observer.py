@@ -102,6 +102,10 @@ class ObserverOptions:
     """Samples used by :func:`observe` to initialise by batch identification when no ``u0`` is given."""
     presence_span: float = 0.1
     """Time span (s) over which the contact-presence test pools each finger's evidence (:mod:`kincontact.presence`)."""
+    presence_ratio: float = 0.0
+    """A finger is out of contact only if its pooled inconsistency is also more than this many times the
+    consistent fingers' per degree of freedom (:mod:`kincontact.presence`; 0: no such condition, the default;
+    see :class:`kincontact.window.WindowOptions`)."""
 
     def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
         check_options(
@@ -113,6 +117,7 @@ class ObserverOptions:
                 "min_relative_std",
                 "iter_step_tol",
                 "min_inconsistency",
+                "presence_ratio",
             ),
             real=("object_curvature",),
             probability=("false_alarm",),
@@ -225,7 +230,7 @@ class Observer:
         self._sigma2 = None
         self._W0 = whitening(scene, 1, n, None)
         self._chi = [chi2_ppf(1 - opt.false_alarm, k) for k in range(1, 7 * n)]
-        self._presence = Presence(n, opt.presence_span, opt.false_alarm, opt.min_inconsistency)
+        self._presence = Presence(n, opt.presence_span, opt.false_alarm, opt.presence_ratio, opt.min_inconsistency)
 
     @property
     def is_compiled(self) -> bool:
@@ -328,6 +333,7 @@ class Observer:
         cfg[ok.C_MIN_INC] = opt.min_inconsistency
         cfg[ok.C_NOISE_MEMORY] = opt.noise_memory
         cfg[ok.C_SPAN] = opt.presence_span
+        cfg[ok.C_PRESENCE_RATIO] = opt.presence_ratio
         cfg[ok.C_CURV_RCOND] = CURVATURE_RCOND
         cfg[ok.C_RANK_RTOL] = RANK_RTOL
         cfg[ok.C_SHIFT_RTOL] = SHIFT_RTOL
@@ -363,7 +369,7 @@ class Observer:
     def _ring(self, st: dict, cap: int) -> None:
         """(Re)allocate the presence ring buffer with room for ``cap`` samples, keeping its contents in order."""
         n = self.scene.n
-        rt, rf, rd = np.zeros((cap, 2)), np.zeros((cap, n, 2)), np.zeros((cap, n), dtype=np.int64)
+        rt, rf, rd = np.zeros((cap, 3)), np.zeros((cap, n, 3)), np.zeros((cap, n), dtype=np.int64)
         if "ring_t" in st:
             head, count = (int(v) for v in st["ring_i"])
             old = st["ring_t"].shape[0]

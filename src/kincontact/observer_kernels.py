@@ -38,7 +38,7 @@ from .kernels import (
     surface_kernel,
     tangent_basis_kernel,
 )
-from .presence_kernels import classify_kernel, pooled_presence_kernel
+from .presence_kernels import classify_kernel, peer_scale_kernel, pooled_presence_kernel
 
 __all__ = [
     "cycle_kernel",
@@ -87,8 +87,9 @@ _TINY = float(np.finfo(np.float64).tiny)
     C_DAMPING_INIT,
     C_MAX_DAMPING,
     C_MAX_STEP,
-) = range(23)
-CFG_SIZE = 23
+    C_PRESENCE_RATIO,
+) = range(24)
+CFG_SIZE = 24
 
 #: the estimate's arrays in the flat output of :func:`cycle_kernel`: (name, values per finger, shape after n);
 #: the object twist (6 values: linear at the world origin, angular) follows the per-finger blocks
@@ -896,7 +897,9 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
     dof_join = np.zeros(n, dtype=np.int64)
     classify_kernel(Hf[0], gf[0], cf[0], members, nfree, sigma2, energy_f, chi_tab, cfg[C_MIN_INC], rank_rtol, memo_c, memo_r, memo_ok,
                     np.empty((6, 6)), np.empty(6), np.zeros(n, dtype=np.bool_), np.zeros(n), np.zeros(n), bad, stat, a_join, dof_join)
-    pooled_presence_kernel(t, a_join, dof_join, sigma2, energy_f, cfg[C_SPAN], cfg[C_MIN_INC], chi_tab, pin, ring_t, ring_f, ring_dof,
+    scale = peer_scale_kernel(bad, Hf[0], gf[0], cf[0], nfree, sigma2, memo_c, memo_r, memo_ok, np.empty((6, 6)), np.empty(6), rank_rtol)
+    pooled_presence_kernel(t, a_join, dof_join, sigma2, energy_f, scale, cfg[C_SPAN], cfg[C_MIN_INC], cfg[C_PRESENCE_RATIO], chi_tab, pin,
+                           ring_t, ring_f, ring_dof,
                            ring_i)
     any_bad = False
     for i in range(n):

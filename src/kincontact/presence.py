@@ -5,14 +5,18 @@ motion of a finger is explained by the others' object twist at the finger's esti
 that does not touch the object often passes it on a single sample (its motion is small, or noise covers
 the mismatch), and a touching finger fails it now and then (noise, a short slip). Presence pools the
 evidence over a short span instead: with ``a_ij`` the cost increase (in units of the residual variance
-σ²) when finger ``i`` joins the others at sample ``j`` and ``k_i`` its degrees of freedom, the finger is
-**out of contact** when over the last ``span`` seconds both
+σ²) when finger ``i`` joins the others at sample ``j``, ``k_ij`` its degrees of freedom and ``τ_j`` the
+cost per degree of freedom of the fingers that sample finds consistent (:func:`peer_scale`, σ² units), the
+finger is **out of contact** when over the last ``span`` seconds all of
 
-* ``Σ_j a_ij > χ²_{1-α}(Σ_j k_i)`` — the mismatch is statistically significant, and
-* ``Σ_j a_ij σ_j² > ρ Σ_j e_ij`` — it is a sizeable part ``ρ`` of the finger's own measured motion
-  (energy ``e_ij``), so that model errors far below the noise of a long span do not count,
+* ``Σ_j a_ij > χ²_{1-α}(Σ_j k_ij)`` — the mismatch is statistically significant against the noise,
+* ``Σ_j a_ij > R Σ_j k_ij τ_j`` — it is ``R`` times what the touching fingers show (model errors of the
+  object, of soft contacts, of the noise model are in every finger's statistics and count against none),
+* ``Σ_j a_ij σ_j² > ρ Σ_j e_ij`` — it is a part ``ρ`` of the finger's own measured motion (energy
+  ``e_ij``): model errors of its own (tip shape, kinematics) grow with its motion;
 
-and **in contact** otherwise; it is back in as soon as the pooled test passes at its estimated contact.
+and **in contact** otherwise; it is back in as soon as the pooled test passes at its estimated contact, or
+when the estimator, refitting its contact, finds it consistent again (:meth:`Presence.reinstate`).
 """
 
 from __future__ import annotations
@@ -24,18 +28,20 @@ import numpy as np
 from ._linalg import chi2_ppf
 from .measure import pinv_sym
 
-__all__ = ["Presence", "join_statistics", "leave_one_out", "classify_fingers", "subset_cost"]
+__all__ = ["Presence", "join_statistics", "leave_one_out", "classify_fingers", "subset_cost", "peer_scale"]
 
 
 class Presence:
     """Pooled contact-presence test over the samples of the last ``span`` seconds for ``n`` fingers
-    (module docstring). ``false_alarm`` α and ``min_inconsistency`` ρ as in the per-sample test.
+    (module docstring): ``false_alarm`` α of the significance test, ``ratio`` R of the comparison with the
+    consistent fingers, ``min_inconsistency`` ρ of the comparison with the finger's own motion.
     """
 
-    def __init__(self, n: int, span: float, false_alarm: float, min_inconsistency: float):
+    def __init__(self, n: int, span: float, false_alarm: float, ratio: float, min_inconsistency: float):
         self.n = n
         self.span = float(span)
         self.alpha = float(false_alarm)
+        self.ratio = float(ratio)
         self.rho = float(min_inconsistency)
         self._buf: deque = deque()
         self._thr: dict[int, float] = {}
@@ -46,30 +52,44 @@ class Presence:
             self._thr[dof] = float(chi2_ppf(1.0 - self.alpha, max(dof, 1)))
         return self._thr[dof]
 
-    def update(self, t: float, stat: np.ndarray, dof: np.ndarray, sigma2: float, energy: np.ndarray) -> np.ndarray:
+    def update(self, t: float, stat: np.ndarray, dof: np.ndarray, sigma2: float, energy: np.ndarray, scale: float) -> np.ndarray:
         """Add the per-finger statistics of the sample at time ``t`` (s) and return the fingers in contact ``(n,)``.
 
         ``stat (n,)``: cost increase when each finger joins the others, units of σ²; ``dof (n,)``: its
         degrees of freedom (0: not testable at this sample); ``sigma2``: the residual variance used;
-        ``energy (n,)``: each finger's whitened twist energy.
+        ``energy (n,)``: each finger's whitened twist energy; ``scale``: the consistent fingers' cost per
+        degree of freedom at this sample, units of σ² (:func:`peer_scale`; not finite: the previous sample's,
+        1 before any).
         """
-        self._buf.append(
-            (float(t), np.asarray(stat, dtype=float), np.asarray(dof, dtype=int), float(sigma2), np.asarray(energy, dtype=float))
-        )
+        if not np.isfinite(scale):
+            scale = self._buf[-1][5] if self._buf else 1.0
+        self._buf.append((float(t), np.array(stat, dtype=float), np.array(dof, dtype=int), float(sigma2),
+                          np.asarray(energy, dtype=float), float(scale)))
         while self._buf[0][0] <= t - self.span:
             self._buf.popleft()
         S = np.zeros(self.n)
         K = np.zeros(self.n, dtype=int)
         A = np.zeros(self.n)
         Eg = np.zeros(self.n)
-        for _, st, k, s2, e in self._buf:
+        P = np.zeros(self.n)
+        for _, st, k, s2, e, sc in self._buf:
             S += st
             K += k
             A += st * s2
             Eg += e
-        out = np.array([K[i] > 0 and S[i] > self._threshold(int(K[i])) and A[i] > self.rho * Eg[i] for i in range(self.n)])
+            P += np.where(k > 0, k * sc, 0.0)
+        out = np.array([K[i] > 0 and S[i] > self._threshold(int(K[i])) and S[i] > self.ratio * P[i] and A[i] > self.rho * Eg[i]
+                        for i in range(self.n)])
         self.in_contact = ~out
         return self.in_contact.copy()
+
+    def reinstate(self, i: int) -> None:
+        """Finger ``i`` is in contact again (found consistent at a refitted contact): its pooled evidence,
+        gathered at the contact it had, is dropped."""
+        self.in_contact[i] = True
+        for _, st, k, *_ in self._buf:
+            st[i] = 0.0
+            k[i] = 0
 
 
 def subset_cost(Hf: np.ndarray, gf: np.ndarray, cf: np.ndarray, keep: np.ndarray) -> tuple[float, int]:
@@ -79,6 +99,17 @@ def subset_cost(Hf: np.ndarray, gf: np.ndarray, cf: np.ndarray, keep: np.ndarray
     H, g = Hf[keep].sum(0), gf[keep].sum(0)
     Hp, rank = pinv_sym(H)
     return float(cf[keep].sum() - g @ Hp @ g), int(rank)
+
+
+def peer_scale(Hf: np.ndarray, gf: np.ndarray, cf: np.ndarray, good: np.ndarray, n_free: np.ndarray, sigma2: float) -> float:
+    """One sample's cost per degree of freedom (units of σ²) over the fingers ``good (n,)`` bool (object twist
+    re-fitted): the inconsistency that fingers in contact show, model errors included; NaN with fewer than
+    two such fingers or no degree of freedom left. Arguments as :func:`join_statistics`."""
+    if good.sum() < 2:
+        return float("nan")
+    c, r = subset_cost(Hf, gf, cf, good)
+    dim = int(np.sum(6 - np.asarray(n_free)[good])) - r
+    return max(c, 0.0) / sigma2 / dim if dim > 0 else float("nan")
 
 
 def join_statistics(Hf: np.ndarray, gf: np.ndarray, cf: np.ndarray, members: np.ndarray, n_free: np.ndarray, sigma2: float):
@@ -169,7 +200,7 @@ def classify_fingers(t: float, Hf, gf, cf, presence: Presence, n_free, sigma2: f
         bad[ii] = b_in
         stat[ii] = s_in
     a, dof = join_statistics(Hf, gf, cf, ~bad, n_free, sigma2)
-    inc = presence.update(t, a, dof, sigma2, energy)
+    inc = presence.update(t, a, dof, sigma2, energy, peer_scale(Hf, gf, cf, ~bad, n_free, sigma2))
     out = ~members
     stat[out] = a[out]
     return bad | ~inc, stat

@@ -30,6 +30,7 @@ __all__ = [
     "subset_cost_memo",
     "classify_kernel",
     "pooled_presence_kernel",
+    "peer_scale_kernel",
     "max_pooled_samples",
 ]
 
@@ -191,21 +192,49 @@ def classify_kernel(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc
 
 
 @_jit
-def pooled_presence_kernel(t, a, dof, sigma2, energy, span, rho, chi_tab, pin, ring_t, ring_f, ring_dof, ring_i):
+def peer_scale_kernel(bad, Hf, gf, cf, nfree, sigma2, memo_c, memo_r, memo_ok, H, g, rtol):
+    """:func:`kincontact.presence.peer_scale` of the fingers not ``bad (n,)``: their cost per degree of
+    freedom (σ² units), NaN with fewer than two or no degree of freedom left."""
+    n = Hf.shape[0]
+    good = 0
+    cnt = 0
+    free = 0
+    for i in range(n):
+        if not bad[i]:
+            good |= 1 << i
+            cnt += 1
+            free += 6 - nfree[i]
+    if cnt < 2:
+        return np.nan
+    c, r = subset_cost_memo(good, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
+    dim = free - r
+    if dim <= 0:
+        return np.nan
+    return max(c, 0.0) / sigma2 / dim
+
+
+@_jit
+def pooled_presence_kernel(t, a, dof, sigma2, energy, scale, span, rho, ratio, chi_tab, pin, ring_t, ring_f, ring_dof, ring_i):
     """:meth:`kincontact.presence.Presence.update` on a ring buffer: the sample at ``t`` (s) with joining
-    statistics ``a (n,)``, their dof ``dof (n,)``, ``sigma2`` and energies ``energy (n,)`` added, the samples
-    older than ``span`` dropped, and ``pin (n,)`` set to 1.0 for the fingers in contact, 0.0 for the others.
-    ``ring_t (cap, 2)``: time, σ²; ``ring_f (cap, n, 2)``: statistic, energy; ``ring_dof (cap, n)``; ``ring_i``:
-    head, count. The caller guarantees room for one more sample."""
+    statistics ``a (n,)``, their dof ``dof (n,)``, ``sigma2``, energies ``energy (n,)`` and the consistent
+    fingers' cost per dof ``scale`` (σ² units; not finite: the previous sample's, 1 before any) added, the
+    samples older than ``span`` dropped, and ``pin (n,)`` set to 1.0 for the fingers in contact, 0.0 for the
+    others (``rho`` ρ, ``ratio`` R). ``ring_t (cap, 3)``: time, σ², scale; ``ring_f (cap, n, 3)``: statistic,
+    energy, dof × scale; ``ring_dof (cap, n)``; ``ring_i``: head, count. The caller guarantees room for one
+    more sample."""
     cap = ring_t.shape[0]
     n = a.shape[0]
     head, count = ring_i[0], ring_i[1]
+    if not np.isfinite(scale):
+        scale = ring_t[(head + count - 1) % cap, 2] if count > 0 else 1.0
     slot = (head + count) % cap
     ring_t[slot, 0] = t
     ring_t[slot, 1] = sigma2
+    ring_t[slot, 2] = scale
     for i in range(n):
         ring_f[slot, i, 0] = a[i]
         ring_f[slot, i, 1] = energy[i]
+        ring_f[slot, i, 2] = dof[i] * scale if dof[i] > 0 else 0.0
         ring_dof[slot, i] = dof[i]
     count += 1
     while count > 0 and ring_t[head, 0] <= t - span:
@@ -218,28 +247,31 @@ def pooled_presence_kernel(t, a, dof, sigma2, energy, span, rho, chi_tab, pin, r
         K = 0
         A = 0.0
         Eg = 0.0
+        P = 0.0
         for k in range(count):  # (no modulo per sample: an integer division each cost more than the sums)
             b = head + k if k < first else k - first
             S += ring_f[b, i, 0]
             K += ring_dof[b, i]
             A += ring_f[b, i, 0] * ring_t[b, 1]
             Eg += ring_f[b, i, 1]
-        out = K > 0 and S > chi_tab[min(K, chi_tab.shape[0] - 1)] and A > rho * Eg
+            P += ring_f[b, i, 2]
+        out = K > 0 and S > chi_tab[min(K, chi_tab.shape[0] - 1)] and S > ratio * P and A > rho * Eg
         pin[i] = 0.0 if out else 1.0
 
 
 @_jit
-def presence_step_kernel(t, Hf, gf, cf, nfree, sigma2, energy, chi_tab, min_inc, rtol, span, in_contact, ring_t, ring_f, ring_dof,
-                         ring_i, bad, stat):
+def presence_step_kernel(t, Hf, gf, cf, nfree, sigma2, energy, chi_tab, min_inc, rtol, span, ratio, in_contact, ring_t, ring_f,
+                         ring_dof, ring_i, bad, stat):
     """One sample of :func:`kincontact.presence.classify_fingers` with its pooled test
     (:meth:`kincontact.presence.Presence.update`) on a ring buffer, then the cost of the fingers it keeps.
 
     ``t`` (s); ``Hf (n, 6, 6)``, ``gf (n, 6)``, ``cf (n,)`` the sample's per-finger normal-equation parts;
     ``nfree (n,)``; ``sigma2``; ``energy (n,)`` each finger's whitened twist energy; ``chi_tab[k]`` the
     threshold with ``max(k, 1)`` dof, at least as long as the largest pooled dof + 1; ``min_inc`` ρ; ``rtol``
-    the rank tolerance; ``span`` (s). State, updated in place: ``in_contact (n,)`` bool, ``ring_t (cap, 2)``
-    (time, σ²), ``ring_f (cap, n, 2)`` (joining statistic, energy), ``ring_dof (cap, n)``, ``ring_i`` (head,
-    count), ``cap`` at least the most samples within ``span`` plus one. Output: ``bad (n,)`` (left out of this
+    the rank tolerance; ``span`` (s); ``ratio`` R of the pooled test. State, updated in place: ``in_contact
+    (n,)`` bool, ``ring_t (cap, 3)`` (time, σ², scale), ``ring_f (cap, n, 3)`` (joining statistic, energy,
+    dof × scale), ``ring_dof (cap, n)``, ``ring_i`` (head, count), ``cap`` at least the most samples within
+    ``span`` plus one. Output: ``bad (n,)`` (left out of this
     sample: out of contact or inconsistent), ``stat (n,)`` (the leave-one-out statistic for fingers in contact,
     the joining one for the others, σ² units). Returns ``(cost, rank)`` of the fingers kept (``~bad``)."""
     n = Hf.shape[0]
@@ -258,8 +290,9 @@ def presence_step_kernel(t, Hf, gf, cf, nfree, sigma2, energy, chi_tab, min_inc,
     classify_kernel(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc, rtol, memo_c, memo_r, memo_ok, H, g, sig, st, thr,
               bad, stat, a, dof)
     # pooled presence test over the last `span` seconds (Presence.update)
+    scale = peer_scale_kernel(bad, Hf, gf, cf, nfree, sigma2, memo_c, memo_r, memo_ok, H, g, rtol)
     pin = np.empty(n)
-    pooled_presence_kernel(t, a, dof, sigma2, energy, span, min_inc, chi_tab, pin, ring_t, ring_f, ring_dof, ring_i)
+    pooled_presence_kernel(t, a, dof, sigma2, energy, scale, span, min_inc, ratio, chi_tab, pin, ring_t, ring_f, ring_dof, ring_i)
     for i in range(n):
         in_contact[i] = pin[i] != 0.0
     for i in range(n):
@@ -288,25 +321,28 @@ class CompiledPresence:
     the compiled twin of :class:`kincontact.presence.Presence` with :func:`kincontact.presence.classify_fingers`
     and :func:`kincontact.presence.subset_cost` (module docstring).
 
-    ``span`` (s), ``false_alarm`` α and ``min_inconsistency`` ρ as in :class:`~kincontact.presence.Presence`;
-    ``n_free (n,)`` the contact types' free components; ``max_samples`` the most samples within one ``span``
+    ``span`` (s) and ``false_alarm`` α as in :class:`~kincontact.presence.Presence`, ``min_inconsistency`` ρ
+    as in :func:`~kincontact.presence.leave_one_out`, ``ratio`` R of the pooled test; ``n_free (n,)`` the
+    contact types' free components; ``max_samples`` the most samples within one ``span``
     (:func:`max_pooled_samples` of the times the test will see).
     """
 
-    def __init__(self, n: int, span: float, false_alarm: float, min_inconsistency: float, n_free, max_samples: int):
+    def __init__(self, n: int, span: float, false_alarm: float, min_inconsistency: float, n_free, max_samples: int,
+                 ratio: float):
         if n > MAX_FINGERS:
             raise ValueError(f"CompiledPresence: at most {MAX_FINGERS} fingers, got {n}")
         self.n = n
         self.span = float(span)
         self.rho = float(min_inconsistency)
+        self.ratio = float(ratio)
         self.n_free = np.ascontiguousarray(n_free, dtype=np.int64)
         cap = int(max_samples) + 1
         # thresholds for every dof a test can meet: one sample's (≤ 6 per finger) and the pooled sums
         kmax = max(7 * n, 6 * cap) + 1
         self.chi_tab = np.ascontiguousarray(chi2_ppf(1.0 - float(false_alarm), np.maximum(np.arange(kmax), 1)), dtype=float)
         self.in_contact = np.ones(n, dtype=np.bool_)
-        self._ring_t = np.zeros((cap, 2))
-        self._ring_f = np.zeros((cap, n, 2))
+        self._ring_t = np.zeros((cap, 3))
+        self._ring_f = np.zeros((cap, n, 3))
         self._ring_dof = np.zeros((cap, n), dtype=np.int64)
         self._ring_i = np.zeros(2, dtype=np.int64)
 
@@ -319,7 +355,14 @@ class CompiledPresence:
         bad = np.empty(self.n, dtype=np.bool_)
         stat = np.empty(self.n)
         cost, rank = presence_step_kernel(
-            float(t), Hf, gf, cf, self.n_free, float(sigma2), energy, self.chi_tab, self.rho, RANK_RTOL, self.span, self.in_contact,
+            float(t), Hf, gf, cf, self.n_free, float(sigma2), energy, self.chi_tab, self.rho, RANK_RTOL, self.span, self.ratio,
+            self.in_contact,
             self._ring_t, self._ring_f, self._ring_dof, self._ring_i, bad, stat,
         )
         return bad, stat, float(cost), int(rank)
+
+    def reinstate(self, i: int) -> None:
+        """As :meth:`kincontact.presence.Presence.reinstate`: finger ``i`` in contact, its pooled evidence dropped."""
+        self.in_contact[i] = True
+        self._ring_f[:, i, :] = 0.0
+        self._ring_dof[:, i] = 0

@@ -137,6 +137,19 @@ class WindowOptions:
     """Time span (s) over which the contact-presence test pools each finger's evidence
     (:mod:`kincontact.presence`); a finger out of contact is left out of the fits (its contact moves on
     with its relative twist, as for any finger left out) and reported with the prior's uncertainty."""
+    presence_ratio: float = 0.0
+    """A finger is out of contact only if its pooled inconsistency is also more than this many times the
+    consistent fingers' per degree of freedom (:mod:`kincontact.presence`; 0: no such condition, the default).
+    With 5, ``min_inconsistency=0.01`` and ``reacquire_every=0.2`` the matrix's lift-offs were flagged after
+    20-35 ms instead of about 320 ms, but a never-touching finger under unknown 1e-3 rad noise, fast rolling
+    and no qd came back in and dragged the others 12-17 mm (tuning seeds 0-2; see the issue notes): not the
+    default yet."""
+    reacquire_every: float = 0.0
+    """Every this many seconds (0: never, the default) each finger out of contact is refitted as touching over
+    the window's last that many seconds (its contact free, the others' from the fit): within
+    ``presence_ratio`` of the others' cost per degree of freedom and ``min_inconsistency`` of its own motion
+    there, it is back in at the refitted contact (a finger out of contact is otherwise tested at the contact
+    it had, which may be wrong)."""
 
     def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
         check_options(
@@ -150,6 +163,8 @@ class WindowOptions:
                 "min_inconsistency",
                 "robust_span",
                 "presence_span",
+                "presence_ratio",
+                "reacquire_every",
                 "probe_every",
             ),
             real=("object_curvature",),
@@ -453,9 +468,9 @@ def estimate_window(
     compiled = backend() == "numba" and n <= MAX_FINGERS
     if compiled:
         presence = CompiledPresence(n, opt.presence_span, opt.false_alarm, opt.min_inconsistency, n_free,
-                                    max_pooled_samples(data.t, opt.presence_span))
+                                    max_pooled_samples(data.t, opt.presence_span), opt.presence_ratio)
     else:
-        presence = Presence(n, opt.presence_span, opt.false_alarm, opt.min_inconsistency)
+        presence = Presence(n, opt.presence_span, opt.false_alarm, opt.presence_ratio, opt.min_inconsistency)
     energy_all = np.sum(data.pb.z**2, axis=-1)  # (m, n) each finger's whitened twist energy
     inc_out = np.ones((m, n), dtype=bool)
     robust = opt.robust_scale is not None and n >= 3
@@ -496,6 +511,8 @@ def estimate_window(
         it = tqdm(ends, desc="window estimator", unit="fit", leave=False, disable=None)  # none when stderr is not a terminal
     theta = np.zeros(D)
     next_probe = data.t[0]  # the first fit with enough samples is probed, then every probe_every
+    next_reacquire = data.t[0]
+    n_reacquire = reinstated = 0
     n_probes = 0
     switched = 0
     prev = None  # (fitter, θ, J, grid start, grid end, information divisor τ, trajectory) of the last fit
@@ -525,6 +542,15 @@ def estimate_window(
                 fitter = _Fitter(data, opt, s_bar, kap_bar, _safe_inv(_safe_inv(Lam) + np.outer(dlt, dlt)), sigma2)
                 theta, J, ro, lm = fitter.fit(better, grid[ga : ge + 1])
                 switched += 1
+        if check and opt.reacquire_every > 0 and not presence.in_contact.all() and data.t[grid[ge]] >= next_reacquire:
+            next_reacquire = data.t[grid[ge]] + opt.reacquire_every
+            for i in np.flatnonzero(~presence.in_contact):
+                found = _reacquire(fitter, theta, ro.residual, grid[ga : ge + 1], i, opt, n_free)
+                n_reacquire += 1
+                if found is not None:  # consistent at a refitted contact: back in, the fit is this one
+                    fitter, theta, J, ro, lm = found
+                    presence.reinstate(int(i))
+                    reinstated += 1
         iters = lm.iterations
         statuses[lm.status.value] = statuses.get(lm.status.value, 0) + 1
         Wf = ge - ga + 1
@@ -642,6 +668,8 @@ def estimate_window(
             "fit_status": statuses,
             "probe_fits": n_probes,
             "probe_switches": switched,
+            "reacquire_fits": n_reacquire,
+            "reinstated": reinstated,
         }),
     )
 
@@ -693,6 +721,45 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
         if c < best_c:
             best, best_c = th, c
     return P_amb, best, len(starts)
+
+
+def _reacquire(fitter: _Fitter, theta: np.ndarray, base_res: np.ndarray, idx: np.ndarray, i: int, opt: WindowOptions, n_free: np.ndarray):
+    """Refit the window ``idx`` (sample indices) with finger ``i`` taken as touching over its last
+    ``opt.reacquire_every`` seconds, from the fit ``θ`` with what the arrival prior knew of finger ``i``
+    forgotten. Returns ``(fitter, θ, J, trajectory, solver result)`` of that fit if the cost increase per degree
+    of freedom of finger ``i`` there is within ``opt.presence_ratio`` of the other fingers' cost per degree of
+    freedom and within ``opt.min_inconsistency`` of its own whitened motion, else None (and the data's mask
+    as it was). ``base_res``: the residuals of the fit ``θ`` (finger ``i`` out); ``n_free`` per finger."""
+    data, n = fitter.data, fitter.n
+    recent = idx[data.t[idx] > data.t[idx[-1]] - opt.reacquire_every]
+    others = np.flatnonzero(np.arange(n) != i)
+    if recent.size < 2:
+        return None
+    saved = data.mask[recent, i].copy()
+    data.mask[recent, i] = 1.0
+    Lam = fitter.Lam.copy()
+    b = slice(2 * i, 2 * i + 2)
+    Lam[b, :] = 0.0
+    Lam[:, b] = 0.0
+    Lam[b, b] = np.eye(2) / opt.prior_std**2
+    trial = _Fitter(data, opt, fitter.s_ref, fitter.kappa_ref, Lam, fitter.sigma**2)
+    th, J, ro, lm = trial.fit(theta, idx)
+    # the window-level joining statistic over the recent samples: the trial fit's cost (finger i in) less
+    # the fit's (finger i out), per degree of freedom of finger i, against the others' cost per dof
+    k = recent.size
+    c_in = float(np.sum(ro.residual.reshape(idx.size, n, 6)[-k:] ** 2))
+    c_out = float(np.sum(base_res.reshape(idx.size, n, 6)[-k:] ** 2))
+    mk = data.mask[recent][:, others]
+    dof_o = float(np.sum(mk * (6 - n_free[others]))) - 6.0 * k
+    a_i = (c_in - c_out) / (k * (6 - int(n_free[i])))
+    # the others' residual per dof, not below the noise level σ² (and σ² alone where they leave no dof); and a
+    # small part of the finger's own motion: a finger that barely moves fits any contact, which says nothing
+    scale = max(c_out / dof_o, fitter.sigma**2) if dof_o > 0 else fitter.sigma**2
+    own = float(np.sum(data.rd.z[recent, i] ** 2 * data.weight[recent, i, None])) / (k * (6 - int(n_free[i])))
+    if a_i <= opt.presence_ratio * scale and a_i <= opt.min_inconsistency * own:
+        return trial, th, J, ro, lm
+    data.mask[recent, i] = saved
+    return None
 
 
 def _advance_prior(prev, gs: int, grid: np.ndarray, opt: WindowOptions, nk: int):
