@@ -164,7 +164,15 @@ class Hand(ABC):
         q = log.q[:, idx]
         self._check_limits(q)
         qd = log.qd[:, idx]
-        if q_cov is not None:
+        # the compiled tree kinematics where the hand has them (one numba call for the log; equal to this
+        # backend's to round-off, as the tracker uses them), unless KINCONTACT_KERNELS=numpy selects the reference
+        from ..kernels import backend
+
+        ck = self.compiled_kinematics() if backend() == "numba" else None
+        if ck is not None:
+            R, p, J, K = ck.kinematics_with_derivatives(q, qd)
+            K = K if q_cov is not None else None
+        elif q_cov is not None:
             R, p, J, K = self.kinematics_with_derivatives(q, qd)
         else:
             R, p, J = self.kinematics(q)
