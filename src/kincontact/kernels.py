@@ -338,73 +338,29 @@ def pinv_sym_kernel(H, rtol):
     return out, rank
 
 
-@_jit
-def _shifted_inv(H, rtol, out, work, lam, Q):
-    """Inverse of ``H + ε I``, ``ε = rtol · trace(H) / k`` (Cholesky; pseudo-inverse if it breaks down)."""
-    k = H.shape[0]
-    tr = 0.0
-    for i in range(k):
-        tr += H[i, i]
-    eps = rtol * tr / k + _TINY
-    L = work
-    ok = True
+@_inl
+def _chol(A, L, k, shift):
+    """Cholesky factor ``L`` (lower) of ``A[:k, :k] + shift I``; False if a pivot is not positive."""
     for j in range(k):
-        acc = H[j, j] + eps
+        acc = A[j, j] + shift
         for q in range(j):
             acc -= L[j, q] * L[j, q]
         if not acc > 0.0:
-            ok = False
-            break
+            return False
         L[j, j] = np.sqrt(acc)
         for i in range(j + 1, k):
-            acc = H[i, j]
+            acc = A[i, j]
             for q in range(j):
                 acc -= L[i, q] * L[j, q]
             L[i, j] = acc / L[j, j]
-    if not ok:
-        for i in range(k):
-            for j in range(k):
-                Q[i, j] = H[i, j] + (eps if i == j else 0.0)
-        _pinv_one(Q, 0.0, out, work, lam, np.empty((k, k)))
-        return
-    # out = L^-T L^-1, column by column: solve L y = e_c, then L^T x = y
-    for c in range(k):
-        for i in range(k):
-            acc = 1.0 if i == c else 0.0
-            for q in range(i):
-                acc -= L[i, q] * lam[q]
-            lam[i] = acc / L[i, i]
-        for i in range(k - 1, -1, -1):
-            acc = lam[i]
-            for q in range(i + 1, k):
-                acc -= L[q, i] * out[q, c]
-            out[i, c] = acc / L[i, i]
+    return True
 
 
-@_jit
-def _shifted_inv_cols(H, rtol, out, work, lam, Q):
-    """:func:`_shifted_inv` with the same numbers, the columns of the inverse solved side by side (their chains of
-    divisions overlap: ~1.6x faster at 6x6); for kernels called at every sample."""
-    k = H.shape[0]
-    tr = 0.0
-    for i in range(k):
-        tr += H[i, i]
-    eps = rtol * tr / k + _TINY
-    L = work
-    for j in range(k):
-        acc = H[j, j] + eps
-        for q in range(j):
-            acc -= L[j, q] * L[j, q]
-        if not acc > 0.0:
-            _shifted_inv(H, rtol, out, work, lam, Q)  # its pseudo-inverse fallback
-            return
-        L[j, j] = np.sqrt(acc)
-        for i in range(j + 1, k):
-            acc = H[i, j]
-            for q in range(j):
-                acc -= L[i, q] * L[j, q]
-            L[i, j] = acc / L[j, j]
-    # out = L^-T L^-1: forward L y = e_c for every column at once (into out), then the backward sweep in place
+@_inl
+def _chol_inv(L, out, k):
+    """``out = (L Lᵀ)⁻¹`` of the factor ``L`` (:func:`_chol`): every unit vector solved, the columns side by side
+    (in place: forward ``L⁻¹`` into ``out``, then the backward sweep over it), so that their chains of divisions
+    overlap instead of running one after the other (~1.6x faster at 6x6 than one column at a time)."""
     for i in range(k):
         for c in range(k):
             acc = 1.0 if i == c else 0.0
@@ -417,6 +373,23 @@ def _shifted_inv_cols(H, rtol, out, work, lam, Q):
             for q in range(i + 1, k):
                 acc -= L[q, i] * out[q, c]
             out[i, c] = acc / L[i, i]
+
+
+@_jit
+def _shifted_inv(H, rtol, out, work, lam, Q):
+    """Inverse of ``H + ε I``, ``ε = rtol · trace(H) / k`` (Cholesky; pseudo-inverse if it breaks down)."""
+    k = H.shape[0]
+    tr = 0.0
+    for i in range(k):
+        tr += H[i, i]
+    eps = rtol * tr / k + _TINY
+    if _chol(H, work, k, eps):
+        _chol_inv(work, out, k)
+        return
+    for i in range(k):
+        for j in range(k):
+            Q[i, j] = H[i, j] + (eps if i == j else 0.0)
+    _pinv_one(Q, 0.0, out, work, lam, np.empty((k, k)))
 
 
 # matrix products on the leading blocks of fixed-size buffers; sizes are run-time arguments so that LLVM
@@ -761,7 +734,8 @@ surface_ws_kernel = _surface_ws  # the same without allocations (kincontact.obse
 finger_kernel = _finger
 sample_jacobian_kernel = _sample_jacobian
 shifted_inv_kernel = _shifted_inv
-shifted_inv_cols_kernel = _shifted_inv_cols  # the same numbers, faster (kincontact.observer_kernels)
+chol_kernel = _chol  # kincontact.observer_kernels: its small factorisations and inverses
+chol_inv_kernel = _chol_inv
 pinv_one_kernel = _pinv_one  # kincontact.kernels_identify: the rank-revealing object-twist step
 tangent_basis_kernel = _tangent_basis
 free_basis_kernel = _free_basis  # kincontact.kernels_identify: the fit statistics and contact velocities

@@ -32,9 +32,11 @@ from numba import njit
 from .kernels import (
     CT_ROLLING_TWIST,
     CT_SLIDING,
+    chol_inv_kernel,
+    chol_kernel,
     finger_kernel,
     sample_jacobian_kernel,
-    shifted_inv_cols_kernel,
+    shifted_inv_kernel,
     surface_ws_kernel,
     tangent_basis_kernel,
 )
@@ -107,24 +109,6 @@ OUT_LAYOUT = (
 
 
 @_inl
-def _chol(A, L, k):
-    """Cholesky factor ``L`` of ``A[:k, :k]``; False if not positive definite."""
-    for j in range(k):
-        acc = A[j, j]
-        for q in range(j):
-            acc -= L[j, q] * L[j, q]
-        if not acc > 0.0:
-            return False
-        L[j, j] = np.sqrt(acc)
-        for i in range(j + 1, k):
-            acc = A[i, j]
-            for q in range(j):
-                acc -= L[i, q] * L[j, q]
-            L[i, j] = acc / L[j, j]
-    return True
-
-
-@_inl
 def _chol_solve(L, b, x, k):
     """``x = (L Lᵀ)⁻¹ b`` (``b`` and ``x`` may be the same array)."""
     for i in range(k):
@@ -142,35 +126,16 @@ def _chol_solve(L, b, x, k):
 @_jit
 def _spd_inv(A, out, L, k):
     """Inverse of the symmetric positive definite ``A[:k, :k]`` into ``out``; LU (numpy) when Cholesky fails."""
-    if not _chol(A, L, k):
+    if not chol_kernel(A, L, k, 0.0):
         out[:k, :k] = np.linalg.inv(A[:k, :k])
         return
-    _chol_inv(L, out, k)
-
-
-@_inl
-def _chol_inv(L, out, k):
-    """``out = (L Lᵀ)⁻¹``: :func:`_chol_solve` of every unit vector, the same operations per entry, but the columns
-    solved side by side (in place: forward ``L⁻¹`` into ``out``, then the backward sweep over it), so that their
-    chains of divisions overlap instead of running one after the other (~1.6x faster at 6x6)."""
-    for i in range(k):
-        for c in range(k):
-            acc = 1.0 if i == c else 0.0
-            for q in range(i):
-                acc -= L[i, q] * out[q, c]
-            out[i, c] = acc / L[i, i]
-    for i in range(k - 1, -1, -1):
-        for c in range(k):
-            acc = out[i, c]
-            for q in range(i + 1, k):
-                acc -= L[q, i] * out[q, c]
-            out[i, c] = acc / L[i, i]
+    chol_inv_kernel(L, out, k)
 
 
 @_jit
 def _spd_solve(A, b, x, L, k):
     """``x = A⁻¹ b`` for the symmetric ``A[:k, :k]`` (Cholesky; LU when it is not positive definite)."""
-    if _chol(A, L, k):
+    if chol_kernel(A, L, k, 0.0):
         _chol_solve(L, b, x, k)
     else:
         x[:k] = np.linalg.solve(A[:k, :k], b[:k])
@@ -301,7 +266,7 @@ def _whiten(C, L, floor, W, ws):
         top = math.ldexp(_top_eig_ws(work, ws[3, 1], ws[3, 2], ws[3, 3]), e)
     for a in range(6):
         Cn[a, a] += floor * top
-    if not _chol(Cn, Lc, 6):
+    if not chol_kernel(Cn, Lc, 6, 0.0):
         return False
     # W = Lc⁻¹ / D (column scaling): forward substitution for each unit vector, the columns side by side (their
     # chains of divisions overlap; the same operations per entry)
@@ -349,7 +314,7 @@ def _solve1(R, A, W, z, ctype, kf, need_j, shift_rtol, dc_tip, dn_tip, d, nw, e,
             g[a] += gf[i, a]
             for b in range(6):
                 H[a, b] += Hf[i, a, b]
-    shifted_inv_cols_kernel(H, shift_rtol, Hp, work, lam, Q)
+    shifted_inv_kernel(H, shift_rtol, Hp, work, lam, Q)
     for a in range(6):
         acc = 0.0
         for b in range(6):
