@@ -978,7 +978,10 @@ def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kap
         members[i] = pin[i] != 0.0
     classify_kernel(Hf[0], gf[0], cf[0], members, nfree, sigma2, energy_f, chi_tab, cfg[C_MIN_INC], rank_rtol, memo_c, memo_r, memo_ok,
                     Hc, gc, sig, st, thr, bad, stat, a_join, dof_join)
-    scale = peer_scale_kernel(bad, Hf[0], gf[0], cf[0], nfree, sigma2, memo_c, memo_r, memo_ok, Hc, gc, rank_rtol)
+    # the consistent fingers' cost per dof, needed only by the peer comparison (presence_ratio > 0)
+    scale = 1.0
+    if cfg[C_PRESENCE_RATIO] > 0.0:
+        scale = peer_scale_kernel(bad, Hf[0], gf[0], cf[0], nfree, sigma2, memo_c, memo_r, memo_ok, Hc, gc, rank_rtol)
     pooled_presence_kernel(t, a_join, dof_join, sigma2, energy_f, scale, cfg[C_SPAN], cfg[C_MIN_INC], cfg[C_PRESENCE_RATIO], chi_tab, pin,
                            ring_t, ring_f, ring_dof,
                            ring_i)

@@ -200,7 +200,8 @@ def classify_fingers(t: float, Hf, gf, cf, presence: Presence, n_free, sigma2: f
         bad[ii] = b_in
         stat[ii] = s_in
     a, dof = join_statistics(Hf, gf, cf, ~bad, n_free, sigma2)
-    inc = presence.update(t, a, dof, sigma2, energy, peer_scale(Hf, gf, cf, ~bad, n_free, sigma2))
+    scale = peer_scale(Hf, gf, cf, ~bad, n_free, sigma2) if presence.ratio > 0 else 1.0  # only the peer comparison needs it
+    inc = presence.update(t, a, dof, sigma2, energy, scale)
     out = ~members
     stat[out] = a[out]
     return bad | ~inc, stat

@@ -290,7 +290,8 @@ def presence_step_kernel(t, Hf, gf, cf, nfree, sigma2, energy, chi_tab, min_inc,
     classify_kernel(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc, rtol, memo_c, memo_r, memo_ok, H, g, sig, st, thr,
               bad, stat, a, dof)
     # pooled presence test over the last `span` seconds (Presence.update)
-    scale = peer_scale_kernel(bad, Hf, gf, cf, nfree, sigma2, memo_c, memo_r, memo_ok, H, g, rtol)
+    # the consistent fingers' cost per dof, needed only by the peer comparison (ratio > 0)
+    scale = peer_scale_kernel(bad, Hf, gf, cf, nfree, sigma2, memo_c, memo_r, memo_ok, H, g, rtol) if ratio > 0.0 else 1.0
     pin = np.empty(n)
     pooled_presence_kernel(t, a, dof, sigma2, energy, scale, span, min_inc, ratio, chi_tab, pin, ring_t, ring_f, ring_dof, ring_i)
     for i in range(n):
