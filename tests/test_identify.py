@@ -415,6 +415,14 @@ def test_compiled_normal_terms_equal_the_numpy_reference(monkeypatch, types, see
             assert np.abs(x - y).max() <= 1e-9 * np.abs(y).max(), np.abs(x - y).max() / np.abs(y).max()
 
 
+def _with_full_cov(log: FingertipLog, sc: Scene, seed: int) -> FingertipLog:
+    """``log`` with a random full twist covariance per sample and finger (the kernels' non-diagonal W path)."""
+    L = np.random.default_rng(seed).normal(size=(log.m, sc.n, 6, 6)) * 0.1 + np.eye(6)
+    D = np.array([sc.L] * 3 + [1.0] * 3)
+    cov = np.einsum("...ij,...kj->...ik", L, L) * np.outer(D, D) * 1e-4
+    return FingertipLog(log.t, log.tip_pos, log.tip_rot, log.tip_lin_vel, log.tip_ang_vel, log.finger_names, cov)
+
+
 def test_compiled_fit_statistics_equal_the_numpy_code(monkeypatch):
     """The fit statistics of the goodness-of-fit and motion tests (hat diagonal, noise traces, fitted energies):
     compiled == numpy, all contact types, a full covariance; and a rank-deficient object twist (two fingers)."""
@@ -427,10 +435,7 @@ def test_compiled_fit_statistics_equal_the_numpy_code(monkeypatch):
         sc = Scene(tuple("abcd"[:n]), TIPS[:n], types)
         log, tr = synthetic_log(sc, m=12, rng=n, noise=0.01)
         if full:  # a full covariance: the kernels' general (non-diagonal W) path
-            L = np.random.default_rng(5).normal(size=(log.m, n, 6, 6)) * 0.1 + np.eye(6)
-            D = np.array([sc.L] * 3 + [1.0] * 3)
-            cov = np.einsum("...ij,...kj->...ik", L, L) * np.outer(D, D) * 1e-4
-            log = FingertipLog(log.t, log.tip_pos, log.tip_rot, log.tip_lin_vel, log.tip_ang_vel, log.finger_names, cov)
+            log = _with_full_cov(log, sc, 5)
         pb = Problem.from_log(log, sc)
         assert prepare(pb).diag is not full
         ev = evaluate(pb, tr["s"][None], exact_rank=True)
@@ -567,10 +572,7 @@ def test_compiled_sample_singular_values_and_determined_directions_equal_the_num
     sc = Scene(tuple("abcd"[:n]), TIPS[:n], types)
     log, tr = synthetic_log(sc, m=12, rng=n + 3, noise=0.01)
     if full:  # a full covariance: the kernels' general (non-diagonal W) path
-        L = np.random.default_rng(6).normal(size=(log.m, n, 6, 6)) * 0.1 + np.eye(6)
-        D = np.array([sc.L] * 3 + [1.0] * 3)
-        cov = np.einsum("...ij,...kj->...ik", L, L) * np.outer(D, D) * 1e-4
-        log = FingertipLog(log.t, log.tip_pos, log.tip_rot, log.tip_lin_vel, log.tip_ang_vel, log.finger_names, cov)
+        log = _with_full_cov(log, sc, 6)
     pb = Problem.from_log(log, sc)
     prep = prepare(pb)
     assert prep.diag is not full
