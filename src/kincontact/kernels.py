@@ -357,6 +357,21 @@ def _chol(A, L, k, shift):
 
 
 @_inl
+def _chol_solve(L, b, x, k):
+    """``x = (L Lᵀ)⁻¹ b`` of the factor ``L`` (:func:`_chol`; ``b`` and ``x`` may be the same array)."""
+    for i in range(k):
+        acc = b[i]
+        for q in range(i):
+            acc -= L[i, q] * x[q]
+        x[i] = acc / L[i, i]
+    for i in range(k - 1, -1, -1):
+        acc = x[i]
+        for q in range(i + 1, k):
+            acc -= L[q, i] * x[q]
+        x[i] = acc / L[i, i]
+
+
+@_inl
 def _chol_inv(L, out, k):
     """``out = (L Lᵀ)⁻¹`` of the factor ``L`` (:func:`_chol`): every unit vector solved, the columns side by side
     (in place: forward ``L⁻¹`` into ``out``, then the backward sweep over it), so that their chains of divisions
@@ -734,8 +749,9 @@ surface_ws_kernel = _surface_ws  # the same without allocations (kincontact.obse
 finger_kernel = _finger
 sample_jacobian_kernel = _sample_jacobian
 shifted_inv_kernel = _shifted_inv
-chol_kernel = _chol  # kincontact.observer_kernels: its small factorisations and inverses
+chol_kernel = _chol  # kincontact.observer_kernels, kernels_identify: their small factorisations, solves and inverses
 chol_inv_kernel = _chol_inv
+chol_solve_kernel = _chol_solve  # and kincontact.kernels_identify
 pinv_one_kernel = _pinv_one  # kincontact.kernels_identify: the rank-revealing object-twist step
 tangent_basis_kernel = _tangent_basis
 free_basis_kernel = _free_basis  # kincontact.kernels_identify: the fit statistics and contact velocities

@@ -41,6 +41,9 @@ from .kernels import (
     CT_ROLLING,
     CT_ROLLING_TWIST,
     SURF_GIVEN,
+    chol_inv_kernel,
+    chol_kernel,
+    chol_solve_kernel,
     dpsi_w_kernel,
     free_basis_kernel,
     pinv_one_kernel,
@@ -480,13 +483,13 @@ def _solve_twist(H, g, shift_rtol, L, V, rV, tmp):
         for c in range(a):
             H[a, c] = H[c, a]
     _chol_shifted(H, shift_rtol * tr / 6.0 + 1e-300, L)
-    _chol_solve(L, g, V)
+    chol_solve_kernel(L, g, V, 6)
     for a in range(6):
         acc = g[a]
         for q in range(6):
             acc -= H[a, q] * V[q]
         rV[a] = acc
-    _chol_solve(L, rV, tmp)
+    chol_solve_kernel(L, rV, tmp, 6)
     for a in range(6):
         V[a] += tmp[a]
 
@@ -496,60 +499,25 @@ def _chol_shifted(H, eps, L):
     """Cholesky factor ``L`` of ``H + eps I`` (6x6, lower); the shift grows tenfold until it succeeds (a matrix
     that is PSD only up to round-off)."""
     for _attempt in range(40):
-        ok = True
-        for j in range(6):
-            acc = H[j, j] + eps
-            for q in range(j):
-                acc -= L[j, q] * L[j, q]
-            if not acc > 0.0:
-                ok = False
-                break
-            L[j, j] = np.sqrt(acc)
-            for i in range(j + 1, 6):
-                acc = H[i, j]
-                for q in range(j):
-                    acc -= L[i, q] * L[j, q]
-                L[i, j] = acc / L[j, j]
-        if ok:
+        if chol_kernel(H, L, 6, eps):
             return
         eps = 10.0 * eps + 1e-300
 
 
 @_inl
-def _chol_try(H, L):
-    """Cholesky factor ``L`` of the 6x6 ``H`` (lower); False if a pivot is not positive."""
-    for j in range(6):
-        acc = H[j, j]
-        for q in range(j):
-            acc -= L[j, q] * L[j, q]
-        if not acc > 0.0:
-            return False
-        L[j, j] = np.sqrt(acc)
-        for i in range(j + 1, 6):
-            acc = H[i, j]
-            for q in range(j):
-                acc -= L[i, q] * L[j, q]
-            L[i, j] = acc / L[j, j]
-    return True
-
-
-@_inl
-def _pinv_fast(H, rank_rtol, Hp, L, col, tmp, work, lam, Q):
+def _pinv_fast(H, rank_rtol, Hp, L, work, lam, Q):
     """``kernels``' rank-revealing pseudo-inverse of the symmetric PSD 6x6 ``H`` into ``Hp``, returns the rank; by
     Cholesky when that proves full rank (``1/|H⁻¹|_F ≤ λ_min`` above ``rank_rtol · trace(H) ≥ rank_rtol · λ_max``:
     then ``H⁺ = H⁻¹``), by the eigendecomposition otherwise."""
     tr = 0.0
     for a in range(6):
         tr += H[a, a]
-    if tr > 0.0 and _chol_try(H, L):
+    if tr > 0.0 and chol_kernel(H, L, 6, 0.0):
+        chol_inv_kernel(L, Hp, 6)
         fro = 0.0
         for c in range(6):
             for a in range(6):
-                tmp[a] = 1.0 if a == c else 0.0
-            _chol_solve(L, tmp, col)
-            for a in range(6):
-                Hp[a, c] = col[a]
-                fro += col[a] * col[a]
+                fro += Hp[a, c] * Hp[a, c]
         if 1.0 / np.sqrt(fro) > rank_rtol * tr:
             return 6
     return pinv_one_kernel(H, rank_rtol, Hp, work, lam, Q)
@@ -562,17 +530,6 @@ def _chol_forward(L, b, x):
         acc = b[i]
         for q in range(i):
             acc -= L[i, q] * x[q]
-        x[i] = acc / L[i, i]
-
-
-@_inl
-def _chol_solve(L, b, x):
-    """``x = (L Lᵀ)⁻¹ b`` (6,)."""
-    _chol_forward(L, b, x)
-    for i in range(5, -1, -1):
-        acc = x[i]
-        for q in range(i + 1, 6):
-            acc -= L[q, i] * x[q]
         x[i] = acc / L[i, i]
 
 
@@ -664,7 +621,7 @@ def normal_terms_kernel(R, rr, tw, cd, Cf, mask, ctype, skind, spar, diag, s, ne
                 for a in range(6):
                     for c in range(a):
                         H[a, c] = H[c, a]
-                rank_out[gi, j] = _pinv_fast(H, rank_rtol, Hp, L, colv, rV, work, lamE, Qe)
+                rank_out[gi, j] = _pinv_fast(H, rank_rtol, Hp, L, work, lamE, Qe)
                 for a in range(6):
                     acc = 0.0
                     for q in range(6):

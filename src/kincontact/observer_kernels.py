@@ -34,6 +34,7 @@ from .kernels import (
     CT_SLIDING,
     chol_inv_kernel,
     chol_kernel,
+    chol_solve_kernel,
     finger_kernel,
     sample_jacobian_kernel,
     shifted_inv_kernel,
@@ -108,21 +109,6 @@ OUT_LAYOUT = (
 )
 
 
-@_inl
-def _chol_solve(L, b, x, k):
-    """``x = (L Lᵀ)⁻¹ b`` (``b`` and ``x`` may be the same array)."""
-    for i in range(k):
-        acc = b[i]
-        for q in range(i):
-            acc -= L[i, q] * x[q]
-        x[i] = acc / L[i, i]
-    for i in range(k - 1, -1, -1):
-        acc = x[i]
-        for q in range(i + 1, k):
-            acc -= L[q, i] * x[q]
-        x[i] = acc / L[i, i]
-
-
 @_jit
 def _spd_inv(A, out, L, k):
     """Inverse of the symmetric positive definite ``A[:k, :k]`` into ``out``; LU (numpy) when Cholesky fails."""
@@ -136,7 +122,7 @@ def _spd_inv(A, out, L, k):
 def _spd_solve(A, b, x, L, k):
     """``x = A⁻¹ b`` for the symmetric ``A[:k, :k]`` (Cholesky; LU when it is not positive definite)."""
     if chol_kernel(A, L, k, 0.0):
-        _chol_solve(L, b, x, k)
+        chol_solve_kernel(L, b, x, k)
     else:
         x[:k] = np.linalg.solve(A[:k, :k], b[:k])
 
