@@ -107,6 +107,11 @@ def test_detection_delays_and_false_alarms():
     assert d["in_samples"] == judged.sum()
     # out of contact 1.0-2.0 s, judged from 1.1 s: all reported out
     assert d["out_samples"] == np.sum((t >= 1.1) & (t < 2.0)) and d["missed_out"] == 0
+    # false alarms while the tip slips are counted apart too (the rate over rolling samples is shown beside)
+    slip = (t >= 3.51) & (t < 3.6)
+    ds = detection_metrics(t, truth, rep, settle=0.5, slipping=slip)
+    assert ds["false_alarm"] == 4 and ds["slip_false_alarm"] == 2 and ds["slip_samples"] == slip.sum()
+    assert d["slip_false_alarm"] == 0 and d["slip_samples"] == 0
 
 
 def test_missed_events_and_a_never_touching_finger():

@@ -13,7 +13,7 @@ from kincontact.scene import Scene
 from kincontact.sim.simulate import paper_scenario
 from kincontact.surfaces import Sphere
 from kincontact.synthetic import synthetic_log
-from kincontact.window import correlation_time, estimate_window, smooth_twists
+from kincontact.window import WindowOptions, correlation_time, estimate_window, smooth_twists
 
 
 def test_join_statistic_is_the_cost_increase_when_the_finger_joins():
@@ -74,6 +74,41 @@ def test_pooled_test_rarely_fires_on_noise_and_fires_on_a_persistent_mismatch():
     assert p.update(20 * dt, np.array([3.0, 3.0]), np.array([3, 3]), 1.0, np.array([1.0, 1.0]), 1.0).all()
 
 
+def _reentry_sequence():
+    """One finger's pooled-test inputs (time s, statistic, energy): out on a clear mismatch of a moving
+    finger, then consistent but still (its energy what 6 noise components give), then consistent and moving."""
+    dt = 0.005
+    seq = [(j * dt, 1000.0, 100.0) for j in range(40)]
+    seq += [(j * dt, 0.0, 6.0) for j in range(40, 100)]
+    seq += [(j * dt, 0.0, 100.0) for j in range(100, 140)]
+    return seq
+
+
+def test_a_finger_out_comes_back_only_on_evidence_of_contact():
+    """Out of contact, a finger that is consistent but still (any contact explains no motion: an object at rest,
+    or a finger that is idle) stays out; consistent and moving more than the noise explains, it is back in; the
+    compiled pooled test agrees sample by sample."""
+    from kincontact.presence_kernels import pooled_presence_kernel
+
+    p = Presence(1, span=0.1, false_alarm=1e-4, ratio=5.0, min_inconsistency=0.05)
+    chi_tab = chi2.ppf(1 - 1e-4, np.maximum(np.arange(6 * 30), 1))
+    cap = 30
+    ring_t, ring_f = np.zeros((cap, 3)), np.zeros((cap, 1, 3))
+    ring_dof, ring_i = np.zeros((cap, 1), dtype=np.int64), np.zeros(2, dtype=np.int64)
+    pin = np.ones(1)
+    ref, cmp = [], []
+    for t, a, e in _reentry_sequence():
+        ref.append(bool(p.update(t, np.array([a]), np.array([3]), 1.0, np.array([e]), 1.0)[0]))
+        pooled_presence_kernel(t, np.array([a]), np.array([3]), 1.0, np.array([e]), 1.0, 0.1, 0.05, 5.0, chi_tab, pin, ring_t,
+                               ring_f, ring_dof, ring_i)
+        cmp.append(bool(pin[0]))
+    ref = np.array(ref)
+    assert not ref[30:40].any()  # out on the mismatch
+    assert not ref[40:100].any()  # consistent but still: no evidence of contact
+    assert ref[125:].all()  # consistent and moving: back in once the span holds only such samples
+    assert list(cmp) == list(ref)
+
+
 @pytest.fixture(scope="module")
 def sphere_run():
     sim = paper_scenario(t_end=6.0, progress=False)
@@ -97,13 +132,19 @@ def _with_idle_finger(log, sc):
 
 
 def test_a_listed_finger_that_never_touches_is_out_and_does_not_drag_the_others(sphere_run):
+    """Started with every finger in contact, the idle finger drags the others until it is out (the first
+    0.3 s): a touching finger flagged out then is refitted as touching and taken back in (re-acquisition);
+    without that it stays out for good, its contact where the idle finger dragged it."""
     log, sc, tr = sphere_run
     big, sc4 = _with_idle_finger(log, sc)
     u0 = np.concatenate([tr["u"][0], tr["u"][0][:1]])
     res = estimate_window(big, sc4, u0=u0)
     after = log.t - log.t[0] >= 0.5
     assert (~res.in_contact[after, 3]).mean() >= 0.95
-    assert res.in_contact[after, :3].mean() > 0.99
+    assert res.in_contact[after, :3].mean() > 0.97  # measured 0.977: the start's transient (docs/derivations.md §8)
+    assert res.in_contact[log.t - log.t[0] >= 1.0, :3].all()
+    locked = estimate_window(big, sc4, u0=u0, options=WindowOptions(reacquire_every=0.0))
+    assert locked.in_contact[after, 0].mean() < 0.5
     e = np.linalg.norm(res.contact_point_tip[:, :3] - tr["contact_point_tip"], axis=-1) * 1e3
     assert np.median(e[after]) < 0.3
     # the idle finger's reported uncertainty says it is not located: the prior's, not a contact's

@@ -273,7 +273,7 @@ def test_probes_find_a_lower_minimum_and_none_at_the_truth(sphere_run):
     sigma2 = 1e-6 * float(np.mean(d.pb.z[idx] ** 2))
     fitter = _Fitter(d, opt, s_true, kap, np.eye(D) * 1e-4, sigma2)
     theta, J, _, _ = fitter.fit(np.zeros(D), idx)
-    P_amb, better, fits = _probe(fitter, theta, J, idx, opt)
+    P_amb, better, fits, _ = _probe(fitter, theta, J, idx, opt)
     assert better is None and fits == n * 2 * len(opt.probe_angles)
     assert np.allclose(P_amb, P_amb.T) and np.linalg.eigvalsh(P_amb).min() > -1e-12
     E = tangent_basis(s_true)
@@ -281,7 +281,7 @@ def test_probes_find_a_lower_minimum_and_none_at_the_truth(sphere_run):
     s_off[1] = np.cos(0.6) * s_true[1] + np.sin(0.6) * E[1, :, 0]
     held = _Fitter(d, opt, s_off, kap, np.eye(D) * 1e8, sigma2)
     theta, J, _, _ = held.fit(np.zeros(D), idx)
-    _, better, _ = _probe(held, theta, J, idx, opt)
+    _, better, _, _ = _probe(held, theta, J, idx, opt)
     assert better is not None
     s_found = held.start(better)[0]
     # back from 34° to within a few degrees (the valley this segment leaves open)
@@ -294,8 +294,23 @@ def test_probes_find_a_lower_minimum_and_none_at_the_truth(sphere_run):
     c0, c1 = c_at(theta), c_at(better)
     white_tol = chi2.ppf(0.95, 2) * max(c0 / (idx.size * n * 6 - D), 1.0)
     assert c0 - c1 > white_tol
-    P_tau, better_tau, _ = _probe(held, theta, J, idx, opt, tau=2.0 * (c0 - c1) / white_tol)
-    assert better_tau is None and np.trace(P_tau[2:4, 2:4]) > 0.3**2
+    tau = 2.0 * (c0 - c1) / white_tol
+    P_tau, better_tau, _, alts = _probe(held, theta, J, idx, opt, tau=tau)
+    assert better_tau is None and np.trace(P_tau[2:4, 2:4]) > 0.3**2 and alts
+    # the next probe, 10 samples on, refits the carried minima from their contacts at its first sample (the
+    # chart's inverse: the contacts of the start are those carried) and keeps the ambiguity they show
+    idx2 = idx + 10
+    s2 = held.trajectory(theta, idx).s[10]
+    held2 = _Fitter(d, opt, s2, kap, np.eye(D) * 1e8, sigma2)
+    for _, s_alt, k_alt in alts:
+        th_alt = held2.coordinates(s_alt[10], k_alt)
+        assert th_alt is not None
+        np.testing.assert_allclose(held2.start(th_alt)[0], s_alt[10], atol=1e-12)
+    theta2, J2, _, _ = held2.fit(np.zeros(D), idx2)
+    P_kept, better2, fits2, alts2 = _probe(held2, theta2, J2, idx2, opt, tau=tau, carried=alts)
+    assert better2 is None and np.trace(P_kept[2:4, 2:4]) > 0.3**2 and alts2
+    assert fits2 == n * 2 * len(opt.probe_angles) + len(alts)
+    assert held2.coordinates(-s2, k_alt) is None  # outside the chart
     # probes can be switched off; their angles must be positive
     assert WindowOptions(probe_every=0.0).probe_every == 0.0
     with pytest.raises(InputError, match="probe_angles"):

@@ -15,8 +15,12 @@ finger is **out of contact** when over the last ``span`` seconds all of
 * ``Σ_j a_ij σ_j² > ρ Σ_j e_ij`` — it is a part ``ρ`` of the finger's own measured motion (energy
   ``e_ij``): model errors of its own (tip shape, kinematics) grow with its motion;
 
-and **in contact** otherwise; it is back in as soon as the pooled test passes at its estimated contact, or
-when the estimator, refitting its contact, finds it consistent again (:meth:`Presence.reinstate`).
+and **in contact** otherwise. A finger out of contact is back in when the pooled test passes at its
+estimated contact *and* its own motion over the span is more than the noise explains (``Σ_j e_ij >
+χ²_{1-α}(6 N) · mean σ²`` over the span's ``N`` samples), or when the estimator, refitting its contact,
+finds it consistent again (:meth:`Presence.reinstate`). Without the motion condition a finger that is out
+and still passes the test whenever the object is nearly at rest (a reversal of its motion): any contact
+explains no motion, which is no evidence of contact.
 """
 
 from __future__ import annotations
@@ -80,6 +84,10 @@ class Presence:
             P += np.where(k > 0, k * sc, 0.0)
         out = np.array([K[i] > 0 and S[i] > self._threshold(int(K[i])) and S[i] > self.ratio * P[i] and A[i] > self.rho * Eg[i]
                         for i in range(self.n)])
+        # back in only on evidence of contact: a motion the noise does not explain (module docstring)
+        count = len(self._buf)
+        still = Eg * count <= sum(b[3] for b in self._buf) * self._threshold(6 * count)
+        out |= ~self.in_contact & still
         self.in_contact = ~out
         return self.in_contact.copy()
 

@@ -218,8 +218,8 @@ def pooled_presence_kernel(t, a, dof, sigma2, energy, scale, span, rho, ratio, c
     """:meth:`kincontact.presence.Presence.update` on a ring buffer: the sample at ``t`` (s) with joining
     statistics ``a (n,)``, their dof ``dof (n,)``, ``sigma2``, energies ``energy (n,)`` and the consistent
     fingers' cost per dof ``scale`` (σ² units; not finite: the previous sample's, 1 before any) added, the
-    samples older than ``span`` dropped, and ``pin (n,)`` set to 1.0 for the fingers in contact, 0.0 for the
-    others (``rho`` ρ, ``ratio`` R). ``ring_t (cap, 3)``: time, σ², scale; ``ring_f (cap, n, 3)``: statistic,
+    samples older than ``span`` dropped, and ``pin (n,)`` (on entry 1.0 for the fingers in contact so far, 0.0
+    for the others) set to the verdict (``rho`` ρ, ``ratio`` R). ``ring_t (cap, 3)``: time, σ², scale; ``ring_f (cap, n, 3)``: statistic,
     energy, dof × scale; ``ring_dof (cap, n)``; ``ring_i``: head, count. The caller guarantees room for one
     more sample."""
     cap = ring_t.shape[0]
@@ -242,6 +242,9 @@ def pooled_presence_kernel(t, a, dof, sigma2, energy, scale, span, rho, ratio, c
         count -= 1
     ring_i[0], ring_i[1] = head, count
     first = min(count, cap - head)  # the buffer's samples in time order: [head, head + first), then from 0
+    s2_sum = 0.0
+    for k in range(count):
+        s2_sum += ring_t[head + k if k < first else k - first, 1]
     for i in range(n):
         S = 0.0
         K = 0
@@ -256,6 +259,10 @@ def pooled_presence_kernel(t, a, dof, sigma2, energy, scale, span, rho, ratio, c
             Eg += ring_f[b, i, 1]
             P += ring_f[b, i, 2]
         out = K > 0 and S > chi_tab[min(K, chi_tab.shape[0] - 1)] and S > ratio * P and A > rho * Eg
+        if not out and pin[i] == 0.0:
+            # back in only on evidence of contact: a motion the noise does not explain, and consistent
+            # (a finger that is out and still, or an object at rest, fits any contact and says nothing)
+            out = Eg * count <= s2_sum * chi_tab[min(6 * count, chi_tab.shape[0] - 1)]
         pin[i] = 0.0 if out else 1.0
 
 
@@ -293,6 +300,8 @@ def presence_step_kernel(t, Hf, gf, cf, nfree, sigma2, energy, chi_tab, min_inc,
     # the consistent fingers' cost per dof, needed only by the peer comparison (ratio > 0)
     scale = peer_scale_kernel(bad, Hf, gf, cf, nfree, sigma2, memo_c, memo_r, memo_ok, H, g, rtol) if ratio > 0.0 else 1.0
     pin = np.empty(n)
+    for i in range(n):
+        pin[i] = 1.0 if in_contact[i] else 0.0
     pooled_presence_kernel(t, a, dof, sigma2, energy, scale, span, min_inc, ratio, chi_tab, pin, ring_t, ring_f, ring_dof, ring_i)
     for i in range(n):
         in_contact[i] = pin[i] != 0.0

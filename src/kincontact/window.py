@@ -114,8 +114,11 @@ class WindowOptions:
     """Leave out, sample by sample, fingers that the others' contacts do not explain (see the observer)."""
     false_alarm: float = 1e-4
     """False-alarm probability of the consistency test."""
-    min_inconsistency: float = 0.05
-    """... and the inconsistency must exceed this fraction of the finger's own whitened twist energy."""
+    min_inconsistency: float = 0.01
+    """... and the inconsistency must exceed this fraction of the finger's own whitened twist energy (per sample
+    and pooled). A lift-off's normal velocity is a small part of a finger's motion at first (1-2 % at 3 mm/s
+    in the matrix); the pooled test's comparison with the consistent fingers (``presence_ratio``) keeps model
+    errors all fingers show from counting. (The observer's default stays 0.05, its presence ratio 0.)"""
     robust_scale: float | None = 2.0
     """Scale ``c`` of the robust sample weights (with three or more fingers; Geman–McClure,
     ``docs/derivations.md`` §7): a sample counts with the weight ``min(1, (1 + 1/c²)² / (1 + u/c²)²)`` (its
@@ -130,26 +133,29 @@ class WindowOptions:
     each finger's contact displaced by ``probe_angles`` both ways along its least certain tangent direction,
     everything refitted on the window's data alone. A minimum whose data cost is within the χ²(2) 95 %
     quantile of the fit's own adds the difference to the covariance (the data do not decide between them);
-    one lower by more than that becomes the estimate."""
+    one lower by more than that becomes the estimate. The next probe refits those minima too, from their
+    contacts at its window's start: an ambiguity holds until the data decide it."""
     probe_angles: tuple[float, ...] = (0.6, 1.2)
     """Displacements (rad of ray direction) of the probes."""
     presence_span: float = 0.1
     """Time span (s) over which the contact-presence test pools each finger's evidence
     (:mod:`kincontact.presence`); a finger out of contact is left out of the fits (its contact moves on
     with its relative twist, as for any finger left out) and reported with the prior's uncertainty."""
-    presence_ratio: float = 0.0
+    presence_ratio: float = 5.0
     """A finger is out of contact only if its pooled inconsistency is also more than this many times the
-    consistent fingers' per degree of freedom (:mod:`kincontact.presence`; 0: no such condition, the default).
-    With 5, ``min_inconsistency=0.01`` and ``reacquire_every=0.2`` the matrix's lift-offs were flagged after
-    20-35 ms instead of about 320 ms, but a never-touching finger under unknown 1e-3 rad noise, fast rolling
-    and no qd came back in and dragged the others 12-17 mm (tuning seeds 0-2; see the issue notes): not the
-    default yet."""
-    reacquire_every: float = 0.0
-    """Every this many seconds (0: never, the default) each finger out of contact is refitted as touching over
+    consistent fingers' per degree of freedom (:mod:`kincontact.presence`; 0: no such condition). Chosen on
+    the matrix's tuning seeds with ``min_inconsistency=0.01`` and ``reacquire_every=0.2`` against the
+    previous defaults (0.05, no ratio, no re-acquisition): lift-offs flagged after 20 / 70 ms (median / max)
+    instead of 325 / 395 ms, confidently wrong 0.8 % instead of 6.2 % there and 0.0 % instead of 0.9 % on late
+    touches; false alarms 2.1 % instead of 1.0 % without noise (most while a tip slips), and worse under unknown
+    1e-3 rad noise with fast rolling and no qd (median 4.3 mm instead of 2.8, confidently wrong 4.6 % instead of
+    2.6 %)."""
+    reacquire_every: float = 0.2
+    """Every this many seconds (0: never) each finger out of contact is refitted as touching over
     the window's last that many seconds (its contact free, the others' from the fit): within
-    ``presence_ratio`` of the others' cost per degree of freedom and ``min_inconsistency`` of its own motion
-    there, it is back in at the refitted contact (a finger out of contact is otherwise tested at the contact
-    it had, which may be wrong)."""
+    ``presence_ratio`` of the others' cost per degree of freedom there, and moving more than the noise
+    explains, it is back in at the refitted contact (a finger out of contact is otherwise tested at the
+    contact it had, which may be wrong)."""
 
     def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
         check_options(
@@ -245,6 +251,21 @@ class _Fitter:
         else:
             kap = np.full(n, float(self.opt.object_curvature))
         return s, kap, ds, self._dk
+
+    def coordinates(self, s: np.ndarray, kappa: np.ndarray) -> np.ndarray | None:
+        """The inverse of :meth:`start`: ``θ`` of the contacts ``s (n, 3)`` (unit rays) and the curvature state
+        ``kappa (n_κ,)``; None if a contact is more than ~84° from its reference (outside the chart)."""
+        n = self.n
+        c = np.sum(s * self.s_ref, axis=1)
+        if not np.all(c > 0.1):
+            return None
+        x = s / c[:, None]  # s̄ + E δ, up to the normalisation
+        theta = np.zeros(self.D)
+        theta[0 : 2 * n : 2] = np.sum(x * self._E0, axis=1)
+        theta[1 : 2 * n : 2] = np.sum(x * self._E1, axis=1)
+        if self.nk:
+            theta[2 * n :] = np.asarray(kappa, float) - self.kappa_ref
+        return theta
 
     def trajectory(self, theta: np.ndarray, idx: np.ndarray) -> Trajectory:
         """The rollout from ``θ`` through the samples ``idx``, with its sensitivities to ``θ``."""
@@ -548,6 +569,7 @@ def estimate_window(
     switched = 0
     prev = None  # (fitter, θ, J, grid start, grid end, information divisor τ, trajectory) of the last fit
     amb = np.zeros((n, 2, 2))  # the last probe's ambiguity per finger (tangent coordinates at its fit's end)
+    alts: list = []  # the last probe's other minima within its tolerance, re-tested by the next probe
     amb_basis = np.zeros((n, 3, 2))
     statuses: dict[str, int] = {}  # how the fits ended (kincontact.solver.Status values) and how often
     for f, ge in enumerate(it):
@@ -566,7 +588,7 @@ def estimate_window(
         if opt.probe_every > 0 and ge - ga + 1 >= opt.min_samples and data.t[grid[ge]] >= next_probe:
             next_probe = data.t[grid[ge]] + opt.probe_every
             tau_fit = correlation_time(ro.residual.reshape(ge - ga + 1, n * 6))
-            P_amb, better, fits = _probe(fitter, theta, J, grid[ga : ge + 1], opt, tau_fit)  # pyright: ignore[reportArgumentType]  # J: fitted with the Jacobian
+            P_amb, better, fits, alts = _probe(fitter, theta, J, grid[ga : ge + 1], opt, tau_fit, alts)  # pyright: ignore[reportArgumentType]  # J: fitted with the Jacobian
             n_probes += fits
             if better is not None:  # a lower minimum: the prior did not know the ambiguity, refit from there
                 dlt = better - theta
@@ -705,16 +727,20 @@ def estimate_window(
     )
 
 
-def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, opt: WindowOptions, tau: float = 1.0):
+def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, opt: WindowOptions, tau: float = 1.0,
+           carried: list | None = None):
     """Second minima of the window's data cost around the fit ``θ`` (``WindowOptions.probe_every``).
 
     The fits run on the window's data alone (the arrival prior reduced to a weak one: it was built at the
     current minimum and would hide the others). Returns ``(P_amb (D, D), better, fits)``: the covariance to add in
     θ-coordinates (per finger the largest outer product of the contact differences to the minima within the
     χ²(2) 95 % quantile of the data cost; zero when none) and the θ of a minimum lower by more than that
-    quantile (None when there is none), and the number of probe fits run. ``tau``: the fit's residual
+    quantile (None when there is none), the number of probe fits run, and the minima within the quantile as
+    ``(sample indices, contacts (k, n, 3), curvatures)`` over the window. ``tau``: the fit's residual
     correlation time in samples (:func:`correlation_time`): cost differences count ``1/τ`` as much, as the
-    data's information does in the reported covariance."""
+    data's information does in the reported covariance. ``carried``: the previous probe's minima within its
+    quantile; each is refitted from its contacts at this window's first sample, so an ambiguity holds until
+    the data decide it (the displacements along today's least certain directions need not reach it again)."""
     n, D = fitter.n, fitter.D
     weak = np.eye(D) * 1e-4
     wf = _Fitter(fitter.data, opt, fitter.s_ref, fitter.kappa_ref, weak, fitter.sigma**2)
@@ -737,13 +763,21 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
                 t = th0.copy()
                 t[2 * i : 2 * i + 2] += sgn * a * e
                 starts.append(t)
+    for old_idx, old_s, old_kap in carried or []:
+        at = np.flatnonzero(old_idx == idx[0])
+        t = fitter.coordinates(old_s[at[0]], old_kap) if at.size else None  # its contacts at this window's first sample
+        if t is not None:
+            starts.append(t)
     P_amb = np.zeros((D, D))
     best, best_c = None, c0 - tol
+    alts = []
     for t in starts:
         th, _, tr, _ = wf.fit(t, idx, jacobian=False)
         c = float(np.sum(tr.residual**2)) / fitter.sigma**2
         if c <= c0 + tol:
             d = th - theta
+            if np.any(np.abs(d[: 2 * n]) > 1e-3):  # another minimum (not the fit's own, refound)
+                alts.append((idx, np.array(tr.s), np.clip(fitter.kappa_ref + th[2 * n :], 0.0, opt.max_curvature)))
             for j in range(n):
                 dj = d[2 * j : 2 * j + 2]
                 blk = P_amb[2 * j : 2 * j + 2, 2 * j : 2 * j + 2]
@@ -751,7 +785,7 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
                     P_amb[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = np.outer(dj, dj)
         if c < best_c:
             best, best_c = th, c
-    return P_amb, best, len(starts)
+    return P_amb, best, len(starts), alts
 
 
 def _reacquire(fitter: _Fitter, theta: np.ndarray, base_res: np.ndarray, idx: np.ndarray, i: int, opt: WindowOptions, n_free: np.ndarray):
@@ -759,8 +793,8 @@ def _reacquire(fitter: _Fitter, theta: np.ndarray, base_res: np.ndarray, idx: np
     ``opt.reacquire_every`` seconds, from the fit ``θ`` with what the arrival prior knew of finger ``i``
     forgotten. Returns ``(fitter, θ, J, trajectory, solver result)`` of that fit if the cost increase per degree
     of freedom of finger ``i`` there is within ``opt.presence_ratio`` of the other fingers' cost per degree of
-    freedom and within ``opt.min_inconsistency`` of its own whitened motion, else None (and the data's mask
-    as it was). ``base_res``: the residuals of the fit ``θ`` (finger ``i`` out); ``n_free`` per finger."""
+    freedom and the finger moves more than the noise explains, else None (and the data's mask as it was).
+    ``base_res``: the residuals of the fit ``θ`` (finger ``i`` out); ``n_free`` per finger."""
     data, n = fitter.data, fitter.n
     recent = idx[data.t[idx] > data.t[idx[-1]] - opt.reacquire_every]
     others = np.flatnonzero(np.arange(n) != i)
@@ -784,10 +818,12 @@ def _reacquire(fitter: _Fitter, theta: np.ndarray, base_res: np.ndarray, idx: np
     dof_o = float(np.sum(mk * (6 - n_free[others]))) - 6.0 * k
     a_i = (c_in - c_out) / (k * (6 - int(n_free[i])))
     # the others' residual per dof, not below the noise level σ² (and σ² alone where they leave no dof); and a
-    # small part of the finger's own motion: a finger that barely moves fits any contact, which says nothing
+    # motion the noise does not explain (as the pooled test's re-entry): a still finger fits any contact, which
+    # says nothing (a part ρ of its own motion, as the pooled test asks, kept a finger flagged while another
+    # dragged the fit out for most of a second on the paper scenario)
     scale = max(c_out / dof_o, fitter.sigma**2) if dof_o > 0 else fitter.sigma**2
-    own = float(np.sum(data.rd.z[recent, i] ** 2 * data.weight[recent, i, None])) / (k * (6 - int(n_free[i])))
-    if a_i <= opt.presence_ratio * scale and a_i <= opt.min_inconsistency * own:
+    moving = float(np.sum(data.rd.z[recent, i] ** 2)) > fitter.sigma**2 * float(chi2_ppf(1.0 - opt.false_alarm, 6 * k))
+    if moving and a_i <= opt.presence_ratio * scale:
         return trial, th, J, ro, lm
     data.mask[recent, i] = saved
     return None

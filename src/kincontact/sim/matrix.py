@@ -35,7 +35,10 @@ ramps in over the first 0.5 s), pooled over the fingers and seeds of a cell:
   -> out until reported out, held for :data:`HOLD` s or to the end of the episode), contact (re)gain delay
   (truth out -> in until reported in, held likewise); missed events count as an infinite delay; false-alarm
   rate: truly in-contact samples reported out, leaving out the :data:`REGAIN_ALLOWANCE` s after each truth
-  out -> in transition (judged by the regain delay). Truth episodes shorter than :data:`MIN_EPISODE` s are
+  out -> in transition (judged by the regain delay), and the same over the samples whose tip does not slip
+  (``false_alarm_rolling``, shown beside it, not judged: MuJoCo's tips slip now and then, a slipping tip is in
+  contact but not in rolling contact, and the presence test, which asks whether a finger's motion is that of
+  rolling contact, cannot tell the two apart). Truth episodes shorter than :data:`MIN_EPISODE` s are
   ignored as contact chatter.
 
 The targets (issue 9, :func:`targets`) are printed next to each figure, with the misses and by how much.
@@ -57,6 +60,8 @@ directory: ``matrix.txt`` (the tables), ``matrix.json`` with ``cells`` (the :cla
 ``summaries[split][cell]`` (split "tuning" / "held out"; the figures of :func:`summarize`: ``median_mm``,
 ``p90_mm``, ``coverage``, ``confident_wrong``, ``no_estimate`` fractions, ``ref_fixed_mm``, ``ref_facing_mm``,
 ``never_out``, ``liftoff_s`` / ``regain_s`` as [median, max, events] in s (null: missed or none), ``false_alarm``,
+``false_alarm_rolling`` (over the in-contact samples whose tip does not slip faster than :data:`SLIP_SPEED`; shown, not
+judged), ``slipping`` (the share of in-contact samples that slip),
 ``roll_mm``, ``omega_max``, ``misses``, ``unobservable``) and ``runs`` (per cell and seed: ``median_mm``, the scene's motion
 figures, the noise model the pipeline used, the detection events, timings, ``unobservable``: why the
 cell's presence is not judged, or null); ``worst_<cell>.png``: error over
@@ -111,6 +116,9 @@ REGAIN_ALLOWANCE = 0.2
 LIFTOFF_ALLOWANCE = 0.1
 #: truth episodes (in or out of contact) shorter than this (s) are contact chatter, not events
 MIN_EPISODE = 0.05
+#: a truly in-contact sample whose tip slips faster than this (m/s, the simulation's tangential slip speed) is
+#: not rolling contact: false alarms there are also counted apart (``false_alarm_rolling``, ``slipping``)
+SLIP_SPEED = 1e-3
 #: "confidently wrong": error above this (m) and above CONF_SIGMAS reported stds along the error
 CONF_ERROR = 3e-3
 CONF_SIGMAS = 3.0
@@ -355,15 +363,17 @@ def _first_held(t, rep, a: int, b: int, value: bool, hold: float) -> float:
     return float("inf")
 
 
-def detection_metrics(t, truth_in, reported_in, settle: float = SETTLE) -> dict:
-    """Contact-presence metrics of one finger: ``t (m,)`` s, ``truth_in``, ``reported_in (m,)`` bool.
+def detection_metrics(t, truth_in, reported_in, settle: float = SETTLE, slipping=None) -> dict:
+    """Contact-presence metrics of one finger: ``t (m,)`` s, ``truth_in``, ``reported_in (m,)`` bool;
+    ``slipping (m,)`` bool (optional): samples whose tip slips (:data:`SLIP_SPEED`), counted apart as well.
 
     Returns ``never`` (True if the finger is never in contact after ``settle``), ``out_frac`` (fraction of
     samples after ``settle`` reported out; the figure for a never-touching finger), ``liftoff`` and
     ``regain`` (lists of delays, s; inf = missed), ``false_alarm`` (count) and ``in_samples`` (count of
     judged in-contact samples) for the false-alarm rate, ``missed_out`` and ``out_samples`` (truly
     out-of-contact samples reported in, of those judged: after ``settle``, leaving out the
-    :data:`LIFTOFF_ALLOWANCE` s after each lift-off) for the rate of contacts claimed that are not there."""
+    :data:`LIFTOFF_ALLOWANCE` s after each lift-off) for the rate of contacts claimed that are not there;
+    ``slip_false_alarm``, ``slip_samples``: the false alarms and judged samples that are ``slipping``."""
     t = np.asarray(t, float)
     tr = _debounced(t, truth_in, MIN_EPISODE)
     rep = np.asarray(reported_in, bool)
@@ -388,6 +398,9 @@ def detection_metrics(t, truth_in, reported_in, settle: float = SETTLE) -> dict:
     out["false_alarm"] = int(np.sum(judged & ~rep))
     out["in_samples"] = int(np.sum(judged))
     out["missed_out"] = int(np.sum(judged_out & rep))
+    slip = np.zeros_like(rep) if slipping is None else np.asarray(slipping, bool)
+    out["slip_false_alarm"] = int(np.sum(judged & slip & ~rep))
+    out["slip_samples"] = int(np.sum(judged & slip))
     out["out_samples"] = int(np.sum(judged_out))
     return out
 
@@ -422,7 +435,8 @@ def run_metrics(cell: Cell, seed: int, res, truth: dict, tip_rot, tip_pos, surfa
     for key in ("fixed point", "facing grasp centre"):
         P = refs[key][0]
         ref_err[key] = np.where(mask, np.linalg.norm(P - np.nan_to_num(truth["contact_point_tip"]), axis=-1), np.nan)
-    det = [detection_metrics(t, inc[:, i], rep[:, i], settle) for i in range(len(names))]
+    slip = np.nan_to_num(np.asarray(truth["slip_speed"], float)) > SLIP_SPEED if "slip_speed" in truth else np.zeros_like(inc)
+    det = [detection_metrics(t, inc[:, i], rep[:, i], settle, slip[:, i]) for i in range(len(names))]
     out = {"cell": cell.name, "seed": int(seed), "in_contact_source": rep_src, "events": truth.get("events", {}),
                "median_mm": float(np.nanmedian(pm["err"]) * 1e3) if np.isfinite(pm["err"]).any() else float("nan"),
                "seconds": float(truth.get("estimator_seconds", np.nan))}
@@ -543,6 +557,10 @@ def summarize(cell: Cell, runs: list[dict]) -> dict:
     fa = sum(d["false_alarm"] for d in dets)
     ns = sum(d["in_samples"] for d in dets)
     s["false_alarm"] = float(fa / ns) if ns else float("nan")
+    fs = sum(d.get("slip_false_alarm", 0) for d in dets)
+    nss = sum(d.get("slip_samples", 0) for d in dets)
+    s["false_alarm_rolling"] = float((fa - fs) / (ns - nss)) if ns > nss else float("nan")
+    s["slipping"] = float(nss / ns) if ns else float("nan")
     mo = sum(d.get("missed_out", 0) for d in dets)
     no = sum(d.get("out_samples", 0) for d in dets)
     s["out_seen"] = float(1.0 - mo / no) if no else None
@@ -614,11 +632,11 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
     head = (
         f"{'cell':{w}s} {'runs':>4s} {'median':>7s} {'p90':>6s} {'fixed':>6s} {'facing':>6s} {'cover':>6s} {'c.wrong':>7s} "
         f"{'n/a':>5s} {'never':>6s} {'lift-off ms':>13s} {'contact ms':>13s} "
-        f"{'f.alarm':>7s} {'out':>5s} {'roll':>5s} {'ω max':>5s} {'glitch':>6s} {'s/s':>5s}"
+        f"{'f.alarm':>7s} {'f.a.rol':>7s} {'slip':>5s} {'out':>5s} {'roll':>5s} {'ω max':>5s} {'glitch':>6s} {'s/s':>5s}"
     )
     unit = (
         f"{'':{w}s} {'':>4s} {'mm':>7s} {'mm':>6s} {'mm':>6s} {'mm':>6s} {'%':>6s} {'%':>7s} {'%':>5s} {'%out':>6s} "
-        f"{'med / max':>13s} {'med / max':>13s} {'%':>7s} {'%seen':>5s} {'mm':>5s} {'rad/s':>5s} {'runs':>6s} {'':>5s}"
+        f"{'med / max':>13s} {'med / max':>13s} {'%':>7s} {'%':>7s} {'%':>5s} {'%seen':>5s} {'mm':>5s} {'rad/s':>5s} {'runs':>6s} {'':>5s}"
     )
     lines = [title, head, unit]
     notes = []
@@ -644,7 +662,8 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
             f"{c.name:{w}s} {s['runs']:4d} {med:6.2f}{_mark(ok_med)} {s['p90_mm']:6.2f} {s['ref_fixed_mm']:6.2f} {s['ref_facing_mm']:6.2f} "
             f"{100 * cv:5.1f}{_mark(t['coverage'][0] <= cv <= t['coverage'][1])} {100 * cw:6.1f}{_mark(cw <= t['confident_wrong'])} "
             f"{100 * s['no_estimate']:5.1f} {never:>6s} {_delay(s, t, 'liftoff_s'):>13s} {_delay(s, t, 'regain_s'):>13s} "
-            f"{100 * fa:6.1f}{_mark(fa <= t['false_alarm'])} {out_seen:>5s} "
+            f"{100 * fa:6.1f}{_mark(fa <= t['false_alarm'])} {100 * s.get('false_alarm_rolling', np.nan):7.1f} "
+            f"{100 * s.get('slipping', np.nan):5.1f} {out_seen:>5s} "
             f"{s['roll_mm']:5.1f} {s['omega_max']:5.2f} {s['scene_glitches']:6d} {speed:5.1f}"
         )
         for m in s["misses"]:
@@ -659,7 +678,10 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
             "never: a never-touching finger's samples reported out (u: not judged, the case is unobservable: the finger follows "
             "the object at a constant gap, which moves it exactly as rolling on a parallel surface of the object would); "
             f"lift-off / contact: detection delays (held {HOLD * 1e3:.0f} ms); "
-            "f.alarm: in-contact samples reported out; out: truly out-of-contact "
+            "f.alarm: in-contact samples reported out (judged against the target); f.a.rol: the same over the in-contact samples "
+            f"that roll (the tip's true slip speed <= {SLIP_SPEED * 1e3:g} mm/s; not judged), slip: the share of in-contact samples "
+            "that slip (a slipping tip is not in rolling contact: its motion is inconsistent with the others'); "
+            "out: truly out-of-contact "
             "samples (any finger, after the first 0.1 s of each lift-off) "
             "reported out (no target; a contact claimed that is not there); roll: median "
             "span of the true contact over the tip per 1.5 s; ω max: the object's peak "
