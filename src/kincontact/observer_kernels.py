@@ -27,7 +27,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import carray, njit, types
+from numba.extending import intrinsic
 
 from .kernels import (
     CT_ROLLING_TWIST,
@@ -369,14 +370,29 @@ def _remask(mask, Hf, gf, cf, sc):
                     Hf[i, a, b] = 0.0
 
 
+@intrinsic
+def _address(typingctx, buf, o):
+    """The address of ``buf[o]`` (a 1-D contiguous array) as a typed pointer, for :func:`_carve`."""
+    sig = types.CPointer(buf.dtype)(buf, types.intp)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        return builder.gep(ary.data, [args[1]])
+
+    return sig, codegen
+
+
 @_inl
 def _carve(buf, o, shape):
-    """A C-contiguous view of ``shape`` into the float buffer ``buf`` at offset ``o``, and the offset after it:
-    the many small arrays of one cycle come out of a few allocations (an allocation costs ~50 ns, a view ~10)."""
+    """A C-contiguous view of ``shape`` into the buffer ``buf`` (1-D) at offset ``o``, and the offset after it:
+    the many small arrays of one cycle come out of a few allocations (an allocation costs ~50 ns). The view is
+    made from the address (``numba.carray``), not by slicing and reshaping: a reshape calls numba's C helper
+    (~25 ns; the cycle carves ~130 views), and a view without the buffer's reference count costs no reference
+    counting when passed to a compiled helper. It must not outlive the call that owns ``buf`` (none is returned)."""
     size = 1
     for k in shape:
         size *= k
-    return buf[o:o + size].reshape(shape), o + size
+    return carray(_address(buf, o), shape), o + size
 
 
 @_inl
