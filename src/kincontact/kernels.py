@@ -19,9 +19,12 @@ from __future__ import annotations
 import math
 import os
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import intrinsic
+from numba.np.numpy_support import carray
 
 from .contact import ContactType
 from .errors import InputError
@@ -111,6 +114,33 @@ def scene_codes(surfaces: tuple[Surface, ...], types: tuple[ContactType, ...]):
 
 
 # ---- small dense helpers (fixed sizes, no allocation) -------------------------------------------------------
+def _address_of(typingctx, buf, o):
+    """``_address(buf, o)``: the address of ``buf[o]`` (a 1-D contiguous array) as a typed pointer, for :func:`_carve`."""
+    sig = types.CPointer(buf.dtype)(buf, types.intp)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        return builder.gep(ary.data, [args[1]])
+
+    return sig, codegen
+
+
+_address: Any = intrinsic(_address_of)  # typed loosely: the checker sees the typing function's signature
+
+
+@_inl
+def _carve(buf, o, shape):
+    """A C-contiguous view of ``shape`` into the buffer ``buf`` (1-D) at offset ``o``, and the offset after it:
+    the many small arrays of one cycle come out of a few allocations (an allocation costs ~50 ns). The view is
+    made from the address (``numba.carray``), not by slicing and reshaping: a reshape calls numba's C helper
+    (~25 ns; the cycle carves ~130 views), and a view without the buffer's reference count costs no reference
+    counting when passed to a compiled helper. It must not outlive the call that owns ``buf`` (none is returned)."""
+    size = 1
+    for k in shape:
+        size *= k
+    return carray(_address(buf, o), shape), o + size
+
+
 @_inl
 def _tangent_basis(s, E):
     """``surfaces.tangent_basis`` of one unit vector ``s (3,)`` into ``E (3, 2)``."""
@@ -749,6 +779,7 @@ surface_ws_kernel = _surface_ws  # the same without allocations (kincontact.obse
 finger_kernel = _finger
 sample_jacobian_kernel = _sample_jacobian
 shifted_inv_kernel = _shifted_inv
+carve_kernel = _carve  # kincontact.observer_kernels, kincontact.hands.compiled: views into their work buffers
 chol_kernel = _chol  # kincontact.observer_kernels, kernels_identify: their small factorisations, solves and inverses
 chol_inv_kernel = _chol_inv
 chol_solve_kernel = _chol_solve  # and kincontact.kernels_identify

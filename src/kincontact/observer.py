@@ -347,15 +347,18 @@ class Observer:
         cfg[ok.C_DAMPING_INIT] = lm.damping_init
         cfg[ok.C_MAX_DAMPING] = lm.max_damping
         cfg[ok.C_MAX_STEP] = np.nan if lm.max_step is None else lm.max_step
+        # scene, settings and state in two buffers (one kernel argument each); s, P, kappa become views into them
+        fst, ist, v = ok.state_arrays(n, self._nk)
+        v["codes"][:], v["geom"][:], v["cfg"][:] = codes, geom, cfg
+        v["s"][:], v["P"][:], v["kappa"][:] = self.s, self.P, self.kappa
+        self.s, self.P, self.kappa = v["s"], v["P"], v["kappa"]
+        v["flt"][:] = (np.nan, np.nan, 0.0, 0.0)
+        v["incon"][:] = 1.0
+        v["pin"][:] = 1.0
         st = {
-            "codes": codes,
-            "geom": geom,
-            "cfg": cfg,
-            "rel": np.zeros((n, 15)),
-            "flt": np.array([np.nan, np.nan, 0.0, 0.0]),
-            "incon": np.ones(n),
-            "pin": np.ones(n),
-            "ring_i": np.zeros(2, dtype=np.int64),
+            **v,
+            "fst": fst,
+            "ist": ist,
             "nocov": np.zeros((n, 6, 6)),
             "status": [Status(v) for v in ok.STATUS_ORDER],
             "layout": {},
@@ -384,8 +387,7 @@ class Observer:
         # thresholds chi2_{1-α}(max(k, 1)) for every pooled dof the buffer can reach (≤ 6 per sample)
         st["chi"] = chi2_ppf(1 - self.options.false_alarm, np.maximum(np.arange(6 * cap + 7), 1))
         # the kernel's arguments after the sample, in its order (rebuilt when the buffer grows)
-        self._tail = (st["codes"], st["geom"], st["cfg"], st["chi"], self.s, self.P, self.kappa, st["rel"], st["flt"], st["incon"],
-                      st["pin"], rt, rf, rd, st["ring_i"], *st["work"])
+        self._tail = (st["fst"], st["ist"], st["chi"], rt, rf, rd, *st["work"])
 
     def _update_compiled(self, t: float, R, p, twists, twist_cov) -> Estimate:
         f = np.ascontiguousarray

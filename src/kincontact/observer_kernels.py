@@ -27,8 +27,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import carray, njit, types
-from numba.extending import intrinsic
+from numba import njit
 
 from .kernels import (
     CT_ROLLING_TWIST,
@@ -42,6 +41,7 @@ from .kernels import (
     surface_ws_kernel,
     tangent_basis_kernel,
 )
+from .kernels import carve_kernel as _carve
 from .presence_kernels import classify_kernel, peer_scale_kernel, pooled_presence_kernel
 
 __all__ = [
@@ -53,6 +53,7 @@ __all__ = [
     "OUT_LAYOUT",
     "MAX_FINGERS",
     "work_arrays",
+    "state_arrays",
 ]
 
 _jit = njit(cache=True, error_model="numpy")
@@ -368,31 +369,6 @@ def _remask(mask, Hf, gf, cf, sc):
                     P[i, a, b] = 0.0
                     PA[i, a, b] = 0.0
                     Hf[i, a, b] = 0.0
-
-
-@intrinsic
-def _address(typingctx, buf, o):
-    """The address of ``buf[o]`` (a 1-D contiguous array) as a typed pointer, for :func:`_carve`."""
-    sig = types.CPointer(buf.dtype)(buf, types.intp)
-
-    def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        return builder.gep(ary.data, [args[1]])
-
-    return sig, codegen
-
-
-@_inl
-def _carve(buf, o, shape):
-    """A C-contiguous view of ``shape`` into the buffer ``buf`` (1-D) at offset ``o``, and the offset after it:
-    the many small arrays of one cycle come out of a few allocations (an allocation costs ~50 ns). The view is
-    made from the address (``numba.carray``), not by slicing and reshaping: a reshape calls numba's C helper
-    (~25 ns; the cycle carves ~130 views), and a view without the buffer's reference count costs no reference
-    counting when passed to a compiled helper. It must not outlive the call that owns ``buf`` (none is returned)."""
-    size = 1
-    for k in shape:
-        size *= k
-    return carray(_address(buf, o), shape), o + size
 
 
 @_inl
@@ -867,27 +843,71 @@ def work_arrays(n: int, N: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.zeros(of), np.zeros(oi, dtype=np.int64), np.zeros(ob, dtype=np.bool_)
 
 
+def _state_shapes(n: int, nk: int) -> tuple:
+    """The float state buffer of :func:`cycle_kernel` in order, ``(name, shape)``, for ``n`` fingers and ``nk`` curvature
+    states (:func:`_state` carves the same)."""
+    N = 2 * n + nk
+    return (("cfg", (CFG_SIZE,)), ("geom", (n, 4)), ("s", (n, 3)), ("P", (N, N)), ("kappa", (max(nk, 1),)), ("rel", (n, 15)),
+            ("flt", (4,)), ("incon", (n,)), ("pin", (n,)))
+
+
+@_inl
+def _state(fst, ist, n):
+    """The views of :func:`_state_shapes` into ``fst``, then ``codes (4, n)`` and ``ring_i (2,)`` into ``ist``."""
+    cfg, o = _carve(fst, 0, (CFG_SIZE,))
+    nk = int(cfg[C_NK])
+    N = 2 * n + nk
+    geom, o = _carve(fst, o, (n, 4))
+    s, o = _carve(fst, o, (n, 3))
+    P, o = _carve(fst, o, (N, N))
+    kappa, o = _carve(fst, o, (max(nk, 1),))
+    rel, o = _carve(fst, o, (n, 15))
+    flt, o = _carve(fst, o, (4,))
+    incon, o = _carve(fst, o, (n,))
+    pin, o = _carve(fst, o, (n,))
+    codes, oi = _carve(ist, 0, (4, n))
+    ring_i, oi = _carve(ist, oi, (2,))
+    return cfg, geom, s, P, kappa, rel, flt, incon, pin, codes, ring_i
+
+
+def state_arrays(n: int, nk: int) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The state buffers of :func:`cycle_kernel` (float64, int64; zeroed) for ``n`` fingers and ``nk`` curvature states,
+    and their views by name (:func:`_state_shapes`, ``codes``, ``ring_i``): the caller fills the views."""
+    shapes = _state_shapes(n, nk)
+    fst = np.zeros(sum(math.prod(sh) for _, sh in shapes))
+    ist = np.zeros(4 * n + 2, dtype=np.int64)
+    views, o = {}, 0
+    for name, sh in shapes:
+        k = math.prod(sh)
+        views[name] = fst[o:o + k].reshape(sh)
+        o += k
+    views["codes"], views["ring_i"] = ist[:4 * n].reshape(4, n), ist[4 * n:]
+    return fst, ist, views
+
+
 @_jit
-def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kappa, rel, flt, incon, pin, ring_t, ring_f, ring_dof, ring_i,
-                 wk, iwk, bwk):
+def cycle_kernel(t, R, p, tw, cov, has_cov, fst, ist, chi_tab, ring_t, ring_f, ring_dof, wk, iwk, bwk):
     """One observer cycle with the sample at time ``t`` (s), in place on the state (module docstring).
 
     Sample: ``R (n,3,3)`` world ← tip, ``p (n,3)`` m, ``tw (n,6)`` ``LOCAL_WORLD_ALIGNED`` twists, ``cov (n,6,6)``
-    their covariance when ``has_cov``. Scene and settings: ``codes (4, n)`` int64 (contact codes, surface kinds,
-    free components, curvature state of each finger), ``geom (n, 4)`` (surface parameters, surface size m),
+    their covariance when ``has_cov``. ``fst``, ``ist``: the scene, settings and state in one float and one int64
+    buffer (:func:`state_arrays`, carved by :func:`_state`; one argument each instead of eleven, since every array
+    argument costs the call ~60 ns of unboxing). Scene and settings: ``codes (4, n)`` int64 (contact codes, surface
+    kinds, free components, curvature state of each finger), ``geom (n, 4)`` (surface parameters, surface size m),
     ``cfg (CFG_SIZE,)``, ``chi_tab[k]`` the chi-square threshold with ``max(k, 1)`` dof. State: ``s (n,3)``,
     ``P (N,N)``, ``kappa``, ``rel (n, 15)`` (relative twist ω, v and tip rotation of the last cycle), ``flt``
     (previous time, σ² (NaN: none yet), whether ``rel`` is set, whether a time is set), ``incon (n,)`` (1: the
-    finger took part in the last estimate), ``pin (n,)`` presence verdict, the presence ring buffer. ``wk, iwk, bwk``:
-    the work buffers (:func:`work_arrays`).
+    finger took part in the last estimate), ``pin (n,)`` presence verdict, the presence ring buffer (``ring_t``,
+    ``ring_f``, ``ring_dof`` and ``ring_i`` in ``ist``). ``wk, iwk, bwk``: the work buffers (:func:`work_arrays`).
 
     Returns ``(status, iterations, lm status, χ², values, flags, σ²)``: ``values`` the estimate's arrays one
     after the other (:data:`OUT_LAYOUT`), ``flags (2n,)`` consistent, in contact; ``status`` 0: done, 1: the twist
     covariance is not positive semidefinite (nothing after the dynamic step was done), 2: done, and the presence
     ring buffer is full (the caller grows it before the next cycle).
     """
-    n = s.shape[0]
+    n = R.shape[0]
     n2 = 2 * n
+    cfg, geom, s, P, kappa, rel, flt, incon, pin, codes, ring_i = _state(fst, ist, n)
     N = P.shape[0]
     nk = int(cfg[C_NK])
     ctype, skind, nfree, kmap = codes[0], codes[1], codes[2], codes[3]

@@ -133,8 +133,7 @@ class Tracker:
         # the hand's own (numpy kernels selected, or a model the compiled kinematics does not read)
         ck = hand.compiled_kinematics() if compiled() else None
         self._ck = None if ck is None else (ck if isinstance(self._rows, slice) else ck.select(self._rows))
-        n = scene.n
-        self._buffers = (np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 6)), np.empty((n, 6, 6)))  # one sample's kinematics
+        self._buffers: tuple = ()  # one sample's kinematics (R, p, V, cov): the compiled sampler's arrays, see _fast_path
         self._fast = None  # (kinematics into _buffers, joint-vector shape, the compiled cycle), see _fast_path
 
     # ---- public ------------------------------------------------------------------------------------
@@ -227,8 +226,8 @@ class Tracker:
         if not fast[0](q, qd, self._vars[1], self._vars[2]):
             return None
         self._t_last = t
-        self._raw.append((t, q, qd))
-        if not self._fixed_noise:
+        if not self._fixed_noise:  # the online noise estimate's window (a given noise never reads it)
+            self._raw.append((t, q, qd))
             self._since_noise += 1
         est = fast[2](t, *self._buffers)
         if self.keep:
@@ -244,7 +243,8 @@ class Tracker:
         obs, ck = self.observer, self._ck
         if ck is None or obs is None or not obs.is_compiled:
             return None
-        self._fast = (ck.sampler(self._buffers), (self.hand.nq,), obs.update_arrays)
+        step, self._buffers = ck.sampler()
+        self._fast = (step, (self.hand.nq,), obs.update_arrays)
         return self._fast
 
     def _differentiate(self, t: float, q: np.ndarray) -> list:

@@ -33,10 +33,11 @@ import numpy as np
 from numba import njit
 
 from .._validate import MAX_MAGNITUDE
+from ..kernels import carve_kernel as _carve
 from .base import Hand
 
 __all__ = ["TreeModel", "CompiledKinematics", "tree_model_of", "compiled_kinematics", "matches", "tree_kernel", "sample_kernel",
-           "CHECK_RTOL", "FD_RTOL", "REVOLUTE", "PRISMATIC", "FIXED"]
+           "pack_model", "sample_sizes", "CHECK_RTOL", "FD_RTOL", "REVOLUTE", "PRISMATIC", "FIXED"]
 
 _jit = njit(cache=True, error_model="numpy")
 
@@ -242,20 +243,43 @@ def tree_kernel(q, qd, parent, kind, R0, p0, axis, C, c0, tip_joint, tip_R, tip_
 
 
 @_jit
-def sample_kernel(q, qd, qd_var, q_var, bound, parent, kind, R0, p0, axis, C, c0, tip_joint, tip_R, tip_p, cols, ncols, R, p, V, cov, J, K,
-                  Rw, pw, aw, qf, vf):
+def sample_kernel(q, qd, qd_var, q_var, bound, fmodel, imodel, out, work):
     """One tracker sample in place: tip poses ``R, p``, twists ``V (n, 6) = J qd`` and their covariance ``cov (n, 6, 6)
-    = J diag(qd_var) Jᵀ + K diag(q_var) Kᵀ`` (no angle term when ``q_var`` is empty). ``cols[i, :ncols[i]]``: the
-    joints that move tip ``i`` (increasing; the other columns of its J and K are zero and are skipped). Returns
-    False, computing nothing, when ``q`` or ``qd`` holds a value that is not finite or not below ``bound`` in
-    magnitude."""
+    = J diag(qd_var) Jᵀ + K diag(q_var) Kᵀ`` (no angle term when ``q_var`` is empty), in that order in ``out``. The
+    model and the scratch come packed (:func:`pack_model`, :func:`sample_sizes`; one argument each instead of twenty:
+    each array argument costs the call ~60 ns of unboxing): ``cols[i, :ncols[i]]`` the joints that move tip ``i``
+    (increasing; the other columns of its J and K are zero and are skipped). Returns False, computing nothing, when
+    ``q`` or ``qd`` holds a value that is not finite or not below ``bound`` in magnitude."""
     nq = q.shape[0]
     for c in range(nq):
         if not (abs(q[c]) < bound and abs(qd[c]) < bound):
             return False
     need_k = q_var.shape[0] > 0
+    nj, n = imodel[0], imodel[1]
+    parent, oi = _carve(imodel, 2, (nj,))
+    kind, oi = _carve(imodel, oi, (nj,))
+    tip_joint, oi = _carve(imodel, oi, (n,))
+    cols, oi = _carve(imodel, oi, (n, nq))
+    ncols, oi = _carve(imodel, oi, (n,))
+    R0, o = _carve(fmodel, 0, (nj, 3, 3))
+    p0, o = _carve(fmodel, o, (nj, 3))
+    axis, o = _carve(fmodel, o, (nj, 3))
+    C, o = _carve(fmodel, o, (nj, nq))
+    c0, o = _carve(fmodel, o, (nj,))
+    tip_R, o = _carve(fmodel, o, (n, 3, 3))
+    tip_p, o = _carve(fmodel, o, (n, 3))
+    R, o = _carve(out, 0, (n, 3, 3))
+    p, o = _carve(out, o, (n, 3))
+    V, o = _carve(out, o, (n, 6))
+    cov, o = _carve(out, o, (n, 6, 6))
+    J, o = _carve(work, 0, (n, 6, nq))
+    K, o = _carve(work, o, (n, 6, nq))
+    Rw, o = _carve(work, o, (nj, 3, 3))
+    pw, o = _carve(work, o, (nj, 3))
+    aw, o = _carve(work, o, (nj, 3))
+    qf, o = _carve(work, o, (nj,))
+    vf, o = _carve(work, o, (nj,))
     _tree_pass(q, qd, parent, kind, R0, p0, axis, C, c0, tip_joint, tip_R, tip_p, need_k, R, p, J, K, Rw, pw, aw, qf, vf)
-    n = tip_joint.shape[0]
     for i in range(n):
         nc = ncols[i]
         for r in range(6):
@@ -277,6 +301,27 @@ def sample_kernel(q, qd, qd_var, q_var, bound, parent, kind, R0, p0, axis, C, c0
                 cov[i, r, s] = acc
                 cov[i, s, r] = acc
     return True
+
+
+def pack_model(model: "TreeModel", cols: np.ndarray, ncols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(fmodel, imodel)``: the model's float arrays one after the other (``R0, p0, axis, C, c0, tip_R, tip_p``) and its
+    int64 ones after the header ``(nj, n)`` (``parent, kind, tip_joint, cols, ncols``), as :func:`sample_kernel` carves them."""
+    f = np.concatenate([a.reshape(-1) for a in (model.R0, model.p0, model.axis, model.C, model.c0, model.tip_R, model.tip_p)])
+    i = np.concatenate([np.array([model.parent.shape[0], model.n], dtype=np.int64),
+                        *(np.asarray(a, dtype=np.int64).reshape(-1) for a in (model.parent, model.kind, model.tip_joint, cols, ncols))])
+    return np.ascontiguousarray(f, dtype=float), np.ascontiguousarray(i, dtype=np.int64)
+
+
+def sample_sizes(model: "TreeModel") -> tuple[int, int]:
+    """The lengths of :func:`sample_kernel`'s ``out`` (``R, p, V, cov``) and ``work`` (``J, K``, link poses, axes, joint values)."""
+    nj, n, nq = model.parent.shape[0], model.n, model.nq
+    return n * (9 + 3 + 6 + 36), 2 * n * 6 * nq + nj * (9 + 3 + 3 + 1 + 1)
+
+
+def _out_views(buf: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(R (n,3,3), p (n,3), V (n,6), cov (n,6,6))``: views into a flat ``out`` of :func:`sample_kernel`."""
+    a, b, c = 9 * n, 12 * n, 18 * n
+    return buf[:a].reshape(n, 3, 3), buf[a:b].reshape(n, 3), buf[b:c].reshape(n, 6), buf[c:].reshape(n, 6, 6)
 
 
 def tip_columns(model: TreeModel) -> tuple[np.ndarray, np.ndarray]:
@@ -304,16 +349,12 @@ class CompiledKinematics:
 
     def __init__(self, model: TreeModel):
         self.model = model
-        nj, n, nq = model.parent.shape[0], model.n, model.nq
-        self._scratch = (np.empty((nj, 3, 3)), np.empty((nj, 3)), np.empty((nj, 3)), np.empty(nj), np.empty(nj))
-        self._J = np.empty((n, 6, nq))
-        self._K = np.zeros((n, 6, nq))
-        self._none = np.empty(0)
         self._args = model.args()
-        self._cols = tip_columns(model)
-        # the kernel's arguments after the sample's, built once (its outputs given per call)
-        self._tail = (*self._args, *self._cols)
-        self._work = (self._J, self._K, *self._scratch)
+        self._packed = pack_model(model, *tip_columns(model))
+        n_out, n_work = sample_sizes(model)
+        self._n_out = n_out
+        self._work = np.zeros(n_work)
+        self._none = np.empty(0)
         # the kernels, called with the model's arrays spread (typed loosely: the checker cannot count a spread tuple)
         self._tree: Any = tree_kernel
         self._sample: Any = sample_kernel
@@ -331,16 +372,17 @@ class CompiledKinematics:
         R, p, J, K = self._tree(f(q.reshape(-1, nq)), f(qd.reshape(-1, nq)), *self._args, True)
         return R.reshape(lead + (n, 3, 3)), p.reshape(lead + (n, 3)), J.reshape(lead + (n, 6, nq)), K.reshape(lead + (n, 6, nq))
 
-    def sampler(self, out: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]) -> Callable[..., bool]:
-        """A function ``(q, qd, qd_var, q_var) -> bool`` doing :meth:`sample` into ``out`` (four arrays of its shapes)
-        with the kernel's arguments built once: True when ``out`` holds the sample, False for a value :meth:`sample`
-        refuses. For a caller that samples at every cycle (a tracker: ~1 µs less per call)."""
-        kernel, tail, none = self._sample, (MAX_MAGNITUDE, *self._tail, *out, *self._work), self._none
+    def sampler(self) -> tuple[Callable[..., bool], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        """``(step, (R, p, V, cov))``: a function ``(q, qd, qd_var, q_var) -> bool`` doing :meth:`sample` into the four
+        arrays (its own, reused at every call) with the kernel's arguments built once: True when they hold the
+        sample, False for a value :meth:`sample` refuses. For a caller that samples at every cycle (a tracker)."""
+        out = np.empty(self._n_out)
+        kernel, (fm, im), work, none = self._sample, self._packed, self._work, self._none
 
         def step(q: np.ndarray, qd: np.ndarray, qd_var: np.ndarray, q_var: np.ndarray | None) -> bool:
-            return kernel(q, qd, qd_var, none if q_var is None else q_var, *tail)
+            return kernel(q, qd, qd_var, none if q_var is None else q_var, MAX_MAGNITUDE, fm, im, out, work)
 
-        return step
+        return step, _out_views(out, self.model.n)
 
     def sample(self, q: np.ndarray, qd: np.ndarray, qd_var: np.ndarray, q_var: np.ndarray | None,
                out: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -348,11 +390,16 @@ class CompiledKinematics:
         """One joint sample (float64 ``(nq,)`` arrays): ``(R (n,3,3), p (n,3), V (n,6), cov (n,6,6))``, in new arrays or
         in ``out`` (four such arrays, overwritten), or None when ``q`` or ``qd`` holds a non-finite or implausibly
         large value (the caller's checks say which)."""
+        buf = np.empty(self._n_out)
+        fm, im = self._packed
+        if not self._sample(q, qd, qd_var, self._none if q_var is None else q_var, MAX_MAGNITUDE, fm, im, buf, self._work):
+            return None
+        views = _out_views(buf, self.model.n)
         if out is None:
-            n = self.model.n
-            out = (np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 6)), np.empty((n, 6, 6)))
-        ok = self._sample(q, qd, qd_var, self._none if q_var is None else q_var, MAX_MAGNITUDE, *self._tail, *out, *self._work)
-        return out if ok else None
+            return views
+        for a, b in zip(out, views):
+            a[...] = b
+        return out
 
 
 # ---- models from the backends -----------------------------------------------------------------------------
