@@ -57,6 +57,8 @@ __all__ = [
 ]
 
 _jit = njit(cache=True, error_model="numpy")
+# the evaluation (_eval1, _solve1), the prior terms and the small solves are inlined into the cycle: a compiled call
+# passes every array (and the scratch tuple of ~30) field by field, which cost ~10% of a 3-finger cycle
 _inl = njit(cache=True, error_model="numpy", inline="always")
 
 #: the subset-cost table has 2**n entries: the compiled cycle serves scenes of at most this many fingers
@@ -111,7 +113,7 @@ OUT_LAYOUT = (
 )
 
 
-@_jit
+@_inl
 def _spd_inv(A, out, L, k):
     """Inverse of the symmetric positive definite ``A[:k, :k]`` into ``out``; LU (numpy) when Cholesky fails."""
     if not chol_kernel(A, L, k, 0.0):
@@ -120,7 +122,7 @@ def _spd_inv(A, out, L, k):
     chol_inv_kernel(L, out, k)
 
 
-@_jit
+@_inl
 def _spd_solve(A, b, x, L, k):
     """``x = A⁻¹ b`` for the symmetric ``A[:k, :k]`` (Cholesky; LU when it is not positive definite)."""
     if chol_kernel(A, L, k, 0.0):
@@ -270,7 +272,7 @@ def _whiten(C, L, floor, W, ws):
     return True
 
 
-@_jit
+@_inl
 def _eval1(R, A, W, z, mask, ctype, kf, skind, spar, s, need_j, rank_rtol, shift_rtol,
            c_tip, n_tip, dc_tip, dn_tip, d, nw, e, V, w, Hf, gf, cf, JtJ, Jte, sc):
     """``measure.evaluate`` of one sample at ``s (n, 3)`` (the default object-twist solve: shifted inverse with one
@@ -286,7 +288,7 @@ def _eval1(R, A, W, z, mask, ctype, kf, skind, spar, s, need_j, rank_rtol, shift
     return _solve1(R, A, W, z, ctype, kf, need_j, shift_rtol, dc_tip, dn_tip, d, nw, e, V, w, Hf, gf, JtJ, Jte, sc)
 
 
-@_jit
+@_inl
 def _solve1(R, A, W, z, ctype, kf, need_j, shift_rtol, dc_tip, dn_tip, d, nw, e, V, w, Hf, gf, JtJ, Jte, sc):
     """The part of :func:`_eval1` after the per-finger blocks (in ``Hf``, ``gf`` and the scratch ``sc``): the object
     twist, the residual, the cost (returned) and (with ``need_j``) the Gauss–Newton blocks."""
@@ -354,7 +356,7 @@ def _solve1(R, A, W, z, ctype, kf, need_j, shift_rtol, dc_tip, dn_tip, d, nw, e,
     return cost
 
 
-@_jit
+@_inl
 def _remask(mask, Hf, gf, cf, sc):
     """The per-finger blocks of the last :func:`_eval1` (unmasked) as that evaluation with ``mask`` would give them: a
     finger with mask 0 has a zero projector, so zero ``P``, ``P A``, ``Hf``, ``gf``, ``cf``; the others' blocks,
@@ -377,7 +379,7 @@ def _scratch_size(n):
     return 306 + 132 * n + 12 * n * n
 
 
-@_jit
+@_inl
 def _scratch(buf, n):
     """Scratch arrays of :func:`_eval1` for ``n`` fingers: views into ``buf`` (:func:`_scratch_size`)."""
     n2 = 2 * n
@@ -585,7 +587,7 @@ def _predict(dt, s, P, kappa, rel, incon, ctype, skind, spar, sizes, kmap, nk, c
                 s[i, a] = s_new[i, a]
 
 
-@_jit
+@_inl
 def _chi_terms(cost, JtJ, Jte, sigma2, Lam, s_x, s_pred, E_pred, Tb, dvec, H, g, LT, Es, Ld):
     """The normal equations ``(f, g, H)`` of ``f = cost/(2σ²) + ½ dᵀΛd`` at ``s_x`` (solver.Prior with the local
     coordinates ``d = E_predᵀ (s − s_pred)``, ``D = T = blockdiag(E_predᵀ E(s))``); fills ``Tb``, ``dvec``.
