@@ -41,6 +41,7 @@ from .kernels import (
     surface_ws_kernel,
     tangent_basis_kernel,
 )
+from .kernels import carve_kernel as _carve
 from .presence_kernels import classify_kernel, peer_scale_kernel, pooled_presence_kernel
 
 __all__ = [
@@ -52,9 +53,12 @@ __all__ = [
     "OUT_LAYOUT",
     "MAX_FINGERS",
     "work_arrays",
+    "state_arrays",
 ]
 
 _jit = njit(cache=True, error_model="numpy")
+# the evaluation (_eval1, _solve1), the prior terms and the small solves are inlined into the cycle: a compiled call
+# passes every array (and the scratch tuple of ~30) field by field, which cost ~10% of a 3-finger cycle
 _inl = njit(cache=True, error_model="numpy", inline="always")
 
 #: the subset-cost table has 2**n entries: the compiled cycle serves scenes of at most this many fingers
@@ -109,7 +113,7 @@ OUT_LAYOUT = (
 )
 
 
-@_jit
+@_inl
 def _spd_inv(A, out, L, k):
     """Inverse of the symmetric positive definite ``A[:k, :k]`` into ``out``; LU (numpy) when Cholesky fails."""
     if not chol_kernel(A, L, k, 0.0):
@@ -118,7 +122,7 @@ def _spd_inv(A, out, L, k):
     chol_inv_kernel(L, out, k)
 
 
-@_jit
+@_inl
 def _spd_solve(A, b, x, L, k):
     """``x = A⁻¹ b`` for the symmetric ``A[:k, :k]`` (Cholesky; LU when it is not positive definite)."""
     if chol_kernel(A, L, k, 0.0):
@@ -268,7 +272,7 @@ def _whiten(C, L, floor, W, ws):
     return True
 
 
-@_jit
+@_inl
 def _eval1(R, A, W, z, mask, ctype, kf, skind, spar, s, need_j, rank_rtol, shift_rtol,
            c_tip, n_tip, dc_tip, dn_tip, d, nw, e, V, w, Hf, gf, cf, JtJ, Jte, sc):
     """``measure.evaluate`` of one sample at ``s (n, 3)`` (the default object-twist solve: shifted inverse with one
@@ -284,7 +288,7 @@ def _eval1(R, A, W, z, mask, ctype, kf, skind, spar, s, need_j, rank_rtol, shift
     return _solve1(R, A, W, z, ctype, kf, need_j, shift_rtol, dc_tip, dn_tip, d, nw, e, V, w, Hf, gf, JtJ, Jte, sc)
 
 
-@_jit
+@_inl
 def _solve1(R, A, W, z, ctype, kf, need_j, shift_rtol, dc_tip, dn_tip, d, nw, e, V, w, Hf, gf, JtJ, Jte, sc):
     """The part of :func:`_eval1` after the per-finger blocks (in ``Hf``, ``gf`` and the scratch ``sc``): the object
     twist, the residual, the cost (returned) and (with ``need_j``) the Gauss–Newton blocks."""
@@ -352,7 +356,7 @@ def _solve1(R, A, W, z, ctype, kf, need_j, shift_rtol, dc_tip, dn_tip, d, nw, e,
     return cost
 
 
-@_jit
+@_inl
 def _remask(mask, Hf, gf, cf, sc):
     """The per-finger blocks of the last :func:`_eval1` (unmasked) as that evaluation with ``mask`` would give them: a
     finger with mask 0 has a zero projector, so zero ``P``, ``P A``, ``Hf``, ``gf``, ``cf``; the others' blocks,
@@ -370,22 +374,12 @@ def _remask(mask, Hf, gf, cf, sc):
 
 
 @_inl
-def _carve(buf, o, shape):
-    """A C-contiguous view of ``shape`` into the float buffer ``buf`` at offset ``o``, and the offset after it:
-    the many small arrays of one cycle come out of a few allocations (an allocation costs ~50 ns, a view ~10)."""
-    size = 1
-    for k in shape:
-        size *= k
-    return buf[o:o + size].reshape(shape), o + size
-
-
-@_inl
 def _scratch_size(n):
     """The length of the buffer :func:`_scratch` carves for ``n`` fingers (the sizes there, summed)."""
     return 306 + 132 * n + 12 * n * n
 
 
-@_jit
+@_inl
 def _scratch(buf, n):
     """Scratch arrays of :func:`_eval1` for ``n`` fingers: views into ``buf`` (:func:`_scratch_size`)."""
     n2 = 2 * n
@@ -593,7 +587,7 @@ def _predict(dt, s, P, kappa, rel, incon, ctype, skind, spar, sizes, kmap, nk, c
                 s[i, a] = s_new[i, a]
 
 
-@_jit
+@_inl
 def _chi_terms(cost, JtJ, Jte, sigma2, Lam, s_x, s_pred, E_pred, Tb, dvec, H, g, LT, Es, Ld):
     """The normal equations ``(f, g, H)`` of ``f = cost/(2σ²) + ½ dᵀΛd`` at ``s_x`` (solver.Prior with the local
     coordinates ``d = E_predᵀ (s − s_pred)``, ``D = T = blockdiag(E_predᵀ E(s))``); fills ``Tb``, ``dvec``.
@@ -851,27 +845,71 @@ def work_arrays(n: int, N: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.zeros(of), np.zeros(oi, dtype=np.int64), np.zeros(ob, dtype=np.bool_)
 
 
+def _state_shapes(n: int, nk: int) -> tuple:
+    """The float state buffer of :func:`cycle_kernel` in order, ``(name, shape)``, for ``n`` fingers and ``nk`` curvature
+    states (:func:`_state` carves the same)."""
+    N = 2 * n + nk
+    return (("cfg", (CFG_SIZE,)), ("geom", (n, 4)), ("s", (n, 3)), ("P", (N, N)), ("kappa", (max(nk, 1),)), ("rel", (n, 15)),
+            ("flt", (4,)), ("incon", (n,)), ("pin", (n,)))
+
+
+@_inl
+def _state(fst, ist, n):
+    """The views of :func:`_state_shapes` into ``fst``, then ``codes (4, n)`` and ``ring_i (2,)`` into ``ist``."""
+    cfg, o = _carve(fst, 0, (CFG_SIZE,))
+    nk = int(cfg[C_NK])
+    N = 2 * n + nk
+    geom, o = _carve(fst, o, (n, 4))
+    s, o = _carve(fst, o, (n, 3))
+    P, o = _carve(fst, o, (N, N))
+    kappa, o = _carve(fst, o, (max(nk, 1),))
+    rel, o = _carve(fst, o, (n, 15))
+    flt, o = _carve(fst, o, (4,))
+    incon, o = _carve(fst, o, (n,))
+    pin, o = _carve(fst, o, (n,))
+    codes, oi = _carve(ist, 0, (4, n))
+    ring_i, oi = _carve(ist, oi, (2,))
+    return cfg, geom, s, P, kappa, rel, flt, incon, pin, codes, ring_i
+
+
+def state_arrays(n: int, nk: int) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The state buffers of :func:`cycle_kernel` (float64, int64; zeroed) for ``n`` fingers and ``nk`` curvature states,
+    and their views by name (:func:`_state_shapes`, ``codes``, ``ring_i``): the caller fills the views."""
+    shapes = _state_shapes(n, nk)
+    fst = np.zeros(sum(math.prod(sh) for _, sh in shapes))
+    ist = np.zeros(4 * n + 2, dtype=np.int64)
+    views, o = {}, 0
+    for name, sh in shapes:
+        k = math.prod(sh)
+        views[name] = fst[o:o + k].reshape(sh)
+        o += k
+    views["codes"], views["ring_i"] = ist[:4 * n].reshape(4, n), ist[4 * n:]
+    return fst, ist, views
+
+
 @_jit
-def cycle_kernel(t, R, p, tw, cov, has_cov, codes, geom, cfg, chi_tab, s, P, kappa, rel, flt, incon, pin, ring_t, ring_f, ring_dof, ring_i,
-                 wk, iwk, bwk):
+def cycle_kernel(t, R, p, tw, cov, has_cov, fst, ist, chi_tab, ring_t, ring_f, ring_dof, wk, iwk, bwk):
     """One observer cycle with the sample at time ``t`` (s), in place on the state (module docstring).
 
     Sample: ``R (n,3,3)`` world ← tip, ``p (n,3)`` m, ``tw (n,6)`` ``LOCAL_WORLD_ALIGNED`` twists, ``cov (n,6,6)``
-    their covariance when ``has_cov``. Scene and settings: ``codes (4, n)`` int64 (contact codes, surface kinds,
-    free components, curvature state of each finger), ``geom (n, 4)`` (surface parameters, surface size m),
+    their covariance when ``has_cov``. ``fst``, ``ist``: the scene, settings and state in one float and one int64
+    buffer (:func:`state_arrays`, carved by :func:`_state`; one argument each instead of eleven, since every array
+    argument costs the call ~60 ns of unboxing). Scene and settings: ``codes (4, n)`` int64 (contact codes, surface
+    kinds, free components, curvature state of each finger), ``geom (n, 4)`` (surface parameters, surface size m),
     ``cfg (CFG_SIZE,)``, ``chi_tab[k]`` the chi-square threshold with ``max(k, 1)`` dof. State: ``s (n,3)``,
     ``P (N,N)``, ``kappa``, ``rel (n, 15)`` (relative twist ω, v and tip rotation of the last cycle), ``flt``
     (previous time, σ² (NaN: none yet), whether ``rel`` is set, whether a time is set), ``incon (n,)`` (1: the
-    finger took part in the last estimate), ``pin (n,)`` presence verdict, the presence ring buffer. ``wk, iwk, bwk``:
-    the work buffers (:func:`work_arrays`).
+    finger took part in the last estimate), ``pin (n,)`` presence verdict, the presence ring buffer (``ring_t``,
+    ``ring_f``, ``ring_dof`` and ``ring_i`` in ``ist``). ``wk, iwk, bwk``: the work buffers (:func:`work_arrays`).
 
     Returns ``(status, iterations, lm status, χ², values, flags, σ²)``: ``values`` the estimate's arrays one
     after the other (:data:`OUT_LAYOUT`), ``flags (2n,)`` consistent, in contact; ``status`` 0: done, 1: the twist
     covariance is not positive semidefinite (nothing after the dynamic step was done), 2: done, and the presence
     ring buffer is full (the caller grows it before the next cycle).
     """
-    n = s.shape[0]
+    n = R.shape[0]
     n2 = 2 * n
+    cfg, geom, s, P, kappa, rel, flt, incon, pin, codes, ring_i = _state(fst, ist, n)
     N = P.shape[0]
     nk = int(cfg[C_NK])
     ctype, skind, nfree, kmap = codes[0], codes[1], codes[2], codes[3]
