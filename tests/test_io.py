@@ -150,6 +150,29 @@ def _bad_fingertip_cases():
     return cases
 
 
+def test_fingertip_slice_and_select_equal_the_checked_logs():
+    """Slices and finger selections of a log are not checked again (they are valid since the log is): their
+    arrays equal those of a log built and checked from the same parts, and the parts a log may not have
+    (no samples, no or repeated fingers, time running backwards) are still refused."""
+    a = fingertip_arrays()
+    a["twist_cov"] = np.broadcast_to(np.diag(np.arange(1.0, 7.0)), (7, 3, 6, 6))
+    a["finger_names"] = tuple(a["finger_names"])
+    log = FingertipLog(**a)
+    keys = ("t", "tip_pos", "tip_rot", "tip_lin_vel", "tip_ang_vel", "twist_cov")
+    for part, sl, idx in ((log.slice(slice(2, 6)), slice(2, 6), [0, 1, 2]), (log.select(["middle", "thumb"]), slice(None), [2, 0])):
+        names = tuple(a["finger_names"][i] for i in idx)
+        ref = FingertipLog(**{k: a[k][sl][:, idx] if k != "t" else a[k][sl] for k in keys}, finger_names=names)
+        assert part.finger_names == ref.finger_names and part.m == ref.m and part.n == ref.n
+        for k in keys:
+            np.testing.assert_array_equal(getattr(part, k), getattr(ref, k))
+        assert part.twist_cov is not None and part.twist_cov.flags.c_contiguous
+    for bad, needle in ((lambda: log.slice(slice(5, 5)), "no samples"), (lambda: log.slice(slice(None, None, -1)), "increasing"),
+                        (lambda: log.select([]), "no fingers"), (lambda: log.select([0, 0]), "unique")):
+        with pytest.raises(InputError) as ei:
+            bad()
+        one_line(ei, needle)
+
+
 @pytest.mark.parametrize("case", sorted(_bad_fingertip_cases()))
 def test_fingertip_bad_input(tmp_path, case):
     arrays, needles = _bad_fingertip_cases()[case]

@@ -159,6 +159,20 @@ def test_the_window_stops_growing_where_the_samples_stop_fitting(paper_start):
     assert ok["window"] > 25 and "do not fit" not in ok["how"]
 
 
+def test_a_misfit_that_grows_gradually_stops_the_window_too(paper_start):
+    """A finger drifting off its contact ever faster (a normal velocity growing from sample 2) raises the cost
+    per degree of freedom less than tenfold at each doubling of the window (0.3, 2.9, 21 with the given noise)
+    but past ten times what that noise explains: the window stops there as for a sudden misfit, instead of
+    growing on and fitting contacts to samples the model cannot explain."""
+    sim, log, sc = paper_start
+    lv = log.tip_lin_vel.copy()
+    lv[:, 1] += 0.005 * np.clip(log.t - log.t[2], 0, None)[:, None] * sim.truth["normal_world"][:, 1]
+    cov = np.broadcast_to(np.eye(6) * 1e-8, (log.m, sc.n, 6, 6)).copy()
+    bad = type(log)(log.t, log.tip_pos, log.tip_rot, lv, log.tip_ang_vel, log.finger_names, cov)
+    _, _, info = cold_start(bad, sc, 10, np.deg2rad(10.0))
+    assert info["window"] == 20 and "do not fit" in info["how"] and not info["misfit"]
+
+
 def test_a_first_window_that_misfits_determines_nothing(paper_start):
     """With a twist covariance given, a first window whose cost is far above what that noise explains (one
     finger's twists scrambled from the start: it does not touch) is a misfit: no finger is taken as

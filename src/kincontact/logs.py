@@ -108,10 +108,23 @@ class FingertipLog:
         """Tip twists ``(m, n, 6)``, ``LOCAL_WORLD_ALIGNED``, (v, ω)."""
         return np.concatenate([self.tip_lin_vel, self.tip_ang_vel], axis=-1)
 
+    def _part(self, t, tip_pos, tip_rot, tip_lin_vel, tip_ang_vel, finger_names, twist_cov, truth) -> "FingertipLog":
+        """A log of samples or fingers picked from this one's arrays (:meth:`select`, :meth:`slice`): valid since
+        this one is, so not checked again (the covariances' eigenvalue check of a 1 kHz log costs more than the
+        cold start's fits on its first samples, which slice it many times)."""
+        out = object.__new__(FingertipLog)
+        for name, v in (("t", t), ("tip_pos", tip_pos), ("tip_rot", tip_rot), ("tip_lin_vel", tip_lin_vel), ("tip_ang_vel", tip_ang_vel)):
+            object.__setattr__(out, name, v)
+        object.__setattr__(out, "finger_names", finger_names)
+        object.__setattr__(out, "twist_cov", None if twist_cov is None else np.ascontiguousarray(twist_cov))
+        object.__setattr__(out, "truth", truth)
+        return out
+
     def select(self, fingers) -> "FingertipLog":
         """The log restricted to some fingers (indices or names), in the given order."""
         idx = finger_indices(fingers, self.finger_names)
-        return FingertipLog(
+        part = self._part if idx and len(set(idx)) == len(idx) else FingertipLog  # none or repeated: refused as on construction
+        return part(
             self.t,
             self.tip_pos[:, idx],
             self.tip_rot[:, idx],
@@ -126,7 +139,9 @@ class FingertipLog:
         """The log restricted to a range of samples."""
         if not isinstance(sl, slice):
             raise InputError(f"slice: expected a slice of samples, got {type(sl).__name__}")
-        return FingertipLog(
+        # no samples or backwards: refused as on construction
+        part = self._part if self.t[sl].size and (sl.step is None or sl.step > 0) else FingertipLog
+        return part(
             self.t[sl],
             self.tip_pos[sl],
             self.tip_rot[sl],

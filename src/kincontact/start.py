@@ -83,7 +83,8 @@ class StartOptions:
     screen_iter: int = 8
     """Iterations every start of the first window gets before the best distinct ones are refined."""
     cost_rtol: float = 1e-3
-    """A fit stops once a step lowers the cost by less than this fraction of the σ² floor (below)."""
+    """A fit stops once a step lowers the cost by less than this fraction of the residual variance σ² (the
+    σ² floor below, or the fit's own cost per degree of freedom where that is larger: a misfit's)."""
     curvatures: tuple[float, ...] = (0.0, 25.0, 80.0)
     """Starting values of the object curvature (1/m); each contact start is refined from each."""
     max_curvature: float = 500.0
@@ -164,12 +165,15 @@ def rolling_fit(
     *,
     max_iter: int | None = None,
     cost_tol: float = 0.0,
+    cost_rtol: float = 0.0,
     data: RolloutData | None = None,
 ) -> dict:
     """Fit the contacts at sample ``idx[0]`` and one object curvature to the samples ``idx`` of ``log``
     with the contacts rolling (module docstring), from each of ``starts (S, n, 3)`` (ray directions) with
     the curvatures ``kappas (S,)`` (1/m; default 0). Each start stops after ``max_iter`` iterations (default
-    ``options.max_iter``) or an accepted step that lowers the cost by less than ``cost_tol``. ``data``: the
+    ``options.max_iter``) or an accepted step that lowers the cost by less than ``cost_tol`` or ``cost_rtol``
+    times its cost per degree of freedom (a fit that misfits, whose residual variance is far above the noise's,
+    then stops as early in units of that variance as one that fits does in the noise's). ``data``: the
     log's samples from 0 to at least ``idx[-1]`` in the rollout's layout (:func:`rolling_data`), to build
     once for many fits; None: built here.
 
@@ -195,6 +199,9 @@ def rolling_fit(
     cost = np.sum(r**2, axis=1)
     lam = np.full(G, 1e-3)
     active = np.ones(G, dtype=bool)
+    # residual degrees of freedom: per sample 6n components minus the contact velocities and the object twist
+    per = 6 * n - sum(ct.n_free for ct in scene.contact_types) - 6
+    dof = max(len(idx) * per - D, 1)
     for _ in range(opt.max_iter if max_iter is None else max_iter):
         if not active.any():
             break
@@ -221,16 +228,14 @@ def rolling_fit(
                 s[gi], kap[gi], cost[gi] = s_try[q], k_try[q], c_try
                 r[gi], J[gi] = r_q, J_q
                 lam[gi] = max(lam[gi] / 3, 1e-9)
-                if rel < 1e-10 or big[q] * shrink[q] < 1e-9 or rel * cost[gi] / max(1.0 - rel, 1e-300) < cost_tol:
+                drop = rel * cost[gi] / max(1.0 - rel, 1e-300)  # the decrease, from the new cost and rel
+                if rel < 1e-10 or big[q] * shrink[q] < 1e-9 or drop < max(cost_tol, cost_rtol * cost[gi] / dof):
                     active[gi] = False
             else:
                 lam[gi] *= 4.0
                 if lam[gi] > 1e10:
                     active[gi] = False
     best = int(np.argmin(cost))
-    # residual degrees of freedom: per sample 6n components minus the contact velocities and the object twist
-    per = 6 * n - sum(ct.n_free for ct in scene.contact_types) - 6
-    dof = max(len(idx) * per - D, 1)
     Jb = J[best]
     return {
         "s": s[best],
@@ -328,9 +333,12 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
     limit = min(m, opt.max_growth * window)
     # first window: many starts
     idx = np.arange(0, k, dec0)
-    pb0 = Problem.from_log(log.slice(slice(0, k)), scene)
-    seeds = cold_start_seeds(pb0, opt.n_seeds, np.random.default_rng(0))
-    data = rolling_data(log, scene, limit)  # every fit's samples lie in the first `limit`
+    # one problem for every fit's samples (all in the first `limit`); its first k samples are the first window's
+    # problem (the whitening and z are per sample), its z the floors' energies
+    lg = log.slice(slice(0, limit))
+    pb = Problem.from_log(lg, scene)
+    data = RolloutData.from_problem(pb, lg.t, lg.twists)
+    seeds = cold_start_seeds(pb.subset(slice(0, k)), opt.n_seeds, np.random.default_rng(0))
     order = np.argsort(rolling_costs(data, idx, seeds, np.zeros(len(seeds))))
     starts = _starts(log, scene, k, opt)
     cand = np.array(starts + [seeds[g] for g in order[: max(opt.n_refine - len(starts), 2)]])
@@ -341,21 +349,21 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
     def floor2(k):
         """σ² floor: min_relative_std of the RMS whitened twist of the first k samples (a given covariance: 1)."""
         if k not in floors:
-            f = opt.min_relative_std**2 * Problem.from_log(log.slice(slice(0, k)), scene).energy / (k * 6 * n)
+            f = opt.min_relative_std**2 * float(np.sum(pb.z[:k] ** 2)) / (k * 6 * n)
             floors[k] = max(f, 1.0) if known else f
         return floors[k]
 
-    # a cost change far below one noise variance changes nothing that matters
+    # a cost change far below one noise variance (or a misfit's residual variance) changes nothing that matters
     def stop_tol(k):
         return opt.cost_rtol * floor2(k)
 
     def search(idx, k):
         """All starts a few iterations on the samples ``idx``, then the best distinct ones to convergence."""
-        fit = rolling_fit(
-            log, scene, idx, np.tile(cand, (len(opt.curvatures), 1, 1)), kc, opt, max_iter=opt.screen_iter, cost_tol=stop_tol(k), data=data
-        )
+        tol, rtol = stop_tol(k), opt.cost_rtol
+        starts = np.tile(cand, (len(opt.curvatures), 1, 1))
+        fit = rolling_fit(log, scene, idx, starts, kc, opt, max_iter=opt.screen_iter, cost_tol=tol, cost_rtol=rtol, data=data)
         keep = _distinct(fit, scene, sizes, opt, 2 * opt.n_carry)
-        return rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt, cost_tol=stop_tol(k), data=data)
+        return rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt, cost_tol=tol, cost_rtol=rtol, data=data)
 
     k_first = k
     fit = search(idx, k)
@@ -363,7 +371,11 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
     misfit = cut = False
     while True:
         raw = fit["cost"] / fit["dof"]
-        if prev is not None and raw > opt.misfit_ratio * max(prev[0]["cost"] / prev[0]["dof"], floor2(prev[1])):
+        if prev is not None and (
+            raw > opt.misfit_ratio * max(prev[0]["cost"] / prev[0]["dof"], floor2(prev[1]))
+            # or the noise explains far less than the fit leaves (a misfit however gradually the windows got worse)
+            or (known and raw > opt.misfit_ratio * floor2(k))
+        ):
             # the samples the longer window added do not fit (a contact lost for a moment, a finger touching,
             # slip): keep the shorter window's answer and what it leaves undetermined, and stop growing
             fit, k, s0, s2, P, det = prev
@@ -394,7 +406,9 @@ def _cold_start_all(log: FingertipLog, scene: Scene, window: int, prior_std: flo
         dec = max(dec0, int(np.ceil(k / opt.max_fit_samples)))
         idx = np.arange(0, k, dec)
         keep = _distinct(fit, scene, sizes, opt, opt.n_carry)
-        fit = rolling_fit(log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt, cost_tol=stop_tol(k), data=data)
+        fit = rolling_fit(
+            log, scene, idx, fit["s_all"][keep], fit["kappa_all"][keep], opt, cost_tol=stop_tol(k), cost_rtol=opt.cost_rtol, data=data
+        )
     if not det.all():
         # what the data leave open starts at the prior guess that a grasp squeezes the object between the
         # tips: the tip point facing the other tips (the first of cold_start_seeds), with the large std
@@ -450,7 +464,7 @@ def _probed(log: FingertipLog, scene: Scene, idx: np.ndarray, fit: dict, opt: St
                 p[i] = np.cos(a) * s[i] + np.sin(a) * d
                 starts.append(p)
     kap = np.full(len(starts), fit["kappa"])
-    return _merged(fit, rolling_fit(log, scene, idx, np.array(starts), kap, opt, cost_tol=cost_tol, data=data))
+    return _merged(fit, rolling_fit(log, scene, idx, np.array(starts), kap, opt, cost_tol=cost_tol, cost_rtol=opt.cost_rtol, data=data))
 
 
 def _merged(fit: dict, other: dict) -> dict:
