@@ -47,7 +47,7 @@ import numpy as np
 from ._linalg import chi2_ppf
 from ._validate import check_options
 from .errors import InputError
-from .identify import cold_start_seeds, identify
+from .identify import IdentifyOptions, cold_start_seeds, identify
 from .logs import FingertipLog
 from .measure import Problem, retract
 from .rollout import RolloutData, rollout
@@ -105,9 +105,16 @@ class StartOptions:
     Empty: no probes."""
     alt_min_distance: float = 0.05
     """Fits whose contact points differ by less than this fraction of the tip size are the same solution."""
+    identify_tol: float = 1e-6
+    """The fixed-contact identifications among the starts stop at this relative cost decrease and largest step
+    (rad; a hundredth of it for the relative gradient): they are starting points that the rolling fit refines,
+    and converging them to round-off (:class:`kincontact.identify.IdentifyOptions`' 1e-14) took half again as
+    many iterations, a sixth of the start's time (changes of the starts below 4e-4 rad, tuning seeds 0–4)."""
 
     def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
         check_options(self, nonnegative=("min_relative_std", "cost_rtol", "alt_min_distance"))
+        if not 0 < self.identify_tol < 1e-2:
+            raise InputError(f"StartOptions.identify_tol: expected a small positive number, got {self.identify_tol!r}")
         for name in ("probe_angles", "curvatures"):
             v = getattr(self, name)
             low_ok = name == "curvatures"  # a curvature may be 0 (a plane), an angle may not
@@ -252,10 +259,12 @@ def rolling_fit(
 def _starts(log: FingertipLog, scene: Scene, k: int, opt: StartOptions) -> list[np.ndarray]:
     """Candidate contacts at the first sample: fixed-contact identifications and the facing points."""
     out = []
+    tol = opt.identify_tol
+    id_opt = replace(IdentifyOptions(), cost_tol=tol, step_tol=tol, grad_tol=1e-2 * tol)
     for kk in sorted({k, max(k // 4, 8)}):
         if kk > log.m or kk < 2:
             continue
-        res = identify(log.slice(slice(0, kk)), scene)
+        res = identify(log.slice(slice(0, kk)), scene, options=id_opt)
         out.append(res.s)
         out.extend(direction_from_params(a.u) for a in res.report.alternatives)
     return out
