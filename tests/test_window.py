@@ -377,3 +377,60 @@ def test_a_finger_out_of_contact_is_refitted_back_in_where_it_touches_and_not_wh
             assert np.degrees(np.arccos(np.clip(s_found @ s_true[out], -1, 1))) < 0.6 * np.degrees(0.5)
         else:  # and the data's mask is as it was
             assert not d.mask[idx, 3].any()
+
+
+def test_fit_scale_counts_the_residual_degrees_of_freedom():
+    from kincontact.window import _fit_scale
+
+    rng = np.random.default_rng(3)
+    n_free = np.array([3, 3, 3, 2])  # three rolling contacts and one point contact
+    mask = np.ones((400, 4))
+    mask[:100, 3] = 0.0  # finger 3 out for the first 100 samples
+    dof = 100 * (9 - 6) + 300 * (13 - 6) - 7
+    # residuals of exactly the noise model's size: cost = dof σ² gives 1, twice the variance gives 2
+    sigma2 = 0.3
+    e = rng.normal(size=(400, 4, 6))
+    e *= np.sqrt(dof * sigma2 / np.sum(e * e))
+    assert _fit_scale(e, mask, n_free, 7, sigma2) == pytest.approx(1.0)
+    assert _fit_scale(np.sqrt(2.0) * e, mask, n_free, 7, sigma2) == pytest.approx(2.0)
+    assert _fit_scale(0.5 * e, mask, n_free, 7, sigma2) == 1.0  # never below 1
+    assert _fit_scale(e[:2], mask[:2], n_free, 7, sigma2) == 1.0  # no degrees of freedom left: no factor
+
+
+@pytest.fixture(scope="module")
+def noisy_run():
+    sim = paper_scenario(noise=3e-4, t_end=6.0, progress=False)  # its joint noise model gives the twist covariance
+    return sim.fingertip_log, sim.scene(), sim.truth
+
+
+def test_residuals_above_the_noise_model_widen_the_covariance_and_a_good_fit_is_not_widened(noisy_run):
+    """A misfit the fit's residuals show (here: a noise model whose variance is 100 times too small, as a model
+    error looks to the fit) scales the reported covariance by the cost per degree of freedom, so that it covers the
+    truth again; with the true noise model the factor is 1 and nothing changes. The points never change."""
+    from kincontact._linalg import tangent_mahalanobis2
+
+    log, sc, tr = noisy_run
+    under = FingertipLog(log.t, log.tip_pos, log.tip_rot, log.tip_lin_vel, log.tip_ang_vel, log.finger_names, log.twist_cov / 100)
+    late = log.t >= 2.0
+
+    def run(lg, on):
+        r = estimate_window(lg, sc, u0=tr["u"][0], options=WindowOptions(fit_scale=on))
+        e = r.contact_point_tip - tr["contact_point_tip"]
+        covered = np.mean(tangent_mahalanobis2(r.point_cov_tip, e)[late] <= chi2.ppf(0.95, 2))
+        return r, covered
+
+    good_on, cov_on = run(log, True)
+    good_off, cov_off = run(log, False)
+    k = good_on.init["fit_scale"]
+    assert np.all(good_off.init["fit_scale"] == 1.0) and np.all(k >= 1.0)
+    assert np.mean(k[late] == 1.0) > 0.9  # the true noise model explains the residuals
+    np.testing.assert_array_equal(good_on.contact_point_tip, good_off.contact_point_tip)
+    np.testing.assert_array_equal(good_on.point_cov_tip[k == 1.0], good_off.point_cov_tip[k == 1.0])
+    assert abs(cov_on - cov_off) <= 0.01 and cov_off > 0.85
+
+    bad_on, cov_bad_on = run(under, True)
+    bad_off, cov_bad_off = run(under, False)
+    np.testing.assert_array_equal(bad_on.contact_point_tip, bad_off.contact_point_tip)
+    # the residuals carry the missing factor of 100 (less the fitted parameters' share and the robust weights)
+    assert 50 < np.median(bad_on.init["fit_scale"][late]) < 120
+    assert cov_bad_off < 0.6 and cov_bad_on > 0.9

@@ -166,6 +166,7 @@ class ObserverResult:
             "chi2": self.chi2,
             "cycle_time": self.cycle_time,
             **({"robust_weight": self.init.robust_weight} if self.init.robust_weight is not None else {}),
+            **({"fit_scale": self.init["fit_scale"]} if "fit_scale" in self.init else {}),
             **self._cross_check_arrays(),
         }
 

@@ -101,6 +101,12 @@ class WindowOptions:
     """Lower bound of an estimated σ relative to the RMS of the whitened twists."""
     noise_memory: float = 50.0
     """Number of samples over which the online noise estimate averages."""
+    fit_scale: bool = True
+    """Scale each fit's reported covariance (the fit's own and the process noise within the window) by the fit's
+    data cost per degree of freedom where that exceeds 1 (:func:`_fit_scale`, ``docs/derivations.md`` §8): residuals
+    larger than the noise model explains are model error (an object whose curvature differs between directions,
+    soft contacts), and a covariance built from the noise model alone is then too small. The point estimates
+    do not change; with σ² estimated online the factor stays near 1. False: the noise model's covariance."""
     max_iter: int = 5
     """Most Levenberg–Marquardt iterations (one trial rollout each) per fit; a fit ends earlier at ``step_tol``."""
     step_tol: float = 1e-5
@@ -426,6 +432,19 @@ def correlation_time(E: np.ndarray) -> float:
     return float(min(max(tau, 1.0), W))
 
 
+def _fit_scale(residual: np.ndarray, mask: np.ndarray, n_free: np.ndarray, D: int, sigma2: float) -> float:
+    """Goodness-of-fit factor (≥ 1) of a window fit: its data cost ``Σ |e|² / σ²`` over its degrees of freedom,
+    1 where that is below 1 or the fit has none. ``residual (W, n, 6)``: the fit's whitened residuals (mask and
+    robust weights applied); ``mask (W, n)``: the fingers each sample used; ``n_free (n,)``; ``D``: the fit's
+    parameters. A sample with fingers ``F`` in use has ``Σ_F (6 - n_free) - 6`` degrees of freedom (their
+    twists less the object twist and the contacts' free velocities): the rank of its residual."""
+    per_sample = (np.asarray(mask) > 0) @ (6 - np.asarray(n_free)) - 6
+    dof = float(np.sum(np.maximum(per_sample, 0))) - D
+    if dof <= 0:
+        return 1.0
+    return max(1.0, float(np.sum(residual * residual)) / (sigma2 * dof))
+
+
 def _safe_inv(H: np.ndarray) -> np.ndarray:
     lam, Q = np.linalg.eigh(0.5 * (H + H.T))
     lam = np.maximum(lam, 1e-12 * max(lam.max(), 1e-300))
@@ -444,8 +463,9 @@ def estimate_window(
     :class:`~kincontact.result.ObserverResult` (same layout as :func:`kincontact.observe`) with causal
     estimates; samples before the first fit hold the initial guess (``init["estimated"]`` marks the
     others); ``init["robust_weight"] (m, n)`` holds the final robust weights (one per sample, repeated
-    over the fingers; 1 = full weight). ``cycle_time`` holds the wall-clock time per sample (each fit's time spread over the samples
-    since the previous one).
+    over the fingers; 1 = full weight), ``init["fit_scale"] (m,)`` the goodness-of-fit factor (≥ 1) of each
+    sample's covariance (:attr:`WindowOptions.fit_scale`). ``cycle_time`` holds the wall-clock time per sample
+    (each fit's time spread over the samples since the previous one).
     """
     check_log_and_scene(log, scene, "estimate_window")
     opt = WindowOptions() if options is None else check_instance(options, WindowOptions, "estimate_window: options")
@@ -531,6 +551,7 @@ def estimate_window(
     chi_out = np.zeros(m)
     times = np.zeros(m)
     done = np.zeros(m, dtype=bool)
+    scale_out = np.ones(m)  # the goodness-of-fit factor of each sample's covariance
 
     ends = list(range(min(opt.min_samples, len(grid)) - 1, len(grid), opt.stride))
     if ends[-1] != len(grid) - 1:
@@ -600,7 +621,9 @@ def estimate_window(
         j1 = m - 1 if last_fit else grid[ends[f + 1]]
         s_e, kap_e, T_e = fitter.transport(theta, ro, Wf - 1)
         Jdat = J[: (ge - ga + 1) * n * 6]
-        P_e = T_e @ _safe_inv(Jdat.T @ Jdat / tau + fitter.Lam) @ T_e.T
+        # residuals above what the noise model explains (model error) widen the reported covariance alike
+        scale = _fit_scale(ro.residual, data.mask[grid[ga : ge + 1]], n_free, D, sigma2) if opt.fit_scale else 1.0
+        P_e = scale * (T_e @ _safe_inv(Jdat.T @ Jdat / tau + fitter.Lam) @ T_e.T)
         if P_amb is not None:  # a probe ran: its ambiguity holds until the next one
             A = T_e @ P_amb @ T_e.T
             amb = np.stack([A[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] for i in range(n)])
@@ -616,7 +639,7 @@ def estimate_window(
         Ee = tangent_basis(s_e)
         # the fit takes the contact trajectory inside the window as exact; the process noise the arrival cost
         # assumes between windows applies inside it too: over the window's span and on to each output sample
-        q_model = opt.process_std**2 * (data.t[grid[ge]] - data.t[grid[ga]] + data.t[out] - data.t[j0])
+        q_model = scale * opt.process_std**2 * (data.t[grid[ge]] - data.t[grid[ga]] + data.t[out] - data.t[j0])
         for i in range(n):
             Ti = np.swapaxes(Eo[:, i], -1, -2) @ Ee[i]
             cov_out[out, i] = Ti @ P_e[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] @ np.swapaxes(Ti, -1, -2) + q_model[:, None, None] * np.eye(2)
@@ -624,6 +647,7 @@ def estimate_window(
                 Ta = np.swapaxes(Eo[:, i], -1, -2) @ amb_basis[i]
                 cov_out[out, i] += Ta @ amb[i] @ np.swapaxes(Ta, -1, -2)
         it_out[out] = iters
+        scale_out[out] = scale
         chi_out[out] = np.sum(cont.residual[: len(out)] ** 2, axis=(-2, -1)) / sigma2
         done[out] = True
         for k, j in enumerate(idx[1:], start=1):
@@ -701,6 +725,7 @@ def estimate_window(
             "probe_switches": switched,
             "reacquire_fits": n_reacquire,
             "reinstated": reinstated,
+            "fit_scale": scale_out,
         }),
     )
 
