@@ -86,6 +86,24 @@ def test_online_noise_estimate_follows_the_batch_estimate(paper):
     assert np.array_equal(res.in_contact[-20:], ref.in_contact[-20:])
 
 
+def test_online_noise_estimate_is_renewed_every_noise_every_samples(paper):
+    """Without a given noise model the estimate is redone every ``noise_every`` samples over the last
+    ``noise_window``: when the joint noise grows tenfold after the warm-up, the estimate follows."""
+    hand, log, u0 = paper
+    rng = np.random.default_rng(3)
+    step = np.where(np.arange(log.m) < 30, 1e-4, 1e-3)[:, None]
+    q = log.q + step * rng.standard_normal(log.q.shape)
+    noisy = JointLog(log.t, log.joint_names, q, None)
+    tr = kc.Tracker(hand, options=TrackerOptions(warmup=20, noise_every=5, noise_window=20), u0=u0)
+    first = None
+    for j in range(noisy.m):
+        tr.update(noisy.t[j], noisy.q[j])
+        if first is None and tr.noise is not None:
+            first = np.median(tr.noise.q_std)
+    assert first is not None and tr.noise is not None
+    assert np.median(tr.noise.q_std) > 5 * first
+
+
 def test_tracker_on_the_allegro_gives_the_batch_fingertip_log():
     """Pinocchio's Allegro: the tracker's per-sample poses, twists and covariances are the batch fingertip log's
     rows (the estimates' equality is shown on the chain hand above: on random joint motions the contacts are

@@ -279,7 +279,8 @@ class Tracker:
 
     def _estimate_noise(self) -> JointNoise:
         opt = self.options
-        if self.noise is not None:
+        if self._fixed_noise:  # given (self.noise also holds the last estimate, which is re-estimated here)
+            assert self.noise is not None
             return self.noise
         raw = list(self._raw)
         nq = self.hand.nq
