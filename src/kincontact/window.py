@@ -760,8 +760,9 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
     current minimum and would hide the others). Returns ``(P_amb (D, D), better, fits)``: the covariance to add in
     θ-coordinates (per finger the largest outer product of the contact differences to the minima within the
     χ²(2) 95 % quantile of the data cost; zero when none) and the θ of a minimum lower by more than that
-    quantile (None when there is none), the number of probe fits run, and the minima within the quantile as
-    ``(sample indices, contacts (k, n, 3), curvatures)`` over the window. ``tau``: the fit's residual
+    quantile (None when there is none), the number of probe fits run, and the minima that set the ambiguity
+    (per finger the one farthest from the fit, each once) as ``(sample indices, contacts (k, n, 3),
+    curvatures)`` over the window. ``tau``: the fit's residual
     correlation time in samples (:func:`correlation_time`): cost differences count ``1/τ`` as much, as the
     data's information does in the reported covariance. ``carried``: the previous probe's minima within its
     quantile; each is refitted from its contacts at this window's first sample, so an ambiguity holds until
@@ -795,21 +796,23 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
             starts.append(t)
     P_amb = np.zeros((D, D))
     best, best_c = None, c0 - tol
-    alts = []
+    widest: dict[int, tuple] = {}  # per finger, the minimum within the tolerance farthest from the fit (its P_amb block)
     for t in starts:
         th, _, tr, _ = wf.fit(t, idx, jacobian=False)
         c = float(np.sum(tr.residual**2)) / fitter.sigma**2
         if c <= c0 + tol:
             d = th - theta
-            if np.any(np.abs(d[: 2 * n]) > 1e-3):  # another minimum (not the fit's own, refound)
-                alts.append((idx, np.array(tr.s), np.clip(fitter.kappa_ref + th[2 * n :], 0.0, opt.max_curvature)))
             for j in range(n):
                 dj = d[2 * j : 2 * j + 2]
                 blk = P_amb[2 * j : 2 * j + 2, 2 * j : 2 * j + 2]
                 if dj @ dj > np.trace(blk):
                     P_amb[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = np.outer(dj, dj)
+                    if dj @ dj > 1e-6:  # another minimum, not the fit's own refound
+                        widest[j] = (idx, np.array(tr.s), np.clip(fitter.kappa_ref + th[2 * n :], 0.0, opt.max_curvature))
         if c < best_c:
             best, best_c = th, c
+    # the minima that set the ambiguity, each once (at most one per finger: the next probe's extra fits)
+    alts = list({id(a): a for a in widest.values()}.values())
     return P_amb, best, len(starts), alts
 
 
