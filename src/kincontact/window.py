@@ -796,8 +796,9 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
             starts.append(t)
     P_amb = np.zeros((D, D))
     best, best_c = None, c0 - tol
-    widest: dict[int, tuple] = {}  # per finger, the minimum within the tolerance farthest from the fit (its P_amb block)
-    for t in starts:
+    widest: dict[int, int] = {}  # per finger, the start whose minimum within the tolerance is farthest from the fit
+    found: dict[int, tuple] = {}  # those minima by start, each kept once however many fingers it sets
+    for k, t in enumerate(starts):
         th, _, tr, _ = wf.fit(t, idx, jacobian=False)
         c = float(np.sum(tr.residual**2)) / fitter.sigma**2
         if c <= c0 + tol:
@@ -808,11 +809,13 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
                 if dj @ dj > np.trace(blk):
                     P_amb[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = np.outer(dj, dj)
                     if dj @ dj > 1e-6:  # another minimum, not the fit's own refound
-                        widest[j] = (idx, np.array(tr.s), np.clip(fitter.kappa_ref + th[2 * n :], 0.0, opt.max_curvature))
+                        widest[j] = k
+                        if k not in found:
+                            found[k] = (idx, np.array(tr.s), np.clip(fitter.kappa_ref + th[2 * n :], 0.0, opt.max_curvature))
         if c < best_c:
             best, best_c = th, c
     # the minima that set the ambiguity, each once (at most one per finger: the next probe's extra fits)
-    alts = list({id(a): a for a in widest.values()}.values())
+    alts = [found[k] for k in sorted(set(widest.values()))]
     return P_amb, best, len(starts), alts
 
 
