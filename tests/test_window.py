@@ -429,7 +429,7 @@ def test_residuals_above_the_noise_model_widen_the_covariance_and_a_good_fit_is_
     late = log.t >= 2.0
 
     def run(lg, on):
-        r = estimate_window(lg, sc, u0=tr["u"][0], options=WindowOptions(fit_scale=on))
+        r = estimate_window(lg, sc, u0=tr["u"][0], options=WindowOptions(fit_scale=on, hindsight=False))
         e = r.contact_point_tip - tr["contact_point_tip"]
         covered = np.mean(tangent_mahalanobis2(r.point_cov_tip, e)[late] <= chi2.ppf(0.95, 2))
         return r, covered
@@ -449,3 +449,53 @@ def test_residuals_above_the_noise_model_widen_the_covariance_and_a_good_fit_is_
     # the residuals carry the missing factor of 100 (less the fitted parameters' share and the robust weights)
     assert 50 < np.median(bad_on.init["fit_scale"][late]) < 120
     assert cov_bad_off < 0.7 and cov_bad_on > 0.9  # measured 0.63 (0.51 before the presence defaults changed) and 0.98
+
+
+def test_hindsight_widens_the_covariance_where_later_views_fall_outside_it():
+    """The calibration of ``WindowOptions.hindsight`` on constructed views: offsets of the size the covariance
+    claims leave it (a factor near 1), offsets ten times larger scale it by about a hundred, a single far offset
+    is added to the covariance until the next view and flagged, and samples out of contact count for nothing."""
+    from kincontact.surfaces import tangent_basis
+    from kincontact.window import _hindsight
+
+    rng = np.random.default_rng(5)
+    m, n, sd = 400, 2, 0.01
+    t = np.arange(m) * 0.01
+    S = np.broadcast_to(np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]), (m, n, 3)).copy()
+    cov = np.broadcast_to(np.eye(2) * sd**2, (m, n, 2, 2)).copy()
+    inc = np.ones((m, n), dtype=bool)
+    inc[200:, 1] = False
+    j = np.arange(0, m, 5)  # a view every 0.05 s: the 1 s span holds 20
+    E = tangent_basis(S[j])
+    size = np.where(j < 200, sd, 10 * sd)[:, None]
+    e = rng.normal(size=(j.size, n, 2)) * size[..., None]
+    e[:, 1] = rng.normal(size=(j.size, 2)) * sd
+    e[10, 1] = [20 * sd, 0.0]  # one far view of finger 1 at sample 50
+    e[60:, 1] = 50 * sd  # far views while finger 1 is out of contact: ignored
+    s_late = S[j] + np.einsum("kfia,kfa->kfi", E, e)
+    s_late /= np.linalg.norm(s_late, axis=-1, keepdims=True)
+    h = _hindsight(t, j, s_late, S, cov, inc, 1.0)
+    k = h["scale"]
+    assert np.all(k >= 1.0)
+    assert np.median(k[:150, 0]) < 1.6 and 50 < np.median(k[260:, 0]) < 200
+    assert np.all(k[200:, 1] < 1.6)
+    assert h["disagree"][50:55, 1].all() and not h["disagree"][55:200, 1].any() and not h["disagree"][200:, 1].any()
+    a = 20 * sd  # the offset's tangent coordinate; on the unit ray that is sin(atan(a))
+    np.testing.assert_allclose(np.trace(h["added"][50, 1]), a**2 / (1 + a**2), rtol=1e-9)
+    assert np.all(h["added"][55:, 1] == 0.0)
+
+
+def test_later_fits_that_disagree_widen_the_covariance_that_missed_them():
+    """A cold start under 1e-3 rad of noise converges over seconds; the later fits' view of the samples it
+    reported meanwhile widens their covariance until it covers the truth about as often as it claims. The points
+    stay the same."""
+    from kincontact._linalg import tangent_mahalanobis2
+
+    sim = paper_scenario(noise=1e-3, t_end=6.0, progress=False)
+    log, sc, tr = sim.fingertip_log, sim.scene(), sim.truth
+    runs = [estimate_window(log, sc, options=WindowOptions(hindsight=on)) for on in (False, True)]
+    d2 = [tangent_mahalanobis2(r.point_cov_tip, r.contact_point_tip - tr["contact_point_tip"]) for r in runs]
+    off, on = (np.mean(d <= chi2.ppf(0.95, 2)) for d in d2)
+    np.testing.assert_array_equal(runs[0].contact_point_tip, runs[1].contact_point_tip)
+    assert np.all(runs[0].init["hindsight_scale"] == 1.0) and np.all(runs[1].init["hindsight_scale"] >= 1.0)
+    assert off < 0.85 and on > 0.9  # measured 0.81 and 0.94

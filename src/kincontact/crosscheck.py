@@ -40,6 +40,7 @@ from ._validate import check_instance, check_options
 from .errors import InputError
 from .logs import FingertipLog
 from .scene import Scene
+from .signals import running_median
 
 __all__ = ["CrossCheckOptions", "reversed_log", "reversed_result", "cross_check"]
 
@@ -135,33 +136,6 @@ def _map_info(info: Any, f: Callable[[Any], Any]) -> Any:
     return info
 
 
-def _running_median(x: np.ndarray, k: int, points: int = 50) -> np.ndarray:
-    """Median of the finite values of ``x (m,)`` in a centred window of ``k`` samples (NaN where none).
-
-    Evaluated exactly at every ``k // points``-th sample and linearly interpolated between (a 1 s median
-    moves little within 1/50 s; at 1 kHz this is 20 times less work)."""
-    from numpy.lib.stride_tricks import sliding_window_view
-
-    m = len(x)
-    k = max(1, int(k)) | 1
-    out = np.full(m, np.nan)
-    fin = np.isfinite(x)
-    # finite values per window, exactly, from a running count
-    c = np.concatenate([[0], np.cumsum(fin)])
-    lo = np.clip(np.arange(m) - k // 2, 0, m)
-    hi = np.clip(np.arange(m) + k // 2 + 1, 0, m)
-    has = c[hi] - c[lo] > 0
-    if not has.any():
-        return out
-    pad = np.pad(x, (k // 2, k // 2), constant_values=np.nan)
-    stride = max(1, k // max(int(points), 1))
-    at = np.unique(np.r_[np.arange(0, m, stride), m - 1])
-    at = at[has[at]]
-    med = np.nanmedian(sliding_window_view(pad, k)[at], axis=-1)
-    out[has] = np.interp(np.flatnonzero(has), at, med)
-    return out
-
-
 def cross_check(fwd: Any, bwd: Any, scene: Scene, options: CrossCheckOptions | None = None) -> Any:
     """The forward result ``fwd`` with its point covariances calibrated and widened by the backward result
     ``bwd`` (already in forward time order, :func:`reversed_result`); module docstring.
@@ -197,7 +171,7 @@ def cross_check(fwd: Any, bwd: Any, scene: Scene, options: CrossCheckOptions | N
     scale = np.ones((m, n))
     ref = chi2_ppf(0.5, 2)  # the median of χ²(2), 2 ln 2
     for i in range(n):
-        med = _running_median(np.minimum(d2[:, i], 1e12), k) / ref
+        med = running_median(np.minimum(d2[:, i], 1e12), k) / ref
         # samples of one run only: the finger's factor over the whole log (1 when it has none)
         whole = np.nanmedian(d2[:, i]) / ref if both[:, i].any() else 1.0
         scale[:, i] = np.maximum(1.0, np.where(np.isfinite(med), med, whole))

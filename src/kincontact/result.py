@@ -167,6 +167,7 @@ class ObserverResult:
             "cycle_time": self.cycle_time,
             **({"robust_weight": self.init.robust_weight} if self.init.robust_weight is not None else {}),
             **({"fit_scale": self.init["fit_scale"]} if "fit_scale" in self.init else {}),
+            **({k: self.init[k] for k in ("hindsight_scale", "hindsight_disagree") if k in self.init}),
             **self._cross_check_arrays(),
         }
 

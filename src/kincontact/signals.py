@@ -9,7 +9,7 @@ import numpy as np
 from ._validate import as_array, check_time, positive
 from .errors import InputError
 
-__all__ = ["joint_velocities", "velocity_noise_std"]
+__all__ = ["joint_velocities", "running_median", "velocity_noise_std"]
 
 
 def _uniform_grid(t: np.ndarray) -> np.ndarray:
@@ -94,3 +94,31 @@ def velocity_noise_std(t, sigma_q: float, cutoff_hz: float | None = None, *, ord
     x[L] = 1.0
     y = np.gradient(filtfilt(b, a, x, padlen=0), dt)
     return s * float(np.sqrt(np.sum(y**2)))
+
+
+def running_median(x: np.ndarray, k: int, points: int = 50) -> np.ndarray:
+    """Median of the finite values of ``x (m,)`` in a centred window of ``k`` samples (NaN where none), for
+    series sampled uniformly (the window in samples).
+
+    Evaluated exactly at every ``k // points``-th sample and linearly interpolated between (a 1 s median
+    moves little within 1/50 s; at 1 kHz this is 20 times less work)."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    m = len(x)
+    k = max(1, int(k)) | 1
+    out = np.full(m, np.nan)
+    fin = np.isfinite(x)
+    # finite values per window, exactly, from a running count
+    c = np.concatenate([[0], np.cumsum(fin)])
+    lo = np.clip(np.arange(m) - k // 2, 0, m)
+    hi = np.clip(np.arange(m) + k // 2 + 1, 0, m)
+    has = c[hi] - c[lo] > 0
+    if not has.any():
+        return out
+    pad = np.pad(x, (k // 2, k // 2), constant_values=np.nan)
+    stride = max(1, k // max(int(points), 1))
+    at = np.unique(np.r_[np.arange(0, m, stride), m - 1])
+    at = at[has[at]]
+    med = np.nanmedian(sliding_window_view(pad, k)[at], axis=-1)
+    out[has] = np.interp(np.flatnonzero(has), at, med)
+    return out

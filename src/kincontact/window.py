@@ -53,6 +53,7 @@ from .presence_kernels import MAX_FINGERS, CompiledPresence, max_pooled_samples,
 from .result import InitInfo, ObserverResult
 from .rollout import RolloutData, Trajectory, rollout
 from .scene import Scene
+from .signals import running_median
 from .solver import LMOptions, minimize
 from .start import cold_start
 from .surfaces import direction_from_params, params_from_direction, tangent_basis
@@ -64,6 +65,11 @@ ROBUST_MEMORY = 200
 
 DAMPING_INIT = 1e-3
 """Initial Levenberg–Marquardt damping of a fit (Marquardt's, relative to the diagonal of ``JᵀJ``; see ``_Fitter.fit``)."""
+
+
+HINDSIGHT_LEVEL = 0.99
+"""χ²(2) quantile outside which a later fit's view of a sample disagrees with what was reported there (as the
+cross-check's, :class:`kincontact.crosscheck.CrossCheckOptions`)."""
 
 
 @dataclass(frozen=True)
@@ -143,6 +149,19 @@ class WindowOptions:
     contacts at its window's start: an ambiguity holds until the data decide it."""
     probe_angles: tuple[float, ...] = (0.6, 1.2)
     """Displacements (rad of ray direction) of the probes."""
+    hindsight: bool = True
+    """Calibrate the reported covariances by the later fits' view of each sample. Every fit re-estimates the
+    contacts at its window's first sample from the data since; the re-estimate lies within what was reported
+    there as often as the covariance claims if it is honest (the squared Mahalanobis distance of the offset is
+    about χ²(2), a little less: the two share data). Per finger, the running median of that distance over
+    ``hindsight_span`` above the χ²(2) median scales the covariance up (never down), and an offset outside the
+    χ²(2) 0.99 region of the scaled covariance is added to it (``+ e eᵀ``): a contact still converging, or one
+    that the next data move to another minimum, is reported as uncertain. The points stay causal; the
+    covariance at a sample then rests on up to one window of later data (``window``). Chosen on the tuning
+    seeds of the matrix's hardest cell (fast rolling, a never-touching finger, 1e-3 rad, no qd: confidently
+    wrong 5.9 % → 0.8 %) over the window's middle (1.6 %)."""
+    hindsight_span: float = 1.0
+    """Seconds over which the running median of :attr:`hindsight` calibrates the covariance."""
     presence_span: float = 0.1
     """Time span (s) over which the contact-presence test pools each finger's evidence
     (:mod:`kincontact.presence`); a finger out of contact is left out of the fits (its contact moves on
@@ -178,6 +197,7 @@ class WindowOptions:
                 "presence_ratio",
                 "reacquire_every",
                 "probe_every",
+                "hindsight_span",
             ),
             real=("object_curvature",),
             probability=("false_alarm",),
@@ -466,6 +486,42 @@ def _fit_scale(residual: np.ndarray, mask: np.ndarray, n_free: np.ndarray, D: in
     return max(1.0, float(np.sum(residual * residual)) / (sigma2 * dof))
 
 
+def _hindsight(t: np.ndarray, j: np.ndarray, s_late: np.ndarray, S: np.ndarray, cov: np.ndarray, inc: np.ndarray, span: float) -> dict:
+    """The covariance calibration of :attr:`WindowOptions.hindsight`. ``t (m,)`` s; ``j (k,)``: increasing samples
+    (the fits' window starts, at the fit rate), ``s_late (k, n, 3)`` the later fits' contacts there (unit rays); ``S (m, n,
+    3)``, ``cov (m, n, 2, 2)``: the reported rays and their covariance (tangent coordinates, rad²); ``inc (m,
+    n)``: in contact. Returns ``scale (m, n)`` (≥ 1), ``added (m, n, 2, 2)`` (the offsets outside the scaled
+    region, each held until the next view) and ``disagree (m, n)``."""
+    m, n = inc.shape
+    E = tangent_basis(S[j])  # (k, n, 3, 2)
+    e = np.einsum("kfia,kfi->kfa", E, s_late - S[j])  # the offsets in the reported rays' tangent planes
+    C = cov[j]
+    ok = inc[j] & np.all(np.isfinite(C), axis=(-2, -1))
+    det = C[..., 0, 0] * C[..., 1, 1] - C[..., 0, 1] * C[..., 1, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = (C[..., 1, 1] * e[..., 0] ** 2 - 2 * C[..., 0, 1] * e[..., 0] * e[..., 1] + C[..., 0, 0] * e[..., 1] ** 2) / det
+    d2 = np.where(ok & (det > 0), q, np.nan)
+    step = float(np.median(np.diff(t[j]))) if len(j) > 1 else 1.0  # the views' spacing (s)
+    k = max(1, int(round(span / max(step, 1e-12))))
+    ref = chi2_ppf(0.5, 2)
+    scale = np.ones((m, n))
+    added = np.zeros((m, n, 2, 2))
+    disagree = np.zeros((m, n), dtype=bool)
+    at = np.arange(m)
+    for i in range(n):
+        med = running_median(np.minimum(d2[:, i], 1e12), k) / ref
+        f = np.maximum(1.0, np.where(np.isfinite(med), med, 1.0))
+        scale[:, i] = np.maximum(1.0, np.interp(at, j, f))
+        out = np.flatnonzero(np.nan_to_num(d2[:, i], nan=0.0) / f > chi2_ppf(HINDSIGHT_LEVEL, 2))
+        for a in out:  # held until the next view, carried to each sample's tangent plane
+            rows = np.arange(j[a], j[a + 1] if a + 1 < len(j) else m)
+            d3 = E[a, i] @ e[a, i]
+            ea = np.einsum("kia,i->ka", tangent_basis(S[rows, i]), d3)
+            added[rows, i] = ea[:, :, None] * ea[:, None, :]
+            disagree[rows, i] = True
+    return {"scale": scale, "added": added, "disagree": disagree}
+
+
 def _safe_inv(H: np.ndarray) -> np.ndarray:
     lam, Q = np.linalg.eigh(0.5 * (H + H.T))
     lam = np.maximum(lam, 1e-12 * max(lam.max(), 1e-300))
@@ -593,6 +649,8 @@ def estimate_window(
     alts: list = []  # the last probe's other minima within its tolerance, re-tested by the next probe
     amb_basis = np.zeros((n, 3, 2))
     statuses: dict[str, int] = {}  # how the fits ended (kincontact.solver.Status values) and how often
+    look_j: list[int] = []  # samples at the fits' window starts (opt.hindsight) and the fits' contacts there
+    look_s: list[np.ndarray] = []
     for f, ge in enumerate(it):
         last_fit = f == len(ends) - 1
         t0 = time.perf_counter()
@@ -633,6 +691,9 @@ def estimate_window(
         # samples: the data's information is divided by their integrated correlation time
         tau = correlation_time(res_w)
         prev = (fitter, theta, J, ga, ge, tau, ro)
+        if opt.hindsight and ga < ge and done[grid[ga]]:  # this fit's view of an earlier fit's output sample
+            look_j.append(int(grid[ga]))
+            look_s.append(np.array(ro.s[0]))
         if robust:  # re-weight the window's samples at the fitted contacts (the fit's own rollout at θ)
             win = grid[ga : ge + 1]
             E = res_w / np.sqrt(data.weight[win, :1])  # full weight
@@ -704,6 +765,10 @@ def estimate_window(
                     sigma2 = max(learned, floor_at(j))
         times[out] = (time.perf_counter() - t0) / max(len(out), 1)
 
+    hind = None
+    if look_j:
+        hind = _hindsight(data.t, np.array(look_j), np.stack(look_s), S_out, cov_out, inc_out, opt.hindsight_span)
+        cov_out = cov_out * hind["scale"][..., None, None] + hind["added"]
     # a finger out of contact has no contact to report: its held estimate gets the prior's uncertainty
     cov_out[~inc_out] = np.eye(2) * opt.prior_std**2
     E = tangent_basis(S_out)
@@ -748,6 +813,8 @@ def estimate_window(
             "reacquire_fits": n_reacquire,
             "reinstated": reinstated,
             "fit_scale": scale_out,
+            "hindsight_scale": hind["scale"] if hind is not None else np.ones((m, n)),
+            "hindsight_disagree": hind["disagree"] if hind is not None else np.zeros((m, n), dtype=bool),
         }),
     )
 
