@@ -158,6 +158,9 @@ class Estimate:
     """The residual scale σ² of this cycle (whitened units; 1 with a given twist covariance)."""
 
 
+_new = object.__new__  # a module global: one attribute look-up less per cycle
+
+
 class _PackedEstimate(Estimate):
     """An :class:`Estimate` of the compiled cycle: its arrays are views into the kernel's one output array
     (``_vals``, ``_flags``; :data:`kincontact.observer_kernels.OUT_LAYOUT`), made on first access (building
@@ -252,7 +255,9 @@ class Observer:
         if self._t is not None and not t > self._t:
             raise InputError(f"observer: time must increase (got {t} after {self._t})")
         if self._kernel is not None:
-            return self._update_compiled(float(t), R, p, twists, twist_cov)
+            f = np.ascontiguousarray
+            return self.update_arrays(float(t), f(R, dtype=float), f(p, dtype=float), f(twists, dtype=float),
+                                      None if twist_cov is None else f(twist_cov, dtype=float))
         sc, opt = self.scene, self.options
         n = sc.n
         if self._t is not None:
@@ -389,11 +394,6 @@ class Observer:
         # the kernel's arguments after the sample, in its order (rebuilt when the buffer grows)
         self._tail = (st["fst"], st["ist"], st["chi"], rt, rf, rd, *st["work"])
 
-    def _update_compiled(self, t: float, R, p, twists, twist_cov) -> Estimate:
-        f = np.ascontiguousarray
-        return self.update_arrays(t, f(R, dtype=float), f(p, dtype=float), f(twists, dtype=float),
-                                  None if twist_cov is None else f(twist_cov, dtype=float))
-
     def update_arrays(self, t: float, R: np.ndarray, p: np.ndarray, twists: np.ndarray, twist_cov: np.ndarray | None) -> Estimate:
         """The compiled cycle on a sample given as it needs it (float64 C-contiguous arrays of the shapes of
         :meth:`update`, ``t`` a float after the last cycle's), with nothing checked or converted: for a caller that
@@ -409,7 +409,7 @@ class Observer:
             assert st is not None
             self._ring(st, 2 * st["ring_t"].shape[0])  # full: room for the next cycle's sample
         self._t = t
-        e = object.__new__(_PackedEstimate)
+        e = _new(_PackedEstimate)
         e.__dict__.update(_vals=out[4], _flags=out[5], _n=self._n, _layout=self._layout, t=t, iterations=out[1], chi2=out[3],
                           status=self._status[out[2]], sigma2=out[6])
         return e
