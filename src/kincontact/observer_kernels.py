@@ -748,7 +748,7 @@ def _lm_cycle(R, A, W, z, mask, ctype, kf, skind, spar, rank_rtol, shift_rtol, c
 
 
 
-@_inl
+@_inl  # inlined into the cycle: as a compiled call, returning its ~70 views cost ~3.7 µs of a 3-finger cycle
 def _views(wk, iwk, bwk, n, N):
     """The cycle's work arrays for ``n`` fingers and ``N`` states: views into the float, int64 and bool buffers of
     :func:`work_arrays` (made once per observer; an allocation in the cycle costs ~50 ns, and there were a
