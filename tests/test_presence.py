@@ -152,9 +152,11 @@ def test_a_listed_finger_that_never_touches_is_out_and_does_not_drag_the_others(
     assert np.median(sd) > 2.0
 
 
-@pytest.mark.parametrize("speed", [0.003, 0.03])
+@pytest.mark.parametrize("speed", [0.003, 0.03, -0.003])
 def test_lift_off_and_renewed_contact_are_detected_in_time(sphere_run, speed):
-    """The middle finger moves off along its normal at ``speed`` m/s for 1 s, then touches again."""
+    """The middle finger moves along its outward tip normal at ``speed`` m/s for 1 s, then touches again
+    (positive: into the object, negative: away from it; with three fingers the others leave the normal free,
+    so the slip-or-separation test has nothing to go on and either is out of contact)."""
     log, sc, tr = sphere_run
     t = log.t
     lifted = (t >= 3.5) & (t < 4.5)

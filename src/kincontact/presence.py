@@ -21,6 +21,27 @@ estimated contact *and* its own motion over the span is more than the noise expl
 finds it consistent again (:meth:`Presence.reinstate`). Without the motion condition a finger that is out
 and still passes the test whenever the object is nearly at rest (a reversal of its motion): any contact
 explains no motion, which is no evidence of contact.
+
+**Slip or separation** (:class:`Separation`). A finger the pooled test finds inconsistent is left out of the
+object-motion estimate, but it is reported out of contact only if its inconsistency is also a separation:
+a tip that lifts off moves away from the object along the contact normal, steadily, while a tip that slips
+violates the rolling constraint along the tangent plane and stays on the surface (what reaches the normal
+of a slip, through a contact estimate a little off, or of a soft contact's changing penetration, changes
+sign and does not add up to a gap). With ``r_ij`` the whitened normal velocity of finger ``i`` away from
+the object at sample ``j`` relative to the consistent fingers' object twist (:func:`separation_statistics`,
+σ units, ``r_ij²`` the cost increase when only that component joins them; ``l_ij`` ∈ {0, 1} its degrees of
+freedom), the finger is separated when over the last ``span`` seconds ``Σ_j r_ij > 0`` and
+``(Σ_j r_ij)² > χ²_{1-α}(1) Σ_j l_ij`` and ``(Σ_j r_ij)² > R Σ_j l_ij τ_j``: the mean normal velocity
+points away from the object, more than the noise and ``R`` times more than the consistent fingers' model
+errors explain (under either, ``Σ_j r_ij`` has the variance ``Σ_j l_ij`` resp. ``Σ_j l_ij τ_j``). It stays
+separated (out of contact) until the pooled test takes it back in. An inconsistent finger that is not
+separated is *slipping*: reported in contact, left out of the fits, for at most ``span`` seconds; then it is
+out of contact too. Where the normal component is not testable over the span (``Σ_j l_ij = 0``: the other
+fingers leave an object motion along it free, e.g. two rolling-twist contacts) nothing tells a slip from a
+separation, and the finger is out of contact as without this test. A slip is a transient (a tip that
+keeps sliding loses the grasp), while a finger that never touched, or one that lifted off and whose held
+contact no longer says where its normal is, can stay inconsistent without a coherent normal velocity for
+good.
 """
 
 from __future__ import annotations
@@ -32,7 +53,17 @@ import numpy as np
 from ._linalg import chi2_ppf
 from .measure import pinv_sym
 
-__all__ = ["Presence", "join_statistics", "leave_one_out", "classify_fingers", "subset_cost", "peer_scale"]
+__all__ = [
+    "Presence",
+    "Separation",
+    "join_statistics",
+    "leave_one_out",
+    "classify_fingers",
+    "subset_cost",
+    "peer_scale",
+    "separation_rows",
+    "separation_statistics",
+]
 
 
 class Presence:
@@ -91,6 +122,11 @@ class Presence:
         self.in_contact = ~out
         return self.in_contact.copy()
 
+    @property
+    def last_scale(self) -> float:
+        """The consistent fingers' cost per degree of freedom the last :meth:`update` used (σ² units; 1 before any)."""
+        return self._buf[-1][5] if self._buf else 1.0
+
     def reinstate(self, i: int) -> None:
         """Finger ``i`` is in contact again (found consistent at a refitted contact): its pooled evidence,
         gathered at the contact it had, is dropped."""
@@ -98,6 +134,107 @@ class Presence:
         for _, st, k, *_ in self._buf:
             st[i] = 0.0
             k[i] = 0
+
+
+class Separation:
+    """Slip or separation of the fingers a :class:`Presence` test finds inconsistent (module docstring): the
+    normal-velocity evidence of the last ``span`` seconds pooled for ``n`` fingers, ``false_alarm`` α and
+    ``ratio`` R as in :class:`Presence`. :attr:`separated` ``(n,)``: out of contact (latched until the
+    presence test takes the finger back in); a finger slips for at most ``span`` seconds.
+    """
+
+    def __init__(self, n: int, span: float, false_alarm: float, ratio: float):
+        self.n = n
+        self.span = float(span)
+        self.alpha = float(false_alarm)
+        self.ratio = float(ratio)
+        self._buf: deque = deque()
+        self._thr: dict[int, float] = {}
+        self.separated = np.zeros(n, dtype=bool)
+        self._since = np.full(n, np.inf)  # when each slipping finger began to slip (s)
+
+    def _threshold(self, dof: int) -> float:
+        if dof not in self._thr:
+            self._thr[dof] = float(chi2_ppf(1.0 - self.alpha, max(dof, 1)))
+        return self._thr[dof]
+
+    def update(self, t: float, away: np.ndarray, dof: np.ndarray, scale: float, in_contact: np.ndarray) -> np.ndarray:
+        """Add the sample at time ``t`` (s) and return the fingers in contact ``(n,)`` bool: those the presence
+        test has in contact (``in_contact (n,)``, after its update for this sample) and those it has out whose
+        pooled normal evidence is no separation (slipping).
+
+        ``away (n,)``, ``dof (n,)``: :func:`separation_statistics` of the sample (σ units); ``scale``: the
+        consistent fingers' cost per degree of freedom (σ² units, :attr:`Presence.last_scale`).
+        """
+        self._buf.append((float(t), np.array(away, dtype=float), np.array(dof, dtype=int), float(scale)))
+        while self._buf[0][0] <= t - self.span:
+            self._buf.popleft()
+        inc = np.asarray(in_contact, dtype=bool)
+        self.separated &= ~inc
+        self._since[inc] = np.inf
+        thr = self._threshold(1)
+        for i in np.flatnonzero(~inc & ~self.separated):  # the pooled sums only where the verdict needs them
+            self._since[i] = min(self._since[i], float(t))
+            S = P = 0.0
+            K = 0
+            for _, r, k, sc in self._buf:
+                S += r[i]
+                K += k[i]
+                P += k[i] * sc
+            # untestable (the others leave the normal free: no evidence either way): out, as without this test
+            coherent = K == 0 or (S > 0.0 and S * S > thr * K and S * S > self.ratio * P)
+            self.separated[i] = coherent or t - self._since[i] >= self.span
+        return ~self.separated
+
+
+def separation_rows(W: np.ndarray, A: np.ndarray, z: np.ndarray, d: np.ndarray, normal: np.ndarray):
+    """The whitened normal-velocity constraint of each finger of one sample: ``(a (n, 6), b (n,))`` such that
+    ``(b − aᵀ V)²`` is the squared whitened normal component of the finger's contact velocity relative to an
+    object twist ``V``.
+
+    ``W``, ``A (n, 6, 6)``, ``z (n, 6)``: whitening, whitened change of reference point and whitened measured
+    twists (:class:`kincontact.measure.Problem`, robust weights applied); ``d (n, 3)`` contact point minus tip
+    origin and ``normal (n, 3)`` the outward tip normal (world axes). The normal component of the relative
+    twist ``x = (v, ω)`` (``LOCAL_WORLD_ALIGNED`` at the tip origin) is ``cᵀ x`` with ``c = (n, d × n)``; the
+    whitened residual is ``W x``, so the constraint's unit whitened direction is ``u = W⁻ᵀ c / |W⁻ᵀ c|``,
+    orthogonal to every whitened free direction of the contact types (their contact velocity is
+    tangential): the normal part is one component of the full residual. ``a = Aᵀ u``, ``b = uᵀ z``.
+    """
+    c = np.concatenate([normal, np.cross(d, normal)], axis=-1)
+    u = np.linalg.solve(np.swapaxes(W, -1, -2), c[..., None])[..., 0]
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
+    return np.einsum("...ba,...b->...a", A, u), np.einsum("...a,...a->...", u, z)
+
+
+def separation_statistics(Hf, gf, cf, good, a, b, sigma2: float):
+    """Per finger, the whitened normal velocity away from the object relative to the object twist of the fingers
+    ``good (n,)`` other than itself (σ units; its square is the increase of the sample's cost when only that
+    component of the finger's contact velocity, :func:`separation_rows` ``a (n, 6)``, ``b (n,)``, joins them,
+    object twist re-fitted), and its degrees of freedom (1, or 0 where the others fix nothing along it or
+    are fewer than two). Other arguments as :func:`join_statistics`.
+
+    With ``V₀`` the others' object twist the normal residual is ``b − aᵀV₀``; ``b`` is the tip's component along
+    the whitened outward tip normal, so a tip that leaves the object has ``b − aᵀV₀ < 0``."""
+    n = Hf.shape[0]
+    away = np.zeros(n)
+    dof = np.zeros(n, dtype=int)
+    for i in range(n):
+        base = np.asarray(good, dtype=bool).copy()
+        base[i] = False
+        if base.sum() < 2:
+            continue
+        c0, r0 = subset_cost(Hf, gf, cf, base)
+        H0, g0 = Hf[base].sum(0), gf[base].sum(0)
+        H = H0 + np.outer(a[i], a[i])
+        g = g0 + a[i] * b[i]
+        Hp, r1 = pinv_sym(H)
+        k = 1 - (int(r1) - r0)
+        if k > 0:
+            inc = max(float(cf[base].sum() + b[i] ** 2 - g @ Hp @ g) - c0, 0.0) / sigma2
+            resid = b[i] - a[i] @ (pinv_sym(H0)[0] @ g0)
+            away[i] = -np.sign(resid) * np.sqrt(inc)
+            dof[i] = k
+    return away, dof
 
 
 def subset_cost(Hf: np.ndarray, gf: np.ndarray, cf: np.ndarray, keep: np.ndarray) -> tuple[float, int]:

@@ -32,6 +32,8 @@ __all__ = [
     "pooled_presence_kernel",
     "peer_scale_kernel",
     "max_pooled_samples",
+    "separation_kernel",
+    "eliminate",
 ]
 
 _jit = njit(cache=True, error_model="numpy")
@@ -41,25 +43,10 @@ MAX_FINGERS = 16
 
 
 @_jit
-def subset_cost_memo(bits, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol):
-    """Cost and numerical rank of the fingers in the bit mask ``bits`` (memoised per sample): ``c − gᵀH⁺g`` by
-    symmetric-pivoted elimination of ``[H | g]``; a pivot at or below ``rtol`` times the largest diagonal entry
-    ends it (the rank). ``H (6, 6)``, ``g (6,)``: scratch."""
-    if memo_ok[bits]:
-        return memo_c[bits], memo_r[bits]
-    n = Hf.shape[0]
-    for a in range(6):
-        g[a] = 0.0
-        for b in range(6):
-            H[a, b] = 0.0
-    c = 0.0
-    for i in range(n):
-        if (bits >> i) & 1:
-            c += cf[i]
-            for a in range(6):
-                g[a] += gf[i, a]
-                for b in range(6):
-                    H[a, b] += Hf[i, a, b]
+def eliminate(H, g, c, rtol):
+    """``(c − gᵀH⁺g, rank)`` of a symmetric PSD ``H (6, 6)`` with ``g`` in its range, by symmetric-pivoted
+    elimination of ``[H | g]`` (both overwritten); a pivot at or below ``rtol`` times the largest diagonal
+    entry ends it (the rank)."""
     top = 0.0
     for a in range(6):
         top = max(top, H[a, a])
@@ -94,10 +81,34 @@ def subset_cost_memo(bits, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol):
                 for k in range(j + 1, 6):
                     H[i, k] -= li * H[j, k]
             rank += 1
-    memo_c[bits] = c - quad
+    return c - quad, rank
+
+
+@_jit
+def subset_cost_memo(bits, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol):
+    """Cost and numerical rank of the fingers in the bit mask ``bits`` (memoised per sample): ``c − gᵀH⁺g`` by
+    symmetric-pivoted elimination of ``[H | g]``; a pivot at or below ``rtol`` times the largest diagonal entry
+    ends it (the rank). ``H (6, 6)``, ``g (6,)``: scratch."""
+    if memo_ok[bits]:
+        return memo_c[bits], memo_r[bits]
+    n = Hf.shape[0]
+    for a in range(6):
+        g[a] = 0.0
+        for b in range(6):
+            H[a, b] = 0.0
+    c = 0.0
+    for i in range(n):
+        if (bits >> i) & 1:
+            c += cf[i]
+            for a in range(6):
+                g[a] += gf[i, a]
+                for b in range(6):
+                    H[a, b] += Hf[i, a, b]
+    cost, rank = eliminate(H, g, c, rtol)
+    memo_c[bits] = cost
     memo_r[bits] = rank
     memo_ok[bits] = True
-    return c - quad, rank
+    return cost, rank
 
 
 @_jit
@@ -316,6 +327,59 @@ def presence_step_kernel(t, Hf, gf, cf, nfree, sigma2, energy, chi_tab, min_inc,
     return subset_cost_memo(keep, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
 
 
+@_jit
+def separation_kernel(Hf, gf, cf, good, a, b, sigma2, rtol, away, dof):
+    """:func:`kincontact.presence.separation_statistics` compiled: into ``away (n,)``, ``dof (n,)`` each finger's
+    whitened normal velocity away from the object relative to the object twist of the fingers ``good (n,)``
+    other than itself (σ units; squared, the cost increase when only its normal row ``a (n, 6)``, ``b (n,)``
+    joins them), and its degrees of freedom. The sign comes from the others' object twist (any solution of
+    their normal equations: with a degree of freedom the row lies in their range)."""
+    n = Hf.shape[0]
+    memo_c = np.empty(1 << n)
+    memo_r = np.empty(1 << n, dtype=np.int64)
+    memo_ok = np.zeros(1 << n, dtype=np.bool_)
+    H = np.empty((6, 6))
+    g = np.empty(6)
+    H0 = np.empty((6, 6))
+    g0 = np.empty(6)
+    bits = 0
+    for i in range(n):
+        if good[i]:
+            bits |= 1 << i
+    for i in range(n):
+        away[i] = 0.0
+        dof[i] = 0
+        base = bits & ~(1 << i)
+        cnt = 0
+        for f in range(n):
+            cnt += (base >> f) & 1
+        if cnt < 2:
+            continue
+        c0, r0 = subset_cost_memo(base, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
+        c = b[i] * b[i]
+        for p in range(6):
+            g0[p] = 0.0
+            for q in range(6):
+                H0[p, q] = 0.0
+        for f in range(n):
+            if (base >> f) & 1:
+                c += cf[f]
+                for p in range(6):
+                    g0[p] += gf[f, p]
+                    for q in range(6):
+                        H0[p, q] += Hf[f, p, q]
+        for p in range(6):
+            g[p] = g0[p] + a[i, p] * b[i]
+            for q in range(6):
+                H[p, q] = H0[p, q] + a[i, p] * a[i, q]
+        c1, r1 = eliminate(H, g, c, rtol)
+        k = 1 - (r1 - r0)
+        if k > 0:
+            resid = b[i] - np.dot(a[i], np.linalg.pinv(H0) @ g0)
+            away[i] = -np.sign(resid) * np.sqrt(max(c1 - c0, 0.0) / sigma2)
+            dof[i] = k
+
+
 def max_pooled_samples(t: np.ndarray, span: float) -> int:
     """The most samples of the times ``t (m,)`` (s, increasing) that one pooled test holds: within ``(t_j −
     span, t_j]`` for some ``j``."""
@@ -370,6 +434,12 @@ class CompiledPresence:
             self._ring_t, self._ring_f, self._ring_dof, self._ring_i, bad, stat,
         )
         return bad, stat, float(cost), int(rank)
+
+    @property
+    def last_scale(self) -> float:
+        """As :attr:`kincontact.presence.Presence.last_scale`: the scale the last :meth:`step` pooled."""
+        head, count = self._ring_i
+        return float(self._ring_t[(head + count - 1) % self._ring_t.shape[0], 2]) if count > 0 else 1.0
 
     def reinstate(self, i: int) -> None:
         """As :meth:`kincontact.presence.Presence.reinstate`: finger ``i`` in contact, its pooled evidence dropped."""

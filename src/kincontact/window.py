@@ -48,8 +48,8 @@ from .errors import InputError
 from .kernels import backend
 from .logs import FingertipLog
 from .measure import RANK_RTOL, Problem
-from .presence import Presence, classify_fingers, subset_cost
-from .presence_kernels import MAX_FINGERS, CompiledPresence, max_pooled_samples, subset_cost_kernel
+from .presence import Presence, Separation, classify_fingers, separation_rows, separation_statistics, subset_cost
+from .presence_kernels import MAX_FINGERS, CompiledPresence, max_pooled_samples, separation_kernel, subset_cost_kernel
 from .result import InitInfo, ObserverResult
 from .rollout import RolloutData, Trajectory, rollout
 from .scene import Scene
@@ -162,6 +162,12 @@ class WindowOptions:
     ``presence_ratio`` of the others' cost per degree of freedom there, and moving more than the noise
     explains, it is back in at the refitted contact (a finger out of contact is otherwise tested at the
     contact it had, which may be wrong)."""
+    slip_in_contact: bool = True
+    """A finger the presence test finds inconsistent is reported out of contact only if its pooled inconsistency
+    is also a separation, a mean normal velocity away from the object (:class:`kincontact.presence.Separation`,
+    ``docs/derivations.md`` §8); otherwise it slips: reported in contact (``in_contact``) for up to
+    ``presence_span``, left out of the fits (``consistent`` False). False: every finger the presence test has
+    out is reported out of contact."""
 
     def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
         check_options(
@@ -184,6 +190,20 @@ class WindowOptions:
         )
         if not all(isinstance(a, (int, float)) and np.isfinite(a) and a > 0 for a in self.probe_angles):
             raise InputError(f"WindowOptions.probe_angles: expected positive angles in rad, got {self.probe_angles!r}")
+
+
+def _separation_rows(data: "_Data", idx: np.ndarray, s: np.ndarray, scene: Scene):
+    """The whitened normal-velocity rows (:func:`kincontact.presence.separation_rows`) of the samples ``idx (W,)``
+    at the contacts ``s (W, n, 3)`` (ray directions, tip), with the rollout's mask and robust weights:
+    ``(a (W, n, 6), b (W, n))``."""
+    c = np.stack([surf.point(s[:, i]) for i, surf in enumerate(scene.surfaces)], axis=1)
+    nt = np.stack([surf.normal(c[:, i]) for i, surf in enumerate(scene.surfaces)], axis=1)
+    R = data.rd.R[idx]
+    d = np.einsum("wfij,wfj->wfi", R, c)
+    nw = np.einsum("wfij,wfj->wfi", R, nt)
+    sw = np.sqrt(data.weight[idx]) * data.mask[idx]
+    a, b = separation_rows(data.rd.W[idx], data.rd.A[idx], data.rd.z[idx], d, nw)
+    return np.ascontiguousarray(a * sw[..., None]), np.ascontiguousarray(b * sw)
 
 
 # ---- the window's fits ------------------------------------------------------------------------------------
@@ -543,6 +563,9 @@ def estimate_window(
                                     max_pooled_samples(data.t, opt.presence_span), opt.presence_ratio)
     else:
         presence = Presence(n, opt.presence_span, opt.false_alarm, opt.presence_ratio, opt.min_inconsistency)
+    # a finger the presence test has out: separated (out of contact) or slipping (in contact, out of the fits)
+    separation = Separation(n, opt.presence_span, opt.false_alarm, opt.presence_ratio) if opt.slip_in_contact else None
+    sep_away, sep_dof = np.zeros(n), np.zeros(n, dtype=np.int64)
     energy_all = np.sum(data.pb.z**2, axis=-1)  # (m, n) each finger's whitened twist energy
     inc_out = np.ones((m, n), dtype=bool)
     robust = opt.robust_scale is not None and n >= 3
@@ -672,6 +695,8 @@ def estimate_window(
         scale_out[out] = scale
         chi_out[out] = np.sum(cont.residual[: len(out)] ** 2, axis=(-2, -1)) / sigma2
         done[out] = True
+        if check and separation is not None:  # each finger's normal-velocity row at the predicted contacts
+            sep_a, sep_b = _separation_rows(data, idx, cont.s, scene)
         for k, j in enumerate(idx[1:], start=1):
             Hf, gf, cf = cont.Hf[k], cont.gf[k], cont.cf[k]
             bad = np.zeros(n, dtype=bool)
@@ -684,6 +709,12 @@ def estimate_window(
                     bad, stat = classify_fingers(data.t[j], Hf, gf, cf, presence, n_free, sigma2, energy, chi_tab,  # pyright: ignore[reportArgumentType]  # a stamp
                                                  opt.min_inconsistency)
                 inc = presence.in_contact
+                if separation is not None:
+                    if compiled:
+                        separation_kernel(Hf, gf, cf, ~bad, sep_a[k], sep_b[k], sigma2, RANK_RTOL, sep_away, sep_dof)  # pyright: ignore[reportPossiblyUnbound]  # set with separation
+                    else:
+                        sep_away, sep_dof = separation_statistics(Hf, gf, cf, ~bad, sep_a[k], sep_b[k], sigma2)  # pyright: ignore[reportPossiblyUnbound]
+                    inc = separation.update(float(data.t[j]), sep_away, sep_dof, presence.last_scale, inc)
                 data.mask[j] = (~bad).astype(float)
                 inc_out[j] = inc
                 cons[j] = ~bad
