@@ -96,8 +96,9 @@ def test_a_slipping_finger_stays_in_contact_and_a_separating_one_is_out(directio
     """Four fingers on a rolling object at their true contacts; from sample 20 on finger 3's tip moves
     20 mm/s more, along the surface (a slip), into the object (pressed into a soft contact: no gap) or away
     from it (a lift-off). Each time the presence test finds it inconsistent and leaves it out of the
-    object-motion estimate; the slip and the pressing are reported in contact for the pooling span (a slip is
-    a transient), the lift-off out of contact at once. Compiled and reference statistics give the same verdicts."""
+    object-motion estimate; the slip is reported in contact throughout, the pressing for the pooling span (a
+    soft contact gives a little, not for good), the lift-off out of contact at once. Compiled and reference
+    statistics give the same verdicts."""
     sc = Scene.uniform([Sphere(0.012)] * 4, "rolling")
     m = 60
     log, tr = synthetic_log(sc, m=m, noise=0.01, rng=3, rel_scale=0.1)
@@ -131,9 +132,11 @@ def test_a_slipping_finger_stays_in_contact_and_a_separating_one_is_out(directio
     assert excluded[30:, 3].all() and not excluded[30:, :3].any()  # then finger 3 is out of the estimate
     t_out = log.t[np.flatnonzero(~pres_in)[0]]  # the presence test's verdict: out, from here on
     assert (log.t[~pres_in] >= t_out).all() and t_out - log.t[20] < 0.05
-    if direction != "normal":
-        # slipping or pressing: still in contact for the span, then out (a slip is a transient)
-        assert reported[log.t < t_out + span, 3].all() and not reported[log.t >= t_out + span + 1e-9, 3].any()
+    if direction == "tangent":
+        assert reported[:, 3].all()  # slipping: in contact throughout
+    elif direction == "into":
+        # pressing in: in contact for the span, then out (an object that moves through where the tip would be)
+        assert reported[log.t < t_out + span - 1e-9, 3].all() and not reported[log.t >= t_out + span + 0.02, 3].any()
     else:
         assert not reported[log.t >= t_out + 0.03, 3].any()  # separating: out of contact at once
     assert reported[:, :3].all()

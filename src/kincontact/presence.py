@@ -35,13 +35,12 @@ freedom), the finger is separated when over the last ``span`` seconds ``Σ_j r_i
 points away from the object, more than the noise and ``R`` times more than the consistent fingers' model
 errors explain (under either, ``Σ_j r_ij`` has the variance ``Σ_j l_ij`` resp. ``Σ_j l_ij τ_j``). It stays
 separated (out of contact) until the pooled test takes it back in. An inconsistent finger that is not
-separated is *slipping*: reported in contact, left out of the fits, for at most ``span`` seconds; then it is
-out of contact too. Where the normal component is not testable over the span (``Σ_j l_ij = 0``: the other
-fingers leave an object motion along it free, e.g. two rolling-twist contacts) nothing tells a slip from a
-separation, and the finger is out of contact as without this test. A slip is a transient (a tip that
-keeps sliding loses the grasp), while a finger that never touched, or one that lifted off and whose held
-contact no longer says where its normal is, can stay inconsistent without a coherent normal velocity for
-good.
+separated is *slipping*: reported in contact, left out of the fits. Where the normal component is not
+testable over the span (``Σ_j l_ij = 0``: the other fingers leave an object motion along it free, e.g. two
+rolling-twist contacts) nothing tells a slip from a separation, and the finger is out of contact as without
+this test. A mean normal velocity *into* the object by the same criteria (``Σ_j r_ij < 0``) is a tip pressed
+into a soft contact for a while; for ``span`` seconds without a break it is an object that moves through
+where the tip would be, a finger that is not in contact (an idle finger beside a moving object), and out.
 """
 
 from __future__ import annotations
@@ -140,7 +139,7 @@ class Separation:
     """Slip or separation of the fingers a :class:`Presence` test finds inconsistent (module docstring): the
     normal-velocity evidence of the last ``span`` seconds pooled for ``n`` fingers, ``false_alarm`` α and
     ``ratio`` R as in :class:`Presence`. :attr:`separated` ``(n,)``: out of contact (latched until the
-    presence test takes the finger back in); a finger slips for at most ``span`` seconds.
+    presence test takes the finger back in).
     """
 
     def __init__(self, n: int, span: float, false_alarm: float, ratio: float):
@@ -151,7 +150,7 @@ class Separation:
         self._buf: deque = deque()
         self._thr: dict[int, float] = {}
         self.separated = np.zeros(n, dtype=bool)
-        self._since = np.full(n, np.inf)  # when each slipping finger began to slip (s)
+        self._since = np.full(n, np.inf)  # since when each slipping finger's normal velocity points into the object (s)
 
     def _threshold(self, dof: int) -> float:
         if dof not in self._thr:
@@ -171,19 +170,22 @@ class Separation:
             self._buf.popleft()
         inc = np.asarray(in_contact, dtype=bool)
         self.separated &= ~inc
-        self._since[inc] = np.inf
         thr = self._threshold(1)
         for i in np.flatnonzero(~inc & ~self.separated):  # the pooled sums only where the verdict needs them
-            self._since[i] = min(self._since[i], float(t))
             S = P = 0.0
             K = 0
             for _, r, k, sc in self._buf:
                 S += r[i]
                 K += k[i]
                 P += k[i] * sc
+            coherent = K > 0 and S * S > thr * K and S * S > self.ratio * P
+            if not (coherent and S < 0.0):
+                self._since[i] = np.inf
+            else:  # pressing in: for a while (a soft contact), not for longer than the span
+                self._since[i] = min(self._since[i], float(t))
             # untestable (the others leave the normal free: no evidence either way): out, as without this test
-            coherent = K == 0 or (S > 0.0 and S * S > thr * K and S * S > self.ratio * P)
-            self.separated[i] = coherent or t - self._since[i] >= self.span
+            self.separated[i] = K == 0 or (coherent and S > 0.0) or t - self._since[i] >= self.span
+        self._since[inc | self.separated] = np.inf
         return ~self.separated
 
 

@@ -162,12 +162,15 @@ class WindowOptions:
     ``presence_ratio`` of the others' cost per degree of freedom there, and moving more than the noise
     explains, it is back in at the refitted contact (a finger out of contact is otherwise tested at the
     contact it had, which may be wrong)."""
-    slip_in_contact: bool = True
-    """A finger the presence test finds inconsistent is reported out of contact only if its pooled inconsistency
-    is also a separation, a mean normal velocity away from the object (:class:`kincontact.presence.Separation`,
-    ``docs/derivations.md`` §8); otherwise it slips: reported in contact (``in_contact``) for up to
-    ``presence_span``, left out of the fits (``consistent`` False). False: every finger the presence test has
-    out is reported out of contact."""
+    slip_in_contact: bool = False
+    """True: a finger the presence test finds inconsistent is reported out of contact only if its pooled
+    inconsistency is also a separation, a mean normal velocity away from the object, or a pressing into it for
+    longer than ``presence_span`` (:class:`kincontact.presence.Separation`, ``docs/derivations.md`` §8);
+    otherwise it slips: reported in contact (``in_contact``), left out of the fits (``consistent`` False).
+    Off by default: on the matrix's tuning seeds 0-4 it cut the false alarms (without the pressing bound: base
+    2.1 to 0.4 %, cylinder 3.9 to 0.8 %, lift-off 2.6 to 0.6 %) but delayed a lift-off whose normal velocity
+    pointed into the object for its first 90 ms (lift-off seed 1: reported out after 360-410 ms instead of at
+    once). False: every finger the presence test has out is reported out of contact."""
 
     def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
         check_options(
