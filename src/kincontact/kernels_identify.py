@@ -106,7 +106,9 @@ def prepare(problem) -> Prepared:
     """The :class:`Prepared` products of a :class:`kincontact.measure.Problem` (computed once per problem)."""
     f = np.ascontiguousarray
     m, n = problem.m, problem.n
-    mask = np.ones((m, n)) if problem.mask is None else f(np.broadcast_to(problem.mask, (m, n)), dtype=float)
+    # a writable copy: the view of a mask already (m, n) float64 is read-only, a second argument type that
+    # numba would compile the kernels for once more
+    mask = np.ones((m, n)) if problem.mask is None else np.array(np.broadcast_to(problem.mask, (m, n)), dtype=float)
     W = f(problem.W, dtype=float)
     t, cd, Cf, Wi, diag = _products_kernel(W, f(problem.z, dtype=float))
     ct, kind, par, todo, _ = scene_codes(tuple(problem.scene.surfaces), tuple(problem.scene.contact_types))

@@ -80,7 +80,10 @@ class FingertipLog:
             c = as_array(self.twist_cov, "twist_cov")
             if c.shape not in ((6, 6), (n, 6, 6), (m, n, 6, 6)):
                 raise InputError(f"twist_cov: expected shape (6, 6), ({n}, 6, 6) or ({m}, {n}, 6, 6), got {c.shape}")
-            c = np.broadcast_to(c, (m, n, 6, 6))
+            # a full (m, n, 6, 6) array is kept as given, as the other fields: its broadcast view would be read-only,
+            # an argument type the compiled observer cycle is compiled for once more (~150 s of CPU)
+            if c.shape != (m, n, 6, 6):
+                c = np.broadcast_to(c, (m, n, 6, 6))
             if np.abs(c - np.swapaxes(c, -1, -2)).max() > 1e-9 * max(np.abs(c).max(), 1e-300):
                 raise InputError("twist_cov: covariance matrices must be symmetric")
             lam = np.linalg.eigvalsh(c)

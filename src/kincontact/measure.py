@@ -160,7 +160,9 @@ class Problem:
         """
         m, n = self.m, self.n
         f = np.ascontiguousarray
-        mask = np.ones((m, n)) if self.mask is None else f(np.broadcast_to(self.mask, (m, n)), dtype=float)
+        # a writable copy: the view of a mask already (m, n) float64 is read-only, a second argument type that
+        # numba would compile the kernels for once more
+        mask = np.ones((m, n)) if self.mask is None else np.array(np.broadcast_to(self.mask, (m, n)), dtype=float)
         ct, kind, par, todo, n_free = scene_codes(tuple(self.scene.surfaces), tuple(self.scene.contact_types))
         arrays = (f(self.R, dtype=float), f(self.A, dtype=float), f(self.W, dtype=float), f(self.z, dtype=float), mask, ct, kind, par)
         return arrays, todo, n_free
