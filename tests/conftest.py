@@ -77,6 +77,13 @@ def pytest_configure(config):
     config.stash[_warm_key] = (procs, done, report)
 
 
+def pytest_sessionstart(session):
+    warm = session.config.stash.get(_warm_key, None)
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if warm is not None and reporter is not None:  # the tests start when it ends: minutes on an empty cache
+        reporter.write_line(f"numba warm-up: {', '.join(warm[0])} in parallel (tests/warm_kernels.py)")
+
+
 def pytest_collection_finish(session):
     """Tests start once the warm-up has ended (in the workers; in the main process without xdist)."""
     path = os.environ.get(_DONE_ENV)
