@@ -192,6 +192,13 @@ for _name in ("s", "u", "contact_point_tip", "contact_point_world", "normal_worl
                                              lambda self, v, _k=_name: self.__dict__.__setitem__("_v_" + _k, v)))
 
 
+def _kernel_array(a) -> np.ndarray:
+    """``a`` as the compiled cycle takes it: float64, C-contiguous and writable (a read-only view, e.g. a slice of a
+    log's read-only covariance, is another argument type to numba: the cycle would be compiled a second time)."""
+    a = np.ascontiguousarray(a, dtype=float)
+    return a if a.flags.writeable else a.copy()
+
+
 class Observer:
     """Streaming contact observer for one scene (see the module docstring).
 
@@ -255,9 +262,8 @@ class Observer:
         if self._t is not None and not t > self._t:
             raise InputError(f"observer: time must increase (got {t} after {self._t})")
         if self._kernel is not None:
-            f = np.ascontiguousarray
-            return self.update_arrays(float(t), f(R, dtype=float), f(p, dtype=float), f(twists, dtype=float),
-                                      None if twist_cov is None else f(twist_cov, dtype=float))
+            f = _kernel_array
+            return self.update_arrays(float(t), f(R), f(p), f(twists), None if twist_cov is None else f(twist_cov))
         sc, opt = self.scene, self.options
         n = sc.n
         if self._t is not None:
