@@ -46,6 +46,7 @@ where the tip would be, a finger that is not in contact (an idle finger beside a
 from __future__ import annotations
 
 from collections import deque
+from functools import lru_cache
 
 import numpy as np
 
@@ -65,6 +66,13 @@ __all__ = [
 ]
 
 
+@lru_cache(maxsize=None)
+def _threshold(alpha: float, dof: int) -> float:
+    """The χ² quantile ``1 − alpha`` with ``dof`` (at least 1) degrees of freedom of the pooled tests, computed once
+    per pair (the tests ask for the same few at every sample)."""
+    return float(chi2_ppf(1.0 - alpha, max(dof, 1)))
+
+
 class Presence:
     """Pooled contact-presence test over the samples of the last ``span`` seconds for ``n`` fingers
     (module docstring): ``false_alarm`` α of the significance test, ``ratio`` R of the comparison with the
@@ -78,13 +86,7 @@ class Presence:
         self.ratio = float(ratio)
         self.rho = float(min_inconsistency)
         self._buf: deque = deque()
-        self._thr: dict[int, float] = {}
         self.in_contact = np.ones(n, dtype=bool)
-
-    def _threshold(self, dof: int) -> float:
-        if dof not in self._thr:
-            self._thr[dof] = float(chi2_ppf(1.0 - self.alpha, max(dof, 1)))
-        return self._thr[dof]
 
     def update(self, t: float, stat: np.ndarray, dof: np.ndarray, sigma2: float, energy: np.ndarray, scale: float) -> np.ndarray:
         """Add the per-finger statistics of the sample at time ``t`` (s) and return the fingers in contact ``(n,)``.
@@ -112,11 +114,11 @@ class Presence:
             A += st * s2
             Eg += e
             P += np.where(k > 0, k * sc, 0.0)
-        out = np.array([K[i] > 0 and S[i] > self._threshold(int(K[i])) and S[i] > self.ratio * P[i] and A[i] > self.rho * Eg[i]
+        out = np.array([K[i] > 0 and S[i] > _threshold(self.alpha, int(K[i])) and S[i] > self.ratio * P[i] and A[i] > self.rho * Eg[i]
                         for i in range(self.n)])
         # back in only on evidence of contact: a motion the noise does not explain (module docstring)
         count = len(self._buf)
-        still = Eg * count <= sum(b[3] for b in self._buf) * self._threshold(6 * count)
+        still = Eg * count <= sum(b[3] for b in self._buf) * _threshold(self.alpha, 6 * count)
         out |= ~self.in_contact & still
         self.in_contact = ~out
         return self.in_contact.copy()
@@ -148,14 +150,8 @@ class Separation:
         self.alpha = float(false_alarm)
         self.ratio = float(ratio)
         self._buf: deque = deque()
-        self._thr: dict[int, float] = {}
         self.separated = np.zeros(n, dtype=bool)
         self._since = np.full(n, np.inf)  # since when each slipping finger's normal velocity points into the object (s)
-
-    def _threshold(self, dof: int) -> float:
-        if dof not in self._thr:
-            self._thr[dof] = float(chi2_ppf(1.0 - self.alpha, max(dof, 1)))
-        return self._thr[dof]
 
     def update(self, t: float, away: np.ndarray, dof: np.ndarray, scale: float, in_contact: np.ndarray) -> np.ndarray:
         """Add the sample at time ``t`` (s) and return the fingers in contact ``(n,)`` bool: those the presence
@@ -170,7 +166,7 @@ class Separation:
             self._buf.popleft()
         inc = np.asarray(in_contact, dtype=bool)
         self.separated &= ~inc
-        thr = self._threshold(1)
+        thr = _threshold(self.alpha, 1)
         for i in np.flatnonzero(~inc & ~self.separated):  # the pooled sums only where the verdict needs them
             S = P = 0.0
             K = 0

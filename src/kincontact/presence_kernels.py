@@ -85,12 +85,9 @@ def eliminate(H, g, c, rtol):
 
 
 @_jit
-def subset_cost_memo(bits, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol):
-    """Cost and numerical rank of the fingers in the bit mask ``bits`` (memoised per sample): ``c − gᵀH⁺g`` by
-    symmetric-pivoted elimination of ``[H | g]``; a pivot at or below ``rtol`` times the largest diagonal entry
-    ends it (the rank). ``H (6, 6)``, ``g (6,)``: scratch."""
-    if memo_ok[bits]:
-        return memo_c[bits], memo_r[bits]
+def accumulate(bits, Hf, gf, cf, H, g):
+    """The object-twist normal equations of the fingers in the bit mask ``bits``: their ``Hf``, ``gf`` summed into
+    ``H (6, 6)``, ``g (6,)`` (overwritten); returns their ``cf`` summed."""
     n = Hf.shape[0]
     for a in range(6):
         g[a] = 0.0
@@ -104,7 +101,26 @@ def subset_cost_memo(bits, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol):
                 g[a] += gf[i, a]
                 for b in range(6):
                     H[a, b] += Hf[i, a, b]
-    cost, rank = eliminate(H, g, c, rtol)
+    return c
+
+
+@_jit
+def popcount(bits, n):
+    """The number of the ``n`` low bits of ``bits`` that are set."""
+    cnt = 0
+    for f in range(n):
+        cnt += (bits >> f) & 1
+    return cnt
+
+
+@_jit
+def subset_cost_memo(bits, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol):
+    """Cost and numerical rank of the fingers in the bit mask ``bits`` (memoised per sample): ``c − gᵀH⁺g`` by
+    symmetric-pivoted elimination of ``[H | g]``; a pivot at or below ``rtol`` times the largest diagonal entry
+    ends it (the rank). ``H (6, 6)``, ``g (6,)``: scratch."""
+    if memo_ok[bits]:
+        return memo_c[bits], memo_r[bits]
+    cost, rank = eliminate(H, g, accumulate(bits, Hf, gf, cf, H, g), rtol)
     memo_c[bits] = cost
     memo_r[bits] = rank
     memo_ok[bits] = True
@@ -189,10 +205,7 @@ def classify_kernel(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc
         a_join[i] = 0.0
         dof_join[i] = 0
         base = good & ~(1 << i)
-        cnt = 0
-        for f in range(n):
-            cnt += (base >> f) & 1
-        if cnt < 2:
+        if popcount(base, n) < 2:
             continue
         c0, r0 = subset_cost_memo(base, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
         c1, r1 = subset_cost_memo(base | (1 << i), Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
@@ -350,24 +363,10 @@ def separation_kernel(Hf, gf, cf, good, a, b, sigma2, rtol, away, dof):
         away[i] = 0.0
         dof[i] = 0
         base = bits & ~(1 << i)
-        cnt = 0
-        for f in range(n):
-            cnt += (base >> f) & 1
-        if cnt < 2:
+        if popcount(base, n) < 2:
             continue
         c0, r0 = subset_cost_memo(base, Hf, gf, cf, memo_c, memo_r, memo_ok, H, g, rtol)
-        c = b[i] * b[i]
-        for p in range(6):
-            g0[p] = 0.0
-            for q in range(6):
-                H0[p, q] = 0.0
-        for f in range(n):
-            if (base >> f) & 1:
-                c += cf[f]
-                for p in range(6):
-                    g0[p] += gf[f, p]
-                    for q in range(6):
-                        H0[p, q] += Hf[f, p, q]
+        c = accumulate(base, Hf, gf, cf, H0, g0) + b[i] * b[i]
         for p in range(6):
             g[p] = g0[p] + a[i, p] * b[i]
             for q in range(6):

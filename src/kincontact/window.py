@@ -534,7 +534,7 @@ def _hindsight(t: np.ndarray, j: np.ndarray, s_late: np.ndarray, S: np.ndarray, 
     for i in range(n):
         med = running_median(np.minimum(d2[:, i], 1e12), k) / ref
         f = np.maximum(1.0, np.where(np.isfinite(med), med, 1.0))
-        scale[:, i] = np.maximum(1.0, np.interp(at, j, f))
+        scale[:, i] = np.interp(at, j, f)  # between views' factors, each ≥ 1
         out = np.flatnonzero(np.nan_to_num(d2[:, i], nan=0.0) / f > chi2_ppf(HINDSIGHT_LEVEL, 2))
         for a in out:  # held until the next view, carried to each sample's tangent plane
             rows = np.arange(j[a], j[a + 1] if a + 1 < len(j) else m)
