@@ -485,6 +485,38 @@ def test_hindsight_widens_the_covariance_where_later_views_fall_outside_it():
     assert np.all(h["added"][55:, 1] == 0.0)
 
 
+def test_hindsight_widens_the_viewing_fits_own_reports_too():
+    """Two confident answers that contradict each other: the later fit's view of a sample and what was reported
+    there. Which one is right the data do not say, so the samples the viewing fit reports itself (``own``) are
+    widened alike: the scale of the views ten times too large reaches the samples their fits reported (and
+    not the others), and a single far view's offset is added there too."""
+    from kincontact.surfaces import tangent_basis
+    from kincontact.window import _hindsight
+
+    rng = np.random.default_rng(5)
+    m, n, sd = 400, 2, 0.01
+    t = np.arange(m) * 0.01
+    S = np.broadcast_to(np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]), (m, n, 3)).copy()
+    cov = np.broadcast_to(np.eye(2) * sd**2, (m, n, 2, 2)).copy()
+    inc = np.ones((m, n), dtype=bool)
+    j = np.arange(0, m, 5)
+    own = np.stack([j + 100, j + 104], axis=1).clip(0, m - 1)  # each fit reports the samples a window after its view
+    E = tangent_basis(S[j])
+    e = rng.normal(size=(j.size, n, 2)) * sd
+    e[20:40, 0] *= 10  # finger 0: the views of samples 100-199 ten times the claimed size
+    e[10, 1] = [20 * sd, 0.0]  # finger 1: one far view of sample 50, by the fit that reports samples 150-154
+    s_late = S[j] + np.einsum("kfia,kfa->kfi", E, e)
+    s_late /= np.linalg.norm(s_late, axis=-1, keepdims=True)
+    alone, both = (_hindsight(t, j, s_late, S, cov, inc, 1.0, o) for o in (None, own))
+    k0, k1 = alone["scale"][:, 0], both["scale"][:, 0]
+    assert np.median(k0[100:200]) > 20 and np.median(k1[100:200]) == np.median(k0[100:200])
+    assert np.median(k0[210:300]) < 2 and np.median(k1[210:300]) > 20  # the views' own fits' samples
+    assert np.median(k1[:100]) < 1.6 and np.median(k1[320:]) < 2  # nobody else's
+    assert both["disagree"][150:155, 1].all() and not alone["disagree"][150:155, 1].any()
+    np.testing.assert_allclose(np.trace(both["added"][152, 1]), np.trace(both["added"][50, 1]), rtol=1e-9)
+    assert np.trace(both["added"][50, 1]) > 0 and np.all(both["added"][155:200, 1] == 0.0)
+
+
 def test_later_fits_that_disagree_widen_the_covariance_that_missed_them():
     """A cold start under 1e-3 rad of noise converges over seconds; the later fits' view of the samples it
     reported meanwhile widens their covariance until it covers the truth about as often as it claims. The points

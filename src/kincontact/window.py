@@ -156,10 +156,14 @@ class WindowOptions:
     about χ²(2), a little less: the two share data). Per finger, the running median of that distance over
     ``hindsight_span`` above the χ²(2) median scales the covariance up (never down), and an offset outside the
     χ²(2) 0.99 region of the scaled covariance is added to it (``+ e eᵀ``): a contact still converging, or one
-    that the next data move to another minimum, is reported as uncertain. The points stay causal; the
-    covariance at a sample then rests on up to one window of later data (``window``). Chosen on the tuning
-    seeds of the matrix's hardest cell (fast rolling, a never-touching finger, 1e-3 rad, no qd: confidently
-    wrong 5.9 % → 0.8 %) over the window's middle (1.6 %)."""
+    that the next data move to another minimum, is reported as uncertain. The viewing fit's own reports get
+    the same factor and offset: two confident answers that contradict each other say nothing about which is
+    right (a grasp whose model stops fitting drags the later fits off while the earlier reports were right).
+    The points stay causal; the covariance at a sample then rests on up to one window of later data
+    (``window``). Chosen on the tuning seeds of the matrix's hardest cell (fast rolling, a never-touching
+    finger, 1e-3 rad, no qd: confidently wrong 5.9 % → 0.8 %) over the window's middle (1.6 %); the viewing
+    fit's share on the tuning seeds 0-4 and 10-14 of the twelve-cell matrix (confidently wrong on the sphere
+    2.4 → 1.4 % and with a lift-off 3.0 → 1.3 % on seeds 10-14, no cell worse)."""
     hindsight_span: float = 1.0
     """Seconds over which the running median of :attr:`hindsight` calibrates the covariance."""
     presence_span: float = 0.1
@@ -509,12 +513,14 @@ def _fit_scale(residual: np.ndarray, mask: np.ndarray, n_free: np.ndarray, D: in
     return max(1.0, float(np.sum(residual * residual)) / (sigma2 * dof))
 
 
-def _hindsight(t: np.ndarray, j: np.ndarray, s_late: np.ndarray, S: np.ndarray, cov: np.ndarray, inc: np.ndarray, span: float) -> dict:
+def _hindsight(t: np.ndarray, j: np.ndarray, s_late: np.ndarray, S: np.ndarray, cov: np.ndarray, inc: np.ndarray, span: float,
+               own: np.ndarray | None = None) -> dict:
     """The covariance calibration of :attr:`WindowOptions.hindsight`. ``t (m,)`` s; ``j (k,)``: increasing samples
     (the fits' window starts, at the fit rate), ``s_late (k, n, 3)`` the later fits' contacts there (unit rays); ``S (m, n,
     3)``, ``cov (m, n, 2, 2)``: the reported rays and their covariance (tangent coordinates, rad²); ``inc (m,
-    n)``: in contact. Returns ``scale (m, n)`` (≥ 1), ``added (m, n, 2, 2)`` (the offsets outside the scaled
-    region, each held until the next view) and ``disagree (m, n)``."""
+    n)``: in contact; ``own (k, 2)``: the first and last sample each viewing fit reported itself. Returns
+    ``scale (m, n)`` (≥ 1), ``added (m, n, 2, 2)`` (the offsets outside the scaled region, each held until the
+    next view and on the viewing fit's own samples) and ``disagree (m, n)``."""
     m, n = inc.shape
     E = tangent_basis(S[j])  # (k, n, 3, 2)
     e = np.einsum("kfia,kfi->kfa", E, s_late - S[j])  # the offsets in the reported rays' tangent planes
@@ -535,13 +541,23 @@ def _hindsight(t: np.ndarray, j: np.ndarray, s_late: np.ndarray, S: np.ndarray, 
         med = running_median(np.minimum(d2[:, i], 1e12), k) / ref
         f = np.maximum(1.0, np.where(np.isfinite(med), med, 1.0))
         scale[:, i] = np.interp(at, j, f)  # between views' factors, each ≥ 1
+        if own is not None:  # the viewing fits' own reports: which of the two answers is right the data do not say
+            for a in np.flatnonzero(f > 1.0):
+                rows = slice(own[a, 0], own[a, 1] + 1)
+                scale[rows, i] = np.maximum(scale[rows, i], f[a])
         out = np.flatnonzero(np.nan_to_num(d2[:, i], nan=0.0) / f > chi2_ppf(HINDSIGHT_LEVEL, 2))
         for a in out:  # held until the next view, carried to each sample's tangent plane
-            rows = np.arange(j[a], j[a + 1] if a + 1 < len(j) else m)
             d3 = E[a, i] @ e[a, i]
-            ea = np.einsum("kia,i->ka", tangent_basis(S[rows, i]), d3)
-            added[rows, i] = ea[:, :, None] * ea[:, None, :]
-            disagree[rows, i] = True
+            # two confident answers that contradict each other: at most one is right, so the viewing fit's
+            # own reports get the offset too (a fit that the data moved to another minimum says so)
+            spans = [(j[a], j[a + 1] if a + 1 < len(j) else m)] + ([(own[a, 0], own[a, 1] + 1)] if own is not None else [])
+            for lo, hi in spans:
+                rows = np.arange(lo, hi)
+                ea = np.einsum("kia,i->ka", tangent_basis(S[rows, i]), d3)
+                A = ea[:, :, None] * ea[:, None, :]
+                wider = np.trace(A, axis1=-2, axis2=-1) > np.trace(added[rows, i], axis1=-2, axis2=-1)
+                added[rows[wider], i] = A[wider]
+                disagree[rows, i] = True
     return {"scale": scale, "added": added, "disagree": disagree}
 
 
@@ -677,6 +693,7 @@ def estimate_window(
     statuses: dict[str, int] = {}  # how the fits ended (kincontact.solver.Status values) and how often
     look_j: list[int] = []  # samples at the fits' window starts (opt.hindsight) and the fits' contacts there
     look_s: list[np.ndarray] = []
+    look_own: list[tuple[int, int]] = []  # the samples each of those fits reports itself
     for f, ge in enumerate(it):
         last_fit = f == len(ends) - 1
         t0 = time.perf_counter()
@@ -720,6 +737,7 @@ def estimate_window(
         if opt.hindsight and ga < ge and done[grid[ga]]:  # this fit's view of an earlier fit's output sample
             look_j.append(int(grid[ga]))
             look_s.append(np.array(ro.s[0]))
+            look_own.append((int(grid[ge]), int(m - 1 if last_fit else grid[ends[f + 1]] - 1)))
         if robust:  # re-weight the window's samples at the fitted contacts (the fit's own rollout at θ)
             win = grid[ga : ge + 1]
             E = res_w / np.sqrt(data.weight[win, :1])  # full weight
@@ -801,7 +819,8 @@ def estimate_window(
 
     hind = None
     if look_j:
-        hind = _hindsight(data.t, np.array(look_j), np.stack(look_s), S_out, cov_out, inc_out, opt.hindsight_span)
+        hind = _hindsight(data.t, np.array(look_j), np.stack(look_s), S_out, cov_out, inc_out, opt.hindsight_span,
+                          np.array(look_own))
         cov_out = cov_out * hind["scale"][..., None, None] + hind["added"]
     # a finger out of contact has no contact to report: its held estimate gets the prior's uncertainty
     cov_out[~inc_out] = np.eye(2) * opt.prior_std**2
