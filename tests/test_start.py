@@ -119,6 +119,37 @@ def test_a_listed_finger_that_does_not_touch_is_left_out_of_the_start(monkeypatc
     assert "out_at_start" not in cold_start(big, sc4)[2]
 
 
+def test_the_only_finger_without_which_the_model_fits_is_left_out(monkeypatch, paper_start):
+    """When the fit with every finger does not fit the data at all, a finger whose absence lets the model fit
+    the others starts out of contact even if the others stay undetermined (a grasp whose first motion pins
+    little: the matrix's never-touching finger on tuning seed 10 was 18 mm off everywhere, started with it
+    in); when two subsets fit, neither finger is named. The fits are stubbed."""
+    import kincontact.start as start
+
+    log, sc = paper_start[1:]
+    k = [0, 1, 2, 0]
+    big = type(log)(log.t, log.tip_pos[:, k], log.tip_rot[:, k], log.tip_lin_vel[:, k], log.tip_ang_vel[:, k], ("a", "b", "c", "d"))
+    sc4 = type(sc)(("a", "b", "c", "d"), tuple(sc.surfaces) + (sc.surfaces[0],), "rolling_twist")
+
+    def stub(fitting):
+        def fit(lg, scene, window, prior_std, opt):
+            n = scene.n
+            misfit = scene.finger_names not in fitting
+            det = np.array([not misfit and f == "a" for f in scene.finger_names])  # only a is pinned
+            info = {"how": "fit", "u": np.zeros((n, 2)), "window": 160, "determined": det, "cost_per_dof": 300.0 if misfit else 1.0,
+                    "misfit": misfit}
+            return np.full((n, 2), 0.2), np.eye(2 * n) * 1e-4, info
+        return fit
+
+    monkeypatch.setattr(start, "_cold_start_all", stub([("a", "b", "d")]))
+    u0, P0, info = cold_start(big, sc4)
+    assert info["out_at_start"] == ["c"] and list(info["determined"]) == [True, False, False, False]
+    assert "the only finger without which the model fits the others" in info["how"]
+    np.testing.assert_allclose(P0[4:6, 4:6], np.eye(2) * StartOptions().undetermined_std**2)
+    monkeypatch.setattr(start, "_cold_start_all", stub([("a", "b", "d"), ("a", "b", "c")]))
+    assert "out_at_start" not in cold_start(big, sc4)[2]  # two explanations: neither finger is named
+
+
 def test_the_fits_jacobian_is_the_derivative_of_the_rolling_residual(paper_start):
     """The start's Jacobian (the rollout's forward sensitivities mapped to the tangent coordinates of each ray
     direction and the curvature) against central differences of the rolled residual."""

@@ -277,10 +277,11 @@ def cold_start(log: FingertipLog, scene: Scene, window: int = 40, prior_std: flo
     corrupts a fit that assumes every finger in contact: its window grows to the limit and nothing ends
     determined. When that happens with four or more fingers, the start is fitted again without each finger
     in turn (windows of at most ``options.subset_growth`` times the first); if leaving out one finger lets
-    the others be determined, that finger is taken as out of contact at the start: it starts facing the
-    other tips with the undetermined standard deviation (``info["out_at_start"]`` names it), and the
-    estimators' presence test then decides whether it touches. Returns ``(u0, P0, info)`` as
-    :func:`_cold_start_all` does.
+    the others be determined — or, when the fit of every finger does not fit the data at all, if it is the
+    only finger without which the model fits the others (whatever they leave undetermined) — that finger
+    is taken as out of contact at the start: it starts facing the other tips with the undetermined standard
+    deviation (``info["out_at_start"]`` names it), and the estimators' presence test then decides whether it
+    touches. Returns ``(u0, P0, info)`` as :func:`_cold_start_all` does.
     """
     opt = options or StartOptions()
     u0, P0, info = _cold_start_all(log, scene, window, prior_std, opt)
@@ -288,12 +289,21 @@ def cold_start(log: FingertipLog, scene: Scene, window: int = 40, prior_std: flo
     if info["determined"].all() or n < 4:
         return u0, P0, info
     sub_opt = replace(opt, max_growth=min(opt.max_growth, opt.subset_growth))
-    found = []
+    found, fitting = [], []
     for i in range(n):
         keep = [f for j, f in enumerate(scene.finger_names) if j != i]
         u_i, P_i, info_i = _cold_start_all(log.select(keep), scene.select(keep), window, prior_std, sub_opt)
-        if info_i["determined"].all() and not info_i.get("misfit", False):
-            found.append((info_i["window"], info_i["cost_per_dof"], i, u_i, P_i, info_i))
+        if not info_i.get("misfit", False):
+            fitting.append((info_i["window"], info_i["cost_per_dof"], i, u_i, P_i, info_i))
+            if info_i["determined"].all():
+                found.append(fitting[-1])
+    # a model that fits the others only without one finger names that finger even where the first samples
+    # leave the others undetermined (a grasp whose first motion pins little); two such fingers name neither
+    if not found and info.get("misfit", False) and len(fitting) == 1:
+        found = fitting
+        why = "the only finger without which the model fits the others"
+    else:
+        why = "the others are determined only without it"
     if not found:
         return u0, P0, info
     _, _, i, u_i, P_i, info_i = min(found, key=lambda c: (c[0], c[1]))
@@ -308,7 +318,7 @@ def cold_start(log: FingertipLog, scene: Scene, window: int = 40, prior_std: flo
     det = np.zeros(n, dtype=bool)
     det[rest] = info_i["determined"]
     name = scene.finger_names[i]
-    how = info_i["how"] + f"; {name} left out: not in contact at the start (the others are determined only without it)"
+    how = info_i["how"] + f"; {name} left out: not in contact at the start ({why})"
     out = dict(info_i, how=how, u=u, determined=det, out_at_start=[name])
     return u, P, out
 
