@@ -188,6 +188,34 @@ def test_compiled_cycle_equals_the_numpy_reference(monkeypatch, contact, surface
         assert ea.status == eb.status or {ea.status, eb.status} == {Status.STEP_TOL, Status.NO_IMPROVEMENT}
 
 
+def test_the_consistency_test_blames_the_most_inconsistent_finger_or_nobody():
+    """Four fingers measuring the object twist directly (``z_i = V`` whitened, no free components); finger 0
+    is off by ``d``. Its leave-one-out increase is the largest (0.75 |d|² against 0.083 |d|² for the others,
+    which see its offset through the object twist). With its own motion large (the increase below
+    ``min_inconsistency`` of its energy) nobody is flagged, not a lesser finger; with its motion small it is.
+    The reference and the compiled test agree."""
+    from scipy.stats import chi2 as chi2_dist
+
+    from kincontact.observer_kernels import subset_costs_kernel
+    from kincontact.presence import leave_one_out
+
+    chi_tab = chi2_dist.ppf(1 - 1e-4, np.maximum(np.arange(64), 1))
+    n, d = 4, 30.0
+    V = np.array([1.0, -2.0, 0.5, 0.3, 0.0, 0.7])
+    z = np.tile(V, (n, 1))
+    z[0, 2] += d
+    Hf = np.tile(np.eye(6), (n, 1, 1))
+    gf, cf = z.copy(), np.sum(z**2, axis=1)
+    nf = np.zeros(n, dtype=np.int64)
+    for e0, flagged in ((1000.0 * d**2, [False] * 4), (d**2, [True, False, False, False])):
+        energy = np.array([e0, d**2, d**2, d**2])
+        bad, stat = leave_one_out(Hf, gf, cf, 1.0, energy, nf, chi_tab[1:], 0.01)
+        np.testing.assert_allclose(stat, [0.75 * d**2] + [d**2 / 12] * 3, rtol=1e-9)
+        assert list(bad) == flagged
+        bad_c = subset_costs_kernel(Hf, gf, cf, np.ones(n, dtype=bool), nf, 1.0, energy, chi_tab, 0.01, 1e-11)[0]
+        assert list(bad_c) == flagged
+
+
 def test_compiled_consistency_test_equals_presence(monkeypatch):
     """The compiled leave-one-out and joining statistics (subset costs by pivoted elimination) against
     kincontact.presence (eigen-decomposition pseudo-inverses), with structural rank loss (two fingers)."""

@@ -289,9 +289,11 @@ def leave_one_out(Hf, gf, cf, sigma2: float, energy_f, n_free, chi_table, min_in
     ``energy_f (n,)`` each finger's whitened twist energy, ``n_free (n,)`` the contact types' free
     components, ``chi_table[k-1]`` the chi-square threshold with ``k`` degrees of freedom.
     Repeatedly: for every finger still taking part, the increase of the fit's cost when it joins the
-    others (exact); the finger with the largest increase is flagged if that increase is significant and
-    exceeds ``min_inconsistency`` of its own motion's energy. With two fingers left an inconsistency
-    cannot be attributed and both are flagged. Returns (flags ``(n,)``, statistics in units of σ²).
+    others (exact); the finger whose increase is the most significant (over its χ² threshold) is flagged if
+    that increase also exceeds ``min_inconsistency`` of its own motion's energy, and the test stops
+    otherwise (a lesser finger's inconsistency may be the suspect's, seen through the object twist it
+    drags: flagging it instead left a lifting finger in and a touching one out). With two fingers left an
+    inconsistency cannot be attributed and both are flagged. Returns (flags ``(n,)``, statistics in units of σ²).
     """
     n = Hf.shape[0]
     k = np.asarray(n_free)
@@ -313,14 +315,20 @@ def leave_one_out(Hf, gf, cf, sigma2: float, energy_f, n_free, chi_table, min_in
         if na == n:
             stat_out[idx] = stat
         thr = np.array([chi_table[max(d, 1) - 1] for d in dof])
-        sig = (stat > thr) & (stat * sigma2 > min_inconsistency * energy_f[idx]) & (dof > 0)
+        sig = (stat > thr) & (dof > 0)  # significant against the noise
         if not sig.any():
             break
-        if na == 2:
-            active[idx] = False
+        part = stat * sigma2 > min_inconsistency * energy_f[idx]  # a part of the finger's own motion
+        if na == 2:  # the two share one inconsistency (equal statistics): both go if either qualifies
+            if np.any(sig & part):
+                active[idx] = False
             break
-        worst = idx[np.argmax(np.where(sig, stat / thr, -np.inf))]
-        active[worst] = False
+        # the most significant finger is the suspect; it goes only if its inconsistency is also a part of its own
+        # motion (else nobody: a lesser finger's inconsistency may be the suspect's, seen through it)
+        w = int(np.argmax(np.where(sig, stat / thr, -np.inf)))
+        if not part[w]:
+            break
+        active[idx[w]] = False
     return ~active, stat_out
 
 

@@ -179,20 +179,27 @@ def classify_kernel(Hf, gf, cf, members, nfree, sigma2, energy, chi_tab, min_inc
                 if first:
                     stat[i] = st[i]
                 thr[i] = chi_tab[max(dof, 1)]
-                sig[i] = (st[i] > thr[i]) and (st[i] * sigma2 > min_inc * energy[i]) and (dof > 0)
+                sig[i] = (st[i] > thr[i]) and (dof > 0)  # significant against the noise
                 any_sig = any_sig or sig[i]
             first = False
             if not any_sig:
                 break
-            if na == 2:
-                active = 0
+            if na == 2:  # the two share one inconsistency (equal statistics): both go if either qualifies
+                for i in range(n):
+                    if (active >> i) & 1 and sig[i] and st[i] * sigma2 > min_inc * energy[i]:
+                        active = 0
+                        break
                 break
+            # the most significant finger is the suspect; it goes only if its inconsistency is also a part of
+            # its own motion (else nobody: a lesser finger's inconsistency may be the suspect's, seen through it)
             worst = -1
             best = -np.inf
             for i in range(n):
                 if (active >> i) & 1 and sig[i] and st[i] / thr[i] > best:
                     best = st[i] / thr[i]
                     worst = i
+            if not st[worst] * sigma2 > min_inc * energy[worst]:
+                break
             active &= ~(1 << worst)
         for i in range(n):
             if members[i]:

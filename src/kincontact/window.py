@@ -181,7 +181,10 @@ class WindowOptions:
     2.6 %)."""
     reacquire_every: float = 0.2
     """Every this many seconds (0: never) each finger out of contact is refitted as touching over
-    the window's last that many seconds (its contact free, the others' from the fit): within
+    the window's last that many seconds and, if that is refused, over the last ``presence_span`` seconds (a
+    finger that touched since holds its approach in the longer span: contact seen after 370 ms instead of 170
+    on a tuning seed; the shorter alone let too little motion through to take back a finger that an idle one
+    had dragged out on the paper scenario) (its contact free, the others' from the fit): within
     ``presence_ratio`` of the others' cost per degree of freedom there, and moving more than the noise
     explains, it is back in at the refitted contact (a finger out of contact is otherwise tested at the
     contact it had, which may be wrong)."""
@@ -941,13 +944,25 @@ def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, o
 
 def _reacquire(fitter: _Fitter, theta: np.ndarray, base_res: np.ndarray, idx: np.ndarray, i: int, opt: WindowOptions, n_free: np.ndarray):
     """Refit the window ``idx`` (sample indices) with finger ``i`` taken as touching over its last
-    ``opt.reacquire_every`` seconds, from the fit ``θ`` with what the arrival prior knew of finger ``i``
-    forgotten. Returns ``(fitter, θ, J, trajectory, solver result)`` of that fit if the cost increase per degree
-    of freedom of finger ``i`` there is within ``opt.presence_ratio`` of the other fingers' cost per degree of
-    freedom and the finger moves more than the noise explains, else None (and the data's mask as it was).
-    ``base_res``: the residuals of the fit ``θ`` (finger ``i`` out); ``n_free`` per finger."""
+    ``opt.reacquire_every`` seconds and, if that is refused, over its last ``opt.presence_span`` seconds (a
+    finger that touched since holds its approach in the longer span), each from the fit ``θ`` with what the
+    arrival prior knew of finger ``i`` forgotten. Returns ``(fitter, θ, J, trajectory, solver result)`` of the
+    first fit whose cost increase per degree of freedom of finger ``i`` there is within ``opt.presence_ratio``
+    of the other fingers' cost per degree of freedom and in which the finger moves more than the noise
+    explains, else None (and the data's mask as it was). ``base_res``: the residuals of the fit ``θ`` (finger
+    ``i`` out); ``n_free`` per finger."""
+    for span in sorted({opt.reacquire_every, opt.presence_span}, reverse=True):
+        found = _reacquire_over(fitter, theta, base_res, idx, i, opt, n_free, span)
+        if found is not None:
+            return found
+    return None
+
+
+def _reacquire_over(fitter: _Fitter, theta: np.ndarray, base_res: np.ndarray, idx: np.ndarray, i: int, opt: WindowOptions,
+                    n_free: np.ndarray, span: float):
+    """:func:`_reacquire` over the window's last ``span`` seconds."""
     data, n = fitter.data, fitter.n
-    recent = idx[data.t[idx] > data.t[idx[-1]] - opt.reacquire_every]
+    recent = idx[data.t[idx] > data.t[idx[-1]] - span]
     others = np.flatnonzero(np.arange(n) != i)
     if recent.size < 2:
         return None
