@@ -451,30 +451,42 @@ def test_residuals_above_the_noise_model_widen_the_covariance_and_a_good_fit_is_
     assert cov_bad_off < 0.7 and cov_bad_on > 0.9  # measured 0.63 (0.51 before the presence defaults changed) and 0.98
 
 
+def _constructed_views(m: int, sd: float):
+    """Two fingers on fixed rays over ``m`` samples (0.01 s apart), each reported with the covariance ``sd² I``
+    and in contact, a later view every 5 samples (0.05 s: a 1 s span holds 20). Returns ``(t, S, cov, inc, j,
+    late)``, ``late(e)`` the views' rays offset by the tangent coordinates ``e (k, 2, 2)``."""
+    from kincontact.surfaces import tangent_basis
+
+    n = 2
+    t = np.arange(m) * 0.01
+    S = np.broadcast_to(np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]), (m, n, 3)).copy()
+    cov = np.broadcast_to(np.eye(2) * sd**2, (m, n, 2, 2)).copy()
+    j = np.arange(0, m, 5)
+    E = tangent_basis(S[j])
+
+    def late(e):
+        s = S[j] + np.einsum("kfia,kfa->kfi", E, e)
+        return s / np.linalg.norm(s, axis=-1, keepdims=True)
+
+    return t, S, cov, np.ones((m, n), dtype=bool), j, late
+
+
 def test_hindsight_widens_the_covariance_where_later_views_fall_outside_it():
     """The calibration of ``WindowOptions.hindsight`` on constructed views: offsets of the size the covariance
     claims leave it (a factor near 1), offsets ten times larger scale it by about a hundred, a single far offset
     is added to the covariance until the next view and flagged, and samples out of contact count for nothing."""
-    from kincontact.surfaces import tangent_basis
     from kincontact.window import _hindsight
 
     rng = np.random.default_rng(5)
     m, n, sd = 400, 2, 0.01
-    t = np.arange(m) * 0.01
-    S = np.broadcast_to(np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]), (m, n, 3)).copy()
-    cov = np.broadcast_to(np.eye(2) * sd**2, (m, n, 2, 2)).copy()
-    inc = np.ones((m, n), dtype=bool)
+    t, S, cov, inc, j, late = _constructed_views(m, sd)
     inc[200:, 1] = False
-    j = np.arange(0, m, 5)  # a view every 0.05 s: the 1 s span holds 20
-    E = tangent_basis(S[j])
     size = np.where(j < 200, sd, 10 * sd)[:, None]
     e = rng.normal(size=(j.size, n, 2)) * size[..., None]
     e[:, 1] = rng.normal(size=(j.size, 2)) * sd
     e[10, 1] = [20 * sd, 0.0]  # one far view of finger 1 at sample 50
     e[60:, 1] = 50 * sd  # far views while finger 1 is out of contact: ignored
-    s_late = S[j] + np.einsum("kfia,kfa->kfi", E, e)
-    s_late /= np.linalg.norm(s_late, axis=-1, keepdims=True)
-    h = _hindsight(t, j, s_late, S, cov, inc, 1.0)
+    h = _hindsight(t, j, late(e), S, cov, inc, 1.0)
     k = h["scale"]
     assert np.all(k >= 1.0)
     assert np.median(k[:150, 0]) < 1.6 and 50 < np.median(k[260:, 0]) < 200
@@ -490,23 +502,16 @@ def test_hindsight_widens_the_viewing_fits_own_reports_too():
     there. Which one is right the data do not say, so the samples the viewing fit reports itself (``own``) are
     widened alike: the scale of the views ten times too large reaches the samples their fits reported (and
     not the others), and a single far view's offset is added there too."""
-    from kincontact.surfaces import tangent_basis
     from kincontact.window import _hindsight
 
     rng = np.random.default_rng(5)
     m, n, sd = 400, 2, 0.01
-    t = np.arange(m) * 0.01
-    S = np.broadcast_to(np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]), (m, n, 3)).copy()
-    cov = np.broadcast_to(np.eye(2) * sd**2, (m, n, 2, 2)).copy()
-    inc = np.ones((m, n), dtype=bool)
-    j = np.arange(0, m, 5)
+    t, S, cov, inc, j, late = _constructed_views(m, sd)
     own = np.stack([j + 100, j + 104], axis=1).clip(0, m - 1)  # each fit reports the samples a window after its view
-    E = tangent_basis(S[j])
     e = rng.normal(size=(j.size, n, 2)) * sd
     e[20:40, 0] *= 10  # finger 0: the views of samples 100-199 ten times the claimed size
     e[10, 1] = [20 * sd, 0.0]  # finger 1: one far view of sample 50, by the fit that reports samples 150-154
-    s_late = S[j] + np.einsum("kfia,kfa->kfi", E, e)
-    s_late /= np.linalg.norm(s_late, axis=-1, keepdims=True)
+    s_late = late(e)
     alone, both = (_hindsight(t, j, s_late, S, cov, inc, 1.0, o) for o in (None, own))
     k0, k1 = alone["scale"][:, 0], both["scale"][:, 0]
     assert np.median(k0[100:200]) > 20 and np.median(k1[100:200]) == np.median(k0[100:200])

@@ -737,18 +737,19 @@ def estimate_window(
         # samples: the data's information is divided by their integrated correlation time
         tau = correlation_time(res_w)
         prev = (fitter, theta, J, ga, ge, tau, ro)
+        # this fit reports the samples j0 .. j1 (j1 itself only as the last fit: it is the next fit's end)
+        j0 = grid[ge]
+        j1 = m - 1 if last_fit else grid[ends[f + 1]]
         if opt.hindsight and ga < ge and done[grid[ga]]:  # this fit's view of an earlier fit's output sample
             look_j.append(int(grid[ga]))
             look_s.append(np.array(ro.s[0]))
-            look_own.append((int(grid[ge]), int(m - 1 if last_fit else grid[ends[f + 1]] - 1)))
+            look_own.append((int(j0), int(j1 if last_fit else j1 - 1)))
         if robust:  # re-weight the window's samples at the fitted contacts (the fit's own rollout at θ)
             win = grid[ga : ge + 1]
             E = res_w / np.sqrt(data.weight[win, :1])  # full weight
             data.weight[win] = _window_weights(E, half_span, opt.robust_scale)[:, None]  # pyright: ignore[reportArgumentType]  # set when robust
         # causal estimates from this fit's state at grid[ge] up to the next fit (full rate), with the
         # consistency test at these predicted contacts (it sets the masks the next fit uses)
-        j0 = grid[ge]
-        j1 = m - 1 if last_fit else grid[ends[f + 1]]
         s_e, kap_e, T_e = fitter.transport(theta, ro, Wf - 1)
         Jdat = J[: (ge - ga + 1) * n * 6]
         # residuals above what the noise model explains (model error) widen the reported covariance alike
