@@ -429,7 +429,8 @@ def test_residuals_above_the_noise_model_widen_the_covariance_and_a_good_fit_is_
     late = log.t >= 2.0
 
     def run(lg, on):
-        r = estimate_window(lg, sc, u0=tr["u"][0], options=WindowOptions(fit_scale=on, hindsight=False))
+        # the undetermined marking (kincontact.convexity) off too: it widens the contacts the data leave wide
+        r = estimate_window(lg, sc, u0=tr["u"][0], options=WindowOptions(fit_scale=on, hindsight=False, convexity=None, max_point_std=None))
         e = r.contact_point_tip - tr["contact_point_tip"]
         covered = np.mean(tangent_mahalanobis2(r.point_cov_tip, e)[late] <= chi2.ppf(0.95, 2))
         return r, covered
@@ -530,7 +531,8 @@ def test_later_fits_that_disagree_widen_the_covariance_that_missed_them():
 
     sim = paper_scenario(noise=1e-3, t_end=6.0, progress=False)
     log, sc, tr = sim.fingertip_log, sim.scene(), sim.truth
-    runs = [estimate_window(log, sc, options=WindowOptions(hindsight=on)) for on in (False, True)]
+    opts = [WindowOptions(hindsight=on, convexity=None, max_point_std=None) for on in (False, True)]  # hindsight alone
+    runs = [estimate_window(log, sc, options=o) for o in opts]
     d2 = [tangent_mahalanobis2(r.point_cov_tip, r.contact_point_tip - tr["contact_point_tip"]) for r in runs]
     off, on = (np.mean(d <= chi2.ppf(0.95, 2)) for d in d2)
     np.testing.assert_array_equal(runs[0].contact_point_tip, runs[1].contact_point_tip)

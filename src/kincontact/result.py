@@ -167,7 +167,7 @@ class ObserverResult:
             "cycle_time": self.cycle_time,
             **({"robust_weight": self.init.robust_weight} if self.init.robust_weight is not None else {}),
             **({"fit_scale": self.init["fit_scale"]} if "fit_scale" in self.init else {}),
-            **({k: self.init[k] for k in ("hindsight_scale", "hindsight_disagree") if k in self.init}),
+            **({k: self.init[k] for k in ("hindsight_scale", "hindsight_disagree", "undetermined", "impossible") if k in self.init}),
             **self._cross_check_arrays(),
         }
 
@@ -179,18 +179,22 @@ class ObserverResult:
 
     def summary(self) -> str:
         """A readable summary: the method, per finger the share of samples in contact and consistent, the
-        final contact (chart parameters) and its standard deviation, and how the run was initialised."""
+        final contact (chart parameters) and its standard deviation, the share of its in-contact samples
+        reported undetermined (where the estimator marks them), and how the run was initialised."""
         m = len(self.t)
         method = self.init.estimator or "observer"
         lines = [
             f"{method}: {m} samples over {self.t[-1] - self.t[0]:.3f} s, median time per sample {np.median(self.cycle_time) * 1e6:.0f} µs",
-            f"{'finger':>16} {'in contact':>10} {'consistent':>10} {'final lon[deg]':>14} {'final colat[deg]':>16} {'std[mm]':>8}",
+            f"{'finger':>16} {'in contact':>10} {'consistent':>10} {'final lon[deg]':>14} {'final colat[deg]':>16} {'std[mm]':>8}"
+            + ("" if self.init.get("undetermined") is None else f" {'undetermined':>13}"),
         ]
+        und = self.init.get("undetermined")
         for i, name in enumerate(self.finger_names):
             std = np.sqrt(max(np.trace(self.point_cov_tip[-1, i]), 0)) * 1e3
             lines.append(
                 f"{name:>16} {100 * self.in_contact[:, i].mean():9.1f}% {100 * self.consistent[:, i].mean():9.1f}% "
                 f"{np.rad2deg(self.u[-1, i, 0]):14.2f} {np.rad2deg(self.u[-1, i, 1]):16.2f} {std:8.3f}"
+                + ("" if und is None else f" {100 * np.mean(und[:, i]) / max(np.mean(self.in_contact[:, i]), 1e-12):12.1f}%")
             )
         if self.init:
             lines.append(f"initialised by {self.init.how or '?'}")

@@ -44,6 +44,7 @@ import numpy as np
 
 from ._linalg import chi2_ppf, cross, normalize
 from ._validate import check_instance, check_log_and_scene, check_options
+from .convexity import mark_undetermined
 from .errors import InputError
 from .kernels import backend
 from .logs import FingertipLog
@@ -197,6 +198,22 @@ class WindowOptions:
     2.1 to 0.4 %, cylinder 3.9 to 0.8 %, lift-off 2.6 to 0.6 %) but delayed a lift-off whose normal velocity
     pointed into the object for its first 90 ms (lift-off seed 1: reported out after 360-410 ms instead of at
     once). False: every finger the presence test has out is reported out of contact."""
+    convexity: float | None = 2.0
+    """A finger's reported contact is impossible when another touching finger's contact lies more than this
+    many standard deviations behind its tangent plane: no convex object touches both there
+    (:mod:`kincontact.convexity`); it is reported undetermined (``init["impossible"]``,
+    ``init["undetermined"]``). None: no such test (an object that is not convex). Chosen on tuning seeds 0-4
+    and 15-19 of thirteen matrix cells (267 000 in-contact samples): at 2 no sample within 3 mm of the truth
+    was flagged (0.01 %; 1 standard deviation: 0.7 %), and on the 1e-4 rad cell 569 of its 726 confidently
+    wrong samples were (3 standard deviations: 479)."""
+    max_point_std: float | None = 0.25
+    """A contact whose point standard deviation along some direction exceeds this fraction of the tip's size
+    is reported undetermined (``init["undetermined"]``, :func:`kincontact.convexity.mark_undetermined`): its
+    covariance's tangent plane does not reach around the tip (the cold start's threshold,
+    :class:`kincontact.start.StartOptions`). None: not marked. On tuning seeds 15-19 (fourteen cells) with the
+    convexity test, 0.25 against 0.5: confidently wrong 0.5 % against 0.9 % at 1e-4 rad and 2.1 % against
+    3.2 % with a lift-off under 1e-3 rad (1.4 % and 3.7 % without it), for undetermined shares of 22 % against
+    13 % without noise and 70 % against 37 % at 1e-3 rad."""
 
     def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
         check_options(
@@ -214,6 +231,8 @@ class WindowOptions:
                 "reacquire_every",
                 "probe_every",
                 "hindsight_span",
+                "convexity",
+                "max_point_std",
             ),
             real=("object_curvature",),
             probability=("false_alarm",),
@@ -828,9 +847,9 @@ def estimate_window(
         cov_out = cov_out * hind["scale"][..., None, None] + hind["added"]
     # a finger out of contact has no contact to report: its held estimate gets the prior's uncertainty
     cov_out[~inc_out] = np.eye(2) * opt.prior_std**2
-    E = tangent_basis(S_out)
     c_tip = np.stack([surf.point(S_out[:, i]) for i, surf in enumerate(scene.surfaces)], axis=1)
     nrm_tip = np.stack([surf.normal(c_tip[:, i]) for i, surf in enumerate(scene.surfaces)], axis=1)
+    E = tangent_basis(S_out)
     dc = np.stack([surf.point_jacobian(S_out[:, i]) @ E[:, i] for i, surf in enumerate(scene.surfaces)], axis=1)
     point_cov = dc @ cov_out @ np.swapaxes(dc, -1, -2)
     R, p = log.tip_rot, log.tip_pos
@@ -839,7 +858,7 @@ def estimate_window(
     centroid = p.mean(axis=1)
     w_o = V_out[:, 3:]
     v_o = V_out[:, :3] - cross(w_o, centroid)
-    return ObserverResult(
+    res = ObserverResult(
         finger_names=tuple(scene.finger_names),
         t=log.t.copy(),
         s=S_out,
@@ -874,6 +893,9 @@ def estimate_window(
             "hindsight_disagree": hind["disagree"] if hind is not None else np.zeros((m, n), dtype=bool),
         }),
     )
+    if opt.convexity is not None or opt.max_point_std is not None:
+        mark_undetermined(res, scene, R, opt.convexity, opt.max_point_std)
+    return res
 
 
 def _probe(fitter: _Fitter, theta: np.ndarray, J: np.ndarray, idx: np.ndarray, opt: WindowOptions, tau: float = 1.0,

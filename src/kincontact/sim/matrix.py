@@ -30,6 +30,9 @@ ramps in over the first 0.5 s), pooled over the fingers and seeds of a cell:
   covariance counts as not covered;
 * confidently wrong: ``|e| > 3 mm`` and ``|e| > 3 sigma_e`` with ``sigma_e^2 = e^T C e / |e|^2`` (the reported
   std along the error; no finite covariance counts as sigma_e = 0);
+* undetermined: the share of in-contact samples the result reports undetermined (``result.init["undetermined"]``,
+  :func:`kincontact.convexity.mark_undetermined`: the contact may be anywhere on the tip's side). They count as
+  covered and never as confidently wrong: the result claims no point there; the share says how often;
 * contact presence, from ``result.in_contact`` (or ``result.consistent`` where a result has none): for a
   finger that never touches, the fraction of its samples reported out of contact; lift-off delay (truth in
   -> out until reported out, held for :data:`HOLD` s or to the end of the episode), contact (re)gain delay
@@ -301,9 +304,11 @@ def joint_log_for(cell: Cell, log, seed: int):
     return JointLog(log.t, log.joint_names, q, qd)
 
 
-def point_metrics(est, cov, true, mask) -> dict:
+def point_metrics(est, cov, true, mask, undetermined=None) -> dict:
     """Per-sample point metrics: ``est, true (m, n, 3)`` (m, tip frame), ``cov (m, n, 3, 3)`` (m²), ``mask
-    (m, n)`` the samples to judge. Returns ``err`` (m; NaN outside the mask or without an estimate),
+    (m, n)`` the samples to judge, ``undetermined (m, n)`` the samples the result reports undetermined
+    (``result.init["undetermined"]``: the contact may be anywhere on the tip's side; covered, never confidently
+    wrong; None: none). Returns ``err`` (m; NaN outside the mask or without an estimate),
     ``d2`` (squared Mahalanobis distance with the rank-2 pseudo-inverse: the covariance's two largest
     eigen-directions, the tip's tangent plane; inf without a finite covariance),
     ``sigma`` (reported std along the error, m; 0 without a finite covariance), ``covered`` and
@@ -321,9 +326,11 @@ def point_metrics(est, cov, true, mask) -> dict:
     with np.errstate(invalid="ignore", divide="ignore"):
         u = ez / np.where(err > 0, err, 1.0)[..., None]
         sigma = np.where(good_cov, np.sqrt(np.maximum(np.einsum("...i,...ij,...j->...", u, C, u), 0.0)), 0.0)
-        covered = mask & (d2 <= CHI2_2_95)
-        confident = has & (err > CONF_ERROR) & (err > CONF_SIGMAS * sigma)
-    return {"err": err, "d2": d2, "sigma": sigma, "covered": covered, "confident_wrong": confident, "has_estimate": has}
+        und = np.zeros_like(mask) if undetermined is None else np.asarray(undetermined, bool) & mask
+        covered = mask & ((d2 <= CHI2_2_95) | und)
+        confident = has & (err > CONF_ERROR) & (err > CONF_SIGMAS * sigma) & ~und
+    return {"err": err, "d2": d2, "sigma": sigma, "covered": covered, "confident_wrong": confident, "has_estimate": has,
+            "undetermined": und}
 
 
 def _episodes(x: np.ndarray):
@@ -429,7 +436,9 @@ def run_metrics(cell: Cell, seed: int, res, truth: dict, tip_rot, tip_pos, surfa
     inc = np.asarray(truth["in_contact"], bool)
     after = (t >= t[0] + settle)[:, None]
     mask = inc & after
-    pm = point_metrics(est, cov, truth["contact_point_tip"], mask)
+    und = res.init.get("undetermined") if hasattr(res, "init") else None
+    und = None if und is None else np.asarray(und, bool)[k][:, idx]
+    pm = point_metrics(est, cov, truth["contact_point_tip"], mask, und)
     refs = references(truth, surfaces, tip_rot, tip_pos)
     ref_err = {}
     for key in ("fixed point", "facing grasp centre"):
@@ -444,6 +453,7 @@ def run_metrics(cell: Cell, seed: int, res, truth: dict, tip_rot, tip_pos, surfa
     out["unobservable"] = UNOBSERVABLE.get(cell.fingers)
     if keep:
         out.update(t=t, err=pm["err"], sigma=pm["sigma"], covered=pm["covered"], confident_wrong=pm["confident_wrong"],
+                   undetermined=pm["undetermined"],
                    has_estimate=pm["has_estimate"], mask=mask, truth_in=inc, reported_in=rep, ref_err=ref_err, finger_names=names)
     return out
 
@@ -542,6 +552,8 @@ def summarize(cell: Cell, runs: list[dict]) -> dict:
     s["no_estimate"] = float(1.0 - cat("has_estimate")[mask].mean()) if n_in else float("nan")
     s["coverage"] = float(cat("covered")[mask].mean()) if n_in else float("nan")
     s["confident_wrong"] = float(cat("confident_wrong")[mask].mean()) if n_in else float("nan")
+    has_und = n_in and all("undetermined" in r for r in runs)
+    s["undetermined"] = float(cat("undetermined")[mask].mean()) if has_und else float("nan")
     for key in ("fixed point", "facing grasp centre"):
         r = np.concatenate([np.asarray(x["ref_err"][key]).ravel() for x in runs])
         r = r[np.isfinite(r)]
@@ -630,12 +642,12 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
     where it misses its target; then the misses with by how much."""
     w = max([36] + [len(c.name) for c in cells])  # the cell column fits the longest name
     head = (
-        f"{'cell':{w}s} {'runs':>4s} {'median':>7s} {'p90':>6s} {'fixed':>6s} {'facing':>6s} {'cover':>6s} {'c.wrong':>7s} "
+        f"{'cell':{w}s} {'runs':>4s} {'median':>7s} {'p90':>6s} {'fixed':>6s} {'facing':>6s} {'cover':>6s} {'c.wrong':>7s} {'undet':>5s} "
         f"{'n/a':>5s} {'never':>6s} {'lift-off ms':>13s} {'contact ms':>13s} "
         f"{'f.alarm':>7s} {'f.a.rol':>7s} {'slip':>5s} {'out':>5s} {'roll':>5s} {'ω max':>5s} {'glitch':>6s} {'s/s':>5s}"
     )
     unit = (
-        f"{'':{w}s} {'':>4s} {'mm':>7s} {'mm':>6s} {'mm':>6s} {'mm':>6s} {'%':>6s} {'%':>7s} {'%':>5s} {'%out':>6s} "
+        f"{'':{w}s} {'':>4s} {'mm':>7s} {'mm':>6s} {'mm':>6s} {'mm':>6s} {'%':>6s} {'%':>7s} {'%':>5s} {'%':>5s} {'%out':>6s} "
         f"{'med / max':>13s} {'med / max':>13s} {'%':>7s} {'%':>7s} {'%':>5s} {'%seen':>5s} {'mm':>5s} {'rad/s':>5s} {'runs':>6s} {'':>5s}"
     )
     lines = [title, head, unit]
@@ -661,6 +673,7 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
         lines.append(
             f"{c.name:{w}s} {s['runs']:4d} {med:6.2f}{_mark(ok_med)} {s['p90_mm']:6.2f} {s['ref_fixed_mm']:6.2f} {s['ref_facing_mm']:6.2f} "
             f"{100 * cv:5.1f}{_mark(t['coverage'][0] <= cv <= t['coverage'][1])} {100 * cw:6.1f}{_mark(cw <= t['confident_wrong'])} "
+            f"{100 * s.get('undetermined', np.nan):5.1f} "
             f"{100 * s['no_estimate']:5.1f} {never:>6s} {_delay(s, t, 'liftoff_s'):>13s} {_delay(s, t, 'regain_s'):>13s} "
             f"{100 * fa:6.1f}{_mark(fa <= t['false_alarm'])} {100 * s.get('false_alarm_rolling', np.nan):7.1f} "
             f"{100 * s.get('slipping', np.nan):5.1f} {out_seen:>5s} "
@@ -674,7 +687,8 @@ def format_table(cells: list[Cell], summaries: dict, title: str) -> str:
         (
             f"errors over truly in-contact samples after {SETTLE:g} s, pooled over fingers and seeds; fixed / facing: the references "
             "(the run's mean true point; the tip point facing the grasp centre); cover: true point inside the reported 95 % region; "
-            f"c.wrong: error > {CONF_ERROR * 1e3:g} mm and > {CONF_SIGMAS:g} reported std; n/a: in-contact samples without an estimate; "
+            f"c.wrong: error > {CONF_ERROR * 1e3:g} mm and > {CONF_SIGMAS:g} reported std; undet: in-contact samples reported "
+            "undetermined (may be anywhere on the tip's side: covered, never c.wrong); n/a: in-contact samples without an estimate; "
             "never: a never-touching finger's samples reported out (u: not judged, the case is unobservable: the finger follows "
             "the object at a constant gap, which moves it exactly as rolling on a parallel surface of the object would); "
             f"lift-off / contact: detection delays (held {HOLD * 1e3:.0f} ms); "
