@@ -58,6 +58,7 @@ def test_streaming_equals_batch(sphere_run):
     log, sc, tr = sphere_run
     log = log.slice(slice(0, 60))
     res = observe(log, sc, u0=tr["u"][0])
+    assert not res.init["undetermined"].any()  # observe's marking (kincontact.convexity) changed nothing here
     ob = Observer(sc, tr["u"][0])
     for j in range(log.m):
         e = ob.update(log.t[j], log.tip_rot[j], log.tip_pos[j], log.twists[j])
@@ -258,3 +259,22 @@ def test_compiled_consistency_test_equals_presence(monkeypatch):
             np.testing.assert_allclose(a, a_ref, rtol=1e-9, atol=tol)
             checked += int(b_ref.any()) + int((dof_ref > 0).any())
     assert checked > 10
+
+
+def test_a_contact_started_on_the_far_side_of_its_tip_is_reported_impossible(sphere_run):
+    """A contact no convex object can have is reported undetermined (kincontact.convexity), with a covariance
+    of the tip's size, not as a point: here the first sample, before the consistency test takes the finger out."""
+    from kincontact.surfaces import direction_from_params, params_from_direction
+
+    log, sc, tr = sphere_run
+    u0 = tr["u"][0].copy()
+    u0[1] = params_from_direction(-direction_from_params(u0[1]))  # 20 mm off, behind the other tips
+    res = observe(log.slice(slice(0, 20)), sc, u0=u0)
+    imp, und = res.init["impossible"], res.init["undetermined"]
+    assert imp[0].tolist() == [False, True, False] and und[0, 1]
+    assert not res.in_contact[1:, 1].any() and not und[1:, 1].any()  # out of contact: nothing to mark
+    w = np.linalg.eigvalsh(res.point_cov_tip[0, 1])
+    assert w[1] >= sc.surfaces[1].size ** 2  # both tangent directions at least the tip's size squared
+    off = observe(log.slice(slice(0, 20)), sc, u0=u0, options=ObserverOptions(convexity=None))
+    assert not off.init["impossible"].any()
+    np.testing.assert_array_equal(off.contact_point_tip, res.contact_point_tip)

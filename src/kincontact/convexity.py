@@ -61,9 +61,25 @@ def behind(points: np.ndarray, normals: np.ndarray, shape: np.ndarray, cov: np.n
 
 def impossible(points: np.ndarray, normals: np.ndarray, shape: np.ndarray, cov: np.ndarray, in_contact: np.ndarray,
                z: float) -> np.ndarray:
-    """``(m, n)`` the fingers whose contact no convex object can have: another touching finger's contact more
-    than ``z`` standard deviations behind its tangent plane (:func:`behind`, same arguments)."""
-    return behind(points, normals, shape, cov, in_contact)[0] < -float(z)
+    """``(m, n)`` the fingers whose contact no convex object can have (:func:`behind`, same arguments): another
+    touching finger's contact more than ``z`` standard deviations behind its tangent plane.
+
+    One wrong contact puts the others behind its own tangent plane and may put itself behind theirs; the
+    most significant violation is blamed first: per sample the finger with the lowest score is marked, left
+    out (it neither tests nor is tested), and the rest tested again, until no score is below ``−z``."""
+    m, n = in_contact.shape
+    bad = np.zeros((m, n), dtype=bool)
+    active = np.asarray(in_contact, dtype=bool).copy()
+    rows = np.arange(m)
+    for _ in range(n):
+        score = behind(points, normals, shape, cov, active)[0]
+        worst = np.argmin(score, axis=1)
+        new = score[rows, worst] < -float(z)
+        if not new.any():
+            break
+        bad[rows[new], worst[new]] = True
+        active[rows[new], worst[new]] = False
+    return bad
 
 
 def mark_undetermined(res: ObserverResult, scene: Scene, tip_rot: np.ndarray, z: float | None, max_point_std: float | None):

@@ -36,6 +36,7 @@ import numpy as np
 from ._linalg import EYE2, EYE3, chi2_ppf, cross
 from ._validate import as_array, check_instance, check_log_and_scene, check_options, check_rotations
 from .contact import CURVATURE_RCOND, ContactType, relative_curvature_pinv
+from .convexity import mark_undetermined
 from .errors import InputError
 from .logs import FingertipLog
 from .measure import COV_FLOOR, RANK_RTOL, SHIFT_RTOL, Problem, evaluate, relative_twists, retract, whitening
@@ -106,11 +107,21 @@ class ObserverOptions:
     """A finger is out of contact only if its pooled inconsistency is also more than this many times the
     consistent fingers' per degree of freedom (:mod:`kincontact.presence`; 0: no such condition, the default;
     see :class:`kincontact.window.WindowOptions`)."""
+    convexity: float | None = 2.0
+    """:func:`observe` reports a contact impossible, and undetermined, when another touching finger's contact
+    lies more than this many standard deviations behind its tangent plane (:mod:`kincontact.convexity`; as
+    :attr:`kincontact.window.WindowOptions.convexity`). None: no such test (an object that is not convex)."""
+    max_point_std: float | None = 0.25
+    """:func:`observe` reports a contact undetermined when its point standard deviation along some direction
+    exceeds this fraction of the tip's size (as :attr:`kincontact.window.WindowOptions.max_point_std`). None:
+    not marked."""
 
     def __post_init__(self):  # every field checked by its type (kincontact._validate.check_options)
         check_options(
             self,
             nonnegative=(
+                "convexity",
+                "max_point_std",
                 "process_std",
                 "rolling_rate_uncertainty",
                 "curvature_process_std",
@@ -586,7 +597,10 @@ def observe(
     determine start at the tip point facing the others (both said in ``result.init``). An estimate from
     test motions with fixed contacts (:func:`kincontact.identify`) is the better start.
 
-    The streaming :meth:`Observer.update` called on the same samples gives the same numbers.
+    The streaming :meth:`Observer.update` called on the same samples gives the same numbers, but for the
+    contacts this function then marks undetermined over the result (``init["undetermined"]``,
+    ``init["impossible"]``, their covariances widened: :func:`kincontact.convexity.mark_undetermined` with
+    ``options.convexity`` and ``options.max_point_std``), a step the control-loop cycle leaves out.
     """
     check_log_and_scene(log, scene, "observe")
     options = ObserverOptions() if options is None else check_instance(options, ObserverOptions, "observe: options")
@@ -609,4 +623,7 @@ def observe(
             obs.update(log.t[j], log.tip_rot[j], log.tip_pos[j], V[j], None if log.twist_cov is None else log.twist_cov[j], check=False)
         )
         times.append(time.perf_counter() - t0)
-    return ObserverResult.from_estimates(scene.finger_names, estimates, np.array(times), InitInfo.from_dict(init))
+    res = ObserverResult.from_estimates(scene.finger_names, estimates, np.array(times), InitInfo.from_dict(init))
+    if options.convexity is not None or options.max_point_std is not None:
+        mark_undetermined(res, scene, log.tip_rot, options.convexity, options.max_point_std)
+    return res
