@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from kincontact.convexity import behind, impossible, mark_undetermined
+from kincontact.convexity import behind, impossible, mark_undetermined, reach
 from kincontact.result import ObserverResult
 from kincontact.scene import Scene
 from kincontact.surfaces import Sphere
@@ -130,3 +130,23 @@ def test_a_contact_wider_than_a_quarter_of_the_tip_is_undetermined_along_its_wid
     w, V = np.linalg.eigh(added)
     np.testing.assert_allclose(w, [0, 0, R_TIP**2], atol=1e-12)
     assert abs(abs(V[:, -1] @ t0) - 1) < 1e-9, "the tip's size added along the wide direction only"
+
+
+def test_the_far_side_is_impossible_even_when_the_other_contacts_are_uncertain():
+    """With the others' contacts uncertain over their whole tips the point test has no power; the bound over
+    each other tip (its origin plus its reach) still puts them behind a far-side tangent plane."""
+    p, n, c = _grasp()
+    k = len(p)
+    p[0] = c[0] - R_TIP * n[0]  # finger 0 on the back of its tip
+    n[0] = -n[0]
+    cov = _tangent_cov(n, 0.5e-3)
+    cov[1:] = np.eye(3) * 0.1**2  # the others with a 100 mm standard deviation
+    args = _one_sample(p, n, cov)
+    assert not impossible(*args, z=2.0).any()
+    reach_ = np.array([reach(Sphere(R_TIP))] * k)
+    assert reach_[0] == pytest.approx(R_TIP, rel=0.011)
+    bad = impossible(*args, z=2.0, centres=c[None], reach=reach_)
+    assert bad[0].tolist() == [True] + [False] * (k - 1)
+    # the true contacts pass the bound too
+    p2, n2, _ = _grasp()
+    assert not impossible(*_one_sample(p2, n2, cov), z=2.0, centres=c[None], reach=reach_).any()

@@ -16,7 +16,11 @@ The test propagates the reported covariances to ``d_ij`` to first order: with ``
 (``dn/dp``, world axes) and ``Σ_i`` the contact point's covariance,
 ``var d_ij = a_ijᵀ Σ_i a_ij + n_iᵀ Σ_j n_i`` with ``a_ij = S_i (p_j − p_i) − n_i``. Finger ``i``'s contact
 is **impossible** at a sample when ``d_ij < −z √var d_ij`` for some other finger ``j`` in contact.
-The tips' poses are taken as exact (their error from the joint noise is below the points' own).
+Where finger ``j``'s own contact is uncertain (a standard deviation of the tip's size) that test has no
+power, but ``p_j`` lies on tip ``j`` whatever its estimate: within its reach ``ρ_j`` of the tip frame's origin
+``c_j``, so ``d_ij ≤ n_i · (c_j − p_i) + ρ_j``, and that bound below ``−z`` standard deviations (from finger
+``i``'s covariance alone) makes ``i`` impossible too. The tips' poses are taken as exact (their error from
+the joint noise is below the points' own).
 """
 
 from __future__ import annotations
@@ -25,24 +29,44 @@ import numpy as np
 
 from .result import ObserverResult
 from .scene import Scene
+from .surfaces import Surface
 
-__all__ = ["behind", "impossible", "mark_undetermined"]
+__all__ = ["behind", "impossible", "mark_undetermined", "reach"]
 
 
-def behind(points: np.ndarray, normals: np.ndarray, shape: np.ndarray, cov: np.ndarray, in_contact: np.ndarray):
+def reach(surf: Surface) -> float:
+    """The largest distance (m) of a point of the tip surface ``surf`` from its frame's origin (sampled over
+    2000 ray directions, plus 1 % for the directions between them)."""
+    k = np.arange(2000) + 0.5
+    polar, azim = np.arccos(1 - 2 * k / 2000), np.pi * (1 + 5**0.5) * k  # a Fibonacci sphere
+    s = np.stack([np.sin(polar) * np.cos(azim), np.sin(polar) * np.sin(azim), np.cos(polar)], axis=1)
+    return 1.01 * float(np.max(np.linalg.norm(surf.point(s), axis=1)))
+
+
+def behind(points: np.ndarray, normals: np.ndarray, shape: np.ndarray, cov: np.ndarray, in_contact: np.ndarray,
+           centres: np.ndarray | None = None, reach: np.ndarray | None = None):
     """How far the other touching fingers' contacts lie behind each finger's tangent plane.
 
     ``points, normals (m, n, 3)``: the contacts and the outward tip normals there (world frame, m);
     ``shape (m, n, 3, 3)``: the tips' shape operators at the contacts (1/m, world axes); ``cov (m, n, 3, 3)``:
-    the points' covariances (m², world axes); ``in_contact (m, n)``: the fingers that touch.
+    the points' covariances (m², world axes); ``in_contact (m, n)``: the fingers that touch. With ``centres
+    (m, n, 3)`` (the tip frames' origins, world, m) and ``reach (n,)`` (m: every point of tip ``j`` lies within
+    ``reach[j]`` of its origin) each pair is also tested whatever finger ``j``'s point: its largest possible
+    depth ``n_i · (c_j − p_i) + reach_j`` over its own standard deviation from finger ``i``'s covariance alone
+    (the test keeps its power when ``j``'s contact is itself uncertain); the pair's score is the lower one.
 
-    Returns ``score (m, n)``: per finger the smallest ``d_ij / √var d_ij`` over the other fingers in contact
-    (module docstring; +inf where there is none or the finger is out of contact), and ``depth (m, n)`` m: the
-    ``d_ij`` of that pair.
+    Returns ``score (m, n)``: per finger the smallest score ``d_ij / √var d_ij`` over the other fingers in
+    contact (module docstring; +inf where there is none or the finger is out of contact), and ``depth (m, n)``
+    m: the ``d_ij`` of that pair.
     """
     m, n = points.shape[:2]
     score = np.full((m, n), np.inf)
     depth = np.full((m, n), np.inf)
+
+    def z_of(x, var):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(var > 0, x / np.sqrt(np.maximum(var, 0.0)), np.where(x < 0, -np.inf, np.inf))
+
     for i in range(n):
         for j in range(n):
             if j == i:
@@ -51,8 +75,11 @@ def behind(points: np.ndarray, normals: np.ndarray, shape: np.ndarray, cov: np.n
             dij = np.einsum("mk,mk->m", normals[:, i], d)
             a = np.einsum("mkl,ml->mk", shape[:, i], d) - normals[:, i]
             var = np.einsum("mk,mkl,ml->m", a, cov[:, i], a) + np.einsum("mk,mkl,ml->m", normals[:, i], cov[:, j], normals[:, i])
-            with np.errstate(divide="ignore", invalid="ignore"):
-                z = np.where(var > 0, dij / np.sqrt(np.maximum(var, 0.0)), np.where(dij < 0, -np.inf, np.inf))
+            z = z_of(dij, var)
+            if centres is not None and reach is not None:
+                dc = centres[:, j] - points[:, i]
+                ac = np.einsum("mkl,ml->mk", shape[:, i], dc) - normals[:, i]
+                z = np.minimum(z, z_of(np.einsum("mk,mk->m", normals[:, i], dc) + reach[j], np.einsum("mk,mkl,ml->m", ac, cov[:, i], ac)))
             lower = in_contact[:, i] & in_contact[:, j] & (z < score[:, i])
             score[lower, i] = z[lower]
             depth[lower, i] = dij[lower]
@@ -60,7 +87,7 @@ def behind(points: np.ndarray, normals: np.ndarray, shape: np.ndarray, cov: np.n
 
 
 def impossible(points: np.ndarray, normals: np.ndarray, shape: np.ndarray, cov: np.ndarray, in_contact: np.ndarray,
-               z: float) -> np.ndarray:
+               z: float, centres: np.ndarray | None = None, reach: np.ndarray | None = None) -> np.ndarray:
     """``(m, n)`` the fingers whose contact no convex object can have (:func:`behind`, same arguments): another
     touching finger's contact more than ``z`` standard deviations behind its tangent plane.
 
@@ -72,7 +99,7 @@ def impossible(points: np.ndarray, normals: np.ndarray, shape: np.ndarray, cov: 
     active = np.asarray(in_contact, dtype=bool).copy()
     rows = np.arange(m)
     for _ in range(n):
-        score = behind(points, normals, shape, cov, active)[0]
+        score = behind(points, normals, shape, cov, active, centres, reach)[0]
         worst = np.argmin(score, axis=1)
         new = score[rows, worst] < -float(z)
         if not new.any():
@@ -104,7 +131,9 @@ def mark_undetermined(res: ObserverResult, scene: Scene, tip_rot: np.ndarray, z:
     if z is not None:
         shape = np.stack([surf.shape_operator(c[:, i]) for i, surf in enumerate(scene.surfaces)], axis=1)
         Rt = np.swapaxes(tip_rot, -1, -2)
-        bad = impossible(res.contact_point_world, res.normal_world, tip_rot @ shape @ Rt, tip_rot @ C @ Rt, inc, z)
+        centres = res.contact_point_world - np.einsum("mnij,mnj->mni", tip_rot, c)
+        bad = impossible(res.contact_point_world, res.normal_world, tip_rot @ shape @ Rt, tip_rot @ C @ Rt, inc, z, centres,
+                         np.array([reach(surf) for surf in scene.surfaces]))
     und = bad.copy()
     for i, surf in enumerate(scene.surfaces):
         k = np.flatnonzero(inc[:, i] & np.all(np.isfinite(C[:, i]), axis=(-2, -1)))
