@@ -44,14 +44,14 @@ def reach(surf: Surface) -> float:
 
 
 def behind(points: np.ndarray, normals: np.ndarray, shape: np.ndarray, cov: np.ndarray, in_contact: np.ndarray,
-           centres: np.ndarray | None = None, reach: np.ndarray | None = None):
+           centres: np.ndarray | None = None, reaches: np.ndarray | None = None):
     """How far the other touching fingers' contacts lie behind each finger's tangent plane.
 
     ``points, normals (m, n, 3)``: the contacts and the outward tip normals there (world frame, m);
     ``shape (m, n, 3, 3)``: the tips' shape operators at the contacts (1/m, world axes); ``cov (m, n, 3, 3)``:
     the points' covariances (m², world axes); ``in_contact (m, n)``: the fingers that touch. With ``centres
-    (m, n, 3)`` (the tip frames' origins, world, m) and ``reach (n,)`` (m: every point of tip ``j`` lies within
-    ``reach[j]`` of its origin) each pair is also tested whatever finger ``j``'s point: its largest possible
+    (m, n, 3)`` (the tip frames' origins, world, m) and ``reaches (n,)`` (m: every point of tip ``j`` lies within
+    ``reaches[j]`` of its origin, :func:`reach`) each pair is also tested whatever finger ``j``'s point: its largest possible
     depth ``n_i · (c_j − p_i) + reach_j`` over its own standard deviation from finger ``i``'s covariance alone
     (the test keeps its power when ``j``'s contact is itself uncertain); the pair's score is the lower one.
 
@@ -76,10 +76,10 @@ def behind(points: np.ndarray, normals: np.ndarray, shape: np.ndarray, cov: np.n
             a = np.einsum("mkl,ml->mk", shape[:, i], d) - normals[:, i]
             var = np.einsum("mk,mkl,ml->m", a, cov[:, i], a) + np.einsum("mk,mkl,ml->m", normals[:, i], cov[:, j], normals[:, i])
             z = z_of(dij, var)
-            if centres is not None and reach is not None:
+            if centres is not None and reaches is not None:
                 dc = centres[:, j] - points[:, i]
                 ac = np.einsum("mkl,ml->mk", shape[:, i], dc) - normals[:, i]
-                z = np.minimum(z, z_of(np.einsum("mk,mk->m", normals[:, i], dc) + reach[j], np.einsum("mk,mkl,ml->m", ac, cov[:, i], ac)))
+                z = np.minimum(z, z_of(np.einsum("mk,mk->m", normals[:, i], dc) + reaches[j], np.einsum("mk,mkl,ml->m", ac, cov[:, i], ac)))
             lower = in_contact[:, i] & in_contact[:, j] & (z < score[:, i])
             score[lower, i] = z[lower]
             depth[lower, i] = dij[lower]
@@ -87,7 +87,7 @@ def behind(points: np.ndarray, normals: np.ndarray, shape: np.ndarray, cov: np.n
 
 
 def impossible(points: np.ndarray, normals: np.ndarray, shape: np.ndarray, cov: np.ndarray, in_contact: np.ndarray,
-               z: float, centres: np.ndarray | None = None, reach: np.ndarray | None = None) -> np.ndarray:
+               z: float, centres: np.ndarray | None = None, reaches: np.ndarray | None = None) -> np.ndarray:
     """``(m, n)`` the fingers whose contact no convex object can have (:func:`behind`, same arguments): another
     touching finger's contact more than ``z`` standard deviations behind its tangent plane.
 
@@ -99,7 +99,7 @@ def impossible(points: np.ndarray, normals: np.ndarray, shape: np.ndarray, cov: 
     active = np.asarray(in_contact, dtype=bool).copy()
     rows = np.arange(m)
     for _ in range(n):
-        score = behind(points, normals, shape, cov, active, centres, reach)[0]
+        score = behind(points, normals, shape, cov, active, centres, reaches)[0]
         worst = np.argmin(score, axis=1)
         new = score[rows, worst] < -float(z)
         if not new.any():
