@@ -30,12 +30,17 @@ def _same(res, ref, rtol=1e-8):
         assert np.array_equal(getattr(res, k), getattr(ref, k)), k
 
 
+# observe() then marks undetermined contacts over its result (kincontact.convexity), which the tracker's
+# control-loop estimates leave out: compared without it
+_UNMARKED = kc.ObserverOptions(convexity=None, max_point_std=None)
+
+
 def _batch(hand, log, u0):
     """The batch path on the same joint log: its fingertip log (noise estimated from the whole log) observed
     (estimate_joint_log's observer run, before any cross-check of the pipeline), and the noise model."""
     flog, noise = joint_fingertip_log(hand, log)
     scene = Scene(tuple(hand.finger_names), tuple(hand.surfaces), "rolling_twist")  # pyright: ignore[reportArgumentType]  # one type for all
-    return observe(flog, scene, u0=u0), noise
+    return observe(flog, scene, u0=u0, options=_UNMARKED), noise
 
 
 def _track(hand, log, u0, noise, derived, options=None):
@@ -153,7 +158,7 @@ def test_tracker_cold_start_over_the_warm_up_is_the_batch_cold_start(paper):
     hand, log, _ = paper
     flog, noise = joint_fingertip_log(hand, log)
     scene = Scene(tuple(hand.finger_names), tuple(hand.surfaces), "rolling_twist")  # pyright: ignore[reportArgumentType]  # one type for all
-    ref = observe(flog, scene)  # batch identification over the first init_window samples, or more
+    ref = observe(flog, scene, options=_UNMARKED)  # batch identification over the first init_window samples, or more
     k = int(ref.init.window)  # pyright: ignore[reportArgumentType]
     opt = TrackerOptions(warmup=k, observer=kc.ObserverOptions(init_window=k))
     tr, first = _track(hand, log, None, noise, derived=False, options=opt)

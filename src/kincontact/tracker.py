@@ -191,7 +191,9 @@ class Tracker:
         return est
 
     def result(self) -> ObserverResult:
-        """Every kept estimate as one :class:`~kincontact.result.ObserverResult` (the batch call's layout)."""
+        """Every kept estimate as one :class:`~kincontact.result.ObserverResult` (the batch call's layout): the
+        control loop's estimates as they were, without the undetermined marking that :func:`kincontact.observe`
+        adds over its result (:func:`kincontact.convexity.mark_undetermined`)."""
         if not self.estimates:
             raise InputError("Tracker.result: no estimates yet")
         init = self._init or InitInfo()
