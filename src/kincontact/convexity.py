@@ -29,7 +29,7 @@ import numpy as np
 
 from .result import ObserverResult
 from .scene import Scene
-from .surfaces import Surface
+from .surfaces import Surface, fibonacci_directions
 
 __all__ = ["behind", "impossible", "mark_undetermined", "reach"]
 
@@ -37,10 +37,7 @@ __all__ = ["behind", "impossible", "mark_undetermined", "reach"]
 def reach(surf: Surface) -> float:
     """The largest distance (m) of a point of the tip surface ``surf`` from its frame's origin (sampled over
     2000 ray directions, plus 1 % for the directions between them)."""
-    k = np.arange(2000) + 0.5
-    polar, azim = np.arccos(1 - 2 * k / 2000), np.pi * (1 + 5**0.5) * k  # a Fibonacci sphere
-    s = np.stack([np.sin(polar) * np.cos(azim), np.sin(polar) * np.sin(azim), np.cos(polar)], axis=1)
-    return 1.01 * float(np.max(np.linalg.norm(surf.point(s), axis=1)))
+    return 1.01 * float(np.max(np.linalg.norm(surf.point(fibonacci_directions(2000)), axis=1)))
 
 
 def behind(points: np.ndarray, normals: np.ndarray, shape: np.ndarray, cov: np.ndarray, in_contact: np.ndarray,

@@ -58,7 +58,7 @@ from .measure import RANK_RTOL, SHIFT_RTOL, Evaluation, Problem, evaluate, pinv_
 from .noise import hf_noise_std
 from .scene import Scene
 from .solver import STATUS_MESSAGES, LMOptions, LMResult, Status, minimize
-from .surfaces import direction_from_params, params_from_direction, tangent_basis
+from .surfaces import direction_from_params, fibonacci_directions, params_from_direction, tangent_basis
 
 try:  # numba is a core dependency; without it the numpy reference (measure.evaluate) serves
     from .kernels import SURF_GIVEN, backend
@@ -416,7 +416,7 @@ def cold_start_seeds(problem: Problem, count: int, rng: np.random.Generator) -> 
         if np.linalg.norm(dmean) < 1e-12:
             dmean = np.array([0.0, 0.0, 1.0])
         facing[i] = surf.support_direction(dmean / np.linalg.norm(dmean))
-    fib = _fibonacci(24)
+    fib = fibonacci_directions(24)
     seeds = [facing]
     for i in range(n):
         for f in fib[::2]:
@@ -433,14 +433,6 @@ def cold_start_seeds(problem: Problem, count: int, rng: np.random.Generator) -> 
             sd[i] = v
         seeds.append(sd)
     return np.array(seeds[:count])
-
-
-def _fibonacci(k: int) -> np.ndarray:
-    i = np.arange(k) + 0.5
-    z = 1 - 2 * i / k
-    phi = np.pi * (1 + 5**0.5) * i
-    rr = np.sqrt(1 - z**2)
-    return np.stack([rr * np.cos(phi), rr * np.sin(phi), z], axis=-1)
 
 
 def _symmetric_candidates(problem: Problem, s: np.ndarray) -> list[np.ndarray]:

@@ -183,12 +183,12 @@ class ObserverResult:
         reported undetermined (where the estimator marks them), and how the run was initialised."""
         m = len(self.t)
         method = self.init.estimator or "observer"
+        und = self.init.get("undetermined")
         lines = [
             f"{method}: {m} samples over {self.t[-1] - self.t[0]:.3f} s, median time per sample {np.median(self.cycle_time) * 1e6:.0f} µs",
             f"{'finger':>16} {'in contact':>10} {'consistent':>10} {'final lon[deg]':>14} {'final colat[deg]':>16} {'std[mm]':>8}"
-            + ("" if self.init.get("undetermined") is None else f" {'undetermined':>13}"),
+            + ("" if und is None else f" {'undetermined':>13}"),
         ]
-        und = self.init.get("undetermined")
         for i, name in enumerate(self.finger_names):
             std = np.sqrt(max(np.trace(self.point_cov_tip[-1, i]), 0)) * 1e3
             lines.append(

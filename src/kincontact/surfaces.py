@@ -32,6 +32,7 @@ __all__ = [
     "direction_from_params",
     "params_from_direction",
     "tangent_basis",
+    "fibonacci_directions",
 ]
 
 _EPS = 1e-12
@@ -488,3 +489,12 @@ def surface_from_dict(d: dict, where: str = "surface") -> Surface:
     except InputError as exc:
         raise InputError(f"{where}: {exc}") from None
     raise InputError(f"{where}: unknown surface type {d['type']!r} (expected sphere, ellipsoid or capsule)")
+
+
+def fibonacci_directions(k: int) -> np.ndarray:
+    """``k`` unit directions ``(k, 3)`` spread evenly over the sphere (a Fibonacci lattice)."""
+    i = np.arange(k) + 0.5
+    z = 1 - 2 * i / k
+    phi = np.pi * (1 + 5**0.5) * i
+    rr = np.sqrt(1 - z**2)
+    return np.stack([rr * np.cos(phi), rr * np.sin(phi), z], axis=-1)

@@ -203,8 +203,8 @@ class WindowOptions:
     many standard deviations behind its tangent plane: no convex object touches both there
     (:mod:`kincontact.convexity`); it is reported undetermined (``init["impossible"]``,
     ``init["undetermined"]``). None: no such test (an object that is not convex). Chosen on tuning seeds 0-4
-    and 15-19 of thirteen matrix cells (267 000 in-contact samples): at 2 no sample within 3 mm of the truth
-    was flagged (0.01 %; 1 standard deviation: 0.7 %), and on the 1e-4 rad cell 569 of its 726 confidently
+    and 15-19 of thirteen matrix cells (267 000 in-contact samples): at 2, 0.01 % of the samples within 3 mm of
+    the truth were flagged (at 1 standard deviation: 0.7 %), and on the 1e-4 rad cell 569 of its 726 confidently
     wrong samples were (3 standard deviations: 479)."""
     max_point_std: float | None = 0.25
     """A contact whose point standard deviation along some direction exceeds this fraction of the tip's size
