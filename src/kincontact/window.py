@@ -189,6 +189,18 @@ class WindowOptions:
     ``presence_ratio`` of the others' cost per degree of freedom there, and moving more than the noise
     explains, it is back in at the refitted contact (a finger out of contact is otherwise tested at the
     contact it had, which may be wrong)."""
+    remask_after: float | None = 0.1
+    """A finger out of contact for this many seconds without a break leaves the fits back to the window's
+    start (or its last re-entry), not only from its detection on (None: only from the detection). Under noise
+    a lift-off is seen only after up to a few hundred milliseconds, and the samples between, fitted as
+    touching, drag the others' contacts along (a finger listed but never touching does the same until it is
+    out). The reported estimates stay causal; the later fits use the corrected mask. The wait keeps the
+    shortest false alarms (on the matrix's tuning seeds 0-2 most lasted 5-100 ms, the lift-offs 0.7-1.1 s)
+    from taking a touching finger's data away. Chosen on tuning seeds 0-4 of fourteen cells against None
+    and 0.2 s: with a lift-off under 1e-3 rad confidently wrong 6.1 % (None) → 0.4 % (0.2 s: 0.6 %); fast
+    rolling with a never-touching finger, 1e-3 rad and no qd: median 4.6 → 1.8 mm (1.9); the base sphere's
+    p90 1.0 → 0.65 mm (1.0); the cylinder's p90 2.6 → 3.1 mm (2.8), at 1e-4 rad confidently wrong 0.0 →
+    0.1 % (0.0). 0.2 s also left a synthetic start dragged 14 mm by an idle finger at 1.8 mm for good."""
     slip_in_contact: bool = False
     """True: a finger the presence test finds inconsistent is reported out of contact only if its pooled
     inconsistency is also a separation, a mean normal velocity away from the object, or a pressing into it for
@@ -229,6 +241,7 @@ class WindowOptions:
                 "presence_span",
                 "presence_ratio",
                 "reacquire_every",
+                "remask_after",
                 "probe_every",
                 "hindsight_span",
                 "convexity",
@@ -602,7 +615,8 @@ def estimate_window(
     estimates; samples before the first fit hold the initial guess (``init["estimated"]`` marks the
     others); ``init["robust_weight"] (m, n)`` holds the final robust weights (one per sample, repeated
     over the fingers; 1 = full weight), ``init["fit_scale"] (m,)`` the goodness-of-fit factor (≥ 1) of each
-    sample's covariance (:attr:`WindowOptions.fit_scale`). ``cycle_time`` holds the wall-clock time per sample
+    sample's covariance (:attr:`WindowOptions.fit_scale`), ``init["remasked_samples"]`` how many finger samples
+    left the fits after the fact (:attr:`WindowOptions.remask_after`). ``cycle_time`` holds the wall-clock time per sample
     (each fit's time spread over the samples since the previous one).
     """
     check_log_and_scene(log, scene, "estimate_window")
@@ -706,6 +720,9 @@ def estimate_window(
     next_probe = data.t[0]  # the first fit with enough samples is probed, then every probe_every
     next_reacquire = data.t[0]
     n_reacquire = reinstated = 0
+    joined = np.zeros(n, dtype=int)  # the sample each finger last came (back) into contact (opt.remask_after)
+    left = np.full(n, -1)  # the sample each finger went out of contact, until its remasking (-1: none pending)
+    remasked = 0
     n_probes = 0
     switched = 0
     prev = None  # (fitter, θ, J, grid start, grid end, information divisor τ, trajectory) of the last fit
@@ -821,6 +838,15 @@ def estimate_window(
                         sep_away, sep_dof = separation_statistics(Hf, gf, cf, ~bad, sep_a[k], sep_b[k], sigma2)  # pyright: ignore[reportPossiblyUnbound]
                     inc = separation.update(float(data.t[j]), sep_away, sep_dof, presence.last_scale, inc)
                 data.mask[j] = (~bad).astype(float)
+                if opt.remask_after is not None:  # out for long enough: the finger leaves the window's fits altogether
+                    left[inc_out[j - 1] & ~inc] = j
+                    for i in np.flatnonzero(~inc & (left >= 0) & (data.t[j] - data.t[np.maximum(left, 0)] >= opt.remask_after)):
+                        lo = max(int(grid[ga]), int(joined[i]))
+                        data.mask[lo : left[i], i] = 0.0
+                        remasked += max(int(left[i]) - lo, 0)
+                        left[i] = -1
+                    left[inc] = -1
+                joined[inc & ~inc_out[j - 1]] = j
                 inc_out[j] = inc
                 cons[j] = ~bad
                 stat_out[j] = stat
@@ -887,6 +913,7 @@ def estimate_window(
             "probe_fits": n_probes,
             "probe_switches": switched,
             "reacquire_fits": n_reacquire,
+            "remasked_samples": remasked,
             "reinstated": reinstated,
             "fit_scale": scale_out,
             "hindsight_scale": hind["scale"] if hind is not None else np.ones((m, n)),

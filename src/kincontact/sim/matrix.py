@@ -32,7 +32,8 @@ ramps in over the first 0.5 s), pooled over the fingers and seeds of a cell:
   std along the error; no finite covariance counts as sigma_e = 0);
 * undetermined: the share of in-contact samples the result reports undetermined (``result.init["undetermined"]``,
   :func:`kincontact.convexity.mark_undetermined`: the contact may be anywhere on the tip's side). They count as
-  covered and never as confidently wrong: the result claims no point there; the share says how often;
+  covered and never as confidently wrong: the result claims no point there; the share says how often.
+  ``coverage_determined`` is the coverage over the other samples alone (where a point is claimed);
 * contact presence, from ``result.in_contact`` (or ``result.consistent`` where a result has none): for a
   finger that never touches, the fraction of its samples reported out of contact; lift-off delay (truth in
   -> out until reported out, held for :data:`HOLD` s or to the end of the episode), contact (re)gain delay
@@ -554,6 +555,8 @@ def summarize(cell: Cell, runs: list[dict]) -> dict:
     s["confident_wrong"] = float(cat("confident_wrong")[mask].mean()) if n_in else float("nan")
     has_und = n_in and all("undetermined" in r for r in runs)
     s["undetermined"] = float(cat("undetermined")[mask].mean()) if has_und else float("nan")
+    det = mask & ~cat("undetermined").astype(bool) if has_und else mask
+    s["coverage_determined"] = float(cat("covered")[det].mean()) if det.any() else float("nan")
     for key in ("fixed point", "facing grasp centre"):
         r = np.concatenate([np.asarray(x["ref_err"][key]).ravel() for x in runs])
         r = r[np.isfinite(r)]
