@@ -229,6 +229,22 @@ def test_compiled_presence_path_equals_the_reference(monkeypatch, sphere_run):
     np.testing.assert_allclose(a.s, b.s, atol=1e-4)  # pyright: ignore[reportPossiblyUnbound]
 
 
+def test_robust_weights_with_most_samples_left_out():
+    """Samples whose fingers are all left out have zero residuals; when they are most of a window the
+    typical inconsistency is the median of the others (it was 0, every weight went to 0 and the next
+    re-weighting divided by it: a LinAlgError of the window fit on a reversed cylinder log)."""
+    from kincontact.window import _window_weights
+
+    rng = np.random.default_rng(3)
+    E = rng.normal(size=(40, 6))
+    E[:25] = 0.0  # left out
+    w = _window_weights(E, 0, 2.0)
+    assert np.all(np.isfinite(w)) and np.median(w[25:]) == 1.0
+    E[30] *= 20.0  # a burst still loses its weight
+    assert _window_weights(E, 0, 2.0)[30] < 0.05
+    np.testing.assert_array_equal(_window_weights(np.zeros((10, 6)), 1, 2.0), np.ones(10))
+
+
 def test_running_median_is_numpys_median_of_the_recent_values():
     from collections import deque
 

@@ -494,7 +494,12 @@ def _window_weights(E: np.ndarray, half: int, c: float) -> np.ndarray:
 
     Es = uniform_filter1d(E, size=2 * half + 1, axis=0, mode="nearest") if half > 0 else E
     rho = np.sum(Es * Es, axis=1)
-    return _robust_weight(rho / max(float(np.median(rho)), 1e-300), c)
+    # the typical inconsistency among the samples with data: samples whose fingers are all left out have none,
+    # and where they were the majority a zero median made every other sample's weight 0
+    used = np.sum(E * E, axis=1) > 0
+    if not used.any():
+        return np.ones(len(rho))
+    return _robust_weight(rho / max(float(np.median(rho[used])), 1e-300), c)
 
 
 def smooth_twists(log: FingertipLog, k: int) -> FingertipLog:
@@ -782,7 +787,8 @@ def estimate_window(
             look_own.append((int(j0), int(j1 if last_fit else j1 - 1)))
         if robust:  # re-weight the window's samples at the fitted contacts (the fit's own rollout at θ)
             win = grid[ga : ge + 1]
-            E = res_w / np.sqrt(data.weight[win, :1])  # full weight
+            w_win = data.weight[win, :1]
+            E = np.divide(res_w, np.sqrt(w_win), out=np.zeros_like(res_w), where=w_win > 0)  # full weight
             data.weight[win] = _window_weights(E, half_span, opt.robust_scale)[:, None]  # pyright: ignore[reportArgumentType]  # set when robust
         # causal estimates from this fit's state at grid[ge] up to the next fit (full rate), with the
         # consistency test at these predicted contacts (it sets the masks the next fit uses)
