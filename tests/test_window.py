@@ -215,18 +215,22 @@ def test_compiled_presence_path_equals_the_reference(monkeypatch, sphere_run):
     # the lifted finger's samples leaving the fits after the fact (remask_after) restart the next fit far from
     # its minimum, where it stops at max_iter and round-off grows to ~6e-4 rad: the verdicts are compared with
     # the defaults, the numbers without that step
-    for opt in (WindowOptions(), WindowOptions(remask_after=None)):
+    def compiled_and_reference(opt):
         monkeypatch.undo()
         a = estimate_window(lg, sc, u0=tr["u"][0], options=opt)
         monkeypatch.setattr(kw, "backend", lambda: "numpy")  # the window's tests only: the rollout stays compiled
-        b = estimate_window(lg, sc, u0=tr["u"][0], options=opt)
+        return a, estimate_window(lg, sc, u0=tr["u"][0], options=opt)
+
+    pairs = [compiled_and_reference(WindowOptions()), compiled_and_reference(WindowOptions(remask_after=None))]
+    for a, b in pairs:
         assert (~a.in_contact[:, 2]).sum() > 5 and (~a.consistent[:, 2]).sum() > 5  # both verdicts exercised
         assert np.array_equal(a.in_contact, b.in_contact) and np.array_equal(a.consistent, b.consistent)
         assert a.init["remasked_samples"] == b.init["remasked_samples"]
     # the costs agree to round-off relative to the data energy (tests/test_presence.py); through the robust
     # weights that moves where a fit stops within its step tolerance (1e-5 rad): far below a micrometre
-    np.testing.assert_allclose(a.init["robust_weight"], b.init["robust_weight"], atol=1e-4)  # pyright: ignore[reportPossiblyUnbound]
-    np.testing.assert_allclose(a.s, b.s, atol=1e-4)  # pyright: ignore[reportPossiblyUnbound]
+    a, b = pairs[-1]
+    np.testing.assert_allclose(a.init["robust_weight"], b.init["robust_weight"], atol=1e-4)
+    np.testing.assert_allclose(a.s, b.s, atol=1e-4)
 
 
 def test_robust_weights_with_most_samples_left_out():

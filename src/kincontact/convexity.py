@@ -120,11 +120,14 @@ def mark_undetermined(res: ObserverResult, scene: Scene, tip_rot: np.ndarray, z:
     ``res.point_cov_tip`` (changed in place) in the tangent plane (every tangent direction for an impossible
     one, the wide directions for a wide one), so that the reported standard deviation is at least the tip's
     size there; the covariance stays in the tangent plane (``docs/conventions.md``). Returns ``(impossible,
-    undetermined)``, both False for fingers out of contact."""
+    undetermined)``, both False for fingers out of contact; with both tests off (``z`` and ``max_point_std``
+    None) both False everywhere and ``res`` untouched."""
     inc = np.asarray(res.in_contact, dtype=bool)
     C, c = res.point_cov_tip, res.contact_point_tip
     m, n = inc.shape
     bad = np.zeros((m, n), dtype=bool)
+    if z is None and max_point_std is None:
+        return bad, bad.copy()
     if z is not None:
         shape = np.stack([surf.shape_operator(c[:, i]) for i, surf in enumerate(scene.surfaces)], axis=1)
         Rt = np.swapaxes(tip_rot, -1, -2)

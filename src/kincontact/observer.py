@@ -624,6 +624,5 @@ def observe(
         )
         times.append(time.perf_counter() - t0)
     res = ObserverResult.from_estimates(scene.finger_names, estimates, np.array(times), InitInfo.from_dict(init))
-    if options.convexity is not None or options.max_point_std is not None:
-        mark_undetermined(res, scene, log.tip_rot, options.convexity, options.max_point_std)
+    mark_undetermined(res, scene, log.tip_rot, options.convexity, options.max_point_std)
     return res

@@ -926,8 +926,7 @@ def estimate_window(
             "hindsight_disagree": hind["disagree"] if hind is not None else np.zeros((m, n), dtype=bool),
         }),
     )
-    if opt.convexity is not None or opt.max_point_std is not None:
-        mark_undetermined(res, scene, R, opt.convexity, opt.max_point_std)
+    mark_undetermined(res, scene, R, opt.convexity, opt.max_point_std)
     return res
 
 

@@ -554,8 +554,9 @@ def summarize(cell: Cell, runs: list[dict]) -> dict:
     s["coverage"] = float(cat("covered")[mask].mean()) if n_in else float("nan")
     s["confident_wrong"] = float(cat("confident_wrong")[mask].mean()) if n_in else float("nan")
     has_und = n_in and all("undetermined" in r for r in runs)
-    s["undetermined"] = float(cat("undetermined")[mask].mean()) if has_und else float("nan")
-    det = mask & ~cat("undetermined").astype(bool) if has_und else mask
+    und = cat("undetermined").astype(bool) if has_und else np.zeros_like(mask)
+    s["undetermined"] = float(und[mask].mean()) if has_und else float("nan")
+    det = mask & ~und
     s["coverage_determined"] = float(cat("covered")[det].mean()) if det.any() else float("nan")
     for key in ("fixed point", "facing grasp centre"):
         r = np.concatenate([np.asarray(x["ref_err"][key]).ravel() for x in runs])
